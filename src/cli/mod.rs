@@ -1,0 +1,52 @@
+//! Command-line interface: one file per command group. `main.rs` only parses and dispatches here.
+
+mod args;
+mod robot;
+
+use clap::{Parser, Subcommand};
+
+pub use args::parse_vec;
+
+#[derive(Debug, Parser)]
+#[command(name = "calm", version, about = "CALM: lift boxes too wide for the gripper by squeezing them between the arm's own links", long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Robot models: info, forward/inverse kinematics, inverse dynamics.
+    #[command(subcommand)]
+    Robot(robot::RobotCmd),
+    /// Show or check a run configuration (built-in profile or TOML file).
+    Config(ConfigArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ConfigArgs {
+    /// Built-in profile: quick or paper.
+    #[arg(long, default_value = "quick")]
+    pub profile: String,
+    /// A TOML file to validate instead of a built-in profile.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Print the resolved configuration as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cli: Cli) -> crate::Result<()> {
+    match cli.command {
+        Command::Robot(cmd) => robot::run(cmd),
+        Command::Config(a) => {
+            let cfg = crate::config::Config::resolve(a.config.as_deref(), Some(&a.profile))?;
+            if a.json {
+                println!("{}", serde_json::to_string(&cfg).map_err(|e| crate::CalmError::Other(e.to_string()))?);
+            } else {
+                println!("{}", toml::to_string(&cfg).map_err(|e| crate::CalmError::Other(e.to_string()))?);
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! The sections of a run configuration and their validation.
+
+use serde::{Deserialize, Serialize};
+
+use super::check::{self, V};
+use crate::robot::ModelName;
+
+/// A full run configuration (one profile).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Free-form profile name, reported in outputs.
+    pub profile: String,
+    pub robot: RobotSection,
+    pub sim: SimSection,
+    pub scene: SceneSection,
+    pub randomization: RandomizationSection,
+}
+
+/// Which arm, and where it is mounted in the world.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    pub model: ModelName,
+    /// Base position in the world frame (m). The world's z = 0 is the table top.
+    pub mount_xyz: [f64; 3],
+    /// Base orientation, fixed-axis roll, pitch, yaw (rad).
+    pub mount_rpy: [f64; 3],
+}
+
+/// Physics and low-level control (CONTRACT §1).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimSection {
+    /// Physics rate (Hz); the contract fixes 120.
+    pub physics_hz: f64,
+    /// Policy rate (Hz); the contract fixes 30. physics_hz / policy_hz must be an integer.
+    pub policy_hz: f64,
+    /// Solver substeps per physics step.
+    pub substeps: usize,
+    /// PD stiffness per joint (N·m/rad).
+    pub kp: [f64; 6],
+    /// PD damping per joint (N·m·s/rad).
+    pub kd: [f64; 6],
+    /// Saturation of the PD torque per joint (N·m).
+    pub torque_limit: [f64; 6],
+    /// Reflected rotor inertia per joint (kg·m²).
+    pub armature: [f64; 6],
+    /// Viscous joint damping inside the physics engine (N·m·s/rad).
+    pub joint_damping: [f64; 6],
+    /// Action scale s: q*_t = q*_{t-1} + s·a_t (rad per unit action).
+    pub action_scale: f64,
+    /// Actions are clipped to [-action_clip, action_clip] before scaling.
+    pub action_clip: f64,
+    /// Joint configuration at reset (rad).
+    pub home_q: [f64; 6],
+    /// Contact friction combination: "coulomb" (exact cone) or "simplified" (rapier's default).
+    pub friction_model: String,
+    /// Let bodies at rest fall asleep (faster with the box resting; off for exact force reads).
+    pub sleeping: bool,
+}
+
+/// The fixed table and the nominal box (before randomization).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSection {
+    /// Table extent (m): x, y, thickness. Its top is at world z = 0.
+    pub table_size: [f64; 3],
+    /// Table top centre in the world frame, x and y (m).
+    pub table_center_xy: [f64; 2],
+    /// Tilt of the table about the world x axis (rad); 0 for a level table (tests use it).
+    pub table_tilt: f64,
+    /// Box edge lengths (m): x, y, z.
+    pub box_size: [f64; 3],
+    pub box_mass: f64,
+    /// Box initial centre xy in the world frame (m) and yaw (rad).
+    pub box_xy: [f64; 2],
+    pub box_yaw: f64,
+    /// Friction coefficients: box–table and box–robot links.
+    pub box_table_friction: f64,
+    pub box_link_friction: f64,
+    /// Task frame origin (grasp region centre) on the table top, world xy (m).
+    pub task_origin_xy: [f64; 2],
+}
+
+/// Domain randomization ranges, drawn per episode from the episode seed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RandomizationSection {
+    pub enabled: bool,
+    /// Per-axis box edge ranges (m): [[x_lo, x_hi], [y_lo, y_hi], [z_lo, z_hi]].
+    pub box_size: [[f64; 2]; 3],
+    pub box_mass: [f64; 2],
+    pub box_table_friction: [f64; 2],
+    pub box_link_friction: [f64; 2],
+    /// Offset of the box start from `scene.box_xy` (m), x and y ranges.
+    pub box_dx: [f64; 2],
+    pub box_dy: [f64; 2],
+    /// Box start yaw offset range (rad).
+    pub box_dyaw: [f64; 2],
+    /// Multiplicative range for kp and kd.
+    pub gain_scale: [f64; 2],
+    /// Actions are delayed by 0..=action_delay_max policy steps (drawn per episode).
+    pub action_delay_max: usize,
+    /// Observation noise standard deviations: q (rad), q̇ (rad/s), τ (N·m), box position (m),
+    /// box orientation (rad).
+    pub noise_q: f64,
+    pub noise_qd: f64,
+    pub noise_tau: f64,
+    pub noise_box_pos: f64,
+    pub noise_box_rot: f64,
+}
+
+impl Config {
+    pub(super) fn validate(&self) -> V {
+        self.sim.validate()?;
+        self.scene.validate()?;
+        self.randomization.validate()?;
+        check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
+        check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
+        Ok(())
+    }
+}
+
+impl SimSection {
+    fn validate(&self) -> V {
+        check::positive("sim.physics_hz", &[self.physics_hz])?;
+        check::positive("sim.policy_hz", &[self.policy_hz])?;
+        let ratio = self.physics_hz / self.policy_hz;
+        if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
+            return check::err("sim.policy_hz", format!("physics_hz / policy_hz = {ratio} must be a whole number ≥ 1"));
+        }
+        if self.substeps == 0 || self.substeps > 64 {
+            return check::err("sim.substeps", format!("must be 1..=64, got {}", self.substeps));
+        }
+        check::positive("sim.kp", &self.kp)?;
+        check::non_negative("sim.kd", &self.kd)?;
+        check::positive("sim.torque_limit", &self.torque_limit)?;
+        check::non_negative("sim.armature", &self.armature)?;
+        check::non_negative("sim.joint_damping", &self.joint_damping)?;
+        check::positive("sim.action_scale", &[self.action_scale])?;
+        check::positive("sim.action_clip", &[self.action_clip])?;
+        check::finite("sim.home_q", &self.home_q)?;
+        if !matches!(self.friction_model.as_str(), "coulomb" | "simplified") {
+            return check::err("sim.friction_model", format!("must be \"coulomb\" or \"simplified\", got \"{}\"", self.friction_model));
+        }
+        Ok(())
+    }
+
+    /// Physics steps per policy step (4 at 120/30 Hz).
+    pub fn decimation(&self) -> usize {
+        (self.physics_hz / self.policy_hz).round() as usize
+    }
+    pub fn dt(&self) -> f64 {
+        1.0 / self.physics_hz
+    }
+}
+
+impl SceneSection {
+    fn validate(&self) -> V {
+        check::positive("scene.table_size", &self.table_size)?;
+        check::finite("scene.table_center_xy", &self.table_center_xy)?;
+        check::finite("scene.table_tilt", &[self.table_tilt])?;
+        if self.table_tilt.abs() > 1.2 {
+            return check::err("scene.table_tilt", "must be within ±1.2 rad");
+        }
+        check::positive("scene.box_size", &self.box_size)?;
+        check::positive("scene.box_mass", &[self.box_mass])?;
+        check::finite("scene.box_xy", &self.box_xy)?;
+        check::finite("scene.box_yaw", &[self.box_yaw])?;
+        check::non_negative("scene.box_table_friction", &[self.box_table_friction])?;
+        check::non_negative("scene.box_link_friction", &[self.box_link_friction])?;
+        check::finite("scene.task_origin_xy", &self.task_origin_xy)?;
+        Ok(())
+    }
+}
+
+impl RandomizationSection {
+    fn validate(&self) -> V {
+        for (i, r) in self.box_size.iter().enumerate() {
+            let key = format!("randomization.box_size[{i}]");
+            check::range(&key, r)?;
+            check::positive(&key, r)?;
+        }
+        for (key, r) in [
+            ("randomization.box_mass", &self.box_mass),
+            ("randomization.box_table_friction", &self.box_table_friction),
+            ("randomization.box_link_friction", &self.box_link_friction),
+            ("randomization.gain_scale", &self.gain_scale),
+        ] {
+            check::range(key, r)?;
+            check::non_negative(key, r)?;
+        }
+        check::positive("randomization.box_mass", &self.box_mass)?;
+        check::positive("randomization.gain_scale", &self.gain_scale)?;
+        check::range("randomization.box_dx", &self.box_dx)?;
+        check::range("randomization.box_dy", &self.box_dy)?;
+        check::range("randomization.box_dyaw", &self.box_dyaw)?;
+        if self.action_delay_max > 30 {
+            return check::err("randomization.action_delay_max", format!("at most 30 policy steps, got {}", self.action_delay_max));
+        }
+        for (key, v) in [
+            ("randomization.noise_q", self.noise_q),
+            ("randomization.noise_qd", self.noise_qd),
+            ("randomization.noise_tau", self.noise_tau),
+            ("randomization.noise_box_pos", self.noise_box_pos),
+            ("randomization.noise_box_rot", self.noise_box_rot),
+        ] {
+            check::non_negative(key, &[v])?;
+        }
+        Ok(())
+    }
+}

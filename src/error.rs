@@ -1,0 +1,30 @@
+//! The error type at the command-line edge: every module's error, with its context, in one enum.
+
+#[derive(Debug, thiserror::Error)]
+pub enum CalmError {
+    #[error(transparent)]
+    Robot(#[from] crate::robot::RobotError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error("invalid argument {arg}: {message}")]
+    Arg { arg: String, message: String },
+    #[error("{context}: {source}")]
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Other(String),
+}
+
+pub type Result<T> = std::result::Result<T, CalmError>;
+
+impl CalmError {
+    pub fn arg(arg: &str, message: impl Into<String>) -> Self {
+        CalmError::Arg { arg: arg.to_string(), message: message.into() }
+    }
+    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        CalmError::Io { context: context.into(), source }
+    }
+}

@@ -1,0 +1,11 @@
+//! `calm`: contact-aware whole-arm lifting with a plain UR arm (the CALM method).
+//!
+//! Modules follow the parts of the method; lower layers never import higher ones
+//! (see `docs/ARCHITECTURE.md`).
+
+pub mod cli;
+pub mod config;
+pub mod error;
+pub mod robot;
+
+pub use error::{CalmError, Result};
