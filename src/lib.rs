@@ -7,5 +7,6 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod robot;
+pub mod sim;
 
 pub use error::{CalmError, Result};

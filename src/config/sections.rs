@@ -36,7 +36,10 @@ pub struct SimSection {
     pub physics_hz: f64,
     /// Policy rate (Hz); the contract fixes 30. physics_hz / policy_hz must be an integer.
     pub policy_hz: f64,
-    /// Solver substeps per physics step.
+    /// PD updates per physics step: each is one rapier step of dt / pd_substeps with the
+    /// stiffness torque of its start state (the damping is implicit in the engine).
+    pub pd_substeps: usize,
+    /// Rapier solver substeps per PD update.
     pub substeps: usize,
     /// PD stiffness per joint (N·m/rad).
     pub kp: [f64; 6],
@@ -129,6 +132,9 @@ impl SimSection {
         let ratio = self.physics_hz / self.policy_hz;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
             return check::err("sim.policy_hz", format!("physics_hz / policy_hz = {ratio} must be a whole number ≥ 1"));
+        }
+        if self.pd_substeps == 0 || self.pd_substeps > 32 {
+            return check::err("sim.pd_substeps", format!("must be 1..=32, got {}", self.pd_substeps));
         }
         if self.substeps == 0 || self.substeps > 64 {
             return check::err("sim.substeps", format!("must be 1..=64, got {}", self.substeps));

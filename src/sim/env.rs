@@ -1,0 +1,243 @@
+//! The policy-rate environment (CONTRACT §1): incremental joint-position actions at 30 Hz, each
+//! held for 4 physics steps at 120 Hz; and a batch of independent envs stepped in parallel.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use super::contact::BoxContacts;
+use super::params::EpisodeParams;
+use super::world::SimWorld;
+use super::SimError;
+use crate::config::Config;
+use crate::robot::{Joints, RobotModel, DOF};
+
+/// One physics-rate sample, kept for recording and current mapping.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhysicsSample {
+    pub time: f64,
+    pub target_q: Joints,
+    pub target_qd: Joints,
+    pub q: Joints,
+    pub qd: Joints,
+    pub tau: Joints,
+}
+
+/// What a policy step returns: the state after its last physics step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOut {
+    pub time: f64,
+    pub q: Joints,
+    pub qd: Joints,
+    pub tau: Joints,
+    pub box_pose: Isometry3<f64>,
+    pub box_linvel: Vector3<f64>,
+    pub box_angvel: Vector3<f64>,
+    pub contacts: BoxContacts,
+    /// The action actually executed this step (after delay and clipping).
+    pub executed_action: Joints,
+}
+
+/// Sensor readings with the configured noise (domain randomization).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoisyState {
+    pub q: Joints,
+    pub qd: Joints,
+    pub tau: Joints,
+    pub box_pose: Isometry3<f64>,
+}
+
+/// A single environment.
+pub struct Env {
+    cfg: Config,
+    model: RobotModel,
+    world: SimWorld,
+    rng: ChaCha8Rng,
+    pending: VecDeque<Joints>,
+    last_action: Joints,
+    steps: u64,
+    physics: Vec<PhysicsSample>,
+}
+
+impl Env {
+    pub fn new(cfg: &Config, seed: u64) -> Result<Self, SimError> {
+        let model = RobotModel::builtin(cfg.robot.model);
+        let params = EpisodeParams::draw(cfg, seed);
+        Self::with_params(cfg, &model, params)
+    }
+
+    /// An env with explicit episode parameters (tests, replay of a recorded episode).
+    pub fn with_params(cfg: &Config, model: &RobotModel, params: EpisodeParams) -> Result<Self, SimError> {
+        let seed = params.seed;
+        let world = SimWorld::new(cfg, model, params)?;
+        let decimation = cfg.sim.decimation();
+        Ok(Env {
+            cfg: cfg.clone(),
+            model: model.clone(),
+            world,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            pending: VecDeque::new(),
+            last_action: [0.0; DOF],
+            steps: 0,
+            physics: Vec::with_capacity(decimation),
+        })
+    }
+
+    /// Start a new episode: parameters drawn from `seed`, scene rebuilt (cheaper than cloning).
+    pub fn reset(&mut self, seed: u64) -> Result<(), SimError> {
+        let params = EpisodeParams::draw(&self.cfg, seed);
+        self.world = SimWorld::new(&self.cfg, &self.model, params)?;
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.pending.clear();
+        self.last_action = [0.0; DOF];
+        self.steps = 0;
+        self.physics.clear();
+        Ok(())
+    }
+
+    /// One policy step: validate and clip the action, apply the episode's action delay, move the
+    /// joint targets by `s·a` (interpolated over the physics steps, with the matching velocity
+    /// feed-forward) and advance `decimation` physics steps.
+    pub fn step(&mut self, action: &Joints) -> Result<StepOut, SimError> {
+        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+            return Err(SimError::BadAction { index: i, value: action[i] });
+        }
+        let clip = self.cfg.sim.action_clip;
+        let a: Joints = action.map(|v| v.clamp(-clip, clip));
+        self.pending.push_back(a);
+        let delay = self.world.params().action_delay;
+        let exec = if self.pending.len() > delay { self.pending.pop_front().unwrap() } else { [0.0; DOF] };
+        let s = self.cfg.sim.action_scale;
+        let n = self.cfg.sim.decimation();
+        let t_policy = 1.0 / self.cfg.sim.policy_hz;
+        let start = *self.world.target_q();
+        let qd_ff: Joints = std::array::from_fn(|i| s * exec[i] / t_policy);
+        self.physics.clear();
+        for k in 1..=n {
+            let frac = k as f64 / n as f64;
+            let tq: Joints = std::array::from_fn(|i| start[i] + frac * s * exec[i]);
+            self.world.set_joint_targets(&tq, &qd_ff);
+            self.world.step();
+            self.physics.push(PhysicsSample {
+                time: self.world.time(),
+                target_q: *self.world.target_q(),
+                target_qd: *self.world.target_qd(),
+                q: *self.world.q(),
+                qd: *self.world.qd(),
+                tau: *self.world.tau(),
+            });
+        }
+        self.last_action = exec;
+        self.steps += 1;
+        Ok(self.out())
+    }
+
+    fn out(&self) -> StepOut {
+        let (lv, av) = self.world.box_velocity();
+        StepOut {
+            time: self.world.time(),
+            q: *self.world.q(),
+            qd: *self.world.qd(),
+            tau: *self.world.tau(),
+            box_pose: self.world.box_pose(),
+            box_linvel: lv,
+            box_angvel: av,
+            contacts: *self.world.contacts(),
+            executed_action: self.last_action,
+        }
+    }
+
+    /// The current state without stepping.
+    pub fn state(&self) -> StepOut {
+        self.out()
+    }
+
+    /// Sensor readings with Gaussian noise of the configured standard deviations.
+    pub fn noisy_state(&mut self) -> NoisyState {
+        let r = &self.cfg.randomization;
+        let (sq, sqd, st, sp, sr) = if r.enabled {
+            (r.noise_q, r.noise_qd, r.noise_tau, r.noise_box_pos, r.noise_box_rot)
+        } else {
+            (0.0, 0.0, 0.0, 0.0, 0.0)
+        };
+        let rng = &mut self.rng;
+        let mut g = |std: f64| if std > 0.0 { Normal::new(0.0, std).unwrap().sample(rng) } else { 0.0 };
+        let q = self.world.q().map(|v| v + g(sq));
+        let qd = self.world.qd().map(|v| v + g(sqd));
+        let tau = self.world.tau().map(|v| v + g(st));
+        let bp = self.world.box_pose();
+        let dp = Vector3::new(g(sp), g(sp), g(sp));
+        let dr = UnitQuaternion::from_scaled_axis(Vector3::new(g(sr), g(sr), g(sr)));
+        let box_pose = Isometry3::from_parts(Translation3::from(bp.translation.vector + dp), dr * bp.rotation);
+        NoisyState { q, qd, tau, box_pose }
+    }
+
+    /// The physics-rate samples of the last policy step.
+    pub fn physics_samples(&self) -> &[PhysicsSample] {
+        &self.physics
+    }
+    pub fn world(&self) -> &SimWorld {
+        &self.world
+    }
+    pub fn world_mut(&mut self) -> &mut SimWorld {
+        &mut self.world
+    }
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+}
+
+/// N independent envs stepped in parallel. Each env is its own world with its own seed, so a
+/// batch is bit-identical whatever the thread count.
+pub struct BatchEnv {
+    envs: Vec<Env>,
+    pool: rayon::ThreadPool,
+}
+
+impl BatchEnv {
+    /// `threads` = 0 uses rayon's default (all cores).
+    pub fn new(cfg: &Config, seeds: &[u64], threads: usize) -> Result<Self, SimError> {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| SimError::Build(e.to_string()))?;
+        let model = RobotModel::builtin(cfg.robot.model);
+        let envs = pool.install(|| {
+            seeds.par_iter().map(|s| Env::with_params(cfg, &model, EpisodeParams::draw(cfg, *s))).collect::<Result<Vec<_>, _>>()
+        })?;
+        Ok(BatchEnv { envs, pool })
+    }
+
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    pub fn step(&mut self, actions: &[Joints]) -> Result<Vec<StepOut>, SimError> {
+        if actions.len() != self.envs.len() {
+            return Err(SimError::BatchSize { envs: self.envs.len(), actions: actions.len() });
+        }
+        let envs = &mut self.envs;
+        self.pool.install(|| envs.par_iter_mut().zip(actions.par_iter()).map(|(e, a)| e.step(a)).collect())
+    }
+
+    pub fn reset(&mut self, index: usize, seed: u64) -> Result<(), SimError> {
+        self.envs[index].reset(seed)
+    }
+
+    pub fn envs(&self) -> &[Env] {
+        &self.envs
+    }
+    pub fn envs_mut(&mut self) -> &mut [Env] {
+        &mut self.envs
+    }
+}

@@ -1,0 +1,25 @@
+//! The simulator: the UR arm as a rapier multibody, a table and a cardboard box; 120 Hz physics
+//! under a 30 Hz policy interface, domain randomization and a batch of parallel envs. It knows
+//! nothing of stages or rewards (that is `task`).
+
+mod contact;
+mod convert;
+mod env;
+mod params;
+mod world;
+
+pub use contact::{BoxContacts, ContactForce, Region};
+pub use convert::{iso_from_rapier, iso_to_rapier};
+pub use env::{BatchEnv, Env, NoisyState, StepOut};
+pub use params::EpisodeParams;
+pub use world::SimWorld;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("cannot build the scene: {0}")]
+    Build(String),
+    #[error("action {index} is not finite ({value}); actions must be finite numbers")]
+    BadAction { index: usize, value: f64 },
+    #[error("batch of {envs} envs got {actions} actions")]
+    BatchSize { envs: usize, actions: usize },
+}

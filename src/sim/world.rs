@@ -1,0 +1,421 @@
+//! The rapier world: the arm as a multibody built from the robot model, a fixed table and a
+//! dynamic box; joint PD position control at the physics rate; state and contact readouts.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+
+use super::contact::{BoxContacts, ContactForce, Region};
+use super::convert::*;
+use super::params::EpisodeParams;
+use super::SimError;
+use crate::config::Config;
+use crate::robot::{Joints, RobotModel, Shape, DOF};
+
+/// Collision groups: every contact pair in the scene is one of these.
+const G_ARM: Group = Group::GROUP_1;
+const G_BASE: Group = Group::GROUP_2;
+const G_TABLE: Group = Group::GROUP_3;
+const G_BOX: Group = Group::GROUP_4;
+
+/// One simulated scene.
+pub struct SimWorld {
+    pub(crate) world: PhysicsWorld,
+    model: RobotModel,
+    /// Rigid bodies 0 (base) ..= 6 (wrist 3).
+    bodies: [RigidBodyHandle; DOF + 1],
+    joints: [MultibodyJointHandle; DOF],
+    box_body: RigidBodyHandle,
+    box_collider: ColliderHandle,
+    table_collider: ColliderHandle,
+    /// Every arm collider with the region it belongs to.
+    arm_colliders: Vec<(ColliderHandle, Region)>,
+    mount: Isometry3<f64>,
+    params: EpisodeParams,
+    tau_max: [f64; DOF],
+    limits: [(f64, f64); DOF],
+    target_q: Joints,
+    target_qd: Joints,
+    q: Joints,
+    qd: Joints,
+    tau: Joints,
+    pd_substeps: usize,
+    substeps: usize,
+    dt: f64,
+    time: f64,
+    contacts: BoxContacts,
+}
+
+impl SimWorld {
+    /// Build the scene for one episode at the configured home pose.
+    pub fn new(cfg: &Config, model: &RobotModel, params: EpisodeParams) -> Result<Self, SimError> {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        let ip = &mut world.integration_parameters;
+        ip.dt = (cfg.sim.dt() / cfg.sim.pd_substeps as f64) as f32;
+        ip.num_solver_iterations = cfg.sim.substeps;
+        ip.friction_model = match cfg.sim.friction_model.as_str() {
+            "coulomb" => FrictionModel::Coulomb,
+            _ => FrictionModel::Simplified,
+        };
+        let mount = Isometry3::from_parts(
+            Translation3::new(cfg.robot.mount_xyz[0], cfg.robot.mount_xyz[1], cfg.robot.mount_xyz[2]),
+            UnitQuaternion::from_euler_angles(cfg.robot.mount_rpy[0], cfg.robot.mount_rpy[1], cfg.robot.mount_rpy[2]),
+        );
+        let q0 = cfg.sim.home_q;
+        let poses = model.body_poses(&q0);
+
+        // Bodies: base fixed, links dynamic with the model's mass properties.
+        let mut bodies = [RigidBodyHandle::invalid(); DOF + 1];
+        for b in 0..=DOF {
+            let pose = iso_to_rapier(&(mount * poses[b]));
+            let rb = if b == 0 {
+                RigidBodyBuilder::fixed().pose(pose)
+            } else {
+                let inr = &model.inertials[b - 1];
+                let m3 = nalgebra_to_mat3(&inr.inertia);
+                RigidBodyBuilder::dynamic()
+                    .pose(pose)
+                    .additional_mass_properties(MassProperties::with_inertia_matrix(vec_to_rapier(&inr.com), inr.mass as f32, m3))
+                    .can_sleep(false)
+            };
+            bodies[b] = world.bodies.insert(rb.build());
+        }
+
+        // Arm colliders, massless (mass comes from the URDF inertials).
+        let mut arm_colliders = Vec::new();
+        for (b, c) in &model.colliders {
+            let region = Region::of_link(&c.link, *b);
+            let groups = if *b == 0 {
+                InteractionGroups::new(G_BASE, G_BOX, InteractionTestMode::And)
+            } else {
+                InteractionGroups::new(G_ARM, G_BOX | G_TABLE, InteractionTestMode::And)
+            };
+            let col = shape_collider(&c.shape)
+                .position(iso_to_rapier(&(c.origin * shape_frame(&c.shape))))
+                .density(0.0)
+                .friction(params.box_link_friction as f32)
+                .collision_groups(groups)
+                .build();
+            let h = world.colliders.insert_with_parent(col, bodies[*b], &mut world.bodies);
+            arm_colliders.push((h, region));
+        }
+
+        // Joints: rapier revolute joints turn about local X; map X onto the URDF axis.
+        let mut joints = [MultibodyJointHandle::invalid(); DOF];
+        for i in 0..DOF {
+            let j = &model.joints[i];
+            let x_to_axis = UnitQuaternion::rotation_between(&Vector3::x(), &j.axis).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+            });
+            let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
+            let frame1 = j.origin * frame2;
+            let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                .local_frame1(iso_to_rapier(&frame1))
+                .local_frame2(iso_to_rapier(&frame2))
+                .contacts_enabled(false)
+                .build();
+            joints[i] = world
+                .multibody_joints
+                .insert(bodies[i], bodies[i + 1], joint, true)
+                .ok_or_else(|| SimError::Build(format!("rapier refused joint {}", j.name)))?;
+        }
+        {
+            let (mb, _) = world.multibody_joints.get_mut(joints[0]).ok_or_else(|| SimError::Build("no multibody".into()))?;
+            mb.set_self_contacts_enabled(false);
+            // The first forward kinematics drops the fixed root's 6 dofs: set per-dof data after.
+            mb.forward_kinematics(&world.bodies, false);
+            if mb.ndofs() != DOF {
+                return Err(SimError::Build(format!("multibody has {} dofs, expected {DOF}", mb.ndofs())));
+            }
+            for (k, v) in mb.armature_mut().iter_mut().enumerate() {
+                *v = cfg.sim.armature[k] as f32;
+            }
+            // The PD's velocity term is integrated implicitly as joint damping (an explicit
+            // kd at 120 Hz is unstable at UR gains); passive joint damping adds to it.
+            for (k, v) in mb.damping_mut().iter_mut().enumerate() {
+                *v = (params.kd[k] + cfg.sim.joint_damping[k]) as f32;
+            }
+            // Set the generalized coordinates to the home pose.
+            let disp: Vec<f32> = q0.iter().map(|v| *v as f32).collect();
+            mb.apply_displacements(&disp);
+            mb.forward_kinematics(&world.bodies, false);
+            mb.update_rigid_bodies(&mut world.bodies, true);
+        }
+
+        // Table: a fixed slab whose top is at world z = 0 (tilted about x through the top centre).
+        let s = &cfg.scene;
+        let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), s.table_tilt);
+        let top_centre = Vector3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0);
+        let table_pose = Isometry3::from_parts(Translation3::from(top_centre), tilt)
+            * Isometry3::translation(0.0, 0.0, -s.table_size[2] / 2.0);
+        let table_body = world.bodies.insert(RigidBodyBuilder::fixed().pose(iso_to_rapier(&table_pose)).build());
+        let table_col = ColliderBuilder::cuboid((s.table_size[0] / 2.0) as f32, (s.table_size[1] / 2.0) as f32, (s.table_size[2] / 2.0) as f32)
+            .friction(params.box_table_friction as f32)
+            .collision_groups(InteractionGroups::new(G_TABLE, G_BOX | G_ARM, InteractionTestMode::And))
+            .build();
+        let table_collider = world.colliders.insert_with_parent(table_col, table_body, &mut world.bodies);
+
+        // Box: resting on the table top at its start pose.
+        let [bx, by, bz] = params.box_size;
+        let on_top = Isometry3::from_parts(Translation3::from(top_centre), tilt)
+            * Isometry3::from_parts(
+                Translation3::new(params.box_xy[0] - top_centre.x, params.box_xy[1] - top_centre.y, bz / 2.0 + 1e-4),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), params.box_yaw),
+            );
+        let box_body = world.bodies.insert(RigidBodyBuilder::dynamic().pose(iso_to_rapier(&on_top)).can_sleep(cfg.sim.sleeping).build());
+        let box_col = ColliderBuilder::cuboid((bx / 2.0) as f32, (by / 2.0) as f32, (bz / 2.0) as f32)
+            .mass(params.box_mass as f32)
+            // Friction of a pair = box (1.0) × the other collider's coefficient.
+            .friction(1.0)
+            .friction_combine_rule(CoefficientCombineRule::Multiply)
+            .collision_groups(InteractionGroups::new(G_BOX, G_ARM | G_BASE | G_TABLE, InteractionTestMode::And))
+            .build();
+        let box_collider = world.colliders.insert_with_parent(box_col, box_body, &mut world.bodies);
+
+        let limits = std::array::from_fn(|i| (model.joints[i].limits.lower, model.joints[i].limits.upper));
+        let mut w = SimWorld {
+            world,
+            model: model.clone(),
+            bodies,
+            joints,
+            box_body,
+            box_collider,
+            table_collider,
+            arm_colliders,
+            mount,
+            params,
+            tau_max: cfg.sim.torque_limit,
+            limits,
+            target_q: q0,
+            target_qd: [0.0; DOF],
+            q: q0,
+            qd: [0.0; DOF],
+            tau: [0.0; DOF],
+            pd_substeps: cfg.sim.pd_substeps,
+            substeps: cfg.sim.substeps,
+            dt: cfg.sim.dt(),
+            time: 0.0,
+            contacts: BoxContacts::default(),
+        };
+        w.read_joint_state();
+        w.tau = w.pd_torque();
+        Ok(w)
+    }
+
+    /// Set the PD targets (position clamped to the joint limits, velocity feed-forward).
+    pub fn set_joint_targets(&mut self, q: &Joints, qd: &Joints) {
+        for i in 0..DOF {
+            self.target_q[i] = q[i].clamp(self.limits[i].0, self.limits[i].1);
+            self.target_qd[i] = qd[i];
+        }
+    }
+
+    /// Advance one physics step (1/120 s with the contract's rates) as `pd_substeps` rapier
+    /// steps. The PD law `clamp(kp(q* − q) + kd(q̇* − q̇), ±τmax)` is split so that it stays
+    /// stable at UR gains: its damping `−kd·q̇` is integrated implicitly by the engine (joint
+    /// damping), and the rest is applied as a joint torque from the step's start state,
+    /// `drive = clamp(kp(q* − q) + kd(q̇* − q̇), ±τmax) + kd·q̇`. The torque applied over the
+    /// step is then `drive − kd·q̇_end` (the saturated PD up to `kd·Δq̇`), and τ^sim is its mean
+    /// over the step, `drive − kd·(q_end − q_start)/h`: exactly the damping impulse divided by
+    /// the step length.
+    pub fn step(&mut self) {
+        let h = self.dt / self.pd_substeps as f64;
+        let mut tau_sum = [0.0; DOF];
+        for _ in 0..self.pd_substeps {
+            let q_start = self.q;
+            let drive = self.drive_torque();
+            self.apply_joint_torques(&drive);
+            self.world.step();
+            self.read_joint_state();
+            for i in 0..DOF {
+                tau_sum[i] += drive[i] - self.params.kd[i] * (self.q[i] - q_start[i]) / h;
+            }
+        }
+        self.tau = tau_sum.map(|t| t / self.pd_substeps as f64);
+        self.time += self.dt;
+        self.contacts = self.read_contacts();
+    }
+
+    /// Saturated PD law at the current state.
+    fn pd_torque(&self) -> Joints {
+        std::array::from_fn(|i| {
+            let raw = self.params.kp[i] * (self.target_q[i] - self.q[i]) + self.params.kd[i] * (self.target_qd[i] - self.qd[i]);
+            raw.clamp(-self.tau_max[i], self.tau_max[i])
+        })
+    }
+
+    /// The explicit joint torque: the saturated PD plus the part the implicit damping removes.
+    fn drive_torque(&self) -> Joints {
+        let pd = self.pd_torque();
+        std::array::from_fn(|i| pd[i] + self.params.kd[i] * self.qd[i])
+    }
+
+    /// Joint torque τ_i acts on body i+1 about the joint axis, and its reaction on body i.
+    fn apply_joint_torques(&mut self, tau: &Joints) {
+        for b in 0..=DOF {
+            if let Some(rb) = self.world.bodies.get_mut(self.bodies[b]) {
+                rb.reset_torques(false);
+            }
+        }
+        for i in 0..DOF {
+            let child = self.bodies[i + 1];
+            let rot = *self.world.bodies[child].rotation();
+            let axis = rot * vec_to_rapier(&self.model.joints[i].axis.into_inner());
+            let t = axis * tau[i] as f32;
+            self.world.bodies[child].add_torque(t, true);
+            if i > 0 {
+                self.world.bodies[self.bodies[i]].add_torque(-t, true);
+            }
+        }
+    }
+
+    /// Debug view of the engine's per-dof damping and armature.
+    pub fn engine_dof_params(&self) -> (Vec<f32>, Vec<f32>) {
+        let (mb, _) = self.world.multibody_joints.get(self.joints[0]).unwrap();
+        (mb.damping().iter().copied().collect(), mb.armature().iter().copied().collect())
+    }
+
+    fn read_joint_state(&mut self) {
+        let Some((mb, _)) = self.world.multibody_joints.get(self.joints[0]) else { return };
+        for i in 0..DOF {
+            let id = self.world.multibody_joints.get(self.joints[i]).map(|(_, id)| id).unwrap_or(0);
+            if let Some(link) = mb.link(id) {
+                self.q[i] = link.joint.coords()[3] as f64;
+                self.qd[i] = mb.joint_velocity(link)[0] as f64;
+            }
+        }
+    }
+
+    fn read_contacts(&self) -> BoxContacts {
+        let box_pose = self.box_pose();
+        let inv_rot = box_pose.rotation.inverse();
+        // Impulses are those of the last rapier step (dt / pd_substeps).
+        let dt = self.dt / self.pd_substeps as f64;
+        let sub_dt = dt / self.substeps as f64;
+        let np = &self.world.narrow_phase;
+        let mut out = BoxContacts::default();
+        let read = |other: ColliderHandle| -> Option<ContactForce> {
+            let pair = np.contact_pair(other, self.box_collider)?;
+            let box_is_2 = pair.collider2 == self.box_collider;
+            let sign = if box_is_2 { 1.0 } else { -1.0 };
+            let mut f = ContactForce::default();
+            for m in pair.solver_manifolds() {
+                if m.data.solver_contacts.is_empty() {
+                    continue;
+                }
+                let n = vec_from_rapier(m.data.normal);
+                let mut fric = Vector3::zeros();
+                for sc in &m.data.solver_contacts {
+                    let idx = (sc.contact_id[0] & 0x7fff_ffff) as usize;
+                    let Some(pt) = m.points.get(idx) else { continue };
+                    f.normal += n * (pt.data.impulse as f64 / dt) * sign;
+                    fric -= vec_from_rapier(pt.data.warmstart_tangent_world) / sub_dt * sign;
+                    f.points += 1;
+                }
+                f.friction += fric;
+            }
+            (f.points > 0).then(|| ContactForce { normal: inv_rot * f.normal, friction: inv_rot * f.friction, points: f.points })
+        };
+        for (h, region) in &self.arm_colliders {
+            if let Some(f) = read(*h) {
+                out.add(*region, &f);
+            }
+        }
+        if let Some(f) = read(self.table_collider) {
+            out.table = f;
+        }
+        // Robot–table contact (unintended) from the narrow phase, arm colliders only.
+        out.robot_table = self.arm_colliders.iter().any(|(h, r)| {
+            *r != Region::Base
+                && np.contact_pair(*h, self.table_collider).map(|p| p.has_any_active_contact()).unwrap_or(false)
+        });
+        out
+    }
+
+    pub fn q(&self) -> &Joints {
+        &self.q
+    }
+    pub fn qd(&self) -> &Joints {
+        &self.qd
+    }
+    /// PD effort τ^sim of the last physics step (N·m).
+    pub fn tau(&self) -> &Joints {
+        &self.tau
+    }
+    pub fn target_q(&self) -> &Joints {
+        &self.target_q
+    }
+    pub fn target_qd(&self) -> &Joints {
+        &self.target_qd
+    }
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    pub fn params(&self) -> &EpisodeParams {
+        &self.params
+    }
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+    /// Robot base pose in the world.
+    pub fn mount(&self) -> &Isometry3<f64> {
+        &self.mount
+    }
+    /// Contacts on the box measured in the last physics step.
+    pub fn contacts(&self) -> &BoxContacts {
+        &self.contacts
+    }
+    pub fn box_pose(&self) -> Isometry3<f64> {
+        iso_from_rapier(self.world.bodies[self.box_body].position())
+    }
+    /// Box linear and angular velocity in the world frame.
+    pub fn box_velocity(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let b = &self.world.bodies[self.box_body];
+        (vec_from_rapier(b.linvel()), vec_from_rapier(b.angvel()))
+    }
+    pub fn box_is_sleeping(&self) -> bool {
+        self.world.bodies[self.box_body].is_sleeping()
+    }
+    /// World poses of bodies 0..=6 as the physics engine holds them.
+    pub fn link_poses(&self) -> [Isometry3<f64>; DOF + 1] {
+        std::array::from_fn(|b| iso_from_rapier(self.world.bodies[self.bodies[b]].position()))
+    }
+    /// Arm collision shapes with their world poses (for visualisation).
+    pub fn arm_shapes(&self) -> Vec<(String, Shape, Isometry3<f64>)> {
+        let poses = self.link_poses();
+        self.model.colliders.iter().map(|(b, c)| (c.name.clone(), c.shape, poses[*b] * c.origin)).collect()
+    }
+    /// Table pose (centre of the slab) and half extents.
+    pub fn table(&self) -> (Isometry3<f64>, Vector3<f64>) {
+        let c = &self.world.colliders[self.table_collider];
+        let he = c.shape().as_cuboid().map(|cb| vec_from_rapier(cb.half_extents)).unwrap_or_default();
+        (iso_from_rapier(c.position()), he)
+    }
+}
+
+/// URDF cylinders and capsules run along z; rapier's along y.
+fn shape_frame(shape: &Shape) -> Isometry3<f64> {
+    match shape {
+        Shape::Cylinder { .. } | Shape::Capsule { .. } => {
+            Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2))
+        }
+        _ => Isometry3::identity(),
+    }
+}
+
+fn shape_collider(shape: &Shape) -> ColliderBuilder {
+    match *shape {
+        Shape::Box { size } => ColliderBuilder::cuboid((size[0] / 2.0) as f32, (size[1] / 2.0) as f32, (size[2] / 2.0) as f32),
+        Shape::Cylinder { radius, length } => ColliderBuilder::cylinder((length / 2.0) as f32, radius as f32),
+        Shape::Capsule { radius, length } => ColliderBuilder::capsule_y((length / 2.0) as f32, radius as f32),
+        Shape::Sphere { radius } => ColliderBuilder::ball(radius as f32),
+    }
+}
+
+fn nalgebra_to_mat3(m: &nalgebra::Matrix3<f64>) -> rapier3d::math::Matrix {
+    rapier3d::math::Matrix::from_cols(
+        Vector::new(m[(0, 0)] as f32, m[(1, 0)] as f32, m[(2, 0)] as f32),
+        Vector::new(m[(0, 1)] as f32, m[(1, 1)] as f32, m[(2, 1)] as f32),
+        Vector::new(m[(0, 2)] as f32, m[(1, 2)] as f32, m[(2, 2)] as f32),
+    )
+}
