@@ -6,6 +6,7 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod record;
 pub mod robot;
 pub mod sim;
 

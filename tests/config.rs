@@ -27,7 +27,7 @@ fn quick_with(from: &str, to: &str) -> String {
 
 #[test]
 fn unknown_key_is_named() {
-    let t = quick_with("\nsubsteps = 4", "\nsubsteps = 4\nsubstepz = 2");
+    let t = quick_with("\nsubsteps = 2", "\nsubsteps = 2\nsubstepz = 2");
     let e = Config::from_toml(&t, "my.toml").unwrap_err();
     let s = e.to_string();
     assert!(matches!(e, ConfigError::Field { .. }), "{s}");
@@ -36,7 +36,7 @@ fn unknown_key_is_named() {
 
 #[test]
 fn wrong_type_names_the_key_path() {
-    let t = quick_with("\nsubsteps = 4", "\nsubsteps = \"four\"");
+    let t = quick_with("\nsubsteps = 2", "\nsubsteps = \"four\"");
     let s = Config::from_toml(&t, "my.toml").unwrap_err().to_string();
     assert!(s.contains("sim.substeps"), "{s}");
 }
@@ -51,7 +51,7 @@ fn wrong_count_names_the_key() {
 #[test]
 fn invalid_values_are_rejected_with_key_and_reason() {
     let cases = [
-        ("\nsubsteps = 4", "\nsubsteps = 0", "sim.substeps"),
+        ("\nsubsteps = 2", "\nsubsteps = 0", "sim.substeps"),
         ("policy_hz = 30.0", "policy_hz = 50.0", "sim.policy_hz"),
         ("box_mass = 0.5", "box_mass = -0.5", "scene.box_mass"),
         ("box_mass = [0.3, 1.0]", "box_mass = [1.0, 0.3]", "randomization.box_mass"),

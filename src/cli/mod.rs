@@ -1,7 +1,10 @@
 //! Command-line interface: one file per command group. `main.rs` only parses and dispatches here.
 
 mod args;
+mod bench;
+mod common;
 mod robot;
+mod sim;
 
 use clap::{Parser, Subcommand};
 
@@ -19,6 +22,12 @@ pub enum Command {
     /// Robot models: info, forward/inverse kinematics, inverse dynamics.
     #[command(subcommand)]
     Robot(robot::RobotCmd),
+    /// The simulator: scripted rollouts recorded to MCAP.
+    #[command(subcommand)]
+    Sim(sim::SimCmd),
+    /// Benchmarks (`--json` prints one object).
+    #[command(subcommand)]
+    Bench(bench::BenchCmd),
     /// Show or check a run configuration (built-in profile or TOML file).
     Config(ConfigArgs),
 }
@@ -39,6 +48,8 @@ pub struct ConfigArgs {
 pub fn run(cli: Cli) -> crate::Result<()> {
     match cli.command {
         Command::Robot(cmd) => robot::run(cmd),
+        Command::Sim(cmd) => sim::run(cmd),
+        Command::Bench(cmd) => bench::run(cmd),
         Command::Config(a) => {
             let cfg = crate::config::Config::resolve(a.config.as_deref(), Some(&a.profile))?;
             if a.json {

@@ -2,16 +2,21 @@
 //! under a 30 Hz policy interface, domain randomization and a batch of parallel envs. It knows
 //! nothing of stages or rewards (that is `task`).
 
+pub mod bench;
 mod contact;
 mod convert;
 mod env;
 mod params;
+mod recorder;
+mod scripted;
 mod world;
 
 pub use contact::{BoxContacts, ContactForce, Region};
 pub use convert::{iso_from_rapier, iso_to_rapier};
-pub use env::{BatchEnv, Env, NoisyState, StepOut};
+pub use env::{BatchEnv, Env, NoisyState, PhysicsSample, StepOut};
 pub use params::EpisodeParams;
+pub use recorder::{SimRecorder, SIM_TOPICS};
+pub use scripted::{Scripted, ScriptedKind};
 pub use world::SimWorld;
 
 #[derive(Debug, thiserror::Error)]
@@ -20,6 +25,8 @@ pub enum SimError {
     Build(String),
     #[error("action {index} is not finite ({value}); actions must be finite numbers")]
     BadAction { index: usize, value: f64 },
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
     #[error("batch of {envs} envs got {actions} actions")]
     BatchSize { envs: usize, actions: usize },
 }

@@ -1,0 +1,100 @@
+//! `calm sim rollout`: run scripted policies in the simulator and record episodes to MCAP.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use super::common::{progress, ProfileArgs};
+use crate::sim::{Env, Scripted, ScriptedKind, SimRecorder};
+use crate::{CalmError, Result};
+
+#[derive(Debug, Subcommand)]
+pub enum SimCmd {
+    /// Roll out a scripted policy for N episodes; optionally record them to MCAP (Foxglove).
+    Rollout(RolloutArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RolloutArgs {
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// Scripted policy.
+    #[arg(long, value_enum, default_value = "hold")]
+    pub policy: ScriptedKind,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 1)]
+    pub episodes: u64,
+    /// Policy steps per episode (30 Hz).
+    #[arg(long, default_value_t = 150)]
+    pub steps: u64,
+    /// Seed of the first episode; episode k uses seed + k.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the episodes to this MCAP file (atomically).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cmd: SimCmd) -> Result<()> {
+    match cmd {
+        SimCmd::Rollout(a) => rollout(a),
+    }
+}
+
+fn rollout(a: RolloutArgs) -> Result<()> {
+    if a.episodes == 0 || a.steps == 0 {
+        return Err(CalmError::arg("--episodes/--steps", "must be at least 1"));
+    }
+    let cfg = a.profile.load()?;
+    let start = std::time::Instant::now();
+    let mut env = Env::new(&cfg, a.seed).map_err(sim_err)?;
+    let mut rec = a.record.as_deref().map(SimRecorder::create).transpose().map_err(|e| CalmError::Other(e.to_string()))?;
+    let bar = progress(a.episodes * a.steps, "rollout");
+    let (mut unintended, mut robot_table, mut disp_sum) = (0u64, 0u64, 0.0);
+    for ep in 0..a.episodes {
+        let seed = a.seed + ep;
+        env.reset(seed).map_err(sim_err)?;
+        let p0 = env.state().box_pose.translation.vector;
+        if let Some(r) = rec.as_mut() {
+            r.begin_episode(&env, ep).map_err(|e| CalmError::Other(e.to_string()))?;
+        }
+        let mut pol = Scripted::new(a.policy, seed, cfg.sim.action_scale, cfg.sim.policy_hz);
+        for k in 0..a.steps {
+            let act = pol.act(k);
+            let out = env.step(&act).map_err(sim_err)?;
+            unintended += out.contacts.unintended_box_contact() as u64;
+            robot_table += out.contacts.robot_table as u64;
+            if let Some(r) = rec.as_mut() {
+                r.record_step(&env, &act).map_err(|e| CalmError::Other(e.to_string()))?;
+            }
+            bar.inc(1);
+        }
+        disp_sum += (env.state().box_pose.translation.vector - p0).norm();
+        if let Some(r) = rec.as_mut() {
+            r.end_episode(&env);
+        }
+    }
+    bar.finish_and_clear();
+    let path = rec.map(|r| r.finish()).transpose().map_err(|e| CalmError::Other(e.to_string()))?;
+    let summary = json!({
+        "policy": format!("{:?}", a.policy).to_lowercase(), "episodes": a.episodes, "policy_steps": a.episodes * a.steps,
+        "seed": a.seed, "record": path.as_ref().map(|p| p.display().to_string()),
+        "box_displacement_mean_m": disp_sum / a.episodes as f64,
+        "unintended_contact_steps": unintended, "robot_table_contact_steps": robot_table,
+        "wall_s": start.elapsed().as_secs_f64(),
+    });
+    if a.json {
+        println!("{summary}");
+    } else {
+        eprintln!("{}", serde_json::to_string_pretty(&summary).unwrap_or_default());
+    }
+    Ok(())
+}
+
+pub(super) fn sim_err(e: crate::sim::SimError) -> CalmError {
+    CalmError::Other(e.to_string())
+}
