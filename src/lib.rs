@@ -3,11 +3,15 @@
 //! Modules follow the parts of the method; lower layers never import higher ones
 //! (see `docs/ARCHITECTURE.md`).
 
+pub mod actuator;
 pub mod cli;
+pub mod collect;
 pub mod config;
 pub mod error;
+pub mod hardware;
 pub mod record;
 pub mod robot;
 pub mod sim;
+pub mod twin;
 
 pub use error::{CalmError, Result};

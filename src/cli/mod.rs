@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod collect;
 mod common;
 mod robot;
 mod sim;
@@ -25,6 +26,11 @@ pub enum Command {
     /// The simulator: scripted rollouts recorded to MCAP.
     #[command(subcommand)]
     Sim(sim::SimCmd),
+    /// Record paired current data: the nominal simulator and a hardware (the twin) driven by the
+    /// identical command stream at 120 Hz.
+    CollectCurrent(collect::CollectArgs),
+    /// Import a UR record.py CSV as a paired recording (real robot vs nominal simulator).
+    ImportRtdeCsv(collect::ImportArgs),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -50,6 +56,8 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Robot(cmd) => robot::run(cmd),
         Command::Sim(cmd) => sim::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
+        Command::CollectCurrent(a) => collect::run_collect(a),
+        Command::ImportRtdeCsv(a) => collect::run_import(a),
         Command::Config(a) => {
             let cfg = crate::config::Config::resolve(a.config.as_deref(), Some(&a.profile))?;
             if a.json {

@@ -15,6 +15,27 @@ pub struct Config {
     pub sim: SimSection,
     pub scene: SceneSection,
     pub randomization: RandomizationSection,
+    pub collect: CollectSection,
+}
+
+/// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
+/// time-parameterised joint trajectories (the paper's MoveIt step).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectSection {
+    /// Flange waypoints are drawn uniformly in this box, base frame (m).
+    pub workspace_min: [f64; 3],
+    pub workspace_max: [f64; 3],
+    /// Largest tilt of the tool axis away from pointing straight down (rad).
+    pub tilt_max: f64,
+    /// Each segment runs at a random fraction of the joint velocity limits.
+    pub speed_fraction: [f64; 2],
+    /// Joint acceleration limit of the time law (rad/s²).
+    pub accel_max: f64,
+    /// Pause at each waypoint, drawn uniformly (s).
+    pub dwell: [f64; 2],
+    /// Every collision shape stays this far above the table top (m).
+    pub table_clearance: f64,
 }
 
 /// Which arm, and where it is mounted in the world.
@@ -119,6 +140,7 @@ impl Config {
         self.sim.validate()?;
         self.scene.validate()?;
         self.randomization.validate()?;
+        self.collect.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -214,6 +236,29 @@ impl RandomizationSection {
         ] {
             check::non_negative(key, &[v])?;
         }
+        Ok(())
+    }
+}
+
+impl CollectSection {
+    fn validate(&self) -> V {
+        check::finite("collect.workspace_min", &self.workspace_min)?;
+        check::finite("collect.workspace_max", &self.workspace_max)?;
+        for i in 0..3 {
+            if self.workspace_min[i] >= self.workspace_max[i] {
+                return check::err("collect.workspace_max", format!("axis {i}: max {} must exceed min {}", self.workspace_max[i], self.workspace_min[i]));
+            }
+        }
+        check::non_negative("collect.tilt_max", &[self.tilt_max])?;
+        check::range("collect.speed_fraction", &self.speed_fraction)?;
+        check::positive("collect.speed_fraction", &self.speed_fraction)?;
+        if self.speed_fraction[1] > 1.0 {
+            return check::err("collect.speed_fraction", "must not exceed 1 (the joint velocity limits)");
+        }
+        check::positive("collect.accel_max", &[self.accel_max])?;
+        check::range("collect.dwell", &self.dwell)?;
+        check::non_negative("collect.dwell", &self.dwell)?;
+        check::non_negative("collect.table_clearance", &[self.table_clearance])?;
         Ok(())
     }
 }

@@ -2,6 +2,7 @@
 //! atomically (to `<path>.tmp`, renamed on finish), and read back.
 
 pub mod foxglove;
+pub mod paired;
 mod reader;
 mod writer;
 

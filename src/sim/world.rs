@@ -43,6 +43,8 @@ pub struct SimWorld {
     dt: f64,
     time: f64,
     contacts: BoxContacts,
+    /// Joint-side torque not produced by the drive (twin effects such as ripple), N·m.
+    disturbance: Joints,
 }
 
 impl SimWorld {
@@ -196,6 +198,7 @@ impl SimWorld {
             dt: cfg.sim.dt(),
             time: 0.0,
             contacts: BoxContacts::default(),
+            disturbance: [0.0; DOF],
         };
         w.read_joint_state();
         w.tau = w.pd_torque();
@@ -208,6 +211,22 @@ impl SimWorld {
             self.target_q[i] = q[i].clamp(self.limits[i].0, self.limits[i].1);
             self.target_qd[i] = qd[i];
         }
+    }
+
+    /// Dry (Coulomb-type) joint friction, N·m per joint: the largest torque friction may exert,
+    /// solved by the engine as a constraint (exact stick and slip). The nominal simulator has
+    /// none; the twin sets it every step.
+    pub fn set_dry_friction(&mut self, torque: &Joints) {
+        if let Some((mb, _)) = self.world.multibody_joints.get_mut(self.joints[0]) {
+            for (k, v) in mb.frictions_mut().iter_mut().enumerate() {
+                *v = torque[k].max(0.0) as f32;
+            }
+        }
+    }
+
+    /// A joint torque added to the drive's (not part of τ^sim), held until changed.
+    pub fn set_disturbance(&mut self, torque: &Joints) {
+        self.disturbance = *torque;
     }
 
     /// Advance one physics step (1/120 s with the contract's rates) as `pd_substeps` rapier
@@ -224,7 +243,8 @@ impl SimWorld {
         for _ in 0..self.pd_substeps {
             let q_start = self.q;
             let drive = self.drive_torque();
-            self.apply_joint_torques(&drive);
+            let applied: Joints = std::array::from_fn(|i| drive[i] + self.disturbance[i]);
+            self.apply_joint_torques(&applied);
             self.world.step();
             self.read_joint_state();
             for i in 0..DOF {

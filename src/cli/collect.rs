@@ -1,0 +1,120 @@
+//! `calm collect-current` and `calm import-rtde-csv`: paired current recordings.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use serde_json::json;
+
+use super::common::{progress, ProfileArgs};
+use crate::actuator::{drive_gains, Effects};
+use crate::collect::{collect, free_space, import::import_rtde};
+use crate::record::paired::{PairedInfo, PairedWriter};
+use crate::robot::ModelName;
+use crate::twin::Twin;
+use crate::{CalmError, Result};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum HardwareKind {
+    /// The hardware twin: the simulator plus the effects of --effects.
+    Twin,
+}
+
+#[derive(Debug, Args)]
+pub struct CollectArgs {
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// The hardware to pair with the nominal simulator.
+    #[arg(long, value_enum, default_value = "twin")]
+    pub hardware: HardwareKind,
+    /// Effects file of the twin (CONTRACT §5); default: none (the twin equals the simulator).
+    #[arg(long)]
+    pub effects: Option<PathBuf>,
+    /// Minutes of data to record (at 120 Hz).
+    #[arg(long, default_value_t = 1.0)]
+    pub minutes: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output paired MCAP file (written atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// UR record.py CSV (space separated, with a header).
+    pub file: PathBuf,
+    /// The arm that recorded it.
+    #[arg(long)]
+    pub model: String,
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// Output paired MCAP file.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn oth(e: impl std::fmt::Display) -> CalmError {
+    CalmError::Other(e.to_string())
+}
+
+pub fn run_collect(a: CollectArgs) -> Result<()> {
+    if !(a.minutes > 0.0) || !a.minutes.is_finite() {
+        return Err(CalmError::arg("--minutes", "must be a positive number"));
+    }
+    let cfg = a.profile.load()?;
+    let effects = match &a.effects {
+        Some(p) => Effects::load(p).map_err(oth)?,
+        None => Effects::none(),
+    };
+    let effects_toml = match &a.effects {
+        Some(p) => std::fs::read_to_string(p).map_err(|e| CalmError::io(p.display().to_string(), e))?,
+        None => String::new(),
+    };
+    let HardwareKind::Twin = a.hardware;
+    let mut twin = Twin::new(&free_space(&cfg), effects, a.seed).map_err(oth)?;
+    let info = PairedInfo {
+        model: cfg.robot.model.as_str().into(),
+        hardware: "twin".into(),
+        rate_hz: cfg.sim.physics_hz,
+        k_drive: drive_gains(cfg.robot.model),
+        effects_toml,
+        seed: a.seed,
+        source: a.effects.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<none>".into()),
+    };
+    let mut w = PairedWriter::create(&a.out, &info).map_err(oth)?;
+    let seconds = a.minutes * 60.0;
+    let bar = progress(seconds.round() as u64, "collect-current (s of data)");
+    let summary = collect(&cfg, &mut twin, seconds, a.seed, &mut w, |n| bar.inc(n / 120)).map_err(oth)?;
+    bar.finish_and_clear();
+    let path = w.finish().map_err(oth)?;
+    let mut v = serde_json::to_value(&summary).map_err(oth)?;
+    v["out"] = json!(path.display().to_string());
+    v["effects"] = json!(info.source);
+    if a.json {
+        println!("{v}");
+    } else {
+        eprintln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    }
+    Ok(())
+}
+
+pub fn run_import(a: ImportArgs) -> Result<()> {
+    let model: ModelName = a.model.parse()?;
+    let cfg = a.profile.load()?;
+    let start = std::time::Instant::now();
+    let (n, from_target) = import_rtde(&a.file, model, &cfg, &a.out).map_err(oth)?;
+    let v = json!({"samples": n, "seconds": n as f64 / cfg.sim.physics_hz, "model": model.as_str(),
+                   "command_source": if from_target { "target_q/target_qd" } else { "actual_q/actual_qd" },
+                   "out": a.out.display().to_string(), "wall_s": start.elapsed().as_secs_f64()});
+    if a.json {
+        println!("{v}");
+    } else {
+        eprintln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    }
+    Ok(())
+}

@@ -1,0 +1,125 @@
+//! Paired current recordings: `collect-current` drives the nominal simulator and a hardware
+//! (the twin, later a robot) with the identical commanded stream in lockstep at 120 Hz;
+//! `import-rtde-csv` turns a real UR `record.py` log into the same format.
+
+pub mod import;
+pub mod trajectory;
+
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::hardware::{Hardware, HardwareError, JointCommand};
+use crate::record::paired::{PairedSample, PairedWriter};
+use crate::record::RecordError;
+use crate::robot::RobotModel;
+use crate::sim::{EpisodeParams, SimError, SimWorld};
+use trajectory::WaypointGenerator;
+
+#[derive(Debug, thiserror::Error)]
+pub enum CollectError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Hardware(#[from] HardwareError),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error("no reachable waypoint clear of the table in 200 draws: check [collect] workspace")]
+    NoWaypoint,
+    #[error(transparent)]
+    Import(#[from] import::ImportError),
+}
+
+/// The collection scene: the arm in free space (the table and box moved out of reach, so the
+/// current shows the arm alone, as in the paper's excitation runs); trajectories still keep
+/// `collect.table_clearance` above where the table top would be.
+pub fn free_space(cfg: &Config) -> Config {
+    let mut c = cfg.clone();
+    c.scene.table_center_xy = [100.0, 100.0];
+    c.scene.box_xy = [100.0, 100.0];
+    c.scene.task_origin_xy = [100.0, 100.0];
+    c.randomization.enabled = false;
+    c.sim.sleeping = true;
+    c
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CollectSummary {
+    pub samples: usize,
+    pub data_seconds: f64,
+    pub wall_s: f64,
+    pub waypoints: u64,
+    pub rejected_waypoints: u64,
+    pub hardware: String,
+    pub seed: u64,
+    pub current_abs_mean: [f64; 6],
+    pub q_gap_mae: [f64; 6],
+}
+
+/// Drive `sim` (nominal) and `hw` with the same commands for `seconds`, writing every sample.
+pub fn collect(
+    cfg: &Config,
+    hw: &mut dyn Hardware,
+    seconds: f64,
+    seed: u64,
+    writer: &mut PairedWriter,
+    mut progress: impl FnMut(u64),
+) -> Result<CollectSummary, CollectError> {
+    let start = std::time::Instant::now();
+    let scfg = free_space(cfg);
+    let model = RobotModel::builtin(cfg.robot.model);
+    let mut sim = SimWorld::new(&scfg, &model, EpisodeParams::nominal(&scfg, seed))?;
+    let mount = *sim.mount();
+    let mut gen = WaypointGenerator::new(&model, &cfg.collect, mount, cfg.sim.home_q, seed);
+    let dt = cfg.sim.dt();
+    let n_total = (seconds / dt).round() as u64;
+    let mut n = 0u64;
+    let mut waypoints = 0u64;
+    let mut cur_abs = [0.0; 6];
+    let mut q_gap = [0.0; 6];
+    while n < n_total {
+        let seg = gen.next_segment().ok_or(CollectError::NoWaypoint)?;
+        waypoints += 1;
+        let steps = (seg.total() / dt).ceil() as u64;
+        for k in 1..=steps {
+            if n >= n_total {
+                break;
+            }
+            let (q, qd) = seg.sample(k as f64 * dt);
+            sim.set_joint_targets(&q, &qd);
+            sim.step();
+            let st = hw.exchange(&JointCommand { q, qd })?;
+            n += 1;
+            let s = PairedSample {
+                t: n as f64 * dt,
+                cmd_q: q,
+                cmd_qd: qd,
+                sim_q: *sim.q(),
+                sim_qd: *sim.qd(),
+                sim_tau: *sim.tau(),
+                hw_q: st.q,
+                hw_qd: st.qd,
+                hw_current: st.current,
+            };
+            for j in 0..6 {
+                cur_abs[j] += st.current[j].abs();
+                q_gap[j] += (st.q[j] - s.sim_q[j]).abs();
+            }
+            writer.write(&s)?;
+            if n % 120 == 0 {
+                progress(120);
+            }
+        }
+    }
+    let nn = n.max(1) as f64;
+    Ok(CollectSummary {
+        samples: n as usize,
+        data_seconds: n as f64 * dt,
+        wall_s: start.elapsed().as_secs_f64(),
+        waypoints,
+        rejected_waypoints: gen.rejected,
+        hardware: hw.name().to_string(),
+        seed,
+        current_abs_mean: cur_abs.map(|v| v / nn),
+        q_gap_mae: q_gap.map(|v| v / nn),
+    })
+}

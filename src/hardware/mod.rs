@@ -1,0 +1,50 @@
+//! The one interface a controller talks to: a robot that takes joint commands at its control
+//! rate and returns encoder q, q̇ and motor current. The twin is one implementation; the UR RTDE
+//! driver will be another. `collect-current` and `deploy` only see this trait.
+
+use crate::robot::Joints;
+
+/// A joint position/velocity command (rad, rad/s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointCommand {
+    pub q: Joints,
+    pub qd: Joints,
+}
+
+/// What the robot reports after one control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HardwareState {
+    /// Seconds since the robot was started.
+    pub time: f64,
+    pub q: Joints,
+    pub qd: Joints,
+    /// Motor current (A).
+    pub current: Joints,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum HardwareError {
+    #[error("command {what} {index} is not finite ({value})")]
+    BadCommand { what: &'static str, index: usize, value: f64 },
+    #[error("hardware: {0}")]
+    Failure(String),
+}
+
+pub trait Hardware {
+    /// A short name for logs and recordings ("twin", "ur-rtde").
+    fn name(&self) -> &str;
+    /// Control period (s).
+    fn period(&self) -> f64;
+    /// Send one command and return the state at the end of the control period.
+    fn exchange(&mut self, cmd: &JointCommand) -> Result<HardwareState, HardwareError>;
+}
+
+/// Reject NaN or infinite commands before they reach a robot.
+pub fn validate_command(cmd: &JointCommand) -> Result<(), HardwareError> {
+    for (what, v) in [("q", &cmd.q), ("qd", &cmd.qd)] {
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(HardwareError::BadCommand { what, index: i, value: v[i] });
+        }
+    }
+    Ok(())
+}
