@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod collect;
 mod common;
+mod gap;
 mod robot;
 mod sim;
 
@@ -31,6 +32,9 @@ pub enum Command {
     CollectCurrent(collect::CollectArgs),
     /// Import a UR record.py CSV as a paired recording (real robot vs nominal simulator).
     ImportRtdeCsv(collect::ImportArgs),
+    /// Sim-to-real gap diagnosis of paired recordings.
+    #[command(subcommand)]
+    Gap(gap::GapCmd),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -56,6 +60,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Robot(cmd) => robot::run(cmd),
         Command::Sim(cmd) => sim::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
+        Command::Gap(cmd) => gap::run(cmd),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),
         Command::Config(a) => {

@@ -107,14 +107,8 @@ fn lerp6(a: &[f64; 6], b: &[f64; 6], f: f64) -> [f64; 6] {
 /// Resample and replay; returns the number of 120 Hz samples written.
 pub fn import_rtde(path: &Path, model: ModelName, cfg: &Config, out: &Path) -> Result<(usize, bool), super::CollectError> {
     let log = read_rtde_csv(path)?;
-    let mut c = super::free_space(cfg);
-    c.robot.model = model;
+    let c = super::replay_config(cfg, model, log.cmd_q[0]);
     let rm = RobotModel::builtin(model);
-    // The arm's own limits (a UR3e's wrists have 12 N·m, not the UR7e's 28).
-    for j in 0..6 {
-        c.sim.torque_limit[j] = rm.joints[j].limits.effort;
-    }
-    c.sim.home_q = log.cmd_q[0];
     let mut sim = SimWorld::new(&c, &rm, EpisodeParams::nominal(&c, 0))?;
     let info = PairedInfo {
         model: model.as_str().into(),

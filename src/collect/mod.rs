@@ -42,6 +42,19 @@ pub fn free_space(cfg: &Config) -> Config {
     c
 }
 
+/// The free-space scene of `model` starting at `home`, with that arm's own torque limits
+/// (a UR3e's wrists have 12 N·m, not the UR7e's 28): how recorded commands are replayed.
+pub fn replay_config(cfg: &Config, model: crate::robot::ModelName, home: crate::robot::Joints) -> Config {
+    let mut c = free_space(cfg);
+    c.robot.model = model;
+    let rm = RobotModel::builtin(model);
+    for j in 0..6 {
+        c.sim.torque_limit[j] = c.sim.torque_limit[j].min(rm.joints[j].limits.effort);
+    }
+    c.sim.home_q = home;
+    c
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct CollectSummary {
     pub samples: usize,

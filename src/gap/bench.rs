@@ -1,0 +1,175 @@
+//! `gap bench`: for each scenario (an effects file), collect paired data on the twin with it,
+//! diagnose without it, and score the identified effects against the true ones.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use super::{diagnose, Diagnosis, GapError};
+use crate::actuator::{drive_gains, EffectKind, Effects};
+use crate::collect::{collect, free_space};
+use crate::config::Config;
+use crate::record::paired::{PairedInfo, PairedRecording, PairedWriter};
+use crate::twin::Twin;
+
+/// (kind, joint) pairs an effects set claims; `payload` has no joint (usize::MAX). The noise is
+/// a floor, not an explained gap (CONTRACT §8), and is left out.
+pub fn pairs_of_truth(e: &Effects) -> BTreeSet<(String, usize)> {
+    let mut s = BTreeSet::new();
+    for x in &e.effects {
+        if x.kind == EffectKind::CurrentNoise {
+            continue;
+        }
+        if x.kind == EffectKind::Payload {
+            s.insert((x.kind.name().to_string(), usize::MAX));
+        } else {
+            for j in &x.joints {
+                s.insert((x.kind.name().to_string(), *j));
+            }
+        }
+    }
+    s
+}
+
+pub fn pairs_of_diagnosis(d: &Diagnosis) -> BTreeSet<(String, usize)> {
+    let mut s = BTreeSet::new();
+    for e in &d.effects {
+        if e.kind == "payload" {
+            s.insert((e.kind.clone(), usize::MAX));
+        } else {
+            for j in &e.joints {
+                s.insert((e.kind.clone(), *j));
+            }
+        }
+    }
+    s
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchResult {
+    pub scenarios: usize,
+    pub precision: f64,
+    pub recall: f64,
+    pub median_shrink: f64,
+    pub median_resim_shrink: f64,
+    pub none_clean: Option<bool>,
+    pub per_scenario: Vec<Value>,
+    pub wall_s: f64,
+}
+
+/// Relative error of each identified parameter against the truth, for matched pairs.
+fn param_errors(truth: &Effects, d: &Diagnosis) -> Vec<Value> {
+    let mut out = Vec::new();
+    for e in &d.effects {
+        let Some(kind) = EffectKind::from_name(&e.kind) else { continue };
+        for t in truth.get(kind) {
+            for (name, vals) in &e.params {
+                let tv = t.param(name);
+                let Some(arr) = vals.as_array() else { continue };
+                if kind == EffectKind::Payload {
+                    for (i, x) in arr.iter().enumerate() {
+                        if let (Some(x), Some(tr)) = (x.as_f64(), tv.get(i)) {
+                            if tr.abs() > 1e-9 {
+                                out.push(json!({"kind": e.kind, "param": name, "index": i, "true": tr, "identified": x, "rel_error": (x - tr).abs() / tr.abs()}));
+                            }
+                        }
+                    }
+                    continue;
+                }
+                for (pos, j) in e.joints.iter().enumerate() {
+                    if let Some(tpos) = t.joints.iter().position(|tj| tj == j) {
+                        if let (Some(x), Some(tr)) = (arr.get(pos).and_then(|x| x.as_f64()), tv.get(tpos)) {
+                            let rel = if tr.abs() > 1e-12 { (x - tr).abs() / tr.abs() } else { f64::NAN };
+                            out.push(json!({"kind": e.kind, "param": name, "joint": j, "true": tr, "identified": x, "rel_error": rel}));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+pub fn run_bench(cfg: &Config, dir: &Path, minutes: f64, seed: u64, work: &Path, mut on_done: impl FnMut(&str)) -> Result<BenchResult, GapError> {
+    let start = std::time::Instant::now();
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .map_err(|e| GapError::Io(format!("{}: {e}", dir.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().map(|x| x == "toml").unwrap_or(false))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(GapError::Io(format!("no .toml scenarios in {}", dir.display())));
+    }
+    std::fs::create_dir_all(work).map_err(|e| GapError::Io(e.to_string()))?;
+    let (mut tp, mut fp, mut fneg) = (0usize, 0usize, 0usize);
+    let mut shrinks = Vec::new();
+    let mut resims = Vec::new();
+    let mut per = Vec::new();
+    let mut none_clean = None;
+    for (i, f) in files.iter().enumerate() {
+        let name = f.file_stem().unwrap().to_string_lossy().to_string();
+        let truth = Effects::load(f).map_err(|e| GapError::Io(e.to_string()))?;
+        let out = work.join(format!("{name}.mcap"));
+        let s = seed + i as u64;
+        let info = PairedInfo {
+            model: cfg.robot.model.as_str().into(),
+            hardware: "twin".into(),
+            rate_hz: cfg.sim.physics_hz,
+            k_drive: drive_gains(cfg.robot.model),
+            // Withheld: the recording does not carry the scenario's effects.
+            effects_toml: String::new(),
+            seed: s,
+            source: "gap bench (scenario withheld)".into(),
+        };
+        let mut w = PairedWriter::create(&out, &info)?;
+        let mut twin = Twin::new(&free_space(cfg), truth.clone(), s).map_err(|e| GapError::Resim(e.to_string()))?;
+        collect(cfg, &mut twin, minutes * 60.0, s, &mut w, |_| {}).map_err(|e| GapError::Resim(e.to_string()))?;
+        w.finish()?;
+        let rec = PairedRecording::load(&out)?;
+        let d = diagnose(&rec, cfg)?;
+        let t = pairs_of_truth(&truth);
+        let g = pairs_of_diagnosis(&d);
+        let stp = t.intersection(&g).count();
+        let sfp = g.difference(&t).count();
+        let sfn = t.difference(&g).count();
+        tp += stp;
+        fp += sfp;
+        fneg += sfn;
+        if name == "none" {
+            none_clean = Some(d.effects.is_empty());
+        }
+        if !t.is_empty() {
+            shrinks.push(d.shrink.shrink);
+            resims.push(d.shrink.resim_shrink);
+        }
+        let fmt = |s: &BTreeSet<(String, usize)>| s.iter().map(|(k, j)| if *j == usize::MAX { k.clone() } else { format!("{k}:{j}") }).collect::<Vec<_>>();
+        per.push(json!({
+            "scenario": name, "true": fmt(&t), "identified": fmt(&g),
+            "true_positives": stp, "false_positives": sfp, "false_negatives": sfn,
+            "false_positive_pairs": fmt(&g.difference(&t).cloned().collect()),
+            "missed_pairs": fmt(&t.difference(&g).cloned().collect()),
+            "shrink": d.shrink.shrink, "resim_shrink": d.shrink.resim_shrink,
+            "current_mae_before": d.shrink.current_mae_before, "current_mae_after": d.shrink.current_mae_after,
+            "param_errors": param_errors(&truth, &d), "diagnosis_s": d.wall_s,
+        }));
+        on_done(&name);
+        let _ = std::fs::remove_file(&out);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+    };
+    Ok(BenchResult {
+        scenarios: files.len(),
+        precision: if tp + fp > 0 { tp as f64 / (tp + fp) as f64 } else { 1.0 },
+        recall: if tp + fneg > 0 { tp as f64 / (tp + fneg) as f64 } else { 1.0 },
+        median_shrink: median(&mut shrinks),
+        median_resim_shrink: median(&mut resims),
+        none_clean,
+        per_scenario: per,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}

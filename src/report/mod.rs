@@ -1,0 +1,117 @@
+//! Plots (PNG) and Markdown for reports a person reads without the JSON.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+#[derive(Debug, thiserror::Error)]
+#[error("plot '{path}': {message}")]
+pub struct PlotError {
+    pub path: String,
+    pub message: String,
+}
+
+fn perr(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError { path: path.display().to_string(), message: e.to_string() }
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// Grouped bar chart: one group per category, one bar per series.
+pub fn grouped_bars(path: &Path, title: &str, ylabel: &str, categories: &[String], series: &[(String, Vec<f64>)]) -> Result<(), PlotError> {
+    let root = BitMapBackend::new(path, (1100, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| perr(path, e))?;
+    let ymax = series.iter().flat_map(|(_, v)| v.iter().copied()).filter(|v| v.is_finite()).fold(0.0f64, f64::max).max(1e-9) * 1.15;
+    let ng = categories.len().max(1);
+    let ns = series.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..ng as f64, 0f64..ymax)
+        .map_err(|e| perr(path, e))?;
+    let cats = categories.to_vec();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(ng)
+        .x_label_formatter(&|x| {
+            let i = x.floor() as usize;
+            if (x - i as f64 - 0.5).abs() < 0.26 { cats.get(i).cloned().unwrap_or_default() } else { String::new() }
+        })
+        .y_desc(ylabel)
+        .draw()
+        .map_err(|e| perr(path, e))?;
+    let w = 0.8 / ns as f64;
+    for (si, (name, vals)) in series.iter().enumerate() {
+        let color = PALETTE[si % PALETTE.len()];
+        chart
+            .draw_series(vals.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(g, v)| {
+                let x0 = g as f64 + 0.1 + si as f64 * w;
+                Rectangle::new([(x0, 0.0), (x0 + w * 0.95, *v)], color.filled())
+            }))
+            .map_err(|e| perr(path, e))?
+            .label(name.clone())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| perr(path, e))?;
+    root.present().map_err(|e| perr(path, e))
+}
+
+/// A grid of line plots (one panel per entry), each with several named series over `t`.
+pub fn line_panels(path: &Path, title: &str, t: &[f64], panels: &[(String, Vec<(String, Vec<f64>)>)], ylabel: &str) -> Result<(), PlotError> {
+    let rows = panels.len().div_ceil(2).max(1);
+    let root = BitMapBackend::new(path, (1400, 300 * rows as u32 + 40)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| perr(path, e))?;
+    let root = root.titled(title, ("sans-serif", 24)).map_err(|e| perr(path, e))?;
+    let areas = root.split_evenly((rows, 2));
+    let (t0, t1) = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0).max(t.first().copied().unwrap_or(0.0) + 1e-6));
+    for (area, (name, series)) in areas.iter().zip(panels) {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (_, v) in series {
+            for x in v.iter().filter(|x| x.is_finite()) {
+                lo = lo.min(*x);
+                hi = hi.max(*x);
+            }
+        }
+        if !(lo.is_finite() && hi.is_finite()) {
+            continue;
+        }
+        let pad = ((hi - lo) * 0.08).max(1e-6);
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+            .map_err(|e| perr(path, e))?;
+        chart.configure_mesh().x_desc("t [s]").y_desc(ylabel).draw().map_err(|e| perr(path, e))?;
+        for (si, (sname, v)) in series.iter().enumerate() {
+            let color = PALETTE[si % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(t.iter().copied().zip(v.iter().copied()), color.stroke_width(if si == 0 { 2 } else { 1 })))
+                .map_err(|e| perr(path, e))?
+                .label(sname.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| perr(path, e))?;
+    }
+    root.present().map_err(|e| perr(path, e))
+}
+
+/// Write text atomically (tmp + rename).
+pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)
+}
