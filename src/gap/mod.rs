@@ -302,7 +302,7 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
         let (a_fit, sa) = (f.theta[0], f.theta_std[0]);
         // The slope converts current-unit coefficients to torque; on a joint whose τ^sim barely
         // varies it is not identifiable and the documented drive gain is used instead.
-        let slope_ok = a_fit > 0.0 && sa < 0.1 * a_fit;
+        let slope_ok = f.moving && a_fit > 0.0 && sa < 0.1 * a_fit;
         let a = if slope_ok { a_fit } else { 1.0 / k[j] };
         if !slope_ok {
             notes.push(format!("joint {j}: τ^sim too small to identify the current/torque slope (fit {a_fit:.4} ± {sa:.4} A/N·m); torque_constant not identifiable, the documented drive gain is used"));
@@ -391,7 +391,9 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
             }
         }
         if let Some((s, sd)) = m.kp_scale {
-            if s > 0.0 && s.is_finite() {
+            if s > 3.0 || s < 0.2 {
+                notes.push(format!("joint {}: the hardware's position loop tracks like kp × {s:.1} of the simulator PD — outside what the twin's gains model (0.2–3) and not re-simulated", m.joint));
+            } else if s > 0.0 && s.is_finite() {
                 acc.entry(EffectKind::ControllerGains).or_insert_with(Acc::new).push(m.joint, &[("kp_scale", s, sd), ("kd_scale", 1.0, 0.0)], m.held_before, m.held_after);
             }
         }

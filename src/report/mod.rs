@@ -36,7 +36,7 @@ pub fn grouped_bars(path: &Path, title: &str, ylabel: &str, categories: &[String
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
-        .x_label_area_size(40)
+        .x_label_area_size(50)
         .y_label_area_size(70)
         .build_cartesian_2d(0f64..ng as f64, 0f64..ymax)
         .map_err(|e| perr(path, e))?;
@@ -44,7 +44,7 @@ pub fn grouped_bars(path: &Path, title: &str, ylabel: &str, categories: &[String
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(ng)
+        .x_labels(2 * ng + 1)
         .x_label_formatter(&|x| {
             let i = x.floor() as usize;
             if (x - i as f64 - 0.5).abs() < 0.26 { cats.get(i).cloned().unwrap_or_default() } else { String::new() }
