@@ -14,7 +14,7 @@ use super::signals::{Signals, Splits};
 /// Smallest relative validation-MAE reduction that admits a term.
 pub const MIN_GAIN: f64 = 0.02;
 /// Richer friction (Stribeck on top of Coulomb) must earn more.
-pub const MIN_GAIN_STRIBECK: f64 = 0.05;
+pub const MIN_GAIN_STRIBECK: f64 = 0.10;
 /// Smallest absolute reduction, as a fraction of the joint's initial (calibrated) validation
 /// MAE: a term must explain at least 1 % of the gap it was asked to explain.
 pub const MIN_GAIN_OF_GAP: f64 = 0.01;
@@ -177,6 +177,15 @@ pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fi
             .iter()
             .filter_map(|c| eval(sig, mf, j, &with(&m, *c), sp).map(|e| (*c, e)))
             .filter(|(c, e)| admits(&cur, e, if matches!(c, Candidate::Term(Term::Stribeck(_))) { MIN_GAIN_STRIBECK } else { MIN_GAIN }, gap))
+            // A Stribeck curve is a breakaway hump: static friction above the Coulomb level.
+            .filter(|(c, _)| match c {
+                Candidate::Term(Term::Stribeck(_)) => {
+                    let mm = with(&m, *c);
+                    let cols = design(sig, mf, j, &mm);
+                    lstsq(&cols, &sig.y[j], sp.fit()).map(|th| th[th.len() - 1] * th[0] > 0.0).unwrap_or(false)
+                }
+                _ => true,
+            })
             .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0));
         match best {
             Some((c, e)) => {
@@ -193,6 +202,19 @@ pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fi
         let th = lstsq(&cols, &sig.y[j], sp.train()).unwrap_or_else(|| vec![0.0; cols.len()]);
         (mae(&cols, &th, &sig.y[j], sp.held()), th, cols)
     };
+    // Stribeck contains Coulomb (CONTRACT §8): keep the richer curve only if the held-out data
+    // prefer it by a clear margin.
+    if let Some(pos) = m.terms.iter().position(|t| matches!(t, Term::Stribeck(_))) {
+        let mut simpler = m.clone();
+        simpler.terms.remove(pos);
+        let (h_rich, _, _) = held(&m);
+        let (h_simple, _, _) = held(&simpler);
+        if h_rich > h_simple * (1.0 - MIN_GAIN_STRIBECK) {
+            let st = m.terms[pos];
+            m = simpler;
+            accepted.retain(|(c, _, _)| *c != Candidate::Term(st));
+        }
+    }
     let mut prefix = JointModel::default();
     let (held_cal, _, _) = held(&prefix);
     let mut steps = Vec::new();
