@@ -145,9 +145,8 @@ pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fi
             if !has(&|t| *t == Term::Armature) {
                 cands.push(Candidate::Term(Term::Armature));
             }
-            if m.delay == 0.0 && fixed_delay.is_none() {
-                cands.extend(DELAY_GRID_MS.iter().map(|d| Candidate::Delay(d * 1e-3 / sig.dt)));
-            }
+            // A command delay moves the joint as well: it is taken from the motion
+            // (`motion_delay`), never invented by the current channel alone.
             if !has(&|t| matches!(t, Term::Ripple(_))) {
                 let cols = design(sig, mf, j, &m);
                 if let Some(th) = lstsq(&cols, &sig.y[j], sp.fit()) {
