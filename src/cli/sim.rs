@@ -13,6 +13,29 @@ use crate::{CalmError, Result};
 pub enum SimCmd {
     /// Roll out a scripted policy for N episodes; optionally record them to MCAP (Foxglove).
     Rollout(RolloutArgs),
+    /// Scripted whole-arm squeeze and lift of the large paper box: does the layout admit the
+    /// CALM lift (box bottom ≥ 0.20 m for 5 s)?
+    SqueezeLift(SqueezeArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SqueezeArgs {
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// Box mass (kg).
+    #[arg(long, default_value_t = 0.5)]
+    pub box_mass: f64,
+    /// Box–link friction coefficient.
+    #[arg(long, default_value_t = 0.5)]
+    pub friction: f64,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 12.0)]
+    pub seconds: f64,
+    /// Record the episode to this MCAP file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -42,6 +65,7 @@ pub struct RolloutArgs {
 pub fn run(cmd: SimCmd) -> Result<()> {
     match cmd {
         SimCmd::Rollout(a) => rollout(a),
+        SimCmd::SqueezeLift(a) => squeeze_lift(a),
     }
 }
 
@@ -97,4 +121,34 @@ fn rollout(a: RolloutArgs) -> Result<()> {
 
 pub(super) fn sim_err(e: crate::sim::SimError) -> CalmError {
     CalmError::Other(e.to_string())
+}
+
+fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
+    if !(a.box_mass > 0.0) || !(a.friction >= 0.0) || !(a.seconds > 0.0) {
+        return Err(CalmError::arg("--box-mass/--friction/--seconds", "must be positive numbers"));
+    }
+    let base = a.profile.load()?;
+    let cfg = crate::sim::feasibility::squeeze_lift_config(&base, a.box_mass, a.friction);
+    let mut env = Env::new(&cfg, 0).map_err(sim_err)?;
+    let mut rec = a.record.as_deref().map(SimRecorder::create).transpose().map_err(|e| CalmError::Other(e.to_string()))?;
+    if let Some(r) = rec.as_mut() {
+        r.begin_episode(&env, 0).map_err(|e| CalmError::Other(e.to_string()))?;
+    }
+    let out = crate::sim::feasibility::run_squeeze_lift(&mut env, a.seconds, |e, act| {
+        if let Some(r) = rec.as_mut() {
+            r.record_step(e, act)?;
+        }
+        Ok(())
+    })
+    .map_err(sim_err)?;
+    if let Some(r) = rec {
+        r.finish().map_err(|e| CalmError::Other(e.to_string()))?;
+    }
+    let v = serde_json::to_value(&out).map_err(|e| CalmError::Other(e.to_string()))?;
+    if a.json {
+        println!("{v}");
+    } else {
+        eprintln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    }
+    Ok(())
 }

@@ -53,6 +53,8 @@ pub struct BoxContacts {
     pub table: ContactForce,
     /// Any arm link touches the table (unintended).
     pub robot_table: bool,
+    /// Bit b set: body b (0 = base … 6 = wrist 3) touches the box outside the designated regions.
+    pub other_bodies: u8,
 }
 
 impl BoxContacts {
@@ -60,7 +62,14 @@ impl BoxContacts {
         let slot = match region {
             Region::Wrist3 => &mut self.wrist3,
             Region::UpperArm => &mut self.upper_arm,
-            Region::Base | Region::OtherLink(_) => &mut self.other_links,
+            Region::Base => {
+                self.other_bodies |= 1;
+                &mut self.other_links
+            }
+            Region::OtherLink(b) => {
+                self.other_bodies |= 1 << b;
+                &mut self.other_links
+            }
         };
         slot.normal += f.normal;
         slot.friction += f.friction;

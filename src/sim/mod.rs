@@ -6,6 +6,7 @@ pub mod bench;
 mod contact;
 mod convert;
 mod env;
+pub mod feasibility;
 mod params;
 mod recorder;
 mod scripted;

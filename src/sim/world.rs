@@ -328,6 +328,11 @@ impl SimWorld {
                 for sc in &m.data.solver_contacts {
                     let idx = (sc.contact_id[0] & 0x7fff_ffff) as usize;
                     let Some(pt) = m.points.get(idx) else { continue };
+                    // Speculative contacts (within the prediction distance, no impulse) carry no
+                    // force and do not count as touching.
+                    if pt.data.impulse <= 0.0 {
+                        continue;
+                    }
                     f.normal += n * (pt.data.impulse as f64 / dt) * sign;
                     fric -= vec_from_rapier(pt.data.warmstart_tangent_world) / sub_dt * sign;
                     f.points += 1;

@@ -1,0 +1,130 @@
+//! A scripted squeeze-and-lift in the simulator: proof that the grasp layout admits the CALM lift
+//! (box bottom ≥ 0.20 m for 5 s) with the project's own collision shapes, and the reference the
+//! teachers will be measured against. Open loop, driven through the 30 Hz incremental-action
+//! interface like a policy.
+//!
+//! The layout (from the layout search in RAPIER_NOTES, checked here in 3D): robot base on the
+//! table top; the large paper box (0.31 × 0.26 × 0.185 m) standing 0.26 m tall, its 0.185 m side
+//! along x, offset sideways (y = −0.23 m) so the forearm runs beside it; the squeeze is between
+//! the elbow end of the upper-arm link and the wrist-3 flange at
+//! q = [0, 2.985, 0.509, 2.616, π/2, 0]; the lift is a shoulder-lift swing.
+
+use serde::Serialize;
+
+use super::env::Env;
+use super::SimError;
+use crate::config::Config;
+use crate::robot::Joints;
+
+/// Squeeze pose (rad).
+pub const GRASP_Q: Joints = [0.0, 2.985, 0.509, 2.616, std::f64::consts::FRAC_PI_2, 0.0];
+/// Wrist 1 starts this far open (rad) and closes to this far past the squeeze pose.
+pub const OPEN: f64 = 0.5;
+pub const PAST_CONTACT: f64 = 0.06;
+/// Shoulder-lift swing of the lift (rad).
+pub const LIFT: f64 = 0.85;
+
+/// The scene of the scripted lift: `cfg` with the box and the arm placed as above.
+pub fn squeeze_lift_config(cfg: &Config, box_mass: f64, friction: f64) -> Config {
+    let mut c = cfg.clone();
+    c.randomization.enabled = false;
+    c.sim.sleeping = false;
+    let mut pre = GRASP_Q;
+    pre[3] += OPEN;
+    c.sim.home_q = pre;
+    c.scene.box_size = [0.185, 0.31, 0.26];
+    c.scene.box_xy = [0.58, -0.23];
+    c.scene.box_yaw = 0.0;
+    c.scene.box_mass = box_mass;
+    c.scene.box_link_friction = friction;
+    c
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LiftOutcome {
+    pub success: bool,
+    /// Highest clearance of the box's lowest corner above the table (m).
+    pub max_clearance: f64,
+    /// Longest continuous time with clearance ≥ 0.20 m (s).
+    pub longest_hold_s: f64,
+    /// Policy steps with a robot–box contact outside wrist 3 and the upper arm.
+    pub unintended_contact_steps: u64,
+    pub robot_table_contact_steps: u64,
+    /// Bodies (0 = base … 6 = wrist 3) that made the unintended contacts.
+    pub unintended_bodies: Vec<usize>,
+    /// Mean squeeze (normal force from wrist 3) while lifted (N).
+    pub squeeze_n: f64,
+    pub policy_steps: u64,
+}
+
+/// Lowest point of the box above the table (m).
+pub fn box_clearance(env: &Env) -> f64 {
+    let p = env.world().box_pose();
+    let s = env.world().params().box_size;
+    let mut low = f64::INFINITY;
+    for sx in [-0.5, 0.5] {
+        for sy in [-0.5, 0.5] {
+            for sz in [-0.5, 0.5] {
+                low = low.min(p.transform_point(&nalgebra::Point3::new(sx * s[0], sy * s[1], sz * s[2])).z);
+            }
+        }
+    }
+    low
+}
+
+/// The joint-target schedule at time t (s): settle 1 s, close wrist 1 over 1.5 s, wait 0.5 s,
+/// lift over 3 s, hold.
+pub fn target_at(t: f64) -> Joints {
+    let mut q = GRASP_Q;
+    q[3] += OPEN;
+    if t > 1.0 {
+        let f = ((t - 1.0) / 1.5).min(1.0);
+        q[3] = GRASP_Q[3] + OPEN - f * (OPEN + PAST_CONTACT);
+    }
+    if t > 3.0 {
+        let f = ((t - 3.0) / 3.0).min(1.0);
+        q[1] = GRASP_Q[1] + f * LIFT;
+    }
+    q
+}
+
+/// Run the script for `seconds` (≥ 12 for a 5 s hold), calling `on_step` after every policy step.
+pub fn run_squeeze_lift(env: &mut Env, seconds: f64, mut on_step: impl FnMut(&Env, &Joints) -> Result<(), SimError>) -> Result<LiftOutcome, SimError> {
+    let cfg = env.config().clone();
+    let s = cfg.sim.action_scale;
+    let n = (seconds * cfg.sim.policy_hz).round() as u64;
+    let (mut best, mut hold, mut max_c) = (0.0f64, 0.0f64, f64::NEG_INFINITY);
+    let (mut unintended, mut table, mut squeeze, mut lifted) = (0u64, 0u64, 0.0, 0u64);
+    let mut bodies = 0u8;
+    for k in 0..n {
+        let t_next = (k + 1) as f64 / cfg.sim.policy_hz;
+        let want = target_at(t_next);
+        let cur = *env.world().target_q();
+        let a: Joints = std::array::from_fn(|i| ((want[i] - cur[i]) / s).clamp(-cfg.sim.action_clip, cfg.sim.action_clip));
+        let out = env.step(&a)?;
+        on_step(env, &a)?;
+        let c = box_clearance(env);
+        max_c = max_c.max(c);
+        unintended += out.contacts.unintended_box_contact() as u64;
+        bodies |= out.contacts.other_bodies;
+        table += out.contacts.robot_table as u64;
+        if c >= 0.20 {
+            hold += 1.0 / cfg.sim.policy_hz;
+            best = best.max(hold);
+            squeeze += out.contacts.wrist3.normal.norm();
+            lifted += 1;
+        } else {
+            hold = 0.0;
+        }
+    }
+    Ok(LiftOutcome {
+        success: best >= 5.0,
+        max_clearance: max_c,
+        longest_hold_s: best,
+        unintended_contact_steps: unintended,
+        robot_table_contact_steps: table,
+        unintended_bodies: (0..7).filter(|b| bodies & (1 << b) != 0).collect(),
+        squeeze_n: if lifted > 0 { squeeze / lifted as f64 } else { 0.0 },
+        policy_steps: n,
+    })
+}
