@@ -10,6 +10,7 @@ pub mod config;
 pub mod error;
 pub mod gap;
 pub mod hardware;
+pub mod mapper;
 pub mod record;
 pub mod report;
 pub mod robot;

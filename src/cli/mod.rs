@@ -5,6 +5,7 @@ mod bench;
 mod collect;
 mod common;
 mod gap;
+mod mapper;
 mod robot;
 mod sim;
 
@@ -32,6 +33,10 @@ pub enum Command {
     CollectCurrent(collect::CollectArgs),
     /// Import a UR record.py CSV as a paired recording (real robot vs nominal simulator).
     ImportRtdeCsv(collect::ImportArgs),
+    /// Fit a current mapper on a paired recording and save its model folder.
+    TrainMapper(mapper::TrainArgs),
+    /// Evaluate mapper model folders on a recording's held-out 20 % (A).
+    EvalMapper(mapper::EvalArgs),
     /// Sim-to-real gap diagnosis of paired recordings.
     #[command(subcommand)]
     Gap(gap::GapCmd),
@@ -61,6 +66,8 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Sim(cmd) => sim::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
         Command::Gap(cmd) => gap::run(cmd),
+        Command::TrainMapper(a) => mapper::train(a),
+        Command::EvalMapper(a) => mapper::evaluate(a),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),
         Command::Config(a) => {

@@ -360,7 +360,8 @@ pub fn select_motion(sig: &Signals, j: usize, slope: f64, kp: f64, delay: f64, s
                 }
                 e
             };
-            let w = (0..=40).map(|i| w0 * (0.6 + 0.02 * i as f64)).min_by(|a, b| score(*a).total_cmp(&score(*b))).unwrap_or(w0);
+            // Log-spaced over [0.2, 5]·w0 (the linear estimate can be off by several times).
+            let w = (0..=160).map(|i| w0 * 0.2 * 25f64.powf(i as f64 / 160.0)).min_by(|a, b| score(*a).total_cmp(&score(*b))).unwrap_or(w0);
             out.backlash = Some((w, 2.0 * sd[c]));
         } else {
             let s = 1.0 / (1.0 - th[c]);

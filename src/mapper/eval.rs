@@ -1,0 +1,69 @@
+//! Held-out evaluation of mapper models (A): MAE/RMSE on the first forecast step, per joint, and
+//! the MAE over the whole horizon; and the paper's Fig. 5-style figure.
+
+use std::path::Path;
+
+use serde_json::{json, Value};
+
+use super::dataset::MapperData;
+use super::folder::MapperModel;
+
+pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Value {
+    let (h, f) = model.windows();
+    let wins = data.held_windows(h, f, stride);
+    let (mut ae, mut se, mut hz) = ([0.0; 6], [0.0; 6], 0.0);
+    for &t in &wins {
+        let fc = model.forecast(&data.x, t);
+        for j in 0..6 {
+            let e = fc[0][j] - data.y[t][j];
+            ae[j] += e.abs();
+            se[j] += e * e;
+        }
+        for (k, p) in fc.iter().enumerate() {
+            for j in 0..6 {
+                hz += (p[j] - data.y[t + k][j]).abs();
+            }
+        }
+    }
+    let n = wins.len().max(1) as f64;
+    let mae_j: Vec<f64> = ae.iter().map(|v| v / n).collect();
+    let rmse_j: Vec<f64> = se.iter().map(|v| (v / n).sqrt()).collect();
+    json!({
+        "mae": mae_j.iter().sum::<f64>() / 6.0,
+        "rmse": (se.iter().sum::<f64>() / (6.0 * n)).sqrt(),
+        "mae_per_joint": mae_j,
+        "rmse_per_joint": rmse_j,
+        "horizon_mae": hz / (n * 6.0 * f as f64),
+        "windows": wins.len(),
+    })
+}
+
+/// (a) 15 s of simulated effort, measured current and each model's prediction per joint;
+/// (b) MAE per joint per model.
+pub fn plot(models: &[(String, MapperModel)], metrics: &[(String, Value)], data: &MapperData, path_a: &Path, path_b: &Path) -> Result<(), crate::report::PlotError> {
+    let start = data.train_end + 240;
+    let end = (start + (15.0 * data.rate_hz) as usize).min(data.len());
+    let t: Vec<f64> = (start..end).map(|k| k as f64 / data.rate_hz).collect();
+    let k_scale: Vec<f64> = (0..6)
+        .map(|j| match models.first().map(|m| &m.1) {
+            Some(MapperModel::Linear { weights, .. }) => weights.slope[j],
+            None => 1.0,
+        })
+        .collect();
+    let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
+        .map(|j| {
+            let mut series = vec![
+                ("measured current".to_string(), (start..end).map(|k| data.y[k][j]).collect()),
+                ("simulated effort × slope".to_string(), (start..end).map(|k| data.x[k][24 + j] * k_scale[j]).collect()),
+            ];
+            for (name, m) in models {
+                series.push((format!("{name} prediction"), (start..end).map(|k| m.forecast(&data.x, k)[0][j]).collect()));
+            }
+            (format!("joint {j}"), series)
+        })
+        .collect();
+    crate::report::line_panels(path_a, "Held-out current: measured vs mapper predictions", &t, &panels, "current [A]")?;
+    let joints: Vec<String> = (0..6).map(|j| format!("joint {j}")).collect();
+    let series: Vec<(String, Vec<f64>)> = metrics.iter().map(|(n, v)| (n.clone(), v["mae_per_joint"].as_array().map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()).unwrap_or_default())).collect();
+    crate::report::grouped_bars(path_b, "Held-out current MAE per joint", "MAE [A]", &joints, &series)
+}
