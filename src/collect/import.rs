@@ -7,7 +7,7 @@ use std::path::Path;
 
 use crate::actuator::drive_gains;
 use crate::config::Config;
-use crate::record::paired::{PairedInfo, PairedSample, PairedWriter};
+use crate::record::paired::{PairedInfo, PairedWriter};
 use crate::robot::{ModelName, RobotModel};
 use crate::sim::{EpisodeParams, SimWorld};
 
@@ -141,17 +141,8 @@ pub fn import_rtde(path: &Path, model: ModelName, cfg: &Config, out: &Path) -> R
         sim.set_joint_targets(&q, &qd);
         sim.step();
         n += 1;
-        w.write(&PairedSample {
-            t: n as f64 * dt,
-            cmd_q: q,
-            cmd_qd: qd,
-            sim_q: *sim.q(),
-            sim_qd: *sim.qd(),
-            sim_tau: *sim.tau(),
-            hw_q: lerp6(&log.actual_q[k], &log.actual_q[kb], f),
-            hw_qd: lerp6(&log.actual_qd[k], &log.actual_qd[kb], f),
-            hw_current: lerp6(&log.current[k], &log.current[kb], f),
-        })?;
+        let (hq, hqd, hi) = (lerp6(&log.actual_q[k], &log.actual_q[kb], f), lerp6(&log.actual_qd[k], &log.actual_qd[kb], f), lerp6(&log.current[k], &log.current[kb], f));
+        w.write(&super::paired_sample(n as f64 * dt, q, qd, &sim, hq, hqd, hi))?;
     }
     w.finish()?;
     Ok((n, log.from_target))

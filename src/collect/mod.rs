@@ -11,7 +11,7 @@ use crate::config::Config;
 use crate::hardware::{Hardware, HardwareError, JointCommand};
 use crate::record::paired::{PairedSample, PairedWriter};
 use crate::record::RecordError;
-use crate::robot::RobotModel;
+use crate::robot::{Joints, RobotModel};
 use crate::sim::{EpisodeParams, SimError, SimWorld};
 use trajectory::WaypointGenerator;
 
@@ -53,6 +53,11 @@ pub fn replay_config(cfg: &Config, model: crate::robot::ModelName, home: crate::
     }
     c.sim.home_q = home;
     c
+}
+
+/// One paired sample: the command, the nominal simulator's state after it, the hardware's.
+pub(crate) fn paired_sample(t: f64, q: Joints, qd: Joints, sim: &SimWorld, hw_q: Joints, hw_qd: Joints, hw_current: Joints) -> PairedSample {
+    PairedSample { t, cmd_q: q, cmd_qd: qd, sim_q: *sim.q(), sim_qd: *sim.qd(), sim_tau: *sim.tau(), hw_q, hw_qd, hw_current }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -102,17 +107,7 @@ pub fn collect(
             sim.step();
             let st = hw.exchange(&JointCommand { q, qd })?;
             n += 1;
-            let s = PairedSample {
-                t: n as f64 * dt,
-                cmd_q: q,
-                cmd_qd: qd,
-                sim_q: *sim.q(),
-                sim_qd: *sim.qd(),
-                sim_tau: *sim.tau(),
-                hw_q: st.q,
-                hw_qd: st.qd,
-                hw_current: st.current,
-            };
+            let s = paired_sample(n as f64 * dt, q, qd, &sim, st.q, st.qd, st.current);
             for j in 0..6 {
                 cur_abs[j] += st.current[j].abs();
                 q_gap[j] += (st.q[j] - s.sim_q[j]).abs();
