@@ -25,7 +25,7 @@ pub enum Command {
     /// Robot models: info, forward/inverse kinematics, inverse dynamics.
     #[command(subcommand)]
     Robot(robot::RobotCmd),
-    /// The simulator: scripted rollouts recorded to MCAP.
+    /// The simulator: scripted rollouts recorded to MCAP, the squeeze-lift feasibility check.
     #[command(subcommand)]
     Sim(sim::SimCmd),
     /// Record paired current data: the nominal simulator and a hardware (the twin) driven by the
