@@ -124,3 +124,33 @@ fn cli_prints_the_contract_json_and_writes_a_report() {
     assert!(md.contains("## Where the gap lies") && md.contains("viscous"));
     Effects::load(&report.join("effects.toml")).expect("the identified effects file is a valid effects file");
 }
+
+#[test]
+fn policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("delay.mcap");
+    let fx = dir.path().join("delay.toml");
+    std::fs::write(&fx, "[[effect]]\nkind = \"delay\"\nseconds = [0.025, 0.025, 0.025, 0.025, 0.025, 0.025]\n").unwrap();
+    let calm = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_calm")).args(args).output().unwrap();
+    let o = calm(&["collect-current", "--effects", fx.to_str().unwrap(), "--minutes", "1", "--seed", "3", "--out", data.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let policy = concat!(env!("CARGO_MANIFEST_DIR"), "/models/scripted-squeeze-lift");
+    let o = calm(&["gap", "diagnose", "--data", data.to_str().unwrap(), "--policy", policy, "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let p = &v["policy"];
+    for side in ["nominal", "identified_effects", "hardware"] {
+        assert!(p[side]["success"].is_boolean(), "{side}: {p}");
+        assert!(p[side]["max_clearance"].as_f64().unwrap() > 0.0);
+    }
+    // The delay weakens the open-loop squeeze on the twin, and the identified delay reproduces it.
+    let sq = |s: &str| p[s]["squeeze_n"].as_f64().unwrap();
+    assert!(sq("hardware") < 0.9 * sq("nominal"), "{p}");
+    assert!((sq("identified_effects") - sq("hardware")).abs() < 0.2 * sq("hardware"), "{p}");
+
+    let bad = dir.path().join("nopolicy");
+    std::fs::create_dir_all(&bad).unwrap();
+    let o = calm(&["gap", "diagnose", "--data", data.to_str().unwrap(), "--policy", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("policy.toml"));
+}

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 use clap::{Args, Subcommand};
 
 use super::common::ProfileArgs;
+use crate::actuator::Effects;
+use crate::gap::policy::{run_policy, PolicySpec};
 use crate::gap::{bench::run_bench, diagnose, report::write_report};
 use crate::record::paired::PairedRecording;
 use crate::{CalmError, Result};
@@ -26,6 +28,10 @@ pub struct DiagnoseArgs {
     /// Write summary.md, effects.toml and PNG figures here.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// A policy folder (policy.toml): report its success on the nominal simulator, on the
+    /// simulator plus the identified effects, and on the hardware side when that is the twin.
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
     #[command(flatten)]
     pub profile: ProfileArgs,
     #[arg(long)]
@@ -64,9 +70,27 @@ pub fn run(cmd: GapCmd) -> Result<()> {
             if let Some(dir) = &a.report {
                 write_report(&d, dir, &a.data.display().to_string()).map_err(oth)?;
             }
+            let mut v = serde_json::to_value(&d).map_err(oth)?;
+            if let Some(pdir) = &a.policy {
+                let spec = PolicySpec::load(pdir).map_err(oth)?;
+                let identified = Effects::parse(&d.effects_toml, "<identified>").map_err(oth)?;
+                let nominal = run_policy(&spec, &cfg, Effects::none(), 12.0).map_err(oth)?;
+                let with_effects = run_policy(&spec, &cfg, identified, 12.0).map_err(oth)?;
+                let hardware = if rec.info.hardware == "twin" && !rec.info.effects_toml.trim().is_empty() {
+                    let fx = Effects::parse(&rec.info.effects_toml, "<recording's twin>").map_err(oth)?;
+                    Some(run_policy(&spec, &cfg, fx, 12.0).map_err(oth)?)
+                } else {
+                    None
+                };
+                v["policy"] = serde_json::json!({"folder": pdir.display().to_string(), "nominal": nominal, "identified_effects": with_effects,
+                    "hardware": hardware, "hardware_note": if hardware.is_none() { "the hardware side is a real robot or a twin whose effects the recording withholds: not simulable here" } else { "the recording's twin" }});
+            }
             if a.json {
-                println!("{}", serde_json::to_string(&d).map_err(oth)?);
+                println!("{v}");
             } else {
+                if let Some(p) = v.get("policy") {
+                    eprintln!("policy: {}", serde_json::to_string_pretty(p).unwrap_or_default());
+                }
                 eprintln!("{} effects identified; held-out current MAE {:.4} → {:.4} A ({:.0} % shrink); re-simulated {:.4} A", d.effects.len(), d.shrink.current_mae_before, d.shrink.current_mae_after, 100.0 * d.shrink.shrink, d.shrink.resim_current_mae_after);
                 for e in &d.effects {
                     eprintln!("  {:<16} joints {:?}", e.kind, e.joints);

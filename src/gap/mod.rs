@@ -10,6 +10,7 @@ mod features;
 mod identify;
 mod linalg;
 mod locate;
+pub mod policy;
 pub mod report;
 mod signals;
 

@@ -59,8 +59,13 @@ pub struct LiftOutcome {
 
 /// Lowest point of the box above the table (m).
 pub fn box_clearance(env: &Env) -> f64 {
-    let p = env.world().box_pose();
-    let s = env.world().params().box_size;
+    world_box_clearance(env.world())
+}
+
+/// Lowest point of the box above the table (m), from the world itself.
+pub fn world_box_clearance(w: &super::SimWorld) -> f64 {
+    let p = w.box_pose();
+    let s = w.params().box_size;
     let mut low = f64::INFINITY;
     for sx in [-0.5, 0.5] {
         for sy in [-0.5, 0.5] {
@@ -93,38 +98,66 @@ pub fn run_squeeze_lift(env: &mut Env, seconds: f64, mut on_step: impl FnMut(&En
     let cfg = env.config().clone();
     let s = cfg.sim.action_scale;
     let n = (seconds * cfg.sim.policy_hz).round() as u64;
-    let (mut best, mut hold, mut max_c) = (0.0f64, 0.0f64, f64::NEG_INFINITY);
-    let (mut unintended, mut table, mut squeeze, mut lifted) = (0u64, 0u64, 0.0, 0u64);
-    let mut bodies = 0u8;
+    let mut tr = LiftTracker::new();
     for k in 0..n {
         let t_next = (k + 1) as f64 / cfg.sim.policy_hz;
         let want = target_at(t_next);
         let cur = *env.world().target_q();
         let a: Joints = std::array::from_fn(|i| ((want[i] - cur[i]) / s).clamp(-cfg.sim.action_clip, cfg.sim.action_clip));
-        let out = env.step(&a)?;
+        env.step(&a)?;
         on_step(env, &a)?;
-        let c = box_clearance(env);
-        max_c = max_c.max(c);
-        unintended += out.contacts.unintended_box_contact() as u64;
-        bodies |= out.contacts.other_bodies;
-        table += out.contacts.robot_table as u64;
+        tr.step(env.world(), 1.0 / cfg.sim.policy_hz);
+    }
+    Ok(tr.outcome())
+}
+
+/// Tracks the success criterion over a run: longest time with clearance ≥ 0.20 m and contact
+/// counts, step by step.
+#[derive(Debug, Default)]
+pub struct LiftTracker {
+    best: f64,
+    hold: f64,
+    max_c: f64,
+    unintended: u64,
+    table: u64,
+    squeeze: f64,
+    lifted: u64,
+    bodies: u8,
+    steps: u64,
+}
+
+impl LiftTracker {
+    pub fn new() -> Self {
+        LiftTracker { max_c: f64::NEG_INFINITY, ..Default::default() }
+    }
+    /// Account one step of length `dt` (s).
+    pub fn step(&mut self, w: &super::SimWorld, dt: f64) {
+        let c = world_box_clearance(w);
+        let k = w.contacts();
+        self.max_c = self.max_c.max(c);
+        self.unintended += k.unintended_box_contact() as u64;
+        self.bodies |= k.other_bodies;
+        self.table += k.robot_table as u64;
+        self.steps += 1;
         if c >= 0.20 {
-            hold += 1.0 / cfg.sim.policy_hz;
-            best = best.max(hold);
-            squeeze += out.contacts.wrist3.normal.norm();
-            lifted += 1;
+            self.hold += dt;
+            self.best = self.best.max(self.hold);
+            self.squeeze += k.wrist3.normal.norm();
+            self.lifted += 1;
         } else {
-            hold = 0.0;
+            self.hold = 0.0;
         }
     }
-    Ok(LiftOutcome {
-        success: best >= 5.0,
-        max_clearance: max_c,
-        longest_hold_s: best,
-        unintended_contact_steps: unintended,
-        robot_table_contact_steps: table,
-        unintended_bodies: (0..7).filter(|b| bodies & (1 << b) != 0).collect(),
-        squeeze_n: if lifted > 0 { squeeze / lifted as f64 } else { 0.0 },
-        policy_steps: n,
-    })
+    pub fn outcome(&self) -> LiftOutcome {
+        LiftOutcome {
+            success: self.best >= 5.0,
+            max_clearance: self.max_c,
+            longest_hold_s: self.best,
+            unintended_contact_steps: self.unintended,
+            robot_table_contact_steps: self.table,
+            unintended_bodies: (0..7).filter(|b| self.bodies & (1 << b) != 0).collect(),
+            squeeze_n: if self.lifted > 0 { self.squeeze / self.lifted as f64 } else { 0.0 },
+            policy_steps: self.steps,
+        }
+    }
 }

@@ -1,0 +1,54 @@
+//! Gap diagnosis (c): a policy's success on the nominal simulator, on the simulator plus the
+//! identified effects, and on the hardware side when that is the twin.
+//!
+//! Policy folders hold a `policy.toml`. The only kind so far is the scripted squeeze-and-lift
+//! (`kind = "scripted-squeeze-lift"`, with `box_mass` and `friction`); the trained teachers and
+//! the student will be further kinds.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::actuator::Effects;
+use crate::config::Config;
+use crate::hardware::{Hardware, JointCommand};
+use crate::sim::feasibility::{squeeze_lift_config, target_at, LiftOutcome, LiftTracker};
+use crate::twin::Twin;
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PolicySpec {
+    ScriptedSqueezeLift { box_mass: f64, friction: f64 },
+}
+
+impl PolicySpec {
+    pub fn load(dir: &Path) -> Result<Self, super::GapError> {
+        let f = dir.join("policy.toml");
+        let text = std::fs::read_to_string(&f).map_err(|e| super::GapError::Io(format!("policy folder '{}': cannot read policy.toml: {e}", dir.display())))?;
+        let spec: PolicySpec = toml::from_str(&text).map_err(|e| super::GapError::Io(format!("{}: {e}", f.display())))?;
+        let PolicySpec::ScriptedSqueezeLift { box_mass, friction } = &spec;
+        if !(*box_mass > 0.0) || !(*friction >= 0.0) {
+            return Err(super::GapError::Io(format!("{}: box_mass must be > 0 and friction ≥ 0", f.display())));
+        }
+        Ok(spec)
+    }
+}
+
+/// Run the policy on a twin with `effects` (none: the nominal simulator) at the control rate.
+pub fn run_policy(spec: &PolicySpec, cfg: &Config, effects: Effects, seconds: f64) -> Result<LiftOutcome, super::GapError> {
+    let PolicySpec::ScriptedSqueezeLift { box_mass, friction } = spec;
+    let c = squeeze_lift_config(cfg, *box_mass, *friction);
+    let mut twin = Twin::new(&c, effects, 0).map_err(|e| super::GapError::Resim(e.to_string()))?;
+    let dt = c.sim.dt();
+    let mut tr = LiftTracker::new();
+    let n = (seconds / dt).round() as usize;
+    let mut prev = target_at(0.0);
+    for k in 1..=n {
+        let q = target_at(k as f64 * dt);
+        let qd: [f64; 6] = std::array::from_fn(|i| (q[i] - prev[i]) / dt);
+        prev = q;
+        twin.exchange(&JointCommand { q, qd }).map_err(|e| super::GapError::Resim(e.to_string()))?;
+        tr.step(twin.world(), dt);
+    }
+    Ok(tr.outcome())
+}
