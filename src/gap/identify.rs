@@ -14,7 +14,7 @@ use super::signals::{Signals, Splits};
 /// Smallest relative validation-MAE reduction that admits a term.
 pub const MIN_GAIN: f64 = 0.02;
 /// Richer friction (Stribeck on top of Coulomb) must earn more.
-pub const MIN_GAIN_STRIBECK: f64 = 0.10;
+pub const MIN_GAIN_STRIBECK: f64 = 0.25;
 /// Smallest absolute reduction, as a fraction of the joint's initial (calibrated) validation
 /// MAE: a term must explain at least 1 % of the gap it was asked to explain.
 pub const MIN_GAIN_OF_GAP: f64 = 0.01;

@@ -128,6 +128,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     // The command delay is read off the motion first (it moves the joints; a current lag does not).
     let calib: Vec<f64> = (0..DOF).map(|j| where_.calibration[j][0]).collect();
     let delays: Vec<Option<f64>> = (0..DOF).into_par_iter().map(|j| if calib[j] > 0.0 { identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp) } else { None }).collect();
+    let delays = common_delay(delays);
     let fits: Vec<JointFit> = (0..DOF).into_par_iter().map(|j| select_joint(&sig, &mf, j, &sp, delays[j])).collect();
     let motions: Vec<MotionFit> = (0..DOF).into_par_iter().map(|j| select_motion(&sig, j, fits[j].theta[0], cfg.sim.kp[j], fits[j].model.delay, &sp)).collect();
     // Motion effects (backlash, softer gains) also shape the drive torque. Re-simulate the
@@ -150,6 +151,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         }
         // Against the simulation with the motion effects, a dead band no longer looks like a delay.
         let delays: Vec<Option<f64>> = (0..DOF).into_par_iter().map(|j| if calib[j] > 0.0 { identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp) } else { None }).collect();
+        let delays = common_delay(delays);
         (0..DOF).into_par_iter().map(|j| select_joint(&sig, &mf, j, &sp, delays[j])).collect()
     } else {
         fits
@@ -240,6 +242,19 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     })
 }
 
+/// A command delay belongs to the controller's pipeline, which all joints share: a delay seen in
+/// the motion of fewer than `MIN_DELAY_JOINTS` joints is another effect's signature (a dead band
+/// also makes a joint trail) and is dropped.
+pub const MIN_DELAY_JOINTS: usize = 3;
+
+fn common_delay(d: Vec<Option<f64>>) -> Vec<Option<f64>> {
+    if d.iter().filter(|x| x.is_some()).count() >= MIN_DELAY_JOINTS {
+        d
+    } else {
+        vec![None; d.len()]
+    }
+}
+
 /// The smallest step between distinct current values (the sensor's quantum), 0 if none.
 fn quantum(y: &[f64]) -> f64 {
     let mut v: Vec<f64> = y.iter().take(20000).copied().collect();
@@ -305,7 +320,7 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
         // varies it is not identifiable and the documented drive gain is used instead.
         let slope_ok = f.moving && a_fit > 0.0 && sa < 0.1 * a_fit;
         let a = if slope_ok { a_fit } else { 1.0 / k[j] };
-        if !slope_ok {
+        if !slope_ok && f.moving {
             notes.push(format!("joint {j}: τ^sim too small to identify the current/torque slope (fit {a_fit:.4} ± {sa:.4} A/N·m); torque_constant not identifiable, the documented drive gain is used"));
         }
         // Column offsets of each term.
@@ -385,6 +400,13 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
     for (i, (ws, w, hb, ha)) in &link {
         acc.entry(EffectKind::LinkMass).or_insert_with(Acc::new).push(*i, &[("scale", ws / w, (1.0 / w).sqrt())], *hb, *ha);
     }
+    // Like the delay, the low-level position loop is the controller's: softer gains seen on fewer
+    // than MIN_DELAY_JOINTS joints are another effect's trace (stick-slip also makes a joint trail).
+    let gain_joints = motions.iter().filter(|m| m.kp_scale.map(|(s, _)| (0.2..=3.0).contains(&s)).unwrap_or(false)).count();
+    let gains_common = gain_joints >= MIN_DELAY_JOINTS;
+    if gain_joints > 0 && !gains_common {
+        notes.push(format!("softer/stiffer position loop seen on only {gain_joints} joint(s): not reported as controller_gains"));
+    }
     for m in motions {
         if let Some((w, s)) = m.backlash {
             if w > 0.0 {
@@ -394,7 +416,7 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
         if let Some((s, sd)) = m.kp_scale {
             if s > 3.0 || s < 0.2 {
                 notes.push(format!("joint {}: the hardware's position loop tracks like kp × {s:.1} of the simulator PD — outside what the twin's gains model (0.2–3) and not re-simulated", m.joint));
-            } else if s > 0.0 && s.is_finite() {
+            } else if gains_common && s > 0.0 && s.is_finite() {
                 acc.entry(EffectKind::ControllerGains).or_insert_with(Acc::new).push(m.joint, &[("kp_scale", s, sd), ("kd_scale", 1.0, 0.0)], m.held_before, m.held_after);
             }
         }
