@@ -153,6 +153,7 @@ pub fn run_bench(cfg: &Config, dir: &Path, minutes: f64, seed: u64, work: &Path,
             "missed_pairs": fmt(&t.difference(&g).cloned().collect()),
             "shrink": d.shrink.shrink, "resim_shrink": d.shrink.resim_shrink,
             "current_mae_before": d.shrink.current_mae_before, "current_mae_after": d.shrink.current_mae_after,
+            "q_mae_before": d.shrink.q_mae_before, "q_mae_after": d.shrink.q_mae_after,
             "param_errors": param_errors(&truth, &d), "diagnosis_s": d.wall_s,
         }));
         on_done(&name);
