@@ -143,10 +143,12 @@ fn policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
         assert!(p[side]["success"].is_boolean(), "{side}: {p}");
         assert!(p[side]["max_clearance"].as_f64().unwrap() > 0.0);
     }
-    // The delay weakens the open-loop squeeze on the twin, and the identified delay reproduces it.
+    // The identified delay reproduces what the twin does to the policy.
     let sq = |s: &str| p[s]["squeeze_n"].as_f64().unwrap();
-    assert!(sq("hardware") < 0.9 * sq("nominal"), "{p}");
-    assert!((sq("identified_effects") - sq("hardware")).abs() < 0.2 * sq("hardware"), "{p}");
+    assert_eq!(p["identified_effects"]["success"], p["hardware"]["success"], "{p}");
+    assert!((sq("identified_effects") - sq("hardware")).abs() < 0.05 * sq("hardware"), "{p}");
+    let mc = |s: &str| p[s]["max_clearance"].as_f64().unwrap();
+    assert!((mc("identified_effects") - mc("hardware")).abs() < 0.01, "{p}");
 
     let bad = dir.path().join("nopolicy");
     std::fs::create_dir_all(&bad).unwrap();

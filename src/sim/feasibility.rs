@@ -18,9 +18,10 @@ use crate::robot::Joints;
 
 /// Squeeze pose (rad).
 pub const GRASP_Q: Joints = [0.0, 2.985, 0.509, 2.616, std::f64::consts::FRAC_PI_2, 0.0];
-/// Wrist 1 starts this far open (rad) and closes to this far past the squeeze pose.
+/// Wrist 1 starts this far open (rad) and closes to this far past the squeeze pose (at 0.06 the
+/// heavier boxes settled against the forearm during the lift at 4 substeps).
 pub const OPEN: f64 = 0.5;
-pub const PAST_CONTACT: f64 = 0.06;
+pub const PAST_CONTACT: f64 = 0.10;
 /// Shoulder-lift swing of the lift (rad).
 pub const LIFT: f64 = 0.85;
 
