@@ -6,6 +6,22 @@ pub enum CalmError {
     Robot(#[from] crate::robot::RobotError),
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
+    #[error(transparent)]
+    Effects(#[from] crate::actuator::EffectsError),
+    #[error(transparent)]
+    Collect(#[from] crate::collect::CollectError),
+    #[error(transparent)]
+    Gap(#[from] crate::gap::GapError),
+    #[error(transparent)]
+    Mapper(#[from] crate::mapper::ModelFolderError),
+    #[error(transparent)]
+    Plot(#[from] crate::report::PlotError),
+    #[error("JSON output: {0}")]
+    Json(#[from] serde_json::Error),
     #[error("invalid argument {arg}: {message}")]
     Arg { arg: String, message: String },
     #[error("{context}: {source}")]

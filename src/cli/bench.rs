@@ -37,7 +37,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 return Err(CalmError::arg("--envs/--seconds", "must be positive"));
             }
             let cfg = a.profile.load()?;
-            let r = crate::sim::bench::bench_sim(&cfg, a.envs, a.seconds, a.threads, a.seed).map_err(super::sim::sim_err)?;
+            let r = crate::sim::bench::bench_sim(&cfg, a.envs, a.seconds, a.threads, a.seed)?;
             if a.json {
                 println!("{}", serde_json::to_string(&r).unwrap_or_default());
             } else {

@@ -58,9 +58,6 @@ pub struct ImportArgs {
     pub json: bool,
 }
 
-fn oth(e: impl std::fmt::Display) -> CalmError {
-    CalmError::Other(e.to_string())
-}
 
 pub fn run_collect(a: CollectArgs) -> Result<()> {
     if !(a.minutes > 0.0) || !a.minutes.is_finite() {
@@ -68,7 +65,7 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
     }
     let cfg = a.profile.load()?;
     let effects = match &a.effects {
-        Some(p) => Effects::load(p).map_err(oth)?,
+        Some(p) => Effects::load(p)?,
         None => Effects::none(),
     };
     let effects_toml = match &a.effects {
@@ -76,7 +73,7 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
         None => String::new(),
     };
     let HardwareKind::Twin = a.hardware;
-    let mut twin = Twin::new(&free_space(&cfg), effects, a.seed).map_err(oth)?;
+    let mut twin = Twin::new(&free_space(&cfg), effects, a.seed)?;
     let info = PairedInfo {
         model: cfg.robot.model.as_str().into(),
         hardware: "twin".into(),
@@ -86,13 +83,13 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
         seed: a.seed,
         source: a.effects.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<none>".into()),
     };
-    let mut w = PairedWriter::create(&a.out, &info).map_err(oth)?;
+    let mut w = PairedWriter::create(&a.out, &info)?;
     let seconds = a.minutes * 60.0;
     let bar = progress(seconds.round() as u64, "collect-current (s of data)");
-    let summary = collect(&cfg, &mut twin, seconds, a.seed, &mut w, |n| bar.inc(n / 120)).map_err(oth)?;
+    let summary = collect(&cfg, &mut twin, seconds, a.seed, &mut w, |n| bar.inc(n / 120))?;
     bar.finish_and_clear();
-    let path = w.finish().map_err(oth)?;
-    let mut v = serde_json::to_value(&summary).map_err(oth)?;
+    let path = w.finish()?;
+    let mut v = serde_json::to_value(&summary)?;
     v["out"] = json!(path.display().to_string());
     v["effects"] = json!(info.source);
     if a.json {
@@ -107,7 +104,7 @@ pub fn run_import(a: ImportArgs) -> Result<()> {
     let model: ModelName = a.model.parse()?;
     let cfg = a.profile.load()?;
     let start = std::time::Instant::now();
-    let (n, from_target) = import_rtde(&a.file, model, &cfg, &a.out).map_err(oth)?;
+    let (n, from_target) = import_rtde(&a.file, model, &cfg, &a.out)?;
     let v = json!({"samples": n, "seconds": n as f64 / cfg.sim.physics_hz, "model": model.as_str(),
                    "command_source": if from_target { "target_q/target_qd" } else { "actual_q/actual_qd" },
                    "out": a.out.display().to_string(), "wall_s": start.elapsed().as_secs_f64()});

@@ -57,28 +57,25 @@ pub struct BenchArgs {
     pub json: bool,
 }
 
-fn oth(e: impl std::fmt::Display) -> CalmError {
-    CalmError::Other(e.to_string())
-}
 
 pub fn run(cmd: GapCmd) -> Result<()> {
     match cmd {
         GapCmd::Diagnose(a) => {
             let cfg = a.profile.load()?;
-            let rec = PairedRecording::load(&a.data).map_err(oth)?;
-            let d = diagnose(&rec, &cfg).map_err(oth)?;
+            let rec = PairedRecording::load(&a.data)?;
+            let d = diagnose(&rec, &cfg)?;
             if let Some(dir) = &a.report {
-                write_report(&d, dir, &a.data.display().to_string()).map_err(oth)?;
+                write_report(&d, dir, &a.data.display().to_string())?;
             }
-            let mut v = serde_json::to_value(&d).map_err(oth)?;
+            let mut v = serde_json::to_value(&d)?;
             if let Some(pdir) = &a.policy {
-                let spec = PolicySpec::load(pdir).map_err(oth)?;
-                let identified = Effects::parse(&d.effects_toml, "<identified>").map_err(oth)?;
-                let nominal = run_policy(&spec, &cfg, Effects::none(), 12.0).map_err(oth)?;
-                let with_effects = run_policy(&spec, &cfg, identified, 12.0).map_err(oth)?;
+                let spec = PolicySpec::load(pdir)?;
+                let identified = Effects::parse(&d.effects_toml, "<identified>")?;
+                let nominal = run_policy(&spec, &cfg, Effects::none(), 12.0)?;
+                let with_effects = run_policy(&spec, &cfg, identified, 12.0)?;
                 let hardware = if rec.info.hardware == "twin" && !rec.info.effects_toml.trim().is_empty() {
-                    let fx = Effects::parse(&rec.info.effects_toml, "<recording's twin>").map_err(oth)?;
-                    Some(run_policy(&spec, &cfg, fx, 12.0).map_err(oth)?)
+                    let fx = Effects::parse(&rec.info.effects_toml, "<recording's twin>")?;
+                    Some(run_policy(&spec, &cfg, fx, 12.0)?)
                 } else {
                     None
                 };
@@ -109,10 +106,10 @@ pub fn run(cmd: GapCmd) -> Result<()> {
                 bar.set_message(format!("gap bench ({name} done)"));
                 bar.inc(1);
             })
-            .map_err(oth)?;
+            ?;
             bar.finish_and_clear();
             if a.json {
-                println!("{}", serde_json::to_string(&r).map_err(oth)?);
+                println!("{}", serde_json::to_string(&r)?);
             } else {
                 eprintln!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
             }

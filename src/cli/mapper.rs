@@ -50,12 +50,9 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-fn oth(e: impl std::fmt::Display) -> CalmError {
-    CalmError::Other(e.to_string())
-}
 
 pub fn train(a: TrainArgs) -> Result<()> {
-    let rec = PairedRecording::load(&a.data).map_err(oth)?;
+    let rec = PairedRecording::load(&a.data)?;
     let data = MapperData::from_recording(&rec);
     if data.len() < 10 * (HISTORY + HORIZON) {
         return Err(CalmError::arg("--data", format!("{} samples is too short for windows of {HISTORY}+{HORIZON}", data.len())));
@@ -64,7 +61,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
     let model = MapperModel::Linear { history: HISTORY, horizon: HORIZON, weights: LinearMapper::fit(&data) };
     let mut metrics = eval::evaluate(&model, &data, 1);
     metrics["data"] = json!(a.data.display().to_string());
-    save_linear(&a.out, &model, &data.normalization(), &metrics).map_err(oth)?;
+    save_linear(&a.out, &model, &data.normalization(), &metrics)?;
     if a.json {
         println!("{}", json!({"model": model.name(), "out": a.out.display().to_string(), "heldout": metrics}));
     } else {
@@ -74,11 +71,11 @@ pub fn train(a: TrainArgs) -> Result<()> {
 }
 
 pub fn evaluate(a: EvalArgs) -> Result<()> {
-    let rec = PairedRecording::load(&a.data).map_err(oth)?;
+    let rec = PairedRecording::load(&a.data)?;
     let data = MapperData::from_recording(&rec);
     let mut models = Vec::new();
     for dir in &a.models {
-        let (m, _norm) = load_model(dir).map_err(oth)?;
+        let (m, _norm) = load_model(dir)?;
         let name = dir.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| m.name().to_string());
         models.push((name, m));
     }
@@ -93,7 +90,7 @@ pub fn evaluate(a: EvalArgs) -> Result<()> {
     }
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| CalmError::io(dir.display().to_string(), e))?;
-        eval::plot(&models, &metrics, &data, &dir.join("fig5a.png"), &dir.join("fig5b.png")).map_err(oth)?;
+        eval::plot(&models, &metrics, &data, &dir.join("fig5a.png"), &dir.join("fig5b.png"))?;
     }
     let v = json!({"samples": samples, "models": Value::Object(out)});
     if a.json {

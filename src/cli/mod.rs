@@ -73,7 +73,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Config(a) => {
             let cfg = crate::config::Config::resolve(a.config.as_deref(), Some(&a.profile))?;
             if a.json {
-                println!("{}", serde_json::to_string(&cfg).map_err(|e| crate::CalmError::Other(e.to_string()))?);
+                println!("{}", serde_json::to_string(&cfg)?);
             } else {
                 println!("{}", toml::to_string(&cfg).map_err(|e| crate::CalmError::Other(e.to_string()))?);
             }

@@ -75,25 +75,25 @@ fn rollout(a: RolloutArgs) -> Result<()> {
     }
     let cfg = a.profile.load()?;
     let start = std::time::Instant::now();
-    let mut env = Env::new(&cfg, a.seed).map_err(sim_err)?;
-    let mut rec = a.record.as_deref().map(SimRecorder::create).transpose().map_err(|e| CalmError::Other(e.to_string()))?;
+    let mut env = Env::new(&cfg, a.seed)?;
+    let mut rec = a.record.as_deref().map(SimRecorder::create).transpose()?;
     let bar = progress(a.episodes * a.steps, "rollout");
     let (mut unintended, mut robot_table, mut disp_sum) = (0u64, 0u64, 0.0);
     for ep in 0..a.episodes {
         let seed = a.seed + ep;
-        env.reset(seed).map_err(sim_err)?;
+        env.reset(seed)?;
         let p0 = env.state().box_pose.translation.vector;
         if let Some(r) = rec.as_mut() {
-            r.begin_episode(&env, ep).map_err(|e| CalmError::Other(e.to_string()))?;
+            r.begin_episode(&env, ep)?;
         }
         let mut pol = Scripted::new(a.policy, seed, cfg.sim.action_scale, cfg.sim.policy_hz);
         for k in 0..a.steps {
             let act = pol.act(k);
-            let out = env.step(&act).map_err(sim_err)?;
+            let out = env.step(&act)?;
             unintended += out.contacts.unintended_box_contact() as u64;
             robot_table += out.contacts.robot_table as u64;
             if let Some(r) = rec.as_mut() {
-                r.record_step(&env, &act).map_err(|e| CalmError::Other(e.to_string()))?;
+                r.record_step(&env, &act)?;
             }
             bar.inc(1);
         }
@@ -103,7 +103,7 @@ fn rollout(a: RolloutArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    let path = rec.map(|r| r.finish()).transpose().map_err(|e| CalmError::Other(e.to_string()))?;
+    let path = rec.map(|r| r.finish()).transpose()?;
     let summary = json!({
         "policy": format!("{:?}", a.policy).to_lowercase(), "episodes": a.episodes, "policy_steps": a.episodes * a.steps,
         "seed": a.seed, "record": path.as_ref().map(|p| p.display().to_string()),
@@ -119,9 +119,6 @@ fn rollout(a: RolloutArgs) -> Result<()> {
     Ok(())
 }
 
-pub(super) fn sim_err(e: crate::sim::SimError) -> CalmError {
-    CalmError::Other(e.to_string())
-}
 
 fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
     if !(a.box_mass > 0.0) || !(a.friction >= 0.0) || !(a.seconds > 0.0) {
@@ -129,10 +126,10 @@ fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
     }
     let base = a.profile.load()?;
     let cfg = crate::sim::feasibility::squeeze_lift_config(&base, a.box_mass, a.friction);
-    let mut env = Env::new(&cfg, 0).map_err(sim_err)?;
-    let mut rec = a.record.as_deref().map(SimRecorder::create).transpose().map_err(|e| CalmError::Other(e.to_string()))?;
+    let mut env = Env::new(&cfg, 0)?;
+    let mut rec = a.record.as_deref().map(SimRecorder::create).transpose()?;
     if let Some(r) = rec.as_mut() {
-        r.begin_episode(&env, 0).map_err(|e| CalmError::Other(e.to_string()))?;
+        r.begin_episode(&env, 0)?;
     }
     let out = crate::sim::feasibility::run_squeeze_lift(&mut env, a.seconds, |e, act| {
         if let Some(r) = rec.as_mut() {
@@ -140,11 +137,11 @@ fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
         }
         Ok(())
     })
-    .map_err(sim_err)?;
+    ?;
     if let Some(r) = rec {
-        r.finish().map_err(|e| CalmError::Other(e.to_string()))?;
+        r.finish()?;
     }
-    let v = serde_json::to_value(&out).map_err(|e| CalmError::Other(e.to_string()))?;
+    let v = serde_json::to_value(&out)?;
     if a.json {
         println!("{v}");
     } else {
