@@ -19,6 +19,8 @@ pub enum CalmError {
     #[error(transparent)]
     Mapper(#[from] crate::mapper::ModelFolderError),
     #[error(transparent)]
+    MapperTrain(#[from] crate::mapper::TrainError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

@@ -11,6 +11,7 @@ pub mod error;
 pub mod gap;
 pub mod hardware;
 pub mod mapper;
+pub mod nn;
 pub mod record;
 pub mod report;
 pub mod robot;

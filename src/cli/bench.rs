@@ -9,6 +9,25 @@ use crate::{CalmError, Result};
 pub enum BenchCmd {
     /// Simulator throughput with the box resting: physics and policy steps per second.
     Sim(SimBenchArgs),
+    /// Mapper training samples/s (forward + backward + AdamW, batch of the profile) and
+    /// streaming latency, for the MLP, GRU and Transformer of a profile.
+    Mapper(MapperBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct MapperBenchArgs {
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// Timed training batches per model (after one warm-up batch).
+    #[arg(long, default_value_t = 10)]
+    pub batches: usize,
+    /// Only these models (mlp, gru, transformer); all when omitted.
+    #[arg(long, num_args = 1..)]
+    pub models: Vec<String>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -45,6 +64,29 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                     "{} envs on {} threads: {:.0} policy steps/s, {:.0} physics steps/s (substeps {}, pd_substeps {})",
                     r.envs, r.threads, r.policy_steps_per_s, r.physics_steps_per_s, r.substeps, r.pd_substeps
                 );
+            }
+            Ok(())
+        }
+        BenchCmd::Mapper(a) => {
+            let cfg = a.profile.load()?;
+            let mut out = Vec::new();
+            for (name, arch, lr) in crate::mapper::bench::archs(&cfg.mapper) {
+                if !a.models.is_empty() && !a.models.iter().any(|m| m == name) {
+                    continue;
+                }
+                let r = crate::mapper::bench::bench_model(name, &arch, lr, &cfg.mapper, a.batches, a.seed);
+                eprintln!(
+                    "{name:12} {:>9} params  train {:8.1} samples/s ({:.0} ms/batch of {})  stream {:.0} µs/step, {:.0} µs/inference",
+                    r.params, r.train_samples_per_s, r.train_ms_per_batch, r.batch, r.stream_us_per_step, r.stream_us_per_inference_p50
+                );
+                out.push(r);
+            }
+            if out.is_empty() {
+                return Err(CalmError::arg("--models", "none of mlp, gru, transformer"));
+            }
+            let v = serde_json::json!({"profile": cfg.profile, "threads": rayon::current_num_threads(), "models": out});
+            if a.json {
+                println!("{v}");
             }
             Ok(())
         }

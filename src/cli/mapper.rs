@@ -5,18 +5,22 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use serde_json::{json, Map, Value};
 
-use crate::mapper::{eval, load_model, save_linear, LinearMapper, MapperData, MapperModel};
+use super::common::{progress, ProfileArgs};
+use crate::mapper::nets::Arch;
+use crate::mapper::{self, eval, load_model, save_model, LinearMapper, MapperData, MapperModel, TrainJob};
 use crate::record::paired::PairedRecording;
 use crate::{CalmError, Result};
 
-/// History H and horizon F of CONTRACT §4 (120 and 60 samples at 120 Hz).
-const HISTORY: usize = 120;
-const HORIZON: usize = 60;
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
 pub enum MapperKind {
     /// Per-joint least-squares scaling of τ^sim (the baseline).
     Linear,
+    /// MLP on the flattened history.
+    Mlp,
+    /// Multi-layer GRU, forecast from its final state.
+    Gru,
+    /// The paper's causal Transformer, forecast from the final token.
+    Transformer,
 }
 
 #[derive(Debug, Args)]
@@ -26,9 +30,23 @@ pub struct TrainArgs {
     pub data: PathBuf,
     #[arg(long, value_enum, default_value = "linear")]
     pub model: MapperKind,
-    /// Output model folder.
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// Output model folder (its checkpoint/ subfolder holds the per-epoch checkpoint).
     #[arg(long)]
     pub out: PathBuf,
+    /// Continue from OUT/checkpoint after an interruption or a spent time budget.
+    #[arg(long)]
+    pub resume: bool,
+    /// Seed of the initial weights and the window shuffling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Override the profile's wall-clock budget (minutes).
+    #[arg(long)]
+    pub max_minutes: Option<f64>,
+    /// Override the profile's epoch limit.
+    #[arg(long)]
+    pub max_epochs: Option<usize>,
     #[arg(long)]
     pub json: bool,
 }
@@ -52,16 +70,55 @@ pub struct EvalArgs {
 
 
 pub fn train(a: TrainArgs) -> Result<()> {
+    let mut cfg = a.profile.load()?;
+    if let Some(m) = a.max_minutes {
+        if !(m > 0.0 && m.is_finite()) {
+            return Err(CalmError::arg("--max-minutes", "must be a positive number"));
+        }
+        cfg.mapper.max_minutes = m;
+    }
+    if let Some(e) = a.max_epochs {
+        cfg.mapper.max_epochs = e.max(1);
+    }
+    let mc = &cfg.mapper;
     let rec = PairedRecording::load(&a.data)?;
     let data = MapperData::from_recording(&rec);
-    if data.len() < 10 * (HISTORY + HORIZON) {
-        return Err(CalmError::arg("--data", format!("{} samples is too short for windows of {HISTORY}+{HORIZON}", data.len())));
+    if data.len() < 10 * (mc.history + mc.horizon) {
+        return Err(CalmError::arg("--data", format!("{} samples is too short for windows of {}+{}", data.len(), mc.history, mc.horizon)));
     }
-    let MapperKind::Linear = a.model;
-    let model = MapperModel::Linear { history: HISTORY, horizon: HORIZON, weights: LinearMapper::fit(&data) };
+    let started = std::time::Instant::now();
+    let (model, training) = if a.model == MapperKind::Linear {
+        (MapperModel::linear(mc.history, mc.horizon, LinearMapper::fit(&data), data.normalization()), Value::Null)
+    } else {
+        let (arch, lr) = match a.model {
+            MapperKind::Mlp => (Arch::Mlp { hidden: mc.mlp.hidden.clone() }, mc.mlp.lr),
+            MapperKind::Gru => (Arch::Gru { hidden: mc.gru.hidden, layers: mc.gru.layers }, mc.gru.lr),
+            _ => (Arch::Transformer { d_model: mc.transformer.d_model, layers: mc.transformer.layers, heads: mc.transformer.heads, d_ff: mc.transformer.d_ff }, mc.transformer.lr),
+        };
+        let job = TrainJob { data: &data, arch, lr, cfg: mc, seed: a.seed, checkpoint: a.out.join("checkpoint"), resume: a.resume };
+        let bar = progress(0, &format!("{:?} epoch 1", a.model).to_lowercase());
+        let mut last_epoch = 0;
+        let mut on_batch = |epoch: usize, done: usize, total: usize, loss: f64| {
+            if epoch != last_epoch {
+                last_epoch = epoch;
+                bar.set_length(total as u64);
+                bar.set_position(0);
+            }
+            bar.set_position(done as u64);
+            bar.set_message(format!("epoch {epoch} loss {loss:.4}"));
+        };
+        let (model, outcome) = mapper::train::train(job, &mut on_batch)?;
+        bar.finish_and_clear();
+        plot_curve(&a.out, &outcome)?;
+        (model, serde_json::to_value(&outcome)?)
+    };
     let mut metrics = eval::evaluate(&model, &data, 1);
     metrics["data"] = json!(a.data.display().to_string());
-    save_linear(&a.out, &model, &data.normalization(), &metrics)?;
+    metrics["profile"] = json!(cfg.profile);
+    metrics["seed"] = json!(a.seed);
+    metrics["training"] = training;
+    metrics["wall_seconds"] = json!(started.elapsed().as_secs_f64());
+    save_model(&a.out, &model, &metrics)?;
     if a.json {
         println!("{}", json!({"model": model.name(), "out": a.out.display().to_string(), "heldout": metrics}));
     } else {
@@ -70,12 +127,26 @@ pub fn train(a: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// learning_curve.png: training and held-out loss per epoch.
+fn plot_curve(out: &std::path::Path, o: &mapper::TrainOutcome) -> Result<()> {
+    if o.curve.len() < 2 {
+        return Ok(());
+    }
+    let t: Vec<f64> = o.curve.iter().map(|c| c.epoch as f64).collect();
+    let panels = vec![(
+        "loss (normalised units)".to_string(),
+        vec![("train".to_string(), o.curve.iter().map(|c| c.train_loss).collect()), ("held-out".to_string(), o.curve.iter().map(|c| c.heldout_loss).collect())],
+    )];
+    crate::report::line_panels(&out.join("learning_curve.png"), "Mapper training", &t, &panels, "loss")?;
+    Ok(())
+}
+
 pub fn evaluate(a: EvalArgs) -> Result<()> {
     let rec = PairedRecording::load(&a.data)?;
     let data = MapperData::from_recording(&rec);
     let mut models = Vec::new();
     for dir in &a.models {
-        let (m, _norm) = load_model(dir)?;
+        let m = load_model(dir)?;
         let name = dir.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| m.name().to_string());
         models.push((name, m));
     }

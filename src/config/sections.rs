@@ -16,6 +16,7 @@ pub struct Config {
     pub scene: SceneSection,
     pub randomization: RandomizationSection,
     pub collect: CollectSection,
+    pub mapper: MapperSection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -141,6 +142,7 @@ impl Config {
         self.scene.validate()?;
         self.randomization.validate()?;
         self.collect.validate()?;
+        self.mapper.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -259,6 +261,100 @@ impl CollectSection {
         check::range("collect.dwell", &self.dwell)?;
         check::non_negative("collect.dwell", &self.dwell)?;
         check::non_negative("collect.table_clearance", &[self.table_clearance])?;
+        Ok(())
+    }
+}
+
+/// Current-mapper training (`calm train-mapper`, CONTRACT §4).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapperSection {
+    /// History H and forecast horizon F in 120 Hz samples (the paper: 120 and 60).
+    pub history: usize,
+    pub horizon: usize,
+    pub batch: usize,
+    pub max_epochs: usize,
+    /// Early stopping: epochs without a better held-out loss before stopping.
+    pub patience: usize,
+    /// An epoch visits every `train_stride`-th training window (a new random offset each epoch).
+    pub train_stride: usize,
+    /// Every `eval_stride`-th held-out window enters the per-epoch held-out loss.
+    pub eval_stride: usize,
+    /// Wall-clock budget; training stops (with a checkpoint) after the epoch that crosses it.
+    pub max_minutes: f64,
+    /// Loss: Huber(δ) on normalised currents + λ_Δ·Huber on first differences + λ_Δ²·second.
+    pub huber_delta: f64,
+    pub lambda_d1: f64,
+    pub lambda_d2: f64,
+    /// Global gradient-norm clip and AdamW weight decay.
+    pub grad_clip: f64,
+    pub weight_decay: f64,
+    pub mlp: MlpSection,
+    pub gru: GruSection,
+    pub transformer: TransformerSection,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MlpSection {
+    pub hidden: Vec<usize>,
+    pub lr: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GruSection {
+    pub hidden: usize,
+    pub layers: usize,
+    pub lr: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransformerSection {
+    pub d_model: usize,
+    pub layers: usize,
+    pub heads: usize,
+    pub d_ff: usize,
+    pub lr: f64,
+}
+
+impl MapperSection {
+    fn validate(&self) -> V {
+        for (key, v) in [
+            ("mapper.history", self.history),
+            ("mapper.horizon", self.horizon),
+            ("mapper.batch", self.batch),
+            ("mapper.max_epochs", self.max_epochs),
+            ("mapper.patience", self.patience),
+            ("mapper.train_stride", self.train_stride),
+            ("mapper.eval_stride", self.eval_stride),
+            ("mapper.gru.hidden", self.gru.hidden),
+            ("mapper.gru.layers", self.gru.layers),
+            ("mapper.transformer.d_model", self.transformer.d_model),
+            ("mapper.transformer.layers", self.transformer.layers),
+            ("mapper.transformer.heads", self.transformer.heads),
+            ("mapper.transformer.d_ff", self.transformer.d_ff),
+        ] {
+            if v == 0 {
+                return check::err(key, "must be ≥ 1");
+            }
+        }
+        if self.transformer.d_model % self.transformer.heads != 0 {
+            return check::err("mapper.transformer.heads", format!("must divide d_model = {}", self.transformer.d_model));
+        }
+        if self.mlp.hidden.is_empty() || self.mlp.hidden.contains(&0) {
+            return check::err("mapper.mlp.hidden", "must list one or more positive widths");
+        }
+        check::positive("mapper.max_minutes", &[self.max_minutes])?;
+        check::positive("mapper.huber_delta", &[self.huber_delta])?;
+        check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;
+        check::non_negative("mapper.lambda_d2", &[self.lambda_d2])?;
+        check::positive("mapper.grad_clip", &[self.grad_clip])?;
+        check::non_negative("mapper.weight_decay", &[self.weight_decay])?;
+        for (key, lr) in [("mapper.mlp.lr", self.mlp.lr), ("mapper.gru.lr", self.gru.lr), ("mapper.transformer.lr", self.transformer.lr)] {
+            check::positive(key, &[lr])?;
+        }
         Ok(())
     }
 }

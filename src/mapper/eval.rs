@@ -6,14 +6,14 @@ use std::path::Path;
 use serde_json::{json, Value};
 
 use super::dataset::MapperData;
-use super::folder::MapperModel;
+use super::folder::{MapperModel, ModelSpec};
 
 pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Value {
     let (h, f) = model.windows();
     let wins = data.held_windows(h, f, stride);
     let (mut ae, mut se, mut hz) = ([0.0; 6], [0.0; 6], 0.0);
-    for &t in &wins {
-        let fc = model.forecast(&data.x, t);
+    let all = model.forecast_batch(&data.x, &wins);
+    for (&t, fc) in wins.iter().zip(&all) {
         for j in 0..6 {
             let e = fc[0][j] - data.y[t][j];
             ae[j] += e.abs();
@@ -45,19 +45,26 @@ pub fn plot(models: &[(String, MapperModel)], metrics: &[(String, Value)], data:
     let end = (start + (15.0 * data.rate_hz) as usize).min(data.len());
     let t: Vec<f64> = (start..end).map(|k| k as f64 / data.rate_hz).collect();
     let k_scale: Vec<f64> = (0..6)
-        .map(|j| match models.first().map(|m| &m.1) {
-            Some(MapperModel::Linear { weights, .. }) => weights.slope[j],
-            None => 1.0,
+        .map(|j| {
+            models
+                .iter()
+                .find_map(|(_, m)| match &m.spec {
+                    ModelSpec::Linear { weights, .. } => Some(weights.slope[j]),
+                    ModelSpec::Learned { .. } => None,
+                })
+                .unwrap_or(1.0)
         })
         .collect();
+    let ks: Vec<usize> = (start..end).collect();
+    let preds: Vec<Vec<Vec<[f64; 6]>>> = models.iter().map(|(_, m)| m.forecast_batch(&data.x, &ks)).collect();
     let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
         .map(|j| {
             let mut series = vec![
                 ("measured current".to_string(), (start..end).map(|k| data.y[k][j]).collect()),
                 ("simulated effort × slope".to_string(), (start..end).map(|k| data.x[k][24 + j] * k_scale[j]).collect()),
             ];
-            for (name, m) in models {
-                series.push((format!("{name} prediction"), (start..end).map(|k| m.forecast(&data.x, k)[0][j]).collect()));
+            for ((name, _), p) in models.iter().zip(&preds) {
+                series.push((format!("{name} prediction"), p.iter().map(|fc| fc[0][j]).collect()));
             }
             (format!("joint {j}"), series)
         })

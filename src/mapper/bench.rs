@@ -1,0 +1,105 @@
+//! `calm bench mapper`: training throughput (forward + backward + AdamW step, samples/s) and
+//! streaming latency for each learned mapper, on synthetic windows of the configured shape.
+
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamWConfig, GradientsParams};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::dataset::{Normalization, X_DIM};
+use super::nets::Arch;
+use super::streaming::{StreamingMapper, StreamingNet};
+use super::train::{alignment_loss, init_net};
+use crate::config::MapperSection;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelBench {
+    pub model: String,
+    pub arch: Arch,
+    pub params: usize,
+    pub batch: usize,
+    pub history: usize,
+    pub horizon: usize,
+    pub train_batches: usize,
+    pub train_samples_per_s: f64,
+    pub train_ms_per_batch: f64,
+    /// Mean time of one 120 Hz push (3 of 4 only store the sample; every 4th runs the network).
+    pub stream_us_per_step: f64,
+    /// Median time of a push that runs the network (the 30 Hz student step's mapper cost).
+    pub stream_us_per_inference_p50: f64,
+}
+
+pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batches: usize, seed: u64) -> ModelBench {
+    let (h, f, b) = (cfg.history, cfg.horizon, cfg.batch);
+    let dev = crate::nn::cpu_autodiff();
+    let mut net = init_net(arch, h, f, seed, &dev);
+    let params = net.num_params();
+    let mut optim = AdamWConfig::new().with_epsilon(1e-8).with_weight_decay(0.0).init();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut batch = || {
+        let x: Vec<f32> = (0..b * h * X_DIM).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let y: Vec<f32> = (0..b * f * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
+        (x, y)
+    };
+    let mut step = |x: Vec<f32>, y: Vec<f32>| {
+        let pred = net.clone().forward(crate::nn::tensor3(x, [b, h, X_DIM], &dev));
+        let loss = alignment_loss(pred, crate::nn::tensor3(y, [b, f, 6], &dev), cfg);
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = optim.step(lr, net.clone(), grads);
+    };
+    // Warm-up (allocator, lazy kernels), then timed batches with data generation excluded.
+    let (x, y) = batch();
+    step(x, y);
+    let mut total = 0.0;
+    for _ in 0..batches.max(1) {
+        let (x, y) = batch();
+        let t0 = Instant::now();
+        step(x, y);
+        total += t0.elapsed().as_secs_f64();
+    }
+    let n = batches.max(1) as f64;
+    let norm = Normalization { x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    let plain = init_net(arch, h, f, seed, &crate::nn::cpu());
+    let mut s = StreamingNet::new(plain, norm, h, 4);
+    let mut sample = [0.0f64; X_DIM];
+    let mut infer = Vec::new();
+    let pushes = 400;
+    let t_all = Instant::now();
+    for k in 0..pushes {
+        for (c, v) in sample.iter_mut().enumerate() {
+            *v = ((k * 7 + c) as f64 * 0.01).sin();
+        }
+        let t0 = Instant::now();
+        let out = s.push(&sample);
+        if out.is_some() {
+            infer.push(t0.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    let per_step = t_all.elapsed().as_secs_f64() * 1e6 / pushes as f64;
+    infer.sort_by(|a, b| a.total_cmp(b));
+    ModelBench {
+        model: name.into(),
+        arch: arch.clone(),
+        params,
+        batch: b,
+        history: h,
+        horizon: f,
+        train_batches: batches.max(1),
+        train_samples_per_s: b as f64 * n / total,
+        train_ms_per_batch: total / n * 1e3,
+        stream_us_per_step: per_step,
+        stream_us_per_inference_p50: infer.get(infer.len() / 2).copied().unwrap_or(f64::NAN),
+    }
+}
+
+/// The three learned mappers of a profile.
+pub fn archs(cfg: &MapperSection) -> Vec<(&'static str, Arch, f64)> {
+    vec![
+        ("mlp", Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, cfg.mlp.lr),
+        ("gru", Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, cfg.gru.lr),
+        ("transformer", Arch::Transformer { d_model: cfg.transformer.d_model, layers: cfg.transformer.layers, heads: cfg.transformer.heads, d_ff: cfg.transformer.d_ff }, cfg.transformer.lr),
+    ]
+}

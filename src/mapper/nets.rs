@@ -1,0 +1,211 @@
+//! The learned mappers on burn: an MLP on the flattened history, a GRU, and the paper's causal
+//! Transformer (CONTRACT §4). Inputs are normalised windows `[B, H, 30]`; outputs normalised
+//! forecasts `[B, F, 6]` (F steps of the six currents).
+
+use burn::module::{Module, Param};
+use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use super::dataset::X_DIM;
+use crate::nn::{causal_softmax, elu, gelu, FusedGru, FusedGruConfig};
+
+/// Architecture of a learned mapper (stored in `model.json`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "net", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Arch {
+    Mlp { hidden: Vec<usize> },
+    Gru { hidden: usize, layers: usize },
+    Transformer { d_model: usize, layers: usize, heads: usize, d_ff: usize },
+}
+
+impl Arch {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Arch::Mlp { .. } => "mlp",
+            Arch::Gru { .. } => "gru",
+            Arch::Transformer { .. } => "transformer",
+        }
+    }
+    pub fn validate(&self) -> Result<(), String> {
+        match self {
+            Arch::Mlp { hidden } if hidden.is_empty() || hidden.iter().any(|h| *h == 0) => Err("mlp.hidden must list positive widths".into()),
+            Arch::Gru { hidden, layers } if *hidden == 0 || *layers == 0 => Err("gru hidden and layers must be > 0".into()),
+            Arch::Transformer { d_model, layers, heads, d_ff } if *d_model == 0 || *layers == 0 || *heads == 0 || *d_ff == 0 || d_model % heads != 0 => {
+                Err(format!("transformer needs positive sizes and d_model ({d_model}) divisible by heads ({heads})"))
+            }
+            _ => Ok(()),
+        }
+    }
+    pub fn init(&self, history: usize, horizon: usize, dev: &Device) -> Net {
+        match self {
+            Arch::Mlp { hidden } => Net::Mlp(MlpNet::new(history, horizon, hidden, dev)),
+            Arch::Gru { hidden, layers } => Net::Gru(GruNet::new(horizon, *hidden, *layers, dev)),
+            Arch::Transformer { d_model, layers, heads, d_ff } => Net::Transformer(TransformerNet::new(history, horizon, *d_model, *layers, *heads, *d_ff, dev)),
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub enum Net {
+    Mlp(MlpNet),
+    Gru(GruNet),
+    Transformer(TransformerNet),
+}
+
+impl Net {
+    /// `x` [B, H, 30] → `[B, F, 6]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        match self {
+            Net::Mlp(m) => m.forward(x),
+            Net::Gru(m) => m.forward(x),
+            Net::Transformer(m) => m.forward(x),
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct MlpNet {
+    layers: Vec<Linear>,
+    head: Linear,
+    horizon: usize,
+}
+
+impl MlpNet {
+    fn new(history: usize, horizon: usize, hidden: &[usize], dev: &Device) -> Self {
+        let mut d = history * X_DIM;
+        let layers = hidden
+            .iter()
+            .map(|&h| {
+                let l = LinearConfig::new(d, h).init(dev);
+                d = h;
+                l
+            })
+            .collect();
+        MlpNet { layers, head: LinearConfig::new(d, horizon * 6).init(dev), horizon }
+    }
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, h, c] = x.dims();
+        let mut z = x.reshape([b, h * c]);
+        for l in &self.layers {
+            z = elu(l.forward(z));
+        }
+        self.head.forward(z).reshape([b, self.horizon, 6])
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct GruNet {
+    gru: FusedGru,
+    head: Linear,
+    horizon: usize,
+}
+
+impl GruNet {
+    fn new(horizon: usize, hidden: usize, layers: usize, dev: &Device) -> Self {
+        GruNet { gru: FusedGruConfig { input: X_DIM, hidden, layers }.init(dev), head: LinearConfig::new(hidden, horizon * 6).init(dev), horizon }
+    }
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, h, c] = x.dims();
+        // The window is data (never tracked), so slicing it per step costs no backward work.
+        let steps = (0..h).map(|t| x.clone().narrow(1, t, 1).reshape([b, c])).collect();
+        self.head.forward(self.gru.forward_last(steps)).reshape([b, self.horizon, 6])
+    }
+}
+
+/// One pre-norm encoder layer: x + Attn(LN(x)), then x + FFN(LN(x)); fused QKV projection.
+#[derive(Module, Debug)]
+pub struct Block {
+    ln1: LayerNorm,
+    qkv: Linear,
+    out: Linear,
+    ln2: LayerNorm,
+    ff1: Linear,
+    ff2: Linear,
+    heads: usize,
+}
+
+impl Block {
+    fn new(d: usize, heads: usize, d_ff: usize, dev: &Device) -> Self {
+        Block {
+            ln1: LayerNormConfig::new(d).init(dev),
+            qkv: LinearConfig::new(d, 3 * d).init(dev),
+            out: LinearConfig::new(d, d).init(dev),
+            ln2: LayerNormConfig::new(d).init(dev),
+            ff1: LinearConfig::new(d, d_ff).init(dev),
+            ff2: LinearConfig::new(d_ff, d).init(dev),
+            heads,
+        }
+    }
+
+    /// `x` [B, T, D], causally masked. With `last_only` only
+    /// the final token's output is computed (`[B, 1, D]`): the exact value of the full layer at
+    /// that token, since the head reads nothing else.
+    fn forward(&self, x: Tensor<3>, last_only: bool) -> Tensor<3> {
+        let [b, t, d] = x.dims();
+        let (hd, dk) = (self.heads, d / self.heads);
+        let qkv = self.qkv.forward(self.ln1.forward(x.clone()));
+        let mut parts = qkv.chunk(3, 2);
+        let v = parts.pop().expect("v");
+        let k = parts.pop().expect("k");
+        let mut q = parts.pop().expect("q");
+        let split = |z: Tensor<3>, tq: usize| z.reshape([b, tq, hd, dk]).swap_dims(1, 2);
+        let (x_res, tq) = if last_only {
+            q = q.narrow(1, t - 1, 1);
+            (x.narrow(1, t - 1, 1), 1)
+        } else {
+            (x, t)
+        };
+        let q = split(q, tq).mul_scalar(1.0 / (dk as f32).sqrt());
+        let k = split(k, t);
+        let v = split(v, t);
+        let scores = q.matmul(k.swap_dims(2, 3));
+        // The final token attends to all; every other row through the fused causal softmax.
+        let att = if last_only { softmax(scores, 3) } else { causal_softmax(scores) };
+        let ctx = att.matmul(v).swap_dims(1, 2).reshape([b, tq, d]);
+        let x = x_res + self.out.forward(ctx);
+        let y = self.ff2.forward(gelu(self.ff1.forward(self.ln2.forward(x.clone()))));
+        x + y
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct TransformerNet {
+    embed: Linear,
+    embed_ln: LayerNorm,
+    pos: Param<Tensor<2>>,
+    blocks: Vec<Block>,
+    ln_f: LayerNorm,
+    head: Linear,
+    horizon: usize,
+}
+
+impl TransformerNet {
+    fn new(history: usize, horizon: usize, d: usize, layers: usize, heads: usize, d_ff: usize, dev: &Device) -> Self {
+        TransformerNet {
+            embed: LinearConfig::new(X_DIM, d).init(dev),
+            embed_ln: LayerNormConfig::new(d).init(dev),
+            pos: Initializer::Normal { mean: 0.0, std: 0.02 }.init([history, d], dev),
+            blocks: (0..layers).map(|_| Block::new(d, heads, d_ff, dev)).collect(),
+            ln_f: LayerNormConfig::new(d).init(dev),
+            head: LinearConfig::new(d, horizon * 6).init(dev),
+            horizon,
+        }
+    }
+
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, t, _] = x.dims();
+        let pos = self.pos.val();
+        let [h, d] = pos.dims();
+        assert!(t <= h, "window of {t} steps exceeds the positional table ({h})");
+        let pos = pos.narrow(0, h - t, t).reshape([1, t, d]);
+        let mut z = gelu(self.embed_ln.forward(self.embed.forward(x))) + pos;
+        let n = self.blocks.len();
+        for (i, blk) in self.blocks.iter().enumerate() {
+            z = blk.forward(z, i + 1 == n);
+        }
+        let last = self.ln_f.forward(z).reshape([b, d]);
+        self.head.forward(last).reshape([b, self.horizon, 6])
+    }
+}

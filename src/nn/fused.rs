@@ -1,0 +1,176 @@
+//! Fused ops for the flex CPU backend, each one pass over memory in forward and one in backward,
+//! row-parallel on rayon — where burn decomposes them into 5–8 scalar, single-threaded passes
+//! (profiled: softmax and GELU took ~60 % of a Transformer-mapper training step).
+//!
+//! - [`causal_softmax`]: softmax over the last axis of `[…, T, T]` scores with the causal mask
+//!   applied inside (column j > row i gets probability 0), so no mask tensor is added either.
+//! - [`gelu`]: tanh-form GELU, x·σ(2√(2/π)(x + 0.044715x³)).
+//!
+//! On autodiff tensors they register their own backward (burn_autodiff's `Backward`); on plain
+//! flex tensors they run the forward; on any other backend they fall back to burn's ops.
+
+use burn::tensor::{Bytes, DType, Tensor};
+use burn_autodiff::checkpoint::base::Checkpointer;
+use burn_autodiff::checkpoint::strategy::NoCheckpointing;
+use burn_autodiff::grads::Gradients;
+use burn_autodiff::ops::{unary, Backward, Ops, OpsKind};
+use burn_autodiff::Autodiff;
+use burn_flex::{Flex, FlexTensor, Layout};
+use rayon::prelude::*;
+
+type AdTensor = burn_backend::tensor::FloatTensor<Autodiff<Flex>>;
+
+const GELU_C: f32 = 1.595_769_1; // 2·√(2/π)
+const GELU_A: f32 = 0.044715;
+
+fn f32_tensor(v: Vec<f32>, like: &FlexTensor) -> FlexTensor {
+    FlexTensor::new(Bytes::from_elems(v), Layout::contiguous(like.layout().shape().clone()), DType::F32)
+}
+
+fn contiguous_f32(t: &FlexTensor) -> Option<FlexTensor> {
+    (t.dtype() == DType::F32).then(|| t.to_contiguous())
+}
+
+/// Rows per rayon task (at least one full T×T block so row indices stay aligned).
+fn rows_per_task(t: usize) -> usize {
+    t * (1 + 4096 / (t * t).max(1))
+}
+
+fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
+    let shape = x.layout().shape().clone();
+    let t = shape[shape.len() - 1];
+    let input: &[f32] = x.storage();
+    let mut out = vec![0.0f32; input.len()];
+    let chunk = rows_per_task(t) * t;
+    out.par_chunks_mut(chunk).zip(input.par_chunks(chunk)).for_each(|(o, i)| {
+        for (r, (orow, irow)) in o.chunks_exact_mut(t).zip(i.chunks_exact(t)).enumerate() {
+            let n = r % t + 1; // row i sees columns 0..=i
+            let m = irow[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut s = 0.0;
+            for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
+                let e = (iv - m).exp();
+                *ov = e;
+                s += e;
+            }
+            let inv = 1.0 / s;
+            orow[..n].iter_mut().for_each(|v| *v *= inv);
+        }
+    });
+    f32_tensor(out, x)
+}
+
+/// dS = P ⊙ (dP − Σ_j dP_j P_j) on the unmasked part, 0 elsewhere.
+fn softmax_bwd(p: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
+    let t = p.layout().shape()[p.layout().shape().len() - 1];
+    let g = grad.to_contiguous();
+    let (pv, gv): (&[f32], &[f32]) = (p.storage(), g.storage());
+    let mut out = vec![0.0f32; pv.len()];
+    let chunk = rows_per_task(t) * t;
+    out.par_chunks_mut(chunk).zip(pv.par_chunks(chunk).zip(gv.par_chunks(chunk))).for_each(|(o, (pc, gc))| {
+        for (r, ((orow, prow), grow)) in o.chunks_exact_mut(t).zip(pc.chunks_exact(t)).zip(gc.chunks_exact(t)).enumerate() {
+            let n = r % t + 1;
+            let dot: f32 = prow[..n].iter().zip(&grow[..n]).map(|(a, b)| a * b).sum();
+            for j in 0..n {
+                orow[j] = prow[j] * (grow[j] - dot);
+            }
+        }
+    });
+    f32_tensor(out, p)
+}
+
+fn gelu_fwd(x: &FlexTensor) -> FlexTensor {
+    let input: &[f32] = x.storage();
+    let mut out = vec![0.0f32; input.len()];
+    out.par_chunks_mut(8192).zip(input.par_chunks(8192)).for_each(|(o, i)| {
+        for (ov, &v) in o.iter_mut().zip(i) {
+            let u = GELU_C * v * (1.0 + GELU_A * v * v);
+            *ov = v / (1.0 + (-u).exp());
+        }
+    });
+    f32_tensor(out, x)
+}
+
+fn gelu_bwd(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
+    let g = grad.to_contiguous();
+    let (xv, gv): (&[f32], &[f32]) = (x.storage(), g.storage());
+    let mut out = vec![0.0f32; xv.len()];
+    out.par_chunks_mut(8192).zip(xv.par_chunks(8192).zip(gv.par_chunks(8192))).for_each(|(o, (xc, gc))| {
+        for ((ov, &v), &gr) in o.iter_mut().zip(xc).zip(gc) {
+            let v2 = v * v;
+            let u = GELU_C * v * (1.0 + GELU_A * v2);
+            let s = 1.0 / (1.0 + (-u).exp());
+            *ov = gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2));
+        }
+    });
+    f32_tensor(out, x)
+}
+
+#[derive(Debug)]
+struct CausalSoftmaxOp;
+
+impl Backward<Flex, 1> for CausalSoftmaxOp {
+    type State = FlexTensor; // the output P
+    fn backward(self, ops: Ops<FlexTensor, 1>, grads: &mut Gradients, _c: &mut Checkpointer) {
+        let p = ops.state;
+        unary::<Flex, _>(ops.parents, ops.node, grads, |g| softmax_bwd(&p, &g));
+    }
+}
+
+#[derive(Debug)]
+struct GeluOp;
+
+impl Backward<Flex, 1> for GeluOp {
+    type State = FlexTensor; // the input x
+    fn backward(self, ops: Ops<FlexTensor, 1>, grads: &mut Gradients, _c: &mut Checkpointer) {
+        let x = ops.state;
+        unary::<Flex, _>(ops.parents, ops.node, grads, |g| gelu_bwd(&x, &g));
+    }
+}
+
+/// Apply a fused unary op with its backward; `None` when the tensor is not f32 on flex.
+fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(x: Tensor<D>, op: O, fwd: fn(&FlexTensor) -> FlexTensor, state_is_output: bool) -> Result<Tensor<D>, Tensor<D>> {
+    if let Ok(ad) = x.clone().try_into_primitive::<Autodiff<Flex>>() {
+        let ad: AdTensor = ad;
+        let Some(inp) = contiguous_f32(ad.primitive()) else { return Err(x) };
+        let out = match op.prepare::<NoCheckpointing>([ad.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let y = fwd(&inp);
+                let state = if state_is_output { y.clone() } else { inp };
+                prep.finish(state, y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(fwd(&inp)),
+        };
+        return Ok(Tensor::from_primitive::<Autodiff<Flex>>(out));
+    }
+    if let Ok(p) = x.clone().try_into_primitive::<Flex>() {
+        if let Some(inp) = contiguous_f32(&p) {
+            return Ok(Tensor::from_primitive::<Flex>(fwd(&inp)));
+        }
+    }
+    Err(x)
+}
+
+/// Causally masked softmax over the last axis of `[…, T, T]` (row i keeps columns 0..=i).
+pub fn causal_softmax<const D: usize>(scores: Tensor<D>) -> Tensor<D> {
+    let dims = scores.dims();
+    assert!(D >= 2 && dims[D - 1] == dims[D - 2], "causal_softmax needs square [.., T, T] scores, got {dims:?}");
+    apply(scores, CausalSoftmaxOp, softmax_fwd, true).unwrap_or_else(|x| {
+        let t = dims[D - 1];
+        let mut m = vec![0.0f32; t * t];
+        for i in 0..t {
+            for j in i + 1..t {
+                m[i * t + j] = -1.0e9;
+            }
+        }
+        let mut shape = [1usize; D];
+        shape[D - 2] = t;
+        shape[D - 1] = t;
+        let bias: Tensor<D> = Tensor::from_data(burn::tensor::TensorData::new(m, shape), &x.device());
+        burn::tensor::activation::softmax(x + bias, D - 1)
+    })
+}
+
+/// GELU, tanh form (PyTorch's `approximate="tanh"`).
+pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    apply(x, GeluOp, gelu_fwd, false).unwrap_or_else(super::act::gelu)
+}

@@ -1,0 +1,22 @@
+//! Neural building blocks on burn shared by the mapper, the PPO teachers and the student:
+//! branch-free activations (flex runs element-wise ops scalar and single-threaded, so fewer and
+//! simpler ops are faster — `shared/spec/BURN_NOTES.md`), a fused multi-layer GRU, and host ↔
+//! tensor conversion.
+
+mod act;
+pub mod fused;
+mod gru;
+mod io;
+
+pub use act::{elu, sigmoid, tanh};
+pub use fused::{causal_softmax, gelu};
+pub use gru::{FusedGru, FusedGruConfig};
+pub use io::{module_finite, read_module, tensor1, tensor2, tensor3, to_vec, write_module_atomic};
+
+/// The CPU device (burn's pure-Rust flex backend) and its autodiff twin.
+pub fn cpu() -> burn::tensor::Device {
+    burn::tensor::Device::flex()
+}
+pub fn cpu_autodiff() -> burn::tensor::Device {
+    burn::tensor::Device::flex().autodiff()
+}

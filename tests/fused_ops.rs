@@ -1,0 +1,73 @@
+//! The fused flex ops equal burn's composite ops in value and gradient (regression: a wrong
+//! backward would train silently worse, not fail).
+
+use burn::tensor::{Distribution, Tensor};
+use calm::nn::{causal_softmax, cpu, cpu_autodiff, gelu, to_vec};
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+fn reference_causal_softmax(x: Tensor<4>) -> Tensor<4> {
+    let t = x.dims()[3];
+    let mut m = vec![0.0f32; t * t];
+    for i in 0..t {
+        for j in i + 1..t {
+            m[i * t + j] = -1.0e9;
+        }
+    }
+    let bias: Tensor<4> = calm::nn::tensor2(m, [t, t], &x.device()).reshape([1, 1, t, t]);
+    burn::tensor::activation::softmax(x + bias, 3)
+}
+
+#[test]
+fn causal_softmax_matches_masked_softmax_in_value_and_gradient() {
+    let dev = cpu_autodiff();
+    dev.seed(1);
+    let x: Tensor<4> = Tensor::random([3, 2, 17, 17], Distribution::Normal(0.0, 2.0), &dev).require_grad();
+    let w: Tensor<4> = Tensor::random([3, 2, 17, 17], Distribution::Normal(0.0, 1.0), &dev);
+    let a = causal_softmax(x.clone());
+    let b = reference_causal_softmax(x.clone());
+    assert!(max_diff(&to_vec(a.clone()), &to_vec(b.clone())) < 1e-6);
+    // Masked entries are exactly zero; rows sum to one.
+    let v = to_vec(a.clone());
+    assert_eq!(v[1], 0.0);
+    assert!((v[..17].iter().sum::<f32>() - 1.0).abs() < 1e-6);
+    let ga = x.grad(&(a * w.clone()).sum().backward()).unwrap();
+    let gb = x.grad(&(b * w).sum().backward()).unwrap();
+    assert!(max_diff(&to_vec(ga), &to_vec(gb)) < 1e-5);
+}
+
+#[test]
+fn fused_gelu_matches_the_tanh_form_and_its_gradient() {
+    let dev = cpu_autodiff();
+    dev.seed(2);
+    let x: Tensor<2> = Tensor::random([64, 33], Distribution::Normal(0.0, 3.0), &dev).require_grad();
+    let w: Tensor<2> = Tensor::random([64, 33], Distribution::Normal(0.0, 1.0), &dev);
+    // Composite reference: 0.5·x·(1 + tanh(√(2/π)(x + 0.044715x³))).
+    let k = (2.0f32 / std::f32::consts::PI).sqrt();
+    let r = x.clone().mul_scalar(0.5) * (x.clone() + x.clone().powi_scalar(3).mul_scalar(0.044715)).mul_scalar(k).tanh().add_scalar(1.0);
+    let a = gelu(x.clone());
+    assert!(max_diff(&to_vec(a.clone()), &to_vec(r.clone())) < 1e-5);
+    let ga = x.grad(&(a * w.clone()).sum().backward()).unwrap();
+    let gr = x.grad(&(r * w).sum().backward()).unwrap();
+    assert!(max_diff(&to_vec(ga), &to_vec(gr)) < 1e-4);
+    // Within 1e-3 of the erf form.
+    let e = burn::tensor::activation::gelu(x.clone());
+    assert!(max_diff(&to_vec(gelu(x)), &to_vec(e)) < 1e-3);
+}
+
+#[test]
+fn fused_ops_run_on_plain_tensors_and_non_contiguous_input() {
+    let dev = cpu();
+    let x: Tensor<4> = Tensor::random([2, 3, 9, 9], Distribution::Normal(0.0, 1.0), &dev);
+    let xt = x.clone().swap_dims(2, 3); // strided view
+    let a = causal_softmax(xt.clone());
+    let b = reference_causal_softmax(xt);
+    assert!(max_diff(&to_vec(a), &to_vec(b)) < 1e-6);
+    let g = gelu(x.clone().swap_dims(1, 2));
+    let r = calm::nn::gelu(x.swap_dims(1, 2));
+    assert!(max_diff(&to_vec(g.clone()), &to_vec(r)) < 1e-6);
+    assert!(to_vec(g).iter().all(|v| v.is_finite()));
+}
