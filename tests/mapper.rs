@@ -41,13 +41,13 @@ fn normalization_comes_from_the_training_part_only() {
     let dir = tempfile::tempdir().unwrap();
     let rec = PairedRecording::load(&recording(dir.path(), "", 20.0)).unwrap();
     let mut d = MapperData::from_recording(&rec);
-    let n0 = d.normalization();
+    let n0 = d.normalization(Some(0.001));
     let end = d.train_end;
     for k in end..d.len() {
         d.x[k] = [1e6; X_DIM];
         d.y[k] = [1e6; 6];
     }
-    assert_eq!(n0, d.normalization());
+    assert_eq!(n0, d.normalization(Some(0.001)));
     n0.validate().unwrap();
 }
 

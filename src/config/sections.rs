@@ -286,6 +286,9 @@ pub struct MapperSection {
     pub huber_delta: f64,
     pub lambda_d1: f64,
     pub lambda_d2: f64,
+    /// Input encoding: velocity channels enter as asinh(q̇ / velocity_scale) (rad/s) before the
+    /// z-score, so the direction of slow motion (which decides friction) stays visible.
+    pub velocity_scale: f64,
     /// Global gradient-norm clip and AdamW weight decay.
     pub grad_clip: f64,
     pub weight_decay: f64,
@@ -348,6 +351,7 @@ impl MapperSection {
         }
         check::positive("mapper.max_minutes", &[self.max_minutes])?;
         check::positive("mapper.huber_delta", &[self.huber_delta])?;
+        check::positive("mapper.velocity_scale", &[self.velocity_scale])?;
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;
         check::non_negative("mapper.lambda_d2", &[self.lambda_d2])?;
         check::positive("mapper.grad_clip", &[self.grad_clip])?;

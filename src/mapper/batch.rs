@@ -10,7 +10,7 @@ pub fn windows_tensor(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm: &Normali
     let mut v = Vec::with_capacity(ts.len() * h * X_DIM);
     for &t in ts {
         for s in &x[t + 1 - h..=t] {
-            v.extend((0..X_DIM).map(|c| ((s[c] - norm.x_mean[c]) / norm.x_std[c]) as f32));
+            v.extend((0..X_DIM).map(|c| norm.input(c, s[c]) as f32));
         }
     }
     crate::nn::tensor3(v, [ts.len(), h, X_DIM], dev)

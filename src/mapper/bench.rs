@@ -61,7 +61,7 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
         total += t0.elapsed().as_secs_f64();
     }
     let n = batches.max(1) as f64;
-    let norm = Normalization { x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    let norm = Normalization { velocity_scale: None, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
     let plain = init_net(arch, h, f, seed, &crate::nn::cpu());
     let mut s = StreamingNet::new(plain, norm, h, 4);
     let mut sample = [0.0f64; X_DIM];

@@ -9,9 +9,20 @@ use crate::record::paired::PairedRecording;
 
 pub const X_DIM: usize = 30;
 
+/// The velocity channels of x_m: q̇^cmd (6..12) and q̇^sim (18..24).
+pub fn is_velocity(c: usize) -> bool {
+    (6..12).contains(&c) || (18..24).contains(&c)
+}
+
+
 /// Per-channel mean and standard deviation (from the training split only).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Normalization {
+    /// Velocity channels (q̇^cmd, q̇^sim) enter as asinh(q̇ / scale) before the z-score, so the
+    /// sign of slow motion — which decides friction — is not squashed to ~0 (rad/s; absent in
+    /// folders that predate it = plain z-score).
+    #[serde(default)]
+    pub velocity_scale: Option<f64>,
     pub x_mean: Vec<f64>,
     pub x_std: Vec<f64>,
     pub y_mean: Vec<f64>,
@@ -19,7 +30,27 @@ pub struct Normalization {
 }
 
 impl Normalization {
+    /// Channel `c` of a raw sample, encoded (before the z-score).
+    #[inline]
+    pub fn encode(&self, c: usize, v: f64) -> f64 {
+        match self.velocity_scale {
+            Some(s) if is_velocity(c) => (v / s).asinh(),
+            _ => v,
+        }
+    }
+
+    /// Channel `c` encoded and z-scored.
+    #[inline]
+    pub fn input(&self, c: usize, v: f64) -> f64 {
+        (self.encode(c, v) - self.x_mean[c]) / self.x_std[c]
+    }
+
     pub fn validate(&self) -> Result<(), String> {
+        if let Some(s) = self.velocity_scale {
+            if !(s > 0.0 && s.is_finite()) {
+                return Err(format!("velocity_scale must be > 0, got {s}"));
+            }
+        }
         for (name, v, n) in [("x_mean", &self.x_mean, X_DIM), ("x_std", &self.x_std, X_DIM), ("y_mean", &self.y_mean, 6), ("y_std", &self.y_std, 6)] {
             if v.len() != n {
                 return Err(format!("normalization '{name}' has {} values, expected {n}", v.len()));
@@ -82,13 +113,16 @@ impl MapperData {
         (start..self.len().saturating_sub(f - 1)).step_by(stride.max(1)).collect()
     }
 
-    pub fn normalization(&self) -> Normalization {
+    /// Statistics of the training part; velocity channels asinh-encoded with `velocity_scale`
+    /// (rad/s) when given.
+    pub fn normalization(&self, velocity_scale: Option<f64>) -> Normalization {
+        let enc = Normalization { velocity_scale, x_mean: vec![], x_std: vec![], y_mean: vec![], y_std: vec![] };
         let n = self.train_end.max(1) as f64;
         let mut xm = vec![0.0; X_DIM];
         let mut ym = vec![0.0; 6];
         for k in 0..self.train_end {
             for c in 0..X_DIM {
-                xm[c] += self.x[k][c] / n;
+                xm[c] += enc.encode(c, self.x[k][c]) / n;
             }
             for j in 0..6 {
                 ym[j] += self.y[k][j] / n;
@@ -98,13 +132,13 @@ impl MapperData {
         let mut ys = vec![0.0; 6];
         for k in 0..self.train_end {
             for c in 0..X_DIM {
-                xs[c] += (self.x[k][c] - xm[c]).powi(2) / n;
+                xs[c] += (enc.encode(c, self.x[k][c]) - xm[c]).powi(2) / n;
             }
             for j in 0..6 {
                 ys[j] += (self.y[k][j] - ym[j]).powi(2) / n;
             }
         }
         let fix = |v: Vec<f64>| v.into_iter().map(|s| s.sqrt().max(1e-6)).collect();
-        Normalization { x_mean: xm, x_std: fix(xs), y_mean: ym, y_std: fix(ys) }
+        Normalization { velocity_scale: enc.velocity_scale, x_mean: xm, x_std: fix(xs), y_mean: ym, y_std: fix(ys) }
     }
 }

@@ -39,29 +39,52 @@ impl Arch {
         }
     }
     pub fn init(&self, history: usize, horizon: usize, dev: &Device) -> Net {
-        match self {
-            Arch::Mlp { hidden } => Net::Mlp(MlpNet::new(history, horizon, hidden, dev)),
-            Arch::Gru { hidden, layers } => Net::Gru(GruNet::new(horizon, *hidden, *layers, dev)),
-            Arch::Transformer { d_model, layers, heads, d_ff } => Net::Transformer(TransformerNet::new(history, horizon, *d_model, *layers, *heads, *d_ff, dev)),
-        }
+        let core = match self {
+            Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(history, horizon, hidden, dev)),
+            Arch::Gru { hidden, layers } => Core::Gru(GruNet::new(horizon, *hidden, *layers, dev)),
+            Arch::Transformer { d_model, layers, heads, d_ff } => Core::Transformer(TransformerNet::new(history, horizon, *d_model, *layers, *heads, *d_ff, dev)),
+        };
+        Net { core, skip_gain: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)), skip_bias: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)) }
     }
 }
 
 #[derive(Module, Debug)]
-pub enum Net {
+pub enum Core {
     Mlp(MlpNet),
     Gru(GruNet),
     Transformer(TransformerNet),
 }
 
+/// A learned mapper: the network's forecast plus a per-joint linear skip from the latest
+/// simulated effort (in normalised units, initialised from the least-squares baseline and
+/// trained with the rest), so the network learns what the linear map of τ^sim misses.
+#[derive(Module, Debug)]
+pub struct Net {
+    core: Core,
+    skip_gain: Param<Tensor<3>>,
+    skip_bias: Param<Tensor<3>>,
+}
+
 impl Net {
     /// `x` [B, H, 30] → `[B, F, 6]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        match self {
-            Net::Mlp(m) => m.forward(x),
-            Net::Gru(m) => m.forward(x),
-            Net::Transformer(m) => m.forward(x),
-        }
+        let [_, t, _] = x.dims();
+        let tau = x.clone().narrow(1, t - 1, 1).narrow(2, 24, 6);
+        let skip = tau * self.skip_gain.val() + self.skip_bias.val();
+        let base = match &self.core {
+            Core::Mlp(m) => m.forward(x),
+            Core::Gru(m) => m.forward(x),
+            Core::Transformer(m) => m.forward(x),
+        };
+        base + skip
+    }
+
+    /// Set the skip to a per-joint map y_n = gain·τ_n + bias (normalised units).
+    pub fn with_skip(mut self, gain: [f32; 6], bias: [f32; 6]) -> Self {
+        let dev = self.skip_gain.val().device();
+        self.skip_gain = Param::from_tensor(crate::nn::tensor3(gain.to_vec(), [1, 1, 6], &dev));
+        self.skip_bias = Param::from_tensor(crate::nn::tensor3(bias.to_vec(), [1, 1, 6], &dev));
+        self
     }
 }
 

@@ -75,7 +75,7 @@ impl StreamingMapper for StreamingNet {
         let h = self.history;
         let mut row = [0.0f32; X_DIM];
         for c in 0..X_DIM {
-            row[c] = ((x[c] - self.norm.x_mean[c]) / self.norm.x_std[c]) as f32;
+            row[c] = self.norm.input(c, x[c]) as f32;
         }
         if self.count == 0 {
             for r in 0..h {

@@ -145,6 +145,14 @@ pub fn init_net(arch: &Arch, history: usize, horizon: usize, seed: u64, dev: &bu
     net
 }
 
+/// The linear baseline I = a·τ + c in normalised units: y_n = a·σ_τ/σ_y·τ_n + (a·μ_τ + c − μ_y)/σ_y.
+fn skip_from_linear(lin: &super::linear::LinearMapper, norm: &Normalization) -> ([f32; 6], [f32; 6]) {
+    // τ channels (24..30) are never velocity-encoded.
+    let gain = std::array::from_fn(|j| (lin.slope[j] * norm.x_std[24 + j] / norm.y_std[j]) as f32);
+    let bias = std::array::from_fn(|j| ((lin.slope[j] * norm.x_mean[24 + j] + lin.offset[j] - norm.y_mean[j]) / norm.y_std[j]) as f32);
+    (gain, bias)
+}
+
 pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOutcome), TrainError> {
     let cfg = job.cfg;
     let (h, f) = (cfg.history, cfg.horizon);
@@ -153,14 +161,15 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
     if train_wins.len() < cfg.batch || data.held_windows(h, f, 1).is_empty() {
         return Err(TrainError::Data(format!("{} samples give {} training windows of {h}+{f}: too few (need ≥ one batch of {} and a held-out part)", data.len(), train_wins.len(), cfg.batch)));
     }
-    let norm = data.normalization();
+    let norm = data.normalization(Some(cfg.velocity_scale));
     let fingerprint = Fingerprint { arch: job.arch.clone(), lr: job.lr, seed: job.seed, samples: data.len(), settings: serde_json::to_value(cfg).unwrap_or_default() };
     let ck = &job.checkpoint;
     std::fs::create_dir_all(ck).map_err(|e| ck_err(ck, e.to_string()))?;
     let (state_p, net_p, opt_p, best_p) = (ck.join("state.json"), ck.join("net.bpk"), ck.join("optim.bpk"), ck.join("best.bpk"));
 
     let dev = crate::nn::cpu_autodiff();
-    let mut net = init_net(&job.arch, h, f, job.seed, &dev);
+    let (gain, bias) = skip_from_linear(&super::linear::LinearMapper::fit(data), &norm);
+    let mut net = init_net(&job.arch, h, f, job.seed, &dev).with_skip(gain, bias);
     let mut optim = AdamWConfig::new()
         .with_epsilon(1e-8)
         .with_weight_decay(cfg.weight_decay as f32)
