@@ -118,3 +118,115 @@ fn train_and_eval_cli_and_corrupt_folders() {
     let o = calm(&["eval-mapper", "--data", data.to_str().unwrap(), "--models", bad.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+// ---- learned mappers (burn) ----
+
+use calm::mapper::nets::Arch;
+use calm::mapper::{save_model, StreamingNet, TrainJob};
+
+fn tiny_cfg() -> calm::config::MapperSection {
+    let mut c = Config::profile("quick").unwrap().mapper;
+    c.history = 24;
+    c.horizon = 8;
+    c.batch = 32;
+    c.max_epochs = 2;
+    c.train_stride = 8;
+    c.eval_stride = 8;
+    c.patience = 10;
+    c
+}
+
+fn tiny_transformer() -> Arch {
+    Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.1 }
+}
+
+fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::path::Path, seed: u64, resume: bool) -> Result<(calm::mapper::MapperModel, calm::mapper::TrainOutcome), calm::mapper::TrainError> {
+    let job = TrainJob { data, arch: tiny_transformer(), lr: 1e-3, cfg, seed, checkpoint: ck.to_path_buf(), resume };
+    calm::mapper::train::train(job, &mut |_, _, _, _| {})
+}
+
+#[test]
+fn training_resumes_after_an_interruption_and_continues_the_same_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0)).unwrap();
+    let data = MapperData::from_recording(&rec);
+    let mut cfg = tiny_cfg();
+    // One uninterrupted run of 3 epochs, and a run stopped after 2 then resumed to 3.
+    cfg.max_epochs = 3;
+    let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 3, false).unwrap();
+    let part = dir.path().join("part");
+    cfg.max_epochs = 2;
+    let (_, two) = train_tiny(&data, &cfg, &part, 3, false).unwrap();
+    assert_eq!((two.epochs, two.resumed), (2, false));
+    cfg.max_epochs = 3; // stopping criteria may change on resume
+    let (_, three) = train_tiny(&data, &cfg, &part, 3, true).unwrap();
+    assert!(three.resumed);
+    assert_eq!(three.epochs, 3);
+    assert_eq!(three.curve.len(), 3);
+    for (a, b) in three.curve.iter().zip(&full.curve) {
+        assert!((a.heldout_loss - b.heldout_loss).abs() <= 1e-6 * b.heldout_loss.abs().max(1e-3), "resumed run departs from the uninterrupted one: {} vs {}", a.heldout_loss, b.heldout_loss);
+    }
+    assert!(full.curve.iter().all(|c| c.heldout_loss.is_finite() && c.train_loss.is_finite()));
+    // Another seed (or architecture, or data) refuses to resume into the same checkpoint.
+    let e = train_tiny(&data, &cfg, &part, 4, true).unwrap_err().to_string();
+    assert!(e.contains("other settings"), "{e}");
+}
+
+#[test]
+fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [4, 4, 3, 1, 1, 1]\n", 30.0)).unwrap();
+    let data = MapperData::from_recording(&rec);
+    let mut cfg = tiny_cfg();
+    cfg.max_epochs = 1;
+    let (model, _) = train_tiny(&data, &cfg, &dir.path().join("ck"), 1, false).unwrap();
+    let out = dir.path().join("tf");
+    save_model(&out, &model, &serde_json::json!({})).unwrap();
+    let loaded = load_model(&out).unwrap();
+    let ts: Vec<usize> = data.held_windows(cfg.history, cfg.horizon, 17);
+    let a = model.forecast_batch(&data.x, &ts);
+    let b = loaded.forecast_batch(&data.x, &ts);
+    let worst = a.iter().flatten().flatten().zip(b.iter().flatten().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-9, "a saved and reloaded mapper must forecast identically (max diff {worst})");
+    assert!(a.iter().flatten().flatten().all(|v| v.is_finite()));
+
+    // Streaming from the episode start: every 4th push equals the batch forecast's first step
+    // of the window ending there (once a full history has arrived).
+    let mut s = StreamingNet::new(loaded.net.clone().unwrap(), loaded.norm.clone(), cfg.history, 4);
+    let mut checked = 0;
+    for t in 0..200 {
+        if let Some(c) = s.push(&data.x[t]) {
+            if t + 1 >= cfg.history {
+                let want = loaded.forecast(&data.x, t)[0];
+                for j in 0..6 {
+                    assert!((c[j] - want[j]).abs() < 1e-5, "t {t} joint {j}: stream {} vs batch {}", c[j], want[j]);
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 30);
+
+    // Corruption: garbage weights, an architecture that does not match the weights, a
+    // normalization with a bad velocity scale.
+    let bad = dir.path().join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    for f in ["model.json", "normalization.json"] {
+        std::fs::copy(out.join(f), bad.join(f)).unwrap();
+    }
+    let e = load_model(&bad).unwrap_err().to_string();
+    assert!(e.contains("weights.bpk"), "{e}");
+    std::fs::write(bad.join("weights.bpk"), b"not a burnpack file").unwrap();
+    let e = load_model(&bad).unwrap_err().to_string();
+    assert!(e.contains("weights.bpk"), "{e}");
+    std::fs::copy(out.join("weights.bpk"), bad.join("weights.bpk")).unwrap();
+    let spec = std::fs::read_to_string(out.join("model.json")).unwrap().replace("\"d_model\": 16", "\"d_model\": 32");
+    std::fs::write(bad.join("model.json"), spec).unwrap();
+    let e = load_model(&bad).unwrap_err().to_string();
+    assert!(e.contains("does not match"), "{e}");
+    std::fs::copy(out.join("model.json"), bad.join("model.json")).unwrap();
+    let norm = std::fs::read_to_string(out.join("normalization.json")).unwrap().replace("\"velocity_scale\": 0.0005", "\"velocity_scale\": -1.0");
+    std::fs::write(bad.join("normalization.json"), norm).unwrap();
+    let e = load_model(&bad).unwrap_err().to_string();
+    assert!(e.contains("velocity_scale"), "{e}");
+}

@@ -319,6 +319,8 @@ pub struct TransformerSection {
     pub layers: usize,
     pub heads: usize,
     pub d_ff: usize,
+    /// Dropout on the embedding and each residual branch during training.
+    pub dropout: f64,
     pub lr: f64,
 }
 
@@ -350,6 +352,9 @@ impl MapperSection {
             return check::err("mapper.mlp.hidden", "must list one or more positive widths");
         }
         check::positive("mapper.max_minutes", &[self.max_minutes])?;
+        if !(0.0..0.9).contains(&self.transformer.dropout) {
+            return check::err("mapper.transformer.dropout", "must be in [0, 0.9)");
+        }
         check::positive("mapper.huber_delta", &[self.huber_delta])?;
         check::positive("mapper.velocity_scale", &[self.velocity_scale])?;
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;

@@ -3,7 +3,7 @@
 //! forecasts `[B, F, 6]` (F steps of the six currents).
 
 use burn::module::{Module, Param};
-use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Dropout, DropoutConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
@@ -17,7 +17,8 @@ use crate::nn::{causal_softmax, elu, gelu, FusedGru, FusedGruConfig};
 pub enum Arch {
     Mlp { hidden: Vec<usize> },
     Gru { hidden: usize, layers: usize },
-    Transformer { d_model: usize, layers: usize, heads: usize, d_ff: usize },
+    /// `dropout` (training only) on the embedding and on each residual branch.
+    Transformer { d_model: usize, layers: usize, heads: usize, d_ff: usize, #[serde(default)] dropout: f64 },
 }
 
 impl Arch {
@@ -32,9 +33,10 @@ impl Arch {
         match self {
             Arch::Mlp { hidden } if hidden.is_empty() || hidden.iter().any(|h| *h == 0) => Err("mlp.hidden must list positive widths".into()),
             Arch::Gru { hidden, layers } if *hidden == 0 || *layers == 0 => Err("gru hidden and layers must be > 0".into()),
-            Arch::Transformer { d_model, layers, heads, d_ff } if *d_model == 0 || *layers == 0 || *heads == 0 || *d_ff == 0 || d_model % heads != 0 => {
+            Arch::Transformer { d_model, layers, heads, d_ff, .. } if *d_model == 0 || *layers == 0 || *heads == 0 || *d_ff == 0 || d_model % heads != 0 => {
                 Err(format!("transformer needs positive sizes and d_model ({d_model}) divisible by heads ({heads})"))
             }
+            Arch::Transformer { dropout, .. } if !(0.0..0.9).contains(dropout) => Err(format!("transformer dropout must be in [0, 0.9), got {dropout}")),
             _ => Ok(()),
         }
     }
@@ -42,7 +44,7 @@ impl Arch {
         let core = match self {
             Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(history, horizon, hidden, dev)),
             Arch::Gru { hidden, layers } => Core::Gru(GruNet::new(horizon, *hidden, *layers, dev)),
-            Arch::Transformer { d_model, layers, heads, d_ff } => Core::Transformer(TransformerNet::new(history, horizon, *d_model, *layers, *heads, *d_ff, dev)),
+            Arch::Transformer { d_model, layers, heads, d_ff, dropout } => Core::Transformer(TransformerNet::new(history, horizon, [*d_model, *layers, *heads, *d_ff], *dropout, dev)),
         };
         Net { core, skip_gain: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)), skip_bias: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)) }
     }
@@ -146,11 +148,12 @@ pub struct Block {
     ln2: LayerNorm,
     ff1: Linear,
     ff2: Linear,
+    drop: Dropout,
     heads: usize,
 }
 
 impl Block {
-    fn new(d: usize, heads: usize, d_ff: usize, dev: &Device) -> Self {
+    fn new(d: usize, heads: usize, d_ff: usize, dropout: f64, dev: &Device) -> Self {
         Block {
             ln1: LayerNormConfig::new(d).init(dev),
             qkv: LinearConfig::new(d, 3 * d).init(dev),
@@ -158,6 +161,7 @@ impl Block {
             ln2: LayerNormConfig::new(d).init(dev),
             ff1: LinearConfig::new(d, d_ff).init(dev),
             ff2: LinearConfig::new(d_ff, d).init(dev),
+            drop: DropoutConfig::new(dropout).init(),
             heads,
         }
     }
@@ -187,9 +191,9 @@ impl Block {
         // The final token attends to all; every other row through the fused causal softmax.
         let att = if last_only { softmax(scores, 3) } else { causal_softmax(scores) };
         let ctx = att.matmul(v).swap_dims(1, 2).reshape([b, tq, d]);
-        let x = x_res + self.out.forward(ctx);
+        let x = x_res + self.drop.forward(self.out.forward(ctx));
         let y = self.ff2.forward(gelu(self.ff1.forward(self.ln2.forward(x.clone()))));
-        x + y
+        x + self.drop.forward(y)
     }
 }
 
@@ -201,18 +205,22 @@ pub struct TransformerNet {
     blocks: Vec<Block>,
     ln_f: LayerNorm,
     head: Linear,
+    drop: Dropout,
     horizon: usize,
 }
 
 impl TransformerNet {
-    fn new(history: usize, horizon: usize, d: usize, layers: usize, heads: usize, d_ff: usize, dev: &Device) -> Self {
+    /// `size` = [d_model, layers, heads, d_ff].
+    fn new(history: usize, horizon: usize, size: [usize; 4], dropout: f64, dev: &Device) -> Self {
+        let [d, layers, heads, d_ff] = size;
         TransformerNet {
             embed: LinearConfig::new(X_DIM, d).init(dev),
             embed_ln: LayerNormConfig::new(d).init(dev),
             pos: Initializer::Normal { mean: 0.0, std: 0.02 }.init([history, d], dev),
-            blocks: (0..layers).map(|_| Block::new(d, heads, d_ff, dev)).collect(),
+            blocks: (0..layers).map(|_| Block::new(d, heads, d_ff, dropout, dev)).collect(),
             ln_f: LayerNormConfig::new(d).init(dev),
             head: LinearConfig::new(d, horizon * 6).init(dev),
+            drop: DropoutConfig::new(dropout).init(),
             horizon,
         }
     }
@@ -223,7 +231,7 @@ impl TransformerNet {
         let [h, d] = pos.dims();
         assert!(t <= h, "window of {t} steps exceeds the positional table ({h})");
         let pos = pos.narrow(0, h - t, t).reshape([1, t, d]);
-        let mut z = gelu(self.embed_ln.forward(self.embed.forward(x))) + pos;
+        let mut z = self.drop.forward(gelu(self.embed_ln.forward(self.embed.forward(x))) + pos);
         let n = self.blocks.len();
         for (i, blk) in self.blocks.iter().enumerate() {
             z = blk.forward(z, i + 1 == n);

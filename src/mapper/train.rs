@@ -162,7 +162,14 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         return Err(TrainError::Data(format!("{} samples give {} training windows of {h}+{f}: too few (need ≥ one batch of {} and a held-out part)", data.len(), train_wins.len(), cfg.batch)));
     }
     let norm = data.normalization(Some(cfg.velocity_scale));
-    let fingerprint = Fingerprint { arch: job.arch.clone(), lr: job.lr, seed: job.seed, samples: data.len(), settings: serde_json::to_value(cfg).unwrap_or_default() };
+    // Stopping criteria may change on resume; everything that shapes the trajectory may not.
+    let mut settings = serde_json::to_value(cfg).unwrap_or_default();
+    if let Some(m) = settings.as_object_mut() {
+        for k in ["max_epochs", "max_minutes", "patience", "mlp", "gru", "transformer"] {
+            m.remove(k);
+        }
+    }
+    let fingerprint = Fingerprint { arch: job.arch.clone(), lr: job.lr, seed: job.seed, samples: data.len(), settings };
     let ck = &job.checkpoint;
     std::fs::create_dir_all(ck).map_err(|e| ck_err(ck, e.to_string()))?;
     let (state_p, net_p, opt_p, best_p) = (ck.join("state.json"), ck.join("net.bpk"), ck.join("optim.bpk"), ck.join("best.bpk"));
@@ -211,6 +218,8 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         let mut wins: Vec<usize> = train_wins.iter().copied().skip(offset).step_by(stride).collect();
         wins.shuffle(&mut rng);
         let n_batches = wins.len() / cfg.batch;
+        // Dropout masks from a per-epoch seed: a resumed run draws what the uninterrupted one would.
+        dev.seed(job.seed.wrapping_add(epoch as u64 * 7919));
         let t0 = Instant::now();
         let mut sum = 0.0;
         for (bi, chunk) in wins.chunks_exact(cfg.batch).enumerate() {

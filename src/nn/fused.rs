@@ -27,6 +27,25 @@ fn f32_tensor(v: Vec<f32>, like: &FlexTensor) -> FlexTensor {
     FlexTensor::new(Bytes::from_elems(v), Layout::contiguous(like.layout().shape().clone()), DType::F32)
 }
 
+type Uninit = std::mem::MaybeUninit<f32>;
+
+/// An output buffer the kernels fill completely (no zeroing pass first: a zeroed large
+/// allocation is served from fresh OS pages, which the kernel then has to clear).
+fn out_buffer(n: usize) -> Vec<Uninit> {
+    let mut v: Vec<Uninit> = Vec::with_capacity(n);
+    // SAFETY: MaybeUninit<f32> needs no initialisation.
+    unsafe { v.set_len(n) };
+    v
+}
+
+/// The buffer as floats, once every element has been written.
+fn assume_written(v: Vec<Uninit>) -> Vec<f32> {
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: every kernel below writes each element of its output exactly once before this is
+    // called; MaybeUninit<f32> has the layout of f32; same pointer, length and capacity.
+    unsafe { Vec::from_raw_parts(v.as_mut_ptr() as *mut f32, v.len(), v.capacity()) }
+}
+
 fn contiguous_f32(t: &FlexTensor) -> Option<FlexTensor> {
     (t.dtype() == DType::F32).then(|| t.to_contiguous())
 }
@@ -40,23 +59,27 @@ fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
     let shape = x.layout().shape().clone();
     let t = shape[shape.len() - 1];
     let input: &[f32] = x.storage();
-    let mut out = vec![0.0f32; input.len()];
+    let mut out = out_buffer(input.len());
     let chunk = rows_per_task(t) * t;
     out.par_chunks_mut(chunk).zip(input.par_chunks(chunk)).for_each(|(o, i)| {
         for (r, (orow, irow)) in o.chunks_exact_mut(t).zip(i.chunks_exact(t)).enumerate() {
             let n = r % t + 1; // row i sees columns 0..=i
             let m = irow[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut s = 0.0;
+            let mut s = 0.0f32;
             for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
-                let e = (iv - m).exp();
-                *ov = e;
-                s += e;
+                s += *ov.write((iv - m).exp());
             }
             let inv = 1.0 / s;
-            orow[..n].iter_mut().for_each(|v| *v *= inv);
+            for ov in &mut orow[..n] {
+                // SAFETY: written in the loop above.
+                unsafe { *ov.assume_init_mut() *= inv };
+            }
+            orow[n..].iter_mut().for_each(|v| {
+                v.write(0.0);
+            });
         }
     });
-    f32_tensor(out, x)
+    f32_tensor(assume_written(out), x)
 }
 
 /// dS = P ⊙ (dP − Σ_j dP_j P_j) on the unmasked part, 0 elsewhere.
@@ -64,45 +87,48 @@ fn softmax_bwd(p: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     let t = p.layout().shape()[p.layout().shape().len() - 1];
     let g = grad.to_contiguous();
     let (pv, gv): (&[f32], &[f32]) = (p.storage(), g.storage());
-    let mut out = vec![0.0f32; pv.len()];
+    let mut out = out_buffer(pv.len());
     let chunk = rows_per_task(t) * t;
     out.par_chunks_mut(chunk).zip(pv.par_chunks(chunk).zip(gv.par_chunks(chunk))).for_each(|(o, (pc, gc))| {
         for (r, ((orow, prow), grow)) in o.chunks_exact_mut(t).zip(pc.chunks_exact(t)).zip(gc.chunks_exact(t)).enumerate() {
             let n = r % t + 1;
             let dot: f32 = prow[..n].iter().zip(&grow[..n]).map(|(a, b)| a * b).sum();
             for j in 0..n {
-                orow[j] = prow[j] * (grow[j] - dot);
+                orow[j].write(prow[j] * (grow[j] - dot));
             }
+            orow[n..].iter_mut().for_each(|v| {
+                v.write(0.0);
+            });
         }
     });
-    f32_tensor(out, p)
+    f32_tensor(assume_written(out), p)
 }
 
 fn gelu_fwd(x: &FlexTensor) -> FlexTensor {
     let input: &[f32] = x.storage();
-    let mut out = vec![0.0f32; input.len()];
+    let mut out = out_buffer(input.len());
     out.par_chunks_mut(8192).zip(input.par_chunks(8192)).for_each(|(o, i)| {
         for (ov, &v) in o.iter_mut().zip(i) {
             let u = GELU_C * v * (1.0 + GELU_A * v * v);
-            *ov = v / (1.0 + (-u).exp());
+            ov.write(v / (1.0 + (-u).exp()));
         }
     });
-    f32_tensor(out, x)
+    f32_tensor(assume_written(out), x)
 }
 
 fn gelu_bwd(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     let g = grad.to_contiguous();
     let (xv, gv): (&[f32], &[f32]) = (x.storage(), g.storage());
-    let mut out = vec![0.0f32; xv.len()];
+    let mut out = out_buffer(xv.len());
     out.par_chunks_mut(8192).zip(xv.par_chunks(8192).zip(gv.par_chunks(8192))).for_each(|(o, (xc, gc))| {
         for ((ov, &v), &gr) in o.iter_mut().zip(xc).zip(gc) {
             let v2 = v * v;
             let u = GELU_C * v * (1.0 + GELU_A * v2);
             let s = 1.0 / (1.0 + (-u).exp());
-            *ov = gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2));
+            ov.write(gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2)));
         }
     });
-    f32_tensor(out, x)
+    f32_tensor(assume_written(out), x)
 }
 
 #[derive(Debug)]
