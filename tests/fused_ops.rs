@@ -71,3 +71,33 @@ fn fused_ops_run_on_plain_tensors_and_non_contiguous_input() {
     assert!(max_diff(&to_vec(g.clone()), &to_vec(r)) < 1e-6);
     assert!(to_vec(g).iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn data_parallel_gradients_equal_the_whole_batch_gradient() {
+    use burn::module::Module;
+    use burn::nn::{Linear, LinearConfig};
+    let dev = cpu_autodiff();
+    dev.seed(5);
+    let lin: Linear = LinearConfig::new(7, 3).init(&dev);
+    let x: Tensor<2> = Tensor::random([16, 7], Distribution::Normal(0.0, 1.0), &dev);
+    let loss = |m: &Linear, rows: std::ops::Range<usize>| gelu(m.forward(x.clone().narrow(0, rows.start, rows.len()))).powi_scalar(2).mean();
+    let (g1, l1) = calm::nn::mean_grads(&lin, &dev, 1, |m, _| loss(m, 0..16));
+    let (g2, l2) = calm::nn::mean_grads(&lin, &dev, 2, |m, i| loss(m, i * 8..(i + 1) * 8));
+    assert!((l1 - l2).abs() < 1e-6, "{l1} vs {l2}");
+    let mut ids = Vec::new();
+    struct Ids<'a>(&'a mut Vec<burn::module::ParamId>);
+    impl burn::module::ModuleVisitor for Ids<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            self.0.push(p.id);
+        }
+    }
+    lin.visit(&mut Ids(&mut ids));
+    assert_eq!(ids.len(), 2);
+    let w1 = to_vec(g1.get::<2>(ids[0]).unwrap());
+    let w2 = to_vec(g2.get::<2>(ids[0]).unwrap());
+    assert!(max_diff(&w1, &w2) < 1e-6, "weight gradients differ");
+    let b1 = to_vec(g1.get::<1>(ids[1]).unwrap());
+    let b2 = to_vec(g2.get::<1>(ids[1]).unwrap());
+    assert!(max_diff(&b1, &b2) < 1e-6, "bias gradients differ");
+    assert!(w1.iter().any(|v| v.abs() > 1e-4));
+}

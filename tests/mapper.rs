@@ -141,7 +141,11 @@ fn tiny_transformer() -> Arch {
 }
 
 fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::path::Path, seed: u64, resume: bool) -> Result<(calm::mapper::MapperModel, calm::mapper::TrainOutcome), calm::mapper::TrainError> {
-    let job = TrainJob { data, arch: tiny_transformer(), lr: 1e-3, cfg, seed, checkpoint: ck.to_path_buf(), resume };
+    let arch = match tiny_transformer() {
+        Arch::Transformer { d_model, layers, heads, d_ff, .. } => Arch::Transformer { d_model, layers, heads, d_ff, dropout: cfg.transformer.dropout },
+        other => other,
+    };
+    let job = TrainJob { data, arch, lr: 1e-3, cfg, seed, checkpoint: ck.to_path_buf(), resume };
     calm::mapper::train::train(job, &mut |_, _, _, _| {})
 }
 
@@ -151,6 +155,9 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
     let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0)).unwrap();
     let data = MapperData::from_recording(&rec);
     let mut cfg = tiny_cfg();
+    // Dropout draws from burn's shared RNG, whose order across the data-parallel threads is not
+    // fixed: bit-exact continuation is checked without it.
+    cfg.transformer.dropout = 0.0;
     // One uninterrupted run of 3 epochs, and a run stopped after 2 then resumed to 3.
     cfg.max_epochs = 3;
     let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 3, false).unwrap();

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::AdamWConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -44,10 +44,14 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
         let y: Vec<f32> = (0..b * f * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
         (x, y)
     };
+    let parts = super::train::parallel_parts(b);
     let mut step = |x: Vec<f32>, y: Vec<f32>| {
-        let pred = net.clone().forward(crate::nn::tensor3(x, [b, h, X_DIM], &dev));
-        let loss = alignment_loss(pred, crate::nn::tensor3(y, [b, f, 6], &dev), cfg);
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        let bp = b / parts;
+        let (grads, _) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {
+            let xs = crate::nn::tensor3(x[i * bp * h * X_DIM..(i + 1) * bp * h * X_DIM].to_vec(), [bp, h, X_DIM], &dev);
+            let ys = crate::nn::tensor3(y[i * bp * f * 6..(i + 1) * bp * f * 6].to_vec(), [bp, f, 6], &dev);
+            alignment_loss(m.forward(xs), ys, cfg)
+        });
         net = optim.step(lr, net.clone(), grads);
     };
     // Warm-up (allocator, lazy kernels), then timed batches with data generation excluded.

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::AdamWConfig;
 use burn::tensor::Tensor;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -136,6 +136,13 @@ fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &Mapper
     sum / n.max(1) as f64
 }
 
+/// How many equal parts a batch is split into for data-parallel gradients: one per core, as long
+/// as the batch divides evenly (the result does not depend on it beyond float rounding).
+pub fn parallel_parts(batch: usize) -> usize {
+    let cores = rayon::current_num_threads().max(1);
+    (1..=cores).rev().find(|p| batch % p == 0 && batch / p >= 8).unwrap_or(1)
+}
+
 /// Initialise a network deterministically from `seed` (burn initialises lazily: one forward
 /// right after building fixes every parameter).
 pub fn init_net(arch: &Arch, history: usize, horizon: usize, seed: u64, dev: &burn::tensor::Device) -> Net {
@@ -199,6 +206,7 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         let _ = std::fs::remove_file(&best_p);
     }
 
+    let parts = parallel_parts(cfg.batch);
     let started = Instant::now();
     let elapsed0 = state.elapsed_s;
     let stride = cfg.train_stride.max(1);
@@ -223,14 +231,16 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         let t0 = Instant::now();
         let mut sum = 0.0;
         for (bi, chunk) in wins.chunks_exact(cfg.batch).enumerate() {
-            let pred = net.forward(windows_tensor(&data.x, chunk, h, &norm, &dev));
-            let loss = alignment_loss(pred, targets_tensor(&data.y, chunk, f, &norm, &dev), cfg);
-            let lv = scalar(loss.clone().detach());
+            let bp = chunk.len() / parts;
+            let (grads, lv) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {
+                let part = &chunk[i * bp..(i + 1) * bp];
+                let pred = m.forward(windows_tensor(&data.x, part, h, &norm, &dev));
+                alignment_loss(pred, targets_tensor(&data.y, part, f, &norm, &dev), cfg)
+            });
             if !lv.is_finite() {
                 return Err(TrainError::Diverged { epoch });
             }
             sum += lv;
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
             net = optim.step(state.lr, net, grads);
             progress(epoch, bi + 1, n_batches, sum / (bi + 1) as f64);
         }
