@@ -12,6 +12,7 @@ pub mod gap;
 pub mod hardware;
 pub mod mapper;
 pub mod nn;
+pub mod ppo;
 pub mod record;
 pub mod report;
 pub mod robot;

@@ -17,6 +17,7 @@ pub struct Config {
     pub randomization: RandomizationSection,
     pub collect: CollectSection,
     pub mapper: MapperSection,
+    pub ppo: PpoSection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -143,6 +144,7 @@ impl Config {
         self.randomization.validate()?;
         self.collect.validate()?;
         self.mapper.validate()?;
+        self.ppo.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -363,6 +365,74 @@ impl MapperSection {
         check::non_negative("mapper.weight_decay", &[self.weight_decay])?;
         for (key, lr) in [("mapper.mlp.lr", self.mlp.lr), ("mapper.gru.lr", self.gru.lr), ("mapper.transformer.lr", self.transformer.lr)] {
             check::positive(key, &[lr])?;
+        }
+        Ok(())
+    }
+}
+
+/// PPO for the privileged teachers (issue 7; the paper: 512 environments on a GPU).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PpoSection {
+    pub num_envs: usize,
+    /// Steps collected per environment per iteration.
+    pub steps_per_env: usize,
+    pub epochs: usize,
+    pub minibatches: usize,
+    pub gamma: f64,
+    pub lambda: f64,
+    /// Surrogate and value clipping range.
+    pub clip: f64,
+    pub entropy_coef: f64,
+    pub value_coef: f64,
+    /// Initial learning rate, adapted within [lr_min, lr_max] to keep the KL near kl_target
+    /// (0 = fixed learning rate).
+    pub lr: f64,
+    pub lr_min: f64,
+    pub lr_max: f64,
+    pub kl_target: f64,
+    pub max_grad_norm: f64,
+    /// Normalised observations are clipped to ±obs_clip.
+    pub obs_clip: f64,
+    pub hidden: Vec<usize>,
+    /// "elu" or "tanh".
+    pub activation: String,
+    pub init_log_std: f64,
+    /// Checkpoint every this many iterations.
+    pub save_every: usize,
+}
+
+impl PpoSection {
+    fn validate(&self) -> V {
+        for (key, v) in [("ppo.num_envs", self.num_envs), ("ppo.steps_per_env", self.steps_per_env), ("ppo.epochs", self.epochs), ("ppo.minibatches", self.minibatches), ("ppo.save_every", self.save_every)] {
+            if v == 0 {
+                return check::err(key, "must be ≥ 1");
+            }
+        }
+        if self.num_envs * self.steps_per_env < self.minibatches {
+            return check::err("ppo.minibatches", "more minibatches than samples per iteration");
+        }
+        for (key, v) in [("ppo.gamma", self.gamma), ("ppo.lambda", self.lambda)] {
+            if !(0.0..=1.0).contains(&v) {
+                return check::err(key, "must be in [0, 1]");
+            }
+        }
+        check::positive("ppo.clip", &[self.clip])?;
+        check::non_negative("ppo.entropy_coef", &[self.entropy_coef])?;
+        check::positive("ppo.value_coef", &[self.value_coef])?;
+        check::positive("ppo.lr", &[self.lr, self.lr_min, self.lr_max])?;
+        if !(self.lr_min <= self.lr && self.lr <= self.lr_max) {
+            return check::err("ppo.lr", "must lie within [lr_min, lr_max]");
+        }
+        check::non_negative("ppo.kl_target", &[self.kl_target])?;
+        check::positive("ppo.max_grad_norm", &[self.max_grad_norm])?;
+        check::positive("ppo.obs_clip", &[self.obs_clip])?;
+        check::finite("ppo.init_log_std", &[self.init_log_std])?;
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return check::err("ppo.hidden", "must list one or more positive widths");
+        }
+        if !matches!(self.activation.as_str(), "elu" | "tanh") {
+            return check::err("ppo.activation", format!("must be \"elu\" or \"tanh\", got \"{}\"", self.activation));
         }
         Ok(())
     }

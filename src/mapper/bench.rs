@@ -26,7 +26,8 @@ pub struct ModelBench {
     pub train_batches: usize,
     pub train_samples_per_s: f64,
     pub train_ms_per_batch: f64,
-    /// Mean time of one 120 Hz push (3 of 4 only store the sample; every 4th runs the network).
+    /// Mean time of one 120 Hz push on one core (3 of 4 only store the sample; every 4th runs
+    /// the network).
     pub stream_us_per_step: f64,
     /// Median time of a push that runs the network (the 30 Hz student step's mapper cost).
     pub stream_us_per_inference_p50: f64,
@@ -66,6 +67,25 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
     }
     let n = batches.max(1) as f64;
     let norm = Normalization { velocity_scale: None, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    // Streaming runs on one core (a rayon pool of one thread), as it would beside the student.
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("one-thread pool");
+    let (per_step, p50) = pool.install(|| stream_timing(arch, h, f, seed, norm));
+    ModelBench {
+        model: name.into(),
+        arch: arch.clone(),
+        params,
+        batch: b,
+        history: h,
+        horizon: f,
+        train_batches: batches.max(1),
+        train_samples_per_s: b as f64 * n / total,
+        train_ms_per_batch: total / n * 1e3,
+        stream_us_per_step: per_step,
+        stream_us_per_inference_p50: p50,
+    }
+}
+
+fn stream_timing(arch: &Arch, h: usize, f: usize, seed: u64, norm: Normalization) -> (f64, f64) {
     let plain = init_net(arch, h, f, seed, &crate::nn::cpu());
     let mut s = StreamingNet::new(plain, norm, h, 4);
     let mut sample = [0.0f64; X_DIM];
@@ -84,19 +104,7 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
     }
     let per_step = t_all.elapsed().as_secs_f64() * 1e6 / pushes as f64;
     infer.sort_by(|a, b| a.total_cmp(b));
-    ModelBench {
-        model: name.into(),
-        arch: arch.clone(),
-        params,
-        batch: b,
-        history: h,
-        horizon: f,
-        train_batches: batches.max(1),
-        train_samples_per_s: b as f64 * n / total,
-        train_ms_per_batch: total / n * 1e3,
-        stream_us_per_step: per_step,
-        stream_us_per_inference_p50: infer.get(infer.len() / 2).copied().unwrap_or(f64::NAN),
-    }
+    (per_step, infer.get(infer.len() / 2).copied().unwrap_or(f64::NAN))
 }
 
 /// The three learned mappers of a profile.

@@ -1,0 +1,325 @@
+//! The PPO trainer: collection with the frozen policy, GAE, and epochs of clipped-surrogate
+//! minibatch updates with value clipping, an entropy bonus, gradient-norm clipping and a
+//! learning rate adapted to a KL target; checkpoints hold everything a resumed run needs.
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use super::buffer::{gae, Rollout};
+use super::normalizer::RunningNorm;
+use super::policy::{ActorCritic, PolicyArch};
+use super::VecEnv;
+use crate::config::PpoSection;
+use crate::nn::{tensor1, tensor2, to_vec};
+
+const LN_2PI: f32 = 1.837_877_1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PpoError {
+    #[error("PPO checkpoint '{path}': {message}")]
+    Checkpoint { path: String, message: String },
+    #[error("PPO: {0}")]
+    Invalid(String),
+}
+
+fn ck(path: &Path, m: impl Into<String>) -> PpoError {
+    PpoError::Checkpoint { path: path.display().to_string(), message: m.into() }
+}
+
+/// Per-iteration metrics (one JSONL line each).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct IterationStats {
+    pub iteration: usize,
+    /// Mean return and length of the episodes that ended in this iteration (NaN if none did).
+    pub mean_return: f64,
+    pub mean_length: f64,
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub kl: f64,
+    pub entropy: f64,
+    pub lr: f64,
+    pub value_loss: f64,
+    pub surrogate: f64,
+    pub collect_steps_per_s: f64,
+    pub update_samples_per_s: f64,
+    pub steps_per_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct State {
+    arch: PolicyArch,
+    settings: PpoSection,
+    iteration: usize,
+    lr: f64,
+    norm: RunningNorm,
+    rng_seed: [u8; 32],
+    rng_word_pos: String,
+}
+
+pub struct Ppo {
+    pub arch: PolicyArch,
+    pub settings: PpoSection,
+    model: ActorCritic,
+    optim: ModuleOptimizer,
+    pub norm: RunningNorm,
+    pub lr: f64,
+    pub iteration: usize,
+    rng: ChaCha8Rng,
+    dev: Device,
+    obs: Vec<f32>,
+    ep_return: Vec<f64>,
+    ep_len: Vec<usize>,
+}
+
+fn optimizer(s: &PpoSection) -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(1e-8).with_grad_clipping(Some(GradientClippingConfig::Norm(s.max_grad_norm as f32))).init()
+}
+
+impl Ppo {
+    pub fn new(arch: PolicyArch, settings: PpoSection, seed: u64) -> Self {
+        let dev = crate::nn::cpu_autodiff();
+        dev.seed(seed);
+        let model = ActorCritic::new(&arch, &dev);
+        let _ = model.value(Tensor::zeros([1, arch.obs_dim], &dev)); // materialise lazily-initialised weights now
+        let _ = model.mean(Tensor::zeros([1, arch.obs_dim], &dev));
+        let norm = RunningNorm::new(arch.obs_dim, settings.obs_clip);
+        Ppo { optim: optimizer(&settings), lr: settings.lr, norm, model, arch, settings, iteration: 0, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed), dev, obs: vec![], ep_return: vec![], ep_len: vec![] }
+    }
+
+    /// The frozen policy (plain device) for evaluation and deployment.
+    pub fn policy(&self) -> ActorCritic {
+        self.model.valid()
+    }
+
+    /// Deterministic actions (the mean, clipped to [-1, 1]) for raw observations.
+    pub fn act_mean(policy: &ActorCritic, norm: &RunningNorm, obs: &[f32], obs_dim: usize) -> Vec<f32> {
+        let n = obs.len() / obs_dim;
+        let x = tensor2(norm.apply(obs), [n, obs_dim], &crate::nn::cpu());
+        to_vec(policy.mean(x)).into_iter().map(|a| a.clamp(-1.0, 1.0)).collect()
+    }
+
+    /// One PPO iteration: collect `steps` per environment, then update.
+    pub fn iterate(&mut self, env: &mut dyn VecEnv) -> IterationStats {
+        let (n, od, ad) = (env.num_envs(), self.arch.obs_dim, self.arch.act_dim);
+        if self.obs.len() != n * od {
+            self.obs = env.reset();
+            self.ep_return = vec![0.0; n];
+            self.ep_len = vec![0; n];
+        }
+        let s = self.settings.clone();
+        let t_steps = s.steps_per_env;
+        let plain = crate::nn::cpu();
+        let frozen = self.model.valid();
+        let log_std: Vec<f32> = to_vec(frozen.log_std());
+        let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
+        let mut ro = Rollout { n, t: t_steps, ..Default::default() };
+        let (mut finished_ret, mut finished_len, mut succ, mut ended) = (0.0, 0.0, 0usize, 0usize);
+        let t0 = Instant::now();
+        for _ in 0..t_steps {
+            self.norm.update(&self.obs);
+            let o = self.norm.apply(&self.obs);
+            let ot = tensor2(o.clone(), [n, od], &plain);
+            let mean = to_vec(frozen.mean(ot.clone()));
+            let value = to_vec(frozen.value(ot));
+            let mut act = vec![0.0f32; n * ad];
+            let mut logp = vec![0.0f32; n];
+            for e in 0..n {
+                let mut lp = 0.0;
+                for k in 0..ad {
+                    let eps: f32 = self.rng.sample(StandardNormal);
+                    act[e * ad + k] = mean[e * ad + k] + std[k] * eps;
+                    lp += -0.5 * eps * eps - log_std[k] - 0.5 * LN_2PI;
+                }
+                logp[e] = lp;
+            }
+            let clipped: Vec<f32> = act.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
+            let out = env.step(&clipped);
+            let mut rew = out.reward.clone();
+            // Time-out bootstrapping: an episode cut by its time limit is not a terminal state.
+            let cut: Vec<usize> = (0..n).filter(|&e| out.done[e] && out.truncated[e]).collect();
+            if !cut.is_empty() {
+                let fo: Vec<f32> = cut.iter().flat_map(|&e| out.final_obs[e * od..(e + 1) * od].to_vec()).collect();
+                let v = to_vec(frozen.value(tensor2(self.norm.apply(&fo), [cut.len(), od], &plain)));
+                for (i, &e) in cut.iter().enumerate() {
+                    rew[e] += s.gamma as f32 * v[i];
+                }
+            }
+            for e in 0..n {
+                self.ep_return[e] += out.reward[e] as f64;
+                self.ep_len[e] += 1;
+                if out.done[e] {
+                    finished_ret += self.ep_return[e];
+                    finished_len += self.ep_len[e] as f64;
+                    ended += 1;
+                    if out.success[e] == Some(true) {
+                        succ += 1;
+                    }
+                    self.ep_return[e] = 0.0;
+                    self.ep_len[e] = 0;
+                }
+            }
+            ro.obs.extend_from_slice(&o);
+            ro.actions.extend_from_slice(&act);
+            ro.logp.extend_from_slice(&logp);
+            ro.mean.extend_from_slice(&mean);
+            ro.values.extend_from_slice(&value);
+            ro.rewards.extend_from_slice(&rew);
+            ro.dones.extend_from_slice(&out.done);
+            self.obs = out.obs;
+        }
+        let o = self.norm.apply(&self.obs);
+        let last_v = to_vec(frozen.value(tensor2(o, [n, od], &plain)));
+        let collect_s = t0.elapsed().as_secs_f64();
+        let (mut adv, ret) = gae(&ro, &last_v, s.gamma as f32, s.lambda as f32);
+        let am = adv.iter().sum::<f32>() / adv.len() as f32;
+        let asd = (adv.iter().map(|a| (a - am).powi(2)).sum::<f32>() / adv.len() as f32).sqrt().max(1e-8);
+        adv.iter_mut().for_each(|a| *a = (*a - am) / asd);
+
+        let t1 = Instant::now();
+        let (kl, ent, vl, sl, updates) = self.update(&ro, &adv, &ret, &log_std);
+        let update_s = t1.elapsed().as_secs_f64();
+        self.iteration += 1;
+        let samples = (n * t_steps) as f64;
+        IterationStats {
+            iteration: self.iteration,
+            mean_return: if ended > 0 { finished_ret / ended as f64 } else { f64::NAN },
+            mean_length: if ended > 0 { finished_len / ended as f64 } else { f64::NAN },
+            episodes: ended,
+            success_rate: if ended > 0 { succ as f64 / ended as f64 } else { f64::NAN },
+            kl,
+            entropy: ent,
+            lr: self.lr,
+            value_loss: vl,
+            surrogate: sl,
+            collect_steps_per_s: samples / collect_s.max(1e-9),
+            update_samples_per_s: samples * updates as f64 / update_s.max(1e-9),
+            steps_per_s: samples / (collect_s + update_s).max(1e-9),
+        }
+    }
+
+    /// Epochs of minibatch updates; returns mean (KL, entropy, value loss, surrogate) and the
+    /// number of passes over the batch.
+    fn update(&mut self, ro: &Rollout, adv: &[f32], ret: &[f32], old_log_std: &[f32]) -> (f64, f64, f64, f64, usize) {
+        let s = self.settings.clone();
+        let (od, ad) = (self.arch.obs_dim, self.arch.act_dim);
+        let total = ro.n * ro.t;
+        let mb = (total / s.minibatches.max(1)).max(1);
+        let mut idx: Vec<usize> = (0..total).collect();
+        let (mut kl_sum, mut ent_sum, mut vl_sum, mut sl_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0usize);
+        let dev = self.dev.clone();
+        let old_ls = tensor1(old_log_std.to_vec(), &dev).reshape([1, ad]);
+        for _ in 0..s.epochs {
+            idx.shuffle(&mut self.rng);
+            for chunk in idx.chunks_exact(mb) {
+                let parts = crate::mapper::train::parallel_parts(chunk.len());
+                let gather = |src: &[f32], w: usize, rows: &[usize]| -> Vec<f32> { rows.iter().flat_map(|&i| src[i * w..(i + 1) * w].iter().copied()).collect() };
+                let kl_cell = std::sync::Mutex::new((0.0f64, 0.0f64, 0.0f64, 0.0f64));
+                let (grads, _) = crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
+                    let bp = chunk.len() / parts;
+                    let rows = &chunk[p * bp..(p + 1) * bp];
+                    let obs = tensor2(gather(&ro.obs, od, rows), [bp, od], &dev);
+                    let act = tensor2(gather(&ro.actions, ad, rows), [bp, ad], &dev);
+                    let old_mu = tensor2(gather(&ro.mean, ad, rows), [bp, ad], &dev);
+                    let old_lp = tensor1(gather(&ro.logp, 1, rows), &dev);
+                    let a = tensor1(gather(adv, 1, rows), &dev);
+                    let r = tensor1(gather(ret, 1, rows), &dev);
+                    let old_v = tensor1(gather(&ro.values, 1, rows), &dev);
+                    let mu = m.mean(obs.clone());
+                    let ls = m.log_std().reshape([1, ad]);
+                    let inv_var = ls.clone().mul_scalar(-2.0).exp();
+                    let z = (act - mu.clone()).powi_scalar(2) * inv_var.clone();
+                    let logp = (z.sum_dim(1).reshape([bp]).mul_scalar(-0.5) - ls.clone().sum()).sub_scalar(0.5 * ad as f32 * LN_2PI);
+                    let ratio = (logp - old_lp).exp();
+                    let s1 = ratio.clone() * a.clone();
+                    let s2 = ratio.clamp(1.0 - s.clip as f32, 1.0 + s.clip as f32) * a;
+                    let surrogate = s1.min_pair(s2).mean().neg();
+                    let v = m.value(obs);
+                    let v_clip = old_v.clone() + (v.clone() - old_v).clamp(-s.clip as f32, s.clip as f32);
+                    let vloss = (v - r.clone()).powi_scalar(2).max_pair((v_clip - r).powi_scalar(2)).mean();
+                    let entropy = ls.clone().sum().add_scalar(0.5 * ad as f32 * (1.0 + LN_2PI));
+                    // Exact KL(old ‖ new) of the diagonal Gaussians.
+                    let kl = (ls.clone() - old_ls.clone() + ((old_ls.clone().mul_scalar(2.0).exp() + (old_mu - mu).powi_scalar(2)) * inv_var).mul_scalar(0.5)).sub_scalar(0.5).sum_dim(1).mean();
+                    let loss = surrogate.clone() + vloss.clone().mul_scalar(s.value_coef as f32) - entropy.clone().mul_scalar(s.entropy_coef as f32);
+                    let sc = |t: Tensor<1>| to_vec(t.detach()).first().copied().unwrap_or(f32::NAN) as f64;
+                    let mut c = kl_cell.lock().unwrap_or_else(|e| e.into_inner());
+                    c.0 += sc(kl) / parts as f64;
+                    c.1 += sc(entropy) / parts as f64;
+                    c.2 += sc(vloss) / parts as f64;
+                    c.3 += sc(surrogate) / parts as f64;
+                    loss
+                });
+                let (kl, ent, vl, sl) = kl_cell.into_inner().unwrap_or_else(|e| e.into_inner());
+                // KL-adaptive learning rate (the rsl_rl schedule).
+                if s.kl_target > 0.0 && kl.is_finite() {
+                    if kl > 2.0 * s.kl_target {
+                        self.lr = (self.lr / 1.5).max(s.lr_min);
+                    } else if kl < 0.5 * s.kl_target {
+                        self.lr = (self.lr * 1.5).min(s.lr_max);
+                    }
+                }
+                let model = std::mem::replace(&mut self.model, ActorCritic::new(&self.arch, &dev));
+                self.model = self.optim.step(self.lr, model, grads);
+                kl_sum += kl;
+                ent_sum += ent;
+                vl_sum += vl;
+                sl_sum += sl;
+                count += 1;
+            }
+        }
+        let c = count.max(1) as f64;
+        (kl_sum / c, ent_sum / c, vl_sum / c, sl_sum / c, s.epochs)
+    }
+
+    // ---- checkpoints ----
+
+    pub fn save(&self, dir: &Path) -> Result<(), PpoError> {
+        std::fs::create_dir_all(dir).map_err(|e| ck(dir, e.to_string()))?;
+        crate::nn::write_module_atomic(self.model.clone(), &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        let op = dir.join("optim.bpk");
+        let tmp = op.with_extension("tmp");
+        self.optim.save(&tmp).map_err(|e| ck(&op, format!("{e:?}")))?;
+        std::fs::rename(&tmp, &op).map_err(|e| ck(&op, e.to_string()))?;
+        let st = State {
+            arch: self.arch.clone(),
+            settings: self.settings.clone(),
+            iteration: self.iteration,
+            lr: self.lr,
+            norm: self.norm.clone(),
+            rng_seed: self.rng.get_seed(),
+            rng_word_pos: self.rng.get_word_pos().to_string(),
+        };
+        let p = dir.join("state.json");
+        let text = serde_json::to_string_pretty(&st).map_err(|e| ck(&p, e.to_string()))?;
+        crate::report::write_atomic(&p, &text).map_err(|e| ck(&p, e.to_string()))
+    }
+
+    /// Resume from a checkpoint folder; the architecture and settings must match.
+    pub fn load(dir: &Path, arch: &PolicyArch, settings: &PpoSection) -> Result<Self, PpoError> {
+        let p = dir.join("state.json");
+        let text = std::fs::read_to_string(&p).map_err(|e| ck(&p, e.to_string()))?;
+        let st: State = serde_json::from_str(&text).map_err(|e| ck(&p, e.to_string()))?;
+        if &st.arch != arch {
+            return Err(ck(&p, "made for another policy architecture or observation/action size"));
+        }
+        st.norm.validate().map_err(|m| ck(&p, m))?;
+        let mut me = Ppo::new(st.arch.clone(), settings.clone(), 0);
+        me.model = crate::nn::read_module(me.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        me.optim = optimizer(settings).load(dir.join("optim.bpk")).map_err(|e| ck(&dir.join("optim.bpk"), format!("{e:?}")))?;
+        me.iteration = st.iteration;
+        me.lr = st.lr;
+        me.norm = st.norm;
+        me.rng = ChaCha8Rng::from_seed(st.rng_seed);
+        me.rng.set_word_pos(st.rng_word_pos.parse().map_err(|_| ck(&p, "rng_word_pos is not a number"))?);
+        Ok(me)
+    }
+}

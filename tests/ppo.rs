@@ -1,0 +1,102 @@
+//! PPO correctness on a small known task (point-mass reach): with a fixed seed the trainer must
+//! take the still policy's return (≈ −0.8 per step) to a reaching one within a bounded number of
+//! iterations; a checkpoint resumes with the same policy, normaliser and learning rate.
+
+use calm::config::Config;
+use calm::ppo::point_mass::PointMass;
+use calm::ppo::{gae, PolicyArch, Ppo, Rollout, VecEnv};
+
+fn settings() -> calm::config::PpoSection {
+    let mut s = Config::profile("quick").unwrap().ppo;
+    s.num_envs = 32;
+    s.steps_per_env = 64;
+    s.hidden = vec![64, 64];
+    s.minibatches = 4;
+    s.epochs = 5;
+    s.lr = 3e-3;
+    s
+}
+
+fn arch() -> PolicyArch {
+    PolicyArch { obs_dim: 6, act_dim: 2, hidden: vec![64, 64], activation: "elu".into(), init_log_std: -0.5 }
+}
+
+#[test]
+fn gae_matches_hand_computation_and_stops_at_episode_ends() {
+    // One env, 3 steps, done after step 1: advantages do not leak across the boundary.
+    let r = Rollout { n: 1, t: 3, values: vec![1.0, 2.0, 3.0], rewards: vec![1.0, 1.0, 1.0], dones: vec![false, true, false], ..Default::default() };
+    let (g, l) = (0.9f32, 0.8f32);
+    let (adv, ret) = gae(&r, &[4.0], g, l);
+    let d2 = 1.0 + g * 4.0 - 3.0;
+    let d1 = 1.0 - 2.0; // done: no bootstrap
+    let d0 = 1.0 + g * 2.0 - 1.0;
+    let a1 = d1;
+    let a0 = d0 + g * l * a1;
+    for (x, y) in adv.iter().zip([a0, a1, d2]) {
+        assert!((x - y).abs() < 1e-6, "{adv:?}");
+    }
+    assert!((ret[0] - (a0 + 1.0)).abs() < 1e-6);
+}
+
+#[test]
+fn ppo_learns_point_mass_reach_within_bounded_iterations() {
+    let mut env = PointMass::new(32, 7);
+    let mut ppo = Ppo::new(arch(), settings(), 7);
+    let first = ppo.iterate(&mut env);
+    let mut best_success: f64 = 0.0;
+    let mut last = first.clone();
+    for _ in 0..199 {
+        last = ppo.iterate(&mut env);
+        assert!(last.kl.is_finite() && last.value_loss.is_finite(), "{last:?}");
+        if last.success_rate.is_finite() {
+            best_success = best_success.max(last.success_rate);
+        }
+        if last.success_rate >= 0.8 && last.mean_return > -16.0 {
+            break;
+        }
+    }
+    // The still policy returns about −48 over 60 steps; reaching and holding about −12.
+    assert!(first.mean_return.is_nan() || first.mean_return < -30.0, "first iteration already good: {first:?}");
+    eprintln!("point mass: {} iterations, return {:.1}, success {:.2}", last.iteration, last.mean_return, last.success_rate);
+    assert!(last.mean_return > -16.0, "did not learn: {last:?}");
+    assert!(best_success >= 0.8, "success {best_success}: {last:?}");
+    // The deterministic policy reaches the goal too.
+    let pol = ppo.policy();
+    let mut ev = PointMass::new(64, 99);
+    let mut obs = ev.reset();
+    let mut successes = 0;
+    for _ in 0..60 {
+        let a = Ppo::act_mean(&pol, &ppo.norm, &obs, 6);
+        let out = ev.step(&a);
+        successes += out.success.iter().filter(|s| **s == Some(true)).count();
+        obs = out.obs;
+    }
+    assert!(successes >= 48, "deterministic policy reached {successes}/64");
+}
+
+#[test]
+fn checkpoint_resumes_policy_normaliser_and_schedule() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut env = PointMass::new(16, 3);
+    let mut s = settings();
+    s.num_envs = 16;
+    s.steps_per_env = 16;
+    let mut ppo = Ppo::new(arch(), s.clone(), 3);
+    for _ in 0..3 {
+        ppo.iterate(&mut env);
+    }
+    ppo.save(dir.path()).unwrap();
+    let back = Ppo::load(dir.path(), &arch(), &s).unwrap();
+    assert_eq!(back.iteration, 3);
+    assert_eq!(back.lr, ppo.lr);
+    assert_eq!(back.norm, ppo.norm);
+    let obs = PointMass::new(8, 5).reset();
+    assert_eq!(Ppo::act_mean(&back.policy(), &back.norm, &obs, 6), Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 6));
+    // Another architecture is refused, with the reason.
+    let mut other = arch();
+    other.hidden = vec![32];
+    let e = Ppo::load(dir.path(), &other, &s).err().unwrap().to_string();
+    assert!(e.contains("architecture"), "{e}");
+    std::fs::write(dir.path().join("policy.bpk"), b"garbage").unwrap();
+    assert!(Ppo::load(dir.path(), &arch(), &s).is_err());
+}
