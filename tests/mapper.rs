@@ -237,3 +237,38 @@ fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() 
     let e = load_model(&bad).unwrap_err().to_string();
     assert!(e.contains("velocity_scale"), "{e}");
 }
+
+#[test]
+fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
+    let mut cfg = Config::profile("quick").unwrap();
+    cfg.mapper = tiny_cfg();
+    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, lr: 1e-3 };
+    let cfg_path = dir.path().join("tiny.toml");
+    std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
+    let out = dir.path().join("tf");
+    let calm = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_calm")).args(args).output().unwrap();
+    let base = ["train-mapper", "--data", data.to_str().unwrap(), "--model", "transformer", "--config", cfg_path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"];
+    let o = calm(&[&base[..], &["--max-epochs", "1"]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["heldout"]["training"]["epochs"], 1);
+    for f in ["model.json", "normalization.json", "metrics.json", "weights.bpk", "checkpoint/state.json"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let o = calm(&[&base[..], &["--max-epochs", "2", "--resume"]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["heldout"]["training"]["epochs"], 2);
+    assert_eq!(v["heldout"]["training"]["resumed"], true);
+    assert!(out.join("learning_curve.png").exists());
+    let o = calm(&["eval-mapper", "--data", data.to_str().unwrap(), "--models", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["models"]["tf"]["mae"].as_f64().unwrap().is_finite());
+    // Resuming with another seed is refused with exit code 2.
+    let o = calm(&[&base[..], &["--resume", "--seed", "9"]].concat());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("other settings"));
+}

@@ -12,6 +12,28 @@ pub enum BenchCmd {
     /// Mapper training samples/s (forward + backward + AdamW, batch of the profile) and
     /// streaming latency, for the MLP, GRU and Transformer of a profile.
     Mapper(MapperBenchArgs),
+    /// PPO iteration throughput for the profile's actor + critic: update samples/s,
+    /// policy inference, simulator stepping, and whole iterations.
+    Ppo(PpoBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct PpoBenchArgs {
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// Observation size (53 = o^R, 54 = o^G, 57 = o^L).
+    #[arg(long, default_value_t = 53)]
+    pub obs_dim: usize,
+    /// Timed PPO iterations (after one warm-up).
+    #[arg(long, default_value_t = 3)]
+    pub iterations: usize,
+    /// Seconds of simulator stepping to time.
+    #[arg(long, default_value_t = 3.0)]
+    pub sim_seconds: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -63,6 +85,22 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 println!(
                     "{} envs on {} threads: {:.0} policy steps/s, {:.0} physics steps/s (substeps {}, pd_substeps {})",
                     r.envs, r.threads, r.policy_steps_per_s, r.physics_steps_per_s, r.substeps, r.pd_substeps
+                );
+            }
+            Ok(())
+        }
+        BenchCmd::Ppo(a) => {
+            if a.obs_dim == 0 || !(a.sim_seconds > 0.0) {
+                return Err(CalmError::arg("--obs-dim/--sim-seconds", "must be positive"));
+            }
+            let cfg = a.profile.load()?;
+            let r = crate::ppo::bench::bench_ppo(&cfg, a.obs_dim, a.iterations, a.sim_seconds, a.seed)?;
+            if a.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "update {:.0} samples/s (minibatch {}), policy {:.0} steps/s, sim {:.0} steps/s ({} envs), collection {:.0}, whole iterations {:.0} env steps/s",
+                    r.update_samples_per_s, r.minibatch, r.policy_samples_per_s, r.sim_policy_steps_per_s, r.sim_envs, r.collection_steps_per_s, r.overall_steps_per_s
                 );
             }
             Ok(())

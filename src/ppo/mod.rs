@@ -4,6 +4,7 @@
 //! checkpoints that resume exactly. Environments implement [`VecEnv`]; [`point_mass`] is the
 //! small known task the trainer is tested on.
 
+pub mod bench;
 mod buffer;
 mod normalizer;
 pub mod point_mass;

@@ -267,8 +267,7 @@ impl Ppo {
                         self.lr = (self.lr * 1.5).min(s.lr_max);
                     }
                 }
-                let model = std::mem::replace(&mut self.model, ActorCritic::new(&self.arch, &dev));
-                self.model = self.optim.step(self.lr, model, grads);
+                self.model = self.optim.step(self.lr, self.model.clone(), grads);
                 kl_sum += kl;
                 ent_sum += ent;
                 vl_sum += vl;

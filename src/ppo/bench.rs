@@ -1,0 +1,105 @@
+//! `calm bench ppo`: where the time of a PPO iteration goes, for the profile's actor + critic.
+//! - update: samples/s of the PPO epochs (forward, backward, Adam) at the profile's minibatch;
+//! - policy: samples/s of the frozen policy's inference + sampling during collection (on a
+//!   synthetic environment that costs nothing, so this is the trainer's own share);
+//! - sim: policy steps/s of the simulator's batch of environments (`calm bench sim`);
+//! - collection = policy and sim in series; overall = collection and update in series
+//!   (1 / Σ 1/rate), i.e. env steps per second of wall time for whole iterations.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::{PolicyArch, Ppo, StepResult, VecEnv};
+use crate::config::Config;
+
+/// Random observations, zero reward, 100-step episodes.
+struct NoiseEnv {
+    n: usize,
+    od: usize,
+    ad: usize,
+    t: usize,
+    rng: ChaCha8Rng,
+}
+
+impl NoiseEnv {
+    fn obs(&mut self) -> Vec<f32> {
+        (0..self.n * self.od).map(|_| self.rng.random_range(-1.0..1.0)).collect()
+    }
+}
+
+impl VecEnv for NoiseEnv {
+    fn num_envs(&self) -> usize {
+        self.n
+    }
+    fn obs_dim(&self) -> usize {
+        self.od
+    }
+    fn act_dim(&self) -> usize {
+        self.ad
+    }
+    fn reset(&mut self) -> Vec<f32> {
+        self.obs()
+    }
+    fn step(&mut self, _a: &[f32]) -> StepResult {
+        self.t += 1;
+        let end = self.t % 100 == 0;
+        let obs = self.obs();
+        StepResult { final_obs: obs.clone(), obs, reward: vec![0.0; self.n], done: vec![end; self.n], truncated: vec![end; self.n], success: vec![end.then_some(false); self.n] }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct PpoBench {
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub hidden: Vec<usize>,
+    pub num_envs: usize,
+    pub samples_per_iteration: usize,
+    pub minibatch: usize,
+    pub epochs: usize,
+    pub iterations: usize,
+    pub update_samples_per_s: f64,
+    pub policy_samples_per_s: f64,
+    pub sim_policy_steps_per_s: f64,
+    pub sim_envs: usize,
+    pub collection_steps_per_s: f64,
+    pub overall_steps_per_s: f64,
+}
+
+pub fn bench_ppo(cfg: &Config, obs_dim: usize, iterations: usize, sim_seconds: f64, seed: u64) -> Result<PpoBench, crate::sim::SimError> {
+    let s = cfg.ppo.clone();
+    let arch = PolicyArch { obs_dim, act_dim: 6, hidden: s.hidden.clone(), activation: s.activation.clone(), init_log_std: s.init_log_std };
+    let mut env = NoiseEnv { n: s.num_envs, od: obs_dim, ad: 6, t: 0, rng: ChaCha8Rng::seed_from_u64(seed) };
+    let mut ppo = Ppo::new(arch, s.clone(), seed);
+    ppo.iterate(&mut env); // warm-up
+    let (mut up, mut pol) = (0.0, 0.0);
+    for _ in 0..iterations.max(1) {
+        let st = ppo.iterate(&mut env);
+        up += st.update_samples_per_s;
+        pol += st.collect_steps_per_s;
+    }
+    let k = iterations.max(1) as f64;
+    let (up, pol) = (up / k, pol / k);
+    let sim_envs = 16;
+    let sim = crate::sim::bench::bench_sim(cfg, sim_envs, sim_seconds, 0, seed)?.policy_steps_per_s;
+    let collection = 1.0 / (1.0 / pol + 1.0 / sim);
+    // Each sample is visited `epochs` times by the update; `up` counts those visits.
+    let update_per_env_step = up / s.epochs as f64;
+    Ok(PpoBench {
+        obs_dim,
+        act_dim: 6,
+        hidden: s.hidden.clone(),
+        num_envs: s.num_envs,
+        samples_per_iteration: s.num_envs * s.steps_per_env,
+        minibatch: s.num_envs * s.steps_per_env / s.minibatches,
+        epochs: s.epochs,
+        iterations: iterations.max(1),
+        update_samples_per_s: up,
+        policy_samples_per_s: pol,
+        sim_policy_steps_per_s: sim,
+        sim_envs,
+        collection_steps_per_s: collection,
+        overall_steps_per_s: 1.0 / (1.0 / collection + 1.0 / update_per_env_step),
+    })
+}
