@@ -2,7 +2,7 @@
 //! backward would train silently worse, not fail).
 
 use burn::tensor::{Distribution, Tensor};
-use calm::nn::{causal_softmax, cpu, cpu_autodiff, gelu, to_vec};
+use calm::nn::{causal_softmax, cpu, cpu_autodiff, elu, gelu, to_vec};
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
@@ -100,4 +100,18 @@ fn data_parallel_gradients_equal_the_whole_batch_gradient() {
     let b2 = to_vec(g2.get::<1>(ids[1]).unwrap());
     assert!(max_diff(&b1, &b2) < 1e-6, "bias gradients differ");
     assert!(w1.iter().any(|v| v.abs() > 1e-4));
+}
+
+#[test]
+fn fused_elu_matches_burn_elu_in_value_and_gradient() {
+    let dev = cpu_autodiff();
+    dev.seed(8);
+    let x: Tensor<2> = Tensor::random([40, 17], Distribution::Normal(0.0, 2.0), &dev).require_grad();
+    let w: Tensor<2> = Tensor::random([40, 17], Distribution::Normal(0.0, 1.0), &dev);
+    let a = elu(x.clone());
+    let r = burn::tensor::activation::elu(x.clone(), 1.0);
+    assert!(max_diff(&to_vec(a.clone()), &to_vec(r.clone())) < 1e-6);
+    let ga = x.grad(&(a * w.clone()).sum().backward()).unwrap();
+    let gr = x.grad(&(r * w).sum().backward()).unwrap();
+    assert!(max_diff(&to_vec(ga), &to_vec(gr)) < 1e-5);
 }

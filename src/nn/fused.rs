@@ -5,6 +5,8 @@
 //! - [`causal_softmax`]: softmax over the last axis of `[…, T, T]` scores with the causal mask
 //!   applied inside (column j > row i gets probability 0), so no mask tensor is added either.
 //! - [`gelu`]: tanh-form GELU, x·σ(2√(2/π)(x + 0.044715x³)).
+//! - [`elu`]: ELU(α = 1); burn's clamp-based form spends its backward in mask fills (a third of
+//!   a PPO update, perf).
 //!
 //! On autodiff tensors they register their own backward (burn_autodiff's `Backward`); on plain
 //! flex tensors they run the forward; on any other backend they fall back to burn's ops.
@@ -131,6 +133,41 @@ fn gelu_bwd(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     f32_tensor(assume_written(out), x)
 }
 
+fn elu_fwd(x: &FlexTensor) -> FlexTensor {
+    let input: &[f32] = x.storage();
+    let mut out = out_buffer(input.len());
+    out.par_chunks_mut(8192).zip(input.par_chunks(8192)).for_each(|(o, i)| {
+        for (ov, &v) in o.iter_mut().zip(i) {
+            ov.write(if v > 0.0 { v } else { v.exp() - 1.0 });
+        }
+    });
+    f32_tensor(assume_written(out), x)
+}
+
+/// d ELU = 1 where y > 0, else y + 1 (= exp x); from the output y.
+fn elu_bwd(y: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
+    let g = grad.to_contiguous();
+    let (yv, gv): (&[f32], &[f32]) = (y.storage(), g.storage());
+    let mut out = out_buffer(yv.len());
+    out.par_chunks_mut(8192).zip(yv.par_chunks(8192).zip(gv.par_chunks(8192))).for_each(|(o, (yc, gc))| {
+        for ((ov, &v), &gr) in o.iter_mut().zip(yc).zip(gc) {
+            ov.write(if v > 0.0 { gr } else { gr * (v + 1.0) });
+        }
+    });
+    f32_tensor(assume_written(out), y)
+}
+
+#[derive(Debug)]
+struct EluOp;
+
+impl Backward<Flex, 1> for EluOp {
+    type State = FlexTensor; // the output y
+    fn backward(self, ops: Ops<FlexTensor, 1>, grads: &mut Gradients, _c: &mut Checkpointer) {
+        let y = ops.state;
+        unary::<Flex, _>(ops.parents, ops.node, grads, |g| elu_bwd(&y, &g));
+    }
+}
+
 #[derive(Debug)]
 struct CausalSoftmaxOp;
 
@@ -194,6 +231,11 @@ pub fn causal_softmax<const D: usize>(scores: Tensor<D>) -> Tensor<D> {
         let bias: Tensor<D> = Tensor::from_data(burn::tensor::TensorData::new(m, shape), &x.device());
         burn::tensor::activation::softmax(x + bias, D - 1)
     })
+}
+
+/// ELU (α = 1).
+pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    apply(x, EluOp, elu_fwd, true).unwrap_or_else(super::act::elu)
 }
 
 /// GELU, tanh form (PyTorch's `approximate="tanh"`).

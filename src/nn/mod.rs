@@ -9,8 +9,8 @@ mod gru;
 mod io;
 mod parallel;
 
-pub use act::{elu, sigmoid, tanh};
-pub use fused::{causal_softmax, gelu};
+pub use act::{sigmoid, tanh};
+pub use fused::{causal_softmax, elu, gelu};
 pub use gru::{FusedGru, FusedGruConfig};
 pub use parallel::mean_grads;
 pub use io::{module_finite, read_module, tensor1, tensor2, tensor3, to_vec, write_module_atomic};
