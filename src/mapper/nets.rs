@@ -99,15 +99,7 @@ pub struct MlpNet {
 
 impl MlpNet {
     fn new(history: usize, horizon: usize, hidden: &[usize], dev: &Device) -> Self {
-        let mut d = history * X_DIM;
-        let layers = hidden
-            .iter()
-            .map(|&h| {
-                let l = LinearConfig::new(d, h).init(dev);
-                d = h;
-                l
-            })
-            .collect();
+        let (layers, d) = crate::nn::linear_stack(history * X_DIM, hidden, dev);
         MlpNet { layers, head: LinearConfig::new(d, horizon * 6).init(dev), horizon }
     }
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {

@@ -22,3 +22,18 @@ pub fn cpu() -> burn::tensor::Device {
 pub fn cpu_autodiff() -> burn::tensor::Device {
     burn::tensor::Device::flex().autodiff()
 }
+
+/// Linear layers of the given widths after an input of `input` features; returns them and the
+/// output width.
+pub fn linear_stack(input: usize, hidden: &[usize], dev: &burn::tensor::Device) -> (Vec<burn::nn::Linear>, usize) {
+    let mut d = input;
+    let layers = hidden
+        .iter()
+        .map(|&h| {
+            let l = burn::nn::LinearConfig::new(d, h).init(dev);
+            d = h;
+            l
+        })
+        .collect();
+    (layers, d)
+}

@@ -29,23 +29,10 @@ pub struct ActorCritic {
     tanh: bool,
 }
 
-fn stack(input: usize, hidden: &[usize], dev: &Device) -> (Vec<Linear>, usize) {
-    let mut d = input;
-    let layers = hidden
-        .iter()
-        .map(|&h| {
-            let l = LinearConfig::new(d, h).init(dev);
-            d = h;
-            l
-        })
-        .collect();
-    (layers, d)
-}
-
 impl ActorCritic {
     pub fn new(arch: &PolicyArch, dev: &Device) -> Self {
-        let (actor, da) = stack(arch.obs_dim, &arch.hidden, dev);
-        let (critic, dc) = stack(arch.obs_dim, &arch.hidden, dev);
+        let (actor, da) = crate::nn::linear_stack(arch.obs_dim, &arch.hidden, dev);
+        let (critic, dc) = crate::nn::linear_stack(arch.obs_dim, &arch.hidden, dev);
         // A small output layer keeps the initial policy near its mean action (zero).
         let actor_out = LinearConfig::new(da, arch.act_dim).with_initializer(burn::nn::Initializer::Uniform { min: -0.01, max: 0.01 }).init(dev);
         ActorCritic {
