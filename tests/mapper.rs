@@ -272,3 +272,24 @@ fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("other settings"));
 }
+
+#[test]
+fn shipped_mapper_models_load_and_forecast() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let mut loaded = 0;
+    for set in ["mapper-ur7e-default-quick", "mapper-ur3e-quick"] {
+        for kind in ["linear", "mlp", "gru", "transformer"] {
+            let dir = root.join(set).join(kind);
+            let m = load_model(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+            let (h, f) = m.windows();
+            let x: Vec<[f64; X_DIM]> = (0..h + 3).map(|k| std::array::from_fn(|c| ((k * 3 + c) as f64 * 0.01).sin())).collect();
+            let fc = m.forecast(&x, h + 2);
+            assert_eq!(fc.len(), f);
+            assert!(fc.iter().flatten().all(|v| v.is_finite()), "{}", dir.display());
+            let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+            assert!(metrics["mae"].as_f64().unwrap() > 0.0);
+            loaded += 1;
+        }
+    }
+    assert_eq!(loaded, 8);
+}
