@@ -17,6 +17,7 @@ pub mod record;
 pub mod report;
 pub mod robot;
 pub mod sim;
+pub mod task;
 pub mod twin;
 
 pub use error::{CalmError, Result};
