@@ -45,7 +45,7 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
         let y: Vec<f32> = (0..b * f * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
         (x, y)
     };
-    let parts = super::train::parallel_parts(b);
+    let parts = crate::nn::parallel_parts(b);
     let mut step = |x: Vec<f32>, y: Vec<f32>| {
         let bp = b / parts;
         let (grads, _) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {

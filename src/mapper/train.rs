@@ -136,13 +136,6 @@ fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &Mapper
     sum / n.max(1) as f64
 }
 
-/// How many equal parts a batch is split into for data-parallel gradients: one per core, as long
-/// as the batch divides evenly (the result does not depend on it beyond float rounding).
-pub fn parallel_parts(batch: usize) -> usize {
-    let cores = rayon::current_num_threads().max(1);
-    (1..=cores).rev().find(|p| batch % p == 0 && batch / p >= 8).unwrap_or(1)
-}
-
 /// Initialise a network deterministically from `seed` (burn initialises lazily: one forward
 /// right after building fixes every parameter).
 pub fn init_net(arch: &Arch, history: usize, horizon: usize, seed: u64, dev: &burn::tensor::Device) -> Net {
@@ -206,7 +199,7 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         let _ = std::fs::remove_file(&best_p);
     }
 
-    let parts = parallel_parts(cfg.batch);
+    let parts = crate::nn::parallel_parts(cfg.batch);
     let started = Instant::now();
     let elapsed0 = state.elapsed_s;
     let stride = cfg.train_stride.max(1);

@@ -12,7 +12,7 @@ mod parallel;
 pub use act::{sigmoid, tanh};
 pub use fused::{causal_softmax, elu, gelu};
 pub use gru::{FusedGru, FusedGruConfig};
-pub use parallel::mean_grads;
+pub use parallel::{mean_grads, parallel_parts};
 pub use io::{module_finite, read_module, tensor1, tensor2, tensor3, to_vec, write_module_atomic};
 
 /// The CPU device (burn's pure-Rust flex backend) and its autodiff twin.

@@ -7,6 +7,13 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor};
 
+/// How many equal parts a batch is split into for data-parallel gradients: one per core, as long
+/// as the batch divides evenly (the result does not depend on it beyond float rounding).
+pub fn parallel_parts(batch: usize) -> usize {
+    let cores = rayon::current_num_threads().max(1);
+    (1..=cores).rev().find(|p| batch % p == 0 && batch / p >= 8).unwrap_or(1)
+}
+
 /// Gradients of the mean of `loss(model, i)` over the `parts` parts, and the mean loss value.
 /// Each `loss(m, i)` must be the mean loss of `m` over an equally sized part of the batch.
 pub fn mean_grads<M, F>(model: &M, device: &Device, parts: usize, loss: F) -> (GradientsParams, f64)

@@ -221,7 +221,7 @@ impl Ppo {
         for _ in 0..s.epochs {
             idx.shuffle(&mut self.rng);
             for chunk in idx.chunks_exact(mb) {
-                let parts = crate::mapper::train::parallel_parts(chunk.len());
+                let parts = crate::nn::parallel_parts(chunk.len());
                 let gather = |src: &[f32], w: usize, rows: &[usize]| -> Vec<f32> { rows.iter().flat_map(|&i| src[i * w..(i + 1) * w].iter().copied()).collect() };
                 let kl_cell = std::sync::Mutex::new((0.0f64, 0.0f64, 0.0f64, 0.0f64));
                 let (grads, _) = crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
