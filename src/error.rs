@@ -21,6 +21,10 @@ pub enum CalmError {
     #[error(transparent)]
     MapperTrain(#[from] crate::mapper::TrainError),
     #[error(transparent)]
+    Task(#[from] crate::task::TaskError),
+    #[error(transparent)]
+    Ppo(#[from] crate::ppo::PpoError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

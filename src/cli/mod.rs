@@ -8,6 +8,7 @@ mod gap;
 mod mapper;
 mod robot;
 mod sim;
+mod teacher;
 
 use clap::{Parser, Subcommand};
 
@@ -40,6 +41,10 @@ pub enum Command {
     /// Sim-to-real gap diagnosis of paired recordings.
     #[command(subcommand)]
     Gap(gap::GapCmd),
+    /// Train a privileged PPO teacher for one stage (behaviour-cloning warm start, then PPO).
+    TrainTeacher(teacher::TrainArgs),
+    /// Evaluate a teacher (or the scripted controller) over N episodes from its stage's reset states.
+    EvalTeacher(teacher::EvalArgs),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -67,6 +72,8 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Bench(cmd) => bench::run(cmd),
         Command::Gap(cmd) => gap::run(cmd),
         Command::TrainMapper(a) => mapper::train(a),
+        Command::EvalTeacher(a) => teacher::eval(a),
+        Command::TrainTeacher(a) => teacher::train(a),
         Command::EvalMapper(a) => mapper::evaluate(a),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),

@@ -18,6 +18,8 @@ pub struct Config {
     pub collect: CollectSection,
     pub mapper: MapperSection,
     pub ppo: PpoSection,
+    pub task: TaskSection,
+    pub teacher: TeacherSection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -145,6 +147,8 @@ impl Config {
         self.collect.validate()?;
         self.mapper.validate()?;
         self.ppo.validate()?;
+        self.task.validate()?;
+        self.teacher.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -434,6 +438,114 @@ impl PpoSection {
         if !matches!(self.activation.as_str(), "elu" | "tanh") {
             return check::err("ppo.activation", format!("must be \"elu\" or \"tanh\", got \"{}\"", self.activation));
         }
+        Ok(())
+    }
+}
+
+/// The teacher stages (issue 7): the task's box and start distributions, stage thresholds and
+/// episode lengths. The task uses its own box (the large paper box standing, squeezed across its
+/// x side) and overrides `scene`/`randomization` box values for the stage environments; physics
+/// randomization (friction, mass, gains, delay) comes from `randomization`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSection {
+    /// Box edge ranges (m), x (squeeze axis), y, z (height).
+    pub box_size: [[f64; 2]; 3],
+    pub box_mass: [f64; 2],
+    /// Reposition start: box centre offset from the task origin (m, task frame) and yaw (rad).
+    pub start_dx: [f64; 2],
+    pub start_dy: [f64; 2],
+    pub start_dyaw: [f64; 2],
+    /// The arm's start: the squeeze pose with wrist 1 opened by this much (rad), shoulder pan offset (rad).
+    pub start_open: [f64; 2],
+    pub start_pan: [f64; 2],
+    /// Reposition success: |ε_x|, |ε_y| (m), yaw error mod 90° (rad), box speed (m/s), for settle_steps.
+    pub region_tol_xy: [f64; 2],
+    pub yaw_tol: f64,
+    pub settle_speed: f64,
+    pub settle_steps: usize,
+    /// Grasp: wrist-3 and upper-arm forces (N) that count as a firm opposed grasp, steps to latch,
+    /// steps to hold after the latch.
+    pub grasp_force: f64,
+    pub latch_steps: usize,
+    pub grasp_hold_steps: usize,
+    /// Contact force on the box beyond which the episode ends as unsafe (N).
+    pub max_force: f64,
+    /// Lift: target clearance h* (m) and the hold at or above it (policy steps; 150 = 5 s).
+    pub lift_height: f64,
+    pub lift_hold_steps: usize,
+    /// Episode lengths (policy steps) of reposition, grasp, lift.
+    pub max_steps: [usize; 3],
+}
+
+impl TaskSection {
+    fn validate(&self) -> V {
+        for (i, r) in self.box_size.iter().enumerate() {
+            let key = format!("task.box_size[{i}]");
+            check::range(&key, r)?;
+            check::positive(&key, r)?;
+        }
+        check::range("task.box_mass", &self.box_mass)?;
+        check::positive("task.box_mass", &self.box_mass)?;
+        for (k, r) in [("task.start_dx", &self.start_dx), ("task.start_dy", &self.start_dy), ("task.start_dyaw", &self.start_dyaw), ("task.start_open", &self.start_open), ("task.start_pan", &self.start_pan)] {
+            check::range(k, r)?;
+        }
+        check::positive("task.region_tol_xy", &self.region_tol_xy)?;
+        check::positive("task.yaw_tol", &[self.yaw_tol, self.settle_speed, self.grasp_force, self.max_force, self.lift_height])?;
+        if self.settle_steps == 0 || self.latch_steps == 0 || self.lift_hold_steps == 0 || self.max_steps.contains(&0) {
+            return check::err("task", "step counts must be ≥ 1");
+        }
+        if self.max_steps[2] <= self.lift_hold_steps {
+            return check::err("task.max_steps", "the lift episode must be longer than lift_hold_steps");
+        }
+        Ok(())
+    }
+}
+
+/// Teacher training (`calm train-teacher`): the behaviour-cloning warm start from the stage's
+/// scripted controller (DAgger-relabelled rounds), then PPO (`[ppo]`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TeacherSection {
+    /// Rounds of data: round 0 executes the script, later rounds the cloned policy, every state
+    /// labelled with the script's action (0 = no warm start).
+    pub bc_rounds: usize,
+    /// Policy steps per environment per round.
+    pub bc_steps: usize,
+    pub bc_epochs: usize,
+    pub bc_batch: usize,
+    pub bc_lr: f64,
+    /// Gaussian noise (action units) on executed actions while collecting, to visit off-script states.
+    pub bc_noise: f64,
+    /// PPO exploration after the warm start (log std of every action).
+    pub init_log_std: f64,
+    /// First PPO iterations fit the critic only (the cloned actor stays put).
+    pub critic_warmup: usize,
+    /// PPO iterations.
+    pub iterations: usize,
+    /// PPO learning rate for fine-tuning a cloned actor (replaces ppo.lr; the KL schedule then
+    /// adapts it within [ppo.lr_min, ppo.lr_max]).
+    pub ppo_lr: f64,
+    /// Every this many iterations the deterministic policy is scored on `select_episodes`
+    /// episodes (seeds apart from the final evaluation's); the best one is kept.
+    pub select_every: usize,
+    pub select_episodes: usize,
+    /// Episodes of the final independent evaluation.
+    pub eval_episodes: usize,
+}
+
+impl TeacherSection {
+    fn validate(&self) -> V {
+        if self.bc_rounds > 0 && (self.bc_steps == 0 || self.bc_epochs == 0 || self.bc_batch == 0) {
+            return check::err("teacher.bc_steps", "bc_steps, bc_epochs and bc_batch must be ≥ 1 when bc_rounds > 0");
+        }
+        check::positive("teacher.bc_lr", &[self.bc_lr])?;
+        check::non_negative("teacher.bc_noise", &[self.bc_noise])?;
+        check::finite("teacher.init_log_std", &[self.init_log_std])?;
+        if self.eval_episodes == 0 || self.select_every == 0 || self.select_episodes == 0 {
+            return check::err("teacher.eval_episodes", "eval_episodes, select_every and select_episodes must be ≥ 1");
+        }
+        check::positive("teacher.ppo_lr", &[self.ppo_lr])?;
         Ok(())
     }
 }

@@ -72,6 +72,14 @@ impl ActorCritic {
         self.critic_out.forward(z).reshape([b])
     }
 
+    /// The same networks with every log-std set to `v`.
+    pub fn with_log_std(mut self, v: f32) -> Self {
+        let dims = self.log_std.val().dims();
+        let dev = self.log_std.val().device();
+        self.log_std = Param::from_tensor(Tensor::full(dims, v, &dev));
+        self
+    }
+
     pub fn log_std(&self) -> Tensor<1> {
         self.log_std.val()
     }

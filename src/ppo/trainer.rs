@@ -79,6 +79,9 @@ pub struct Ppo {
     obs: Vec<f32>,
     ep_return: Vec<f64>,
     ep_len: Vec<usize>,
+    /// Critic warm-up: while set, updates fit the value function only (the actor stays as it is,
+    /// e.g. after a behaviour-cloning warm start).
+    pub actor_frozen: bool,
 }
 
 fn optimizer(s: &PpoSection) -> ModuleOptimizer {
@@ -93,7 +96,7 @@ impl Ppo {
         let _ = model.value(Tensor::zeros([1, arch.obs_dim], &dev)); // materialise lazily-initialised weights now
         let _ = model.mean(Tensor::zeros([1, arch.obs_dim], &dev));
         let norm = RunningNorm::new(arch.obs_dim, settings.obs_clip);
-        Ppo { optim: optimizer(&settings), lr: settings.lr, norm, model, arch, settings, iteration: 0, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed), dev, obs: vec![], ep_return: vec![], ep_len: vec![] }
+        Ppo { optim: optimizer(&settings), lr: settings.lr, norm, model, arch, settings, iteration: 0, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed), dev, obs: vec![], ep_return: vec![], ep_len: vec![], actor_frozen: false }
     }
 
     /// The frozen policy (plain device) for evaluation and deployment.
@@ -217,6 +220,7 @@ impl Ppo {
         let mut idx: Vec<usize> = (0..total).collect();
         let (mut kl_sum, mut ent_sum, mut vl_sum, mut sl_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0usize);
         let dev = self.dev.clone();
+        let frozen = self.actor_frozen;
         let old_ls = tensor1(old_log_std.to_vec(), &dev).reshape([1, ad]);
         for _ in 0..s.epochs {
             idx.shuffle(&mut self.rng);
@@ -249,7 +253,14 @@ impl Ppo {
                     let entropy = ls.clone().sum().add_scalar(0.5 * ad as f32 * (1.0 + LN_2PI));
                     // Exact KL(old ‖ new) of the diagonal Gaussians.
                     let kl = (ls.clone() - old_ls.clone() + ((old_ls.clone().mul_scalar(2.0).exp() + (old_mu - mu).powi_scalar(2)) * inv_var).mul_scalar(0.5)).sub_scalar(0.5).sum_dim(1).mean();
-                    let loss = surrogate.clone() + vloss.clone().mul_scalar(s.value_coef as f32) - entropy.clone().mul_scalar(s.entropy_coef as f32);
+                    // Every parameter takes part in the backward pass (with a zero weight when
+                    // frozen): burn's autodiff keeps unused leaves as orphan graphs and scans them
+                    // on every backward, which made long runs quadratic.
+                    let loss = if frozen {
+                        vloss.clone().mul_scalar(s.value_coef as f32) + (surrogate.clone() - entropy.clone()).mul_scalar(0.0)
+                    } else {
+                        surrogate.clone() + vloss.clone().mul_scalar(s.value_coef as f32) - entropy.clone().mul_scalar(s.entropy_coef as f32)
+                    };
                     let sc = |t: Tensor<1>| to_vec(t.detach()).first().copied().unwrap_or(f32::NAN) as f64;
                     let mut c = kl_cell.lock().unwrap_or_else(|e| e.into_inner());
                     c.0 += sc(kl) / parts as f64;
@@ -260,7 +271,7 @@ impl Ppo {
                 });
                 let (kl, ent, vl, sl) = kl_cell.into_inner().unwrap_or_else(|e| e.into_inner());
                 // KL-adaptive learning rate (the rsl_rl schedule).
-                if s.kl_target > 0.0 && kl.is_finite() {
+                if s.kl_target > 0.0 && kl.is_finite() && !frozen {
                     if kl > 2.0 * s.kl_target {
                         self.lr = (self.lr / 1.5).max(s.lr_min);
                     } else if kl < 0.5 * s.kl_target {
@@ -277,6 +288,61 @@ impl Ppo {
         }
         let c = count.max(1) as f64;
         (kl_sum / c, ent_sum / c, vl_sum / c, sl_sum / c, s.epochs)
+    }
+
+    /// Behaviour cloning: fit the actor's mean to `targets` (actions in [-1, 1]) for raw
+    /// observations `obs` by minibatch MSE, after merging `obs` into the running normaliser.
+    /// The critic and the log-std are untouched; the PPO optimiser state is reset afterwards.
+    /// Returns the mean squared error of the last epoch.
+    pub fn behaviour_clone(&mut self, obs: &[f32], targets: &[f32], epochs: usize, batch: usize, lr: f64) -> Result<f64, PpoError> {
+        let (od, ad) = (self.arch.obs_dim, self.arch.act_dim);
+        let n = obs.len() / od;
+        if n == 0 || obs.len() != n * od || targets.len() != n * ad {
+            return Err(PpoError::Invalid(format!("behaviour cloning needs [n, {od}] observations and [n, {ad}] targets; got {} and {}", obs.len(), targets.len())));
+        }
+        if let Some(i) = obs.iter().chain(targets).position(|v| !v.is_finite()) {
+            return Err(PpoError::Invalid(format!("behaviour-cloning data value {i} is not finite")));
+        }
+        self.norm.update(obs);
+        let x = self.norm.apply(obs);
+        let dev = self.dev.clone();
+        let mut optim = optimizer(&self.settings);
+        let mut idx: Vec<usize> = (0..n).collect();
+        let b = batch.clamp(1, n);
+        let mut last = f64::NAN;
+        for _ in 0..epochs {
+            idx.shuffle(&mut self.rng);
+            let (mut sum, mut count) = (0.0, 0usize);
+            for chunk in idx.chunks_exact(b) {
+                let parts = crate::nn::parallel_parts(chunk.len());
+                let cell = std::sync::Mutex::new(0.0f64);
+                let (grads, _) = crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
+                    let bp = chunk.len() / parts;
+                    let rows = &chunk[p * bp..(p + 1) * bp];
+                    let o: Vec<f32> = rows.iter().flat_map(|&i| x[i * od..(i + 1) * od].iter().copied()).collect();
+                    let t: Vec<f32> = rows.iter().flat_map(|&i| targets[i * ad..(i + 1) * ad].iter().copied()).collect();
+                    let x = tensor2(o, [bp, od], &dev);
+                    let mu = m.mean(x.clone());
+                    // Critic and log-std take part with zero weight (see `update`: no orphan graphs).
+                    let anchor = (m.value(x.slice([0..1])).sum() + m.log_std().sum()).mul_scalar(0.0);
+                    let loss = (mu - tensor2(t, [bp, ad], &dev)).powi_scalar(2).mean() + anchor;
+                    *cell.lock().unwrap_or_else(|e| e.into_inner()) += to_vec(loss.clone().detach())[0] as f64 / parts as f64;
+                    loss
+                });
+                self.model = optim.step(lr, self.model.clone(), grads);
+                sum += cell.into_inner().unwrap_or_else(|e| e.into_inner());
+                count += 1;
+            }
+            last = sum / count.max(1) as f64;
+        }
+        self.optim = optimizer(&self.settings);
+        Ok(last)
+    }
+
+    /// Set the log standard deviation of every action dimension (e.g. a narrow exploration
+    /// noise around a behaviour-cloned mean).
+    pub fn set_log_std(&mut self, log_std: f64) {
+        self.model = self.model.clone().with_log_std(log_std as f32);
     }
 
     // ---- checkpoints ----
@@ -300,6 +366,14 @@ impl Ppo {
         let p = dir.join("state.json");
         let text = serde_json::to_string_pretty(&st).map_err(|e| ck(&p, e.to_string()))?;
         crate::report::write_atomic(&p, &text).map_err(|e| ck(&p, e.to_string()))
+    }
+
+    /// Load a policy folder with the architecture and settings it was saved with.
+    pub fn load_dir(dir: &Path) -> Result<Self, PpoError> {
+        let p = dir.join("state.json");
+        let text = std::fs::read_to_string(&p).map_err(|e| ck(&p, e.to_string()))?;
+        let st: State = serde_json::from_str(&text).map_err(|e| ck(&p, e.to_string()))?;
+        Self::load(dir, &st.arch, &st.settings)
     }
 
     /// Resume from a checkpoint folder; the architecture and settings must match.

@@ -51,6 +51,42 @@ pub struct NoisyState {
     pub box_pose: Isometry3<f64>,
 }
 
+/// A restorable state of an episode: its parameters, the arm at rest at `q` with PD target
+/// `target_q`, and the box pose. Velocities are not kept (stored states are settled ones: the
+/// stage successes that seed the next stage require the box at rest).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SimSnapshot {
+    pub params: EpisodeParams,
+    pub q: Joints,
+    pub target_q: Joints,
+    /// Box centre (m) and orientation quaternion `[w, x, y, z]` in the world.
+    pub box_position: [f64; 3],
+    pub box_quaternion: [f64; 4],
+}
+
+impl SimSnapshot {
+    pub fn box_pose(&self) -> Isometry3<f64> {
+        let [w, x, y, z] = self.box_quaternion;
+        let p = self.box_position;
+        Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)))
+    }
+    /// Every number is finite and the quaternion is not degenerate.
+    pub fn validate(&self) -> Result<(), String> {
+        let all: Vec<f64> = self.q.iter().chain(&self.target_q).chain(&self.box_position).chain(&self.box_quaternion).copied().collect();
+        if all.iter().any(|v| !v.is_finite()) {
+            return Err("a value is not finite".into());
+        }
+        let n: f64 = self.box_quaternion.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (n - 1.0).abs() > 1e-3 {
+            return Err(format!("box quaternion has norm {n}, expected 1"));
+        }
+        if self.params.box_size.iter().any(|s| !(*s > 0.0)) || !(self.params.box_mass > 0.0) {
+            return Err("box size and mass must be positive".into());
+        }
+        Ok(())
+    }
+}
+
 /// A single environment.
 pub struct Env {
     cfg: Config,
@@ -97,6 +133,44 @@ impl Env {
         self.steps = 0;
         self.physics.clear();
         Ok(())
+    }
+
+    /// Start an episode from a stored state (same parameters, arm and box where they were).
+    pub fn restore(&mut self, snap: &SimSnapshot) -> Result<(), SimError> {
+        snap.validate().map_err(SimError::Build)?;
+        self.world = SimWorld::new_at(&self.cfg, &self.model, snap.params.clone(), &snap.q)?;
+        self.world.set_joint_targets(&snap.target_q, &[0.0; DOF]);
+        self.world.set_box_pose(&snap.box_pose());
+        self.rng = ChaCha8Rng::seed_from_u64(snap.params.seed);
+        self.pending.clear();
+        self.last_action = [0.0; DOF];
+        self.steps = 0;
+        self.physics.clear();
+        Ok(())
+    }
+
+    /// Start an episode with these parameters and the arm at rest at `q0`.
+    pub fn reset_with(&mut self, params: EpisodeParams, q0: &Joints) -> Result<(), SimError> {
+        self.world = SimWorld::new_at(&self.cfg, &self.model, params.clone(), q0)?;
+        self.rng = ChaCha8Rng::seed_from_u64(params.seed);
+        self.pending.clear();
+        self.last_action = [0.0; DOF];
+        self.steps = 0;
+        self.physics.clear();
+        Ok(())
+    }
+
+    /// The current state as a restorable snapshot.
+    pub fn snapshot(&self) -> SimSnapshot {
+        let p = self.world.box_pose();
+        let c = p.rotation.coords;
+        SimSnapshot {
+            params: self.world.params().clone(),
+            q: *self.world.q(),
+            target_q: *self.world.target_q(),
+            box_position: p.translation.vector.into(),
+            box_quaternion: [c[3], c[0], c[1], c[2]],
+        }
     }
 
     /// One policy step: validate and clip the action, apply the episode's action delay, move the

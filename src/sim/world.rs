@@ -50,6 +50,14 @@ pub struct SimWorld {
 impl SimWorld {
     /// Build the scene for one episode at the configured home pose.
     pub fn new(cfg: &Config, model: &RobotModel, params: EpisodeParams) -> Result<Self, SimError> {
+        Self::new_at(cfg, model, params, &cfg.sim.home_q)
+    }
+
+    /// Build the scene with the arm at rest at `q0` (PD target `q0`).
+    pub fn new_at(cfg: &Config, model: &RobotModel, params: EpisodeParams, q0: &Joints) -> Result<Self, SimError> {
+        if let Some(i) = q0.iter().position(|v| !v.is_finite()) {
+            return Err(SimError::Build(format!("start joint {i} is not finite")));
+        }
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         let ip = &mut world.integration_parameters;
@@ -63,7 +71,7 @@ impl SimWorld {
             Translation3::new(cfg.robot.mount_xyz[0], cfg.robot.mount_xyz[1], cfg.robot.mount_xyz[2]),
             UnitQuaternion::from_euler_angles(cfg.robot.mount_rpy[0], cfg.robot.mount_rpy[1], cfg.robot.mount_rpy[2]),
         );
-        let q0 = cfg.sim.home_q;
+        let q0 = *q0;
         let poses = model.body_poses(&q0);
 
         // Bodies: base fixed, links dynamic with the model's mass properties.
@@ -211,6 +219,15 @@ impl SimWorld {
             self.target_q[i] = q[i].clamp(self.limits[i].0, self.limits[i].1);
             self.target_qd[i] = qd[i];
         }
+    }
+
+    /// Place the box (at rest) at `pose` in the world: restoring a stored state.
+    pub fn set_box_pose(&mut self, pose: &Isometry3<f64>) {
+        let b = &mut self.world.bodies[self.box_body];
+        b.set_position(iso_to_rapier(pose), true);
+        b.set_linvel(Vector::new(0.0, 0.0, 0.0), true);
+        b.set_angvel(Vector::new(0.0, 0.0, 0.0), true);
+        b.wake_up(true);
     }
 
     /// Dry (Coulomb-type) joint friction, N·m per joint: the largest torque friction may exert,

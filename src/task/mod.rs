@@ -1,7 +1,19 @@
-//! Task stages and observation layouts (CONTRACT §1–3). Built so far: the stage set and the
-//! exact observation sizes, the deployable observation o^D and its K = 30 history. Rewards,
-//! terminations and the stage environments for the teachers are the next step (issue 7).
+//! Task stages (CONTRACT §1–3): the privileged task state, the three stage episodes with their
+//! rewards, terminations and success, the teacher observations o^R/o^G/o^L and the deployable
+//! o^D; the stage environments for PPO, scripted per-stage controllers, teacher evaluation and
+//! the handoff buffers between stages; and teacher training (behaviour-cloning warm start + PPO).
 
+mod env;
+mod episode;
+mod eval;
 mod obs;
+mod scripted;
+mod state;
+pub mod teacher;
 
+pub use env::{reposition_start, task_config, Finished, StageEnv, TaskError};
+pub use episode::{Episode, Outcome, RewardTerms, CONFIRM_STEPS, SQUEEZE_Q};
+pub use eval::{evaluate, EvalReport, Handoff, NetworkTeacher, ScriptedTeacher, TeacherPolicy, HANDOFF_FORMAT};
 pub use obs::{DeployableObs, ObsHistory, Stage, CORE_DIM, HISTORY_K, OBS_D, OBS_G, OBS_L, OBS_R, PRIVILEGED_BASE};
+pub use scripted::scripted_action;
+pub use state::{wrap_quarter, TaskGeometry, TaskState, FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};

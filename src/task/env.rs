@@ -1,0 +1,245 @@
+//! A stage environment for a teacher: a batch of simulator envs (`sim::BatchEnv`) with the stage's
+//! resets, observations, rewards and terminations, as a [`VecEnv`] for PPO. Reposition starts
+//! from drawn scenes; grasp and lift start from stored terminal states of the previous stage
+//! (the handoff buffers).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::episode::{Episode, Outcome, SQUEEZE_Q};
+use super::obs::Stage;
+use super::state::{TaskGeometry, TaskState};
+use crate::config::Config;
+use crate::ppo::{StepResult, VecEnv};
+use crate::robot::{Joints, RobotModel};
+use crate::sim::{BatchEnv, EpisodeParams, SimError, SimSnapshot};
+
+/// One finished episode.
+#[derive(Debug, Clone)]
+pub struct Finished {
+    pub outcome: Outcome,
+    pub steps: usize,
+    pub unintended_steps: usize,
+    pub table_steps: usize,
+    /// The terminal state, kept for successful episodes when the env collects handoff states.
+    pub terminal: Option<SimSnapshot>,
+    pub seed: u64,
+    /// Start order of the episode in this env (0, 1, …), for unbiased evaluation.
+    pub index: u64,
+}
+
+/// The scene config of the teacher stages: `cfg` with sleeping off (contact forces are read every
+/// step).
+pub fn task_config(cfg: &Config) -> Config {
+    let mut c = cfg.clone();
+    c.sim.sleeping = false;
+    c
+}
+
+/// Draw a reposition start: physics from `randomization` (when enabled), box and arm from `task`.
+pub fn reposition_start(cfg: &Config, seed: u64) -> (EpisodeParams, Joints) {
+    let mut p = EpisodeParams::draw(cfg, seed);
+    let t = &cfg.task;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7A5C_0000_0000_0001);
+    let mut u = |r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] };
+    p.box_size = [u(t.box_size[0]), u(t.box_size[1]), u(t.box_size[2])];
+    p.box_mass = u(t.box_mass);
+    let o = cfg.scene.task_origin_xy;
+    p.box_xy = [o[0] + u(t.start_dx), o[1] + u(t.start_dy)];
+    p.box_yaw = u(t.start_dyaw);
+    let mut q = SQUEEZE_Q;
+    q[3] += u(t.start_open);
+    q[0] += u(t.start_pan);
+    (p, q)
+}
+
+pub struct StageEnv {
+    pub stage: Stage,
+    cfg: Config,
+    geom: TaskGeometry,
+    batch: BatchEnv,
+    episodes: Vec<Episode>,
+    seeds: Vec<u64>,
+    index: Vec<u64>,
+    resets: Vec<SimSnapshot>,
+    rng: ChaCha8Rng,
+    seed_base: u64,
+    next_episode: u64,
+    /// Keep the terminal state of successful episodes (handoff collection).
+    pub collect_terminal: bool,
+    /// Episodes finished since the last `take_finished`.
+    finished: Vec<Finished>,
+    states: Vec<TaskState>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    #[error("the {0:?} stage starts from stored states of the previous stage: give a non-empty reset buffer (--resets FILE)")]
+    NoResets(Stage),
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error("handoff file '{path}': {message}")]
+    Handoff { path: String, message: String },
+}
+
+impl StageEnv {
+    /// `resets`: stored start states (required for grasp and lift, ignored for reposition).
+    pub fn new(cfg: &Config, stage: Stage, num_envs: usize, seed: u64, threads: usize, resets: Vec<SimSnapshot>) -> Result<Self, TaskError> {
+        if stage != Stage::Reposition && resets.is_empty() {
+            return Err(TaskError::NoResets(stage));
+        }
+        let cfg = task_config(cfg);
+        let model = RobotModel::builtin(cfg.robot.model);
+        let geom = TaskGeometry::new(&cfg, &model);
+        let seeds: Vec<u64> = (0..num_envs as u64).collect();
+        let batch = BatchEnv::new(&cfg, &seeds, threads)?;
+        let mut me = StageEnv {
+            stage,
+            cfg,
+            geom,
+            batch,
+            episodes: vec![Episode::new(stage); num_envs],
+            seeds: vec![0; num_envs],
+            index: vec![0; num_envs],
+            resets,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x57A6_E000),
+            seed_base: seed,
+            next_episode: 0,
+            collect_terminal: false,
+            finished: vec![],
+            states: vec![],
+        };
+        for i in 0..num_envs {
+            me.reset_env(i)?;
+        }
+        me.states = (0..num_envs).map(|i| TaskState::read(me.batch.envs()[i].world(), &me.geom)).collect();
+        Ok(me)
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    pub fn geometry(&self) -> &TaskGeometry {
+        &self.geom
+    }
+
+    /// Episode seed of the k-th episode of this env (deterministic in the env's seed).
+    fn episode_seed(&self, k: u64) -> u64 {
+        self.seed_base.wrapping_mul(1_000_003).wrapping_add(k)
+    }
+
+    fn reset_env(&mut self, i: usize) -> Result<(), TaskError> {
+        let k = self.next_episode;
+        let seed = self.episode_seed(k);
+        self.next_episode += 1;
+        self.index[i] = k;
+        let env = &mut self.batch.envs_mut()[i];
+        match self.stage {
+            Stage::Reposition => {
+                let (p, q) = reposition_start(&self.cfg, seed);
+                env.reset_with(p, &q)?;
+            }
+            _ => {
+                let k = self.rng.random_range(0..self.resets.len());
+                let mut snap = self.resets[k].clone();
+                // Per-episode noise streams differ even when a stored state repeats.
+                snap.params.seed = seed;
+                env.restore(&snap)?;
+            }
+        }
+        self.seeds[i] = seed;
+        self.episodes[i] = Episode::new(self.stage);
+        let s = TaskState::read(env.world(), &self.geom);
+        self.episodes[i].start(&s);
+        if i < self.states.len() {
+            self.states[i] = s;
+        }
+        Ok(())
+    }
+
+    /// Observations of every env, row-major.
+    pub fn observations(&self) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.num_envs() * self.obs_dim());
+        for (e, s) in self.episodes.iter().zip(&self.states) {
+            e.observation(&self.cfg.task, &self.geom, s, &mut out);
+        }
+        out
+    }
+
+    /// The privileged states of the last step.
+    pub fn states(&self) -> &[TaskState] {
+        &self.states
+    }
+    pub fn episodes(&self) -> &[Episode] {
+        &self.episodes
+    }
+
+    /// Bit mask of the bodies (0 = base … 6 = wrist 3) in unintended contact with the box in env `i`.
+    pub fn unintended_bodies(&self, i: usize) -> u8 {
+        self.batch.envs()[i].world().contacts().other_bodies
+    }
+
+    /// Finished episodes since the last call.
+    pub fn take_finished(&mut self) -> Vec<Finished> {
+        std::mem::take(&mut self.finished)
+    }
+
+    /// Step with actions in [-1, 1] (non-finite values are an error, not a silent zero).
+    pub fn step_checked(&mut self, actions: &[f32]) -> Result<StepResult, TaskError> {
+        let n = self.num_envs();
+        let od = self.obs_dim();
+        if actions.len() != n * 6 {
+            return Err(TaskError::Sim(SimError::BatchSize { envs: n, actions: actions.len() / 6 }));
+        }
+        let acts: Vec<Joints> = (0..n).map(|i| std::array::from_fn(|k| actions[i * 6 + k] as f64)).collect();
+        self.batch.step(&acts)?;
+        let mut res = StepResult { obs: vec![], reward: vec![0.0; n], done: vec![false; n], truncated: vec![false; n], final_obs: Vec::with_capacity(n * od), success: vec![None; n] };
+        for i in 0..n {
+            let s = TaskState::read(self.batch.envs()[i].world(), &self.geom);
+            let a: Joints = acts[i].map(|v| v.clamp(-1.0, 1.0));
+            let (r, out) = self.episodes[i].step(&self.cfg.task, &a, &s);
+            self.states[i] = s;
+            res.reward[i] = r.total() as f32;
+            self.episodes[i].observation(&self.cfg.task, &self.geom, &s, &mut res.final_obs);
+            if let Some(o) = out {
+                res.done[i] = true;
+                res.truncated[i] = o == Outcome::Timeout;
+                res.success[i] = Some(o == Outcome::Success);
+                let e = &self.episodes[i];
+                let terminal = (self.collect_terminal && o == Outcome::Success).then(|| self.batch.envs()[i].snapshot());
+                self.finished.push(Finished { outcome: o, steps: e.steps, unintended_steps: e.unintended_steps, table_steps: e.table_steps, terminal, seed: self.seeds[i], index: self.index[i] });
+            }
+        }
+        for i in 0..n {
+            if res.done[i] {
+                self.reset_env(i)?;
+            }
+        }
+        res.obs = self.observations();
+        Ok(res)
+    }
+}
+
+impl VecEnv for StageEnv {
+    fn num_envs(&self) -> usize {
+        self.batch.len()
+    }
+    fn obs_dim(&self) -> usize {
+        self.stage.teacher_obs_dim()
+    }
+    fn act_dim(&self) -> usize {
+        6
+    }
+    fn reset(&mut self) -> Vec<f32> {
+        for i in 0..self.num_envs() {
+            if let Err(e) = self.reset_env(i) {
+                panic!("stage env reset failed: {e}");
+            }
+        }
+        self.observations()
+    }
+    fn step(&mut self, actions: &[f32]) -> StepResult {
+        // The trainer clips sampled actions to [-1, 1]; the simulator cannot fail on those.
+        self.step_checked(actions).unwrap_or_else(|e| panic!("stage env step failed: {e}"))
+    }
+}

@@ -1,0 +1,151 @@
+//! The privileged task state read off the simulator: the task frame T, the box in T, the two
+//! designated grasp regions in the box frame B, contact forces in B, clearance, target and yaw
+//! errors (CONTRACT §1–3). Everything a teacher observation, reward or termination needs.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+use crate::config::Config;
+use crate::robot::{Joints, RobotModel};
+use crate::sim::SimWorld;
+
+/// Normalisation of the privileged channels (one definition, used by every observation).
+pub const FORCE_SCALE: f64 = 50.0;
+pub const TARGET_SCALE: f64 = 0.1;
+pub const SIZE_SCALE: f64 = 0.3;
+
+/// Where the task frame and the designated regions are.
+#[derive(Debug, Clone)]
+pub struct TaskGeometry {
+    /// Task frame T in the world: on the table top at `scene.task_origin_xy`, z up (table
+    /// normal), x away from the robot base.
+    pub task: Isometry3<f64>,
+    /// Centre of the wrist-3 region in the wrist-3 body frame.
+    pub wrist3_local: Point3<f64>,
+    /// Centre of the upper-arm region (its elbow housing) in the upper-arm body frame.
+    pub upper_local: Point3<f64>,
+    pub torque_limit: Joints,
+    pub lift_height: f64,
+}
+
+impl TaskGeometry {
+    pub fn new(cfg: &Config, model: &RobotModel) -> Self {
+        let s = &cfg.scene;
+        let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), s.table_tilt);
+        let table_top = Isometry3::from_parts(Translation3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0), tilt);
+        let off = Vector3::new(s.task_origin_xy[0] - s.table_center_xy[0], s.task_origin_xy[1] - s.table_center_xy[1], 0.0);
+        let task = table_top * Isometry3::translation(off.x, off.y, 0.0);
+        let centre = |body: usize, pick: &dyn Fn(&str) -> bool| -> Point3<f64> {
+            let cs: Vec<_> = model.colliders.iter().filter(|(b, _)| *b == body).collect();
+            let c = cs.iter().find(|(_, c)| pick(&c.name)).or(cs.last()).map(|(_, c)| c.origin.translation.vector).unwrap_or_default();
+            Point3::from(c)
+        };
+        TaskGeometry {
+            task,
+            wrist3_local: centre(6, &|_| true),
+            upper_local: centre(2, &|n| n.contains("elbow")),
+            torque_limit: cfg.sim.torque_limit,
+            lift_height: cfg.task.lift_height,
+        }
+    }
+}
+
+/// The privileged state at one policy step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TaskState {
+    pub q: Joints,
+    pub qd: Joints,
+    pub tau: Joints,
+    pub box_size: [f64; 3],
+    /// Box pose in the task frame.
+    pub box_in_task: Isometry3<f64>,
+    pub v_task: Vector3<f64>,
+    pub w_task: Vector3<f64>,
+    /// Region centres in the box frame.
+    pub p_wrist3: Vector3<f64>,
+    pub p_upper: Vector3<f64>,
+    /// Contact forces on the box in the box frame (normal + friction).
+    pub f_wrist3: Vector3<f64>,
+    pub f_upper: Vector3<f64>,
+    pub f_other: Vector3<f64>,
+    pub wrist3_contact: bool,
+    pub upper_contact: bool,
+    pub unintended_contact: bool,
+    pub robot_table: bool,
+    /// Lowest box point above the table (m).
+    pub clearance: f64,
+    /// Box centre xy in T (the planar target error).
+    pub eps_xy: [f64; 2],
+    /// Box yaw error modulo 90°, in (−π/4, π/4].
+    pub yaw_err: f64,
+    /// Angle between the box's z axis and the table normal (rad).
+    pub tilt: f64,
+}
+
+/// Wrap an angle to (−π/4, π/4] (a box is symmetric under quarter turns).
+pub fn wrap_quarter(a: f64) -> f64 {
+    let q = std::f64::consts::FRAC_PI_2;
+    a - q * (a / q).round()
+}
+
+impl TaskState {
+    pub fn read(w: &SimWorld, g: &TaskGeometry) -> Self {
+        let bp = w.box_pose();
+        let box_in_task = g.task.inverse() * bp;
+        let (lv, av) = w.box_velocity();
+        let rt = g.task.rotation.inverse();
+        let poses = w.link_poses();
+        let inv = bp.inverse();
+        let p_wrist3 = (inv * (poses[6] * g.wrist3_local)).coords;
+        let p_upper = (inv * (poses[2] * g.upper_local)).coords;
+        let k = w.contacts();
+        let z_box = box_in_task.rotation * Vector3::z();
+        let x_box = box_in_task.rotation * Vector3::x();
+        let t = box_in_task.translation.vector;
+        TaskState {
+            q: *w.q(),
+            qd: *w.qd(),
+            tau: *w.tau(),
+            box_size: w.params().box_size,
+            box_in_task,
+            v_task: rt * lv,
+            w_task: rt * av,
+            p_wrist3,
+            p_upper,
+            f_wrist3: k.wrist3.total(),
+            f_upper: k.upper_arm.total(),
+            f_other: k.other_links.total(),
+            wrist3_contact: k.wrist3.in_contact(),
+            upper_contact: k.upper_arm.in_contact(),
+            unintended_contact: k.unintended_box_contact(),
+            robot_table: k.robot_table,
+            clearance: crate::sim::feasibility::world_box_clearance(w),
+            eps_xy: [t.x, t.y],
+            yaw_err: wrap_quarter(x_box.y.atan2(x_box.x)),
+            tilt: z_box.z.clamp(-1.0, 1.0).acos(),
+        }
+    }
+
+    /// Planar distance of the box centre from the target (m).
+    pub fn target_distance(&self) -> f64 {
+        self.eps_xy[0].hypot(self.eps_xy[1])
+    }
+    pub fn box_speed(&self) -> f64 {
+        self.v_task.norm()
+    }
+    /// Opposition of the two grasp forces: 1 when exactly opposed, 0 when orthogonal or aligned.
+    pub fn opposition(&self) -> f64 {
+        let (a, b) = (self.f_wrist3.norm(), self.f_upper.norm());
+        if a < 1e-6 || b < 1e-6 {
+            return 0.0;
+        }
+        (-self.f_wrist3.dot(&self.f_upper) / (a * b)).max(0.0)
+    }
+    /// Grasp quality γ ∈ [0, 1]: the weaker of the two forces relative to `force`, times opposition.
+    pub fn grasp_quality(&self, force: f64) -> f64 {
+        let weak = self.f_wrist3.norm().min(self.f_upper.norm());
+        (weak / force).clamp(0.0, 1.0) * self.opposition()
+    }
+    pub fn total_force(&self) -> f64 {
+        self.f_wrist3.norm() + self.f_upper.norm() + self.f_other.norm()
+    }
+}

@@ -1,0 +1,218 @@
+//! Task stages: observation layouts filled from the simulator, stage logic (success, unsafe
+//! terminations, timeouts), the scripted per-stage controllers chained through handoff buffers,
+//! handoff files, and the train-teacher / eval-teacher commands (tiny configs).
+
+use std::process::Command;
+
+use calm::config::Config;
+use calm::ppo::VecEnv;
+use calm::task::{evaluate, Episode, Handoff, Outcome, ScriptedTeacher, Stage, StageEnv, TaskState, HANDOFF_FORMAT, TARGET_SCALE};
+
+fn cfg() -> Config {
+    Config::profile("quick").unwrap()
+}
+
+fn scripted_states(stage: Stage, episodes: usize, resets: Vec<calm::sim::SimSnapshot>) -> (calm::task::EvalReport, Vec<calm::sim::SimSnapshot>) {
+    let c = cfg();
+    let mut p = ScriptedTeacher { stage, cfg: c.clone() };
+    evaluate(&c, stage, &mut p, episodes, 8, 3, 0, resets, true, |_| {}).unwrap()
+}
+
+#[test]
+fn teacher_observations_have_the_contract_layout() {
+    let c = cfg();
+    let (_, rep) = scripted_states(Stage::Reposition, 4, vec![]);
+    let (_, grasp) = scripted_states(Stage::Grasp, 4, rep.clone());
+    for (stage, resets) in [(Stage::Reposition, vec![]), (Stage::Grasp, rep), (Stage::Lift, grasp)] {
+        let env = StageEnv::new(&c, stage, 2, 1, 1, resets).unwrap();
+        let o = env.observations();
+        let d = stage.teacher_obs_dim();
+        assert_eq!(o.len(), 2 * d, "{stage:?}");
+        assert_eq!(d, [53, 54, 57][stage.index()]);
+        let s: &TaskState = &env.states()[0];
+        for i in 0..6 {
+            assert!((o[i] - s.q[i] as f32).abs() < 1e-6, "q at 0..6");
+            assert_eq!(o[12 + i], 0.0, "previous action is zero at the start");
+        }
+        assert!((o[39] - (s.clearance / c.task.lift_height) as f32).abs() < 1e-6, "clearance at 39");
+        assert!((o[40] - (s.eps_xy[0] / TARGET_SCALE) as f32).abs() < 1e-6, "target error at 40..42");
+        let hot = &o[48..51];
+        assert_eq!(hot, &stage.one_hot(), "stage one-hot at 48..51");
+        if stage == Stage::Reposition {
+            assert!((o[51] - (4.0 * s.yaw_err).sin() as f32).abs() < 1e-5 && (o[52] - (4.0 * s.yaw_err).cos() as f32).abs() < 1e-5);
+        }
+        // Wrist 3 starts beside the box's far (+x) face in every stage of this layout.
+        assert!(o[27] > 0.0, "p^B_w.x = {}", o[27]);
+    }
+}
+
+#[test]
+fn scripted_controllers_chain_reposition_grasp_lift_through_handoff_states() {
+    let (r, rep) = scripted_states(Stage::Reposition, 16, vec![]);
+    assert!(r.successes >= 14, "reposition {r:?}");
+    assert_eq!(rep.len(), r.successes, "one stored state per success");
+    let (g, grasp) = scripted_states(Stage::Grasp, 16, rep);
+    assert!(g.successes >= 14, "grasp {g:?}");
+    let (l, _) = scripted_states(Stage::Lift, 12, grasp);
+    assert!(l.successes >= 9, "lift {l:?}");
+    assert_eq!(l.robot_table_contact_episodes, 0);
+}
+
+#[test]
+fn restored_handoff_state_keeps_the_grasp() {
+    let (_, rep) = scripted_states(Stage::Reposition, 4, vec![]);
+    let (_, grasp) = scripted_states(Stage::Grasp, 4, rep);
+    let snap = grasp[0].clone();
+    let c = calm::task::task_config(&cfg());
+    let mut env = calm::sim::Env::new(&c, 0).unwrap();
+    env.restore(&snap).unwrap();
+    // Holding still for a second: the squeeze re-forms and the box stays where it was stored.
+    for _ in 0..30 {
+        env.step(&[0.0; 6]).unwrap();
+    }
+    let d = (env.world().box_pose().translation.vector - snap.box_pose().translation.vector).norm();
+    assert!(d < 0.01, "box moved {d} m after restoring the grasp");
+    let k = env.world().contacts();
+    assert!(k.wrist3.in_contact() && k.upper_arm.in_contact(), "{k:?}");
+}
+
+#[test]
+fn stage_episode_ends_unsafe_states_and_timeouts() {
+    let c = cfg();
+    let env = StageEnv::new(&c, Stage::Reposition, 1, 0, 1, vec![]).unwrap();
+    let s0 = env.states()[0];
+    let mut e = Episode::new(Stage::Reposition);
+    e.start(&s0);
+    let mut s = s0;
+    s.f_other = nalgebra::Vector3::new(c.task.max_force + 1.0, 0.0, 0.0);
+    let (r, out) = e.step(&c.task, &[0.0; 6], &s);
+    assert_eq!(out, Some(Outcome::ExcessiveForce));
+    assert!(r.terminal < 0.0);
+    // Progress toward the target is rewarded; moving away is not.
+    let mut e = Episode::new(Stage::Reposition);
+    e.start(&s0);
+    let mut closer = s0;
+    closer.eps_xy[0] -= 0.02;
+    let (r_in, _) = e.step(&c.task, &[0.0; 6], &closer);
+    let mut e = Episode::new(Stage::Reposition);
+    e.start(&s0);
+    let mut away = s0;
+    away.eps_xy[0] += 0.02;
+    let (r_out, _) = e.step(&c.task, &[0.0; 6], &away);
+    assert!(r_in.progress > 0.0 && r_out.progress < 0.0, "{r_in:?} {r_out:?}");
+    // Nothing happens: the episode times out at its length.
+    let mut e = Episode::new(Stage::Reposition);
+    e.start(&s0);
+    let n = c.task.max_steps[0];
+    for k in 0..n {
+        let (_, out) = e.step(&c.task, &[0.0; 6], &s0);
+        assert_eq!(out.is_some(), k + 1 == n, "step {k}: {out:?}");
+        if let Some(o) = out {
+            assert_eq!(o, Outcome::Timeout);
+        }
+    }
+}
+
+#[test]
+fn stage_env_rejects_non_finite_actions_and_needs_resets_for_grasp() {
+    let c = cfg();
+    assert!(StageEnv::new(&c, Stage::Grasp, 1, 0, 1, vec![]).is_err());
+    let mut env = StageEnv::new(&c, Stage::Reposition, 1, 0, 1, vec![]).unwrap();
+    let e = env.step_checked(&[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0]).err().expect("NaN action must be refused").to_string();
+    assert!(e.contains("not finite"), "{e}");
+    assert_eq!(env.reset().len(), 53);
+}
+
+#[test]
+fn handoff_file_round_trip_and_wrong_stage_or_corruption_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, rep) = scripted_states(Stage::Reposition, 3, vec![]);
+    let path = dir.path().join("rep.json");
+    Handoff { format: HANDOFF_FORMAT.into(), stage: Stage::Reposition, policy: "scripted".into(), states: rep.clone() }.save(&path).unwrap();
+    let back = Handoff::load(&path, Stage::Grasp).unwrap();
+    assert_eq!(back.states, rep);
+    let e = Handoff::load(&path, Stage::Lift).err().unwrap().to_string();
+    assert!(e.contains("rep.json") && e.contains("Grasp"), "{e}");
+    std::fs::write(&path, "{\"format\": \"calm-handoff-1\", \"stage\": \"reposition\"").unwrap();
+    let e = Handoff::load(&path, Stage::Grasp).err().unwrap().to_string();
+    assert!(e.contains("not a handoff buffer"), "{e}");
+    let mut bad = rep[0].clone();
+    bad.box_quaternion = [0.0; 4];
+    Handoff { format: HANDOFF_FORMAT.into(), stage: Stage::Reposition, policy: "x".into(), states: vec![bad] }.save(&path).unwrap();
+    let e = Handoff::load(&path, Stage::Grasp).err().unwrap().to_string();
+    assert!(e.contains("state 0") && e.contains("quaternion"), "{e}");
+}
+
+fn calm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_calm"))
+}
+
+/// A tiny teacher config: small nets, few envs, short warm start.
+fn tiny_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let mut c = cfg();
+    c.ppo.num_envs = 8;
+    c.ppo.steps_per_env = 8;
+    c.ppo.minibatches = 2;
+    c.ppo.hidden = vec![32, 32];
+    c.ppo.save_every = 1;
+    c.teacher.bc_rounds = 2;
+    c.teacher.bc_steps = 20;
+    c.teacher.bc_epochs = 3;
+    c.teacher.bc_batch = 64;
+    c.teacher.critic_warmup = 1;
+    c.teacher.select_every = 2;
+    c.teacher.select_episodes = 4;
+    c.teacher.eval_episodes = 6;
+    let p = dir.join("tiny.toml");
+    std::fs::write(&p, toml::to_string(&c).unwrap()).unwrap();
+    p
+}
+
+#[test]
+fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
+    let out = calm().args(["eval-teacher", "--stage", "reposition", "--policy", "scripted", "--episodes", "6", "--envs", "3", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["stage"], "reposition");
+    assert_eq!(v["episodes"], 6);
+    let s = v["successes"].as_u64().unwrap();
+    let fails: u64 = v["failures"].as_object().unwrap().values().map(|x| x.as_u64().unwrap()).sum();
+    assert_eq!(s + fails, 6);
+    assert!((v["success_rate"].as_f64().unwrap() - s as f64 / 6.0).abs() < 1e-12);
+    let out = calm().args(["eval-teacher", "--stage", "grasp", "--policy", "scripted", "--episodes", "2", "--json"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "missing resets must be a usage error");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--resets"));
+}
+
+#[test]
+fn train_teacher_checkpoints_and_resumes_where_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_config(dir.path());
+    let out = dir.path().join("teacher");
+    let run = |iters: &str, resume: bool| {
+        let mut c = calm();
+        c.args(["train-teacher", "--stage", "reposition", "--config"]).arg(&config).arg("--out").arg(&out).args(["--iterations", iters, "--seed", "3", "--json"]);
+        if resume {
+            c.arg("--resume");
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let first = run("2", false);
+    assert_eq!(first["iterations"], 2);
+    assert!(first["bc"]["mse"].as_array().unwrap().len() == 2);
+    let second = run("4", true);
+    assert_eq!(second["iterations"], 4);
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let iters: Vec<u64> = lines.iter().map(|l| l["iteration"].as_u64().unwrap()).collect();
+    assert_eq!(iters, vec![1, 2, 3, 4], "the resumed run continues the log");
+    for f in ["policy.bpk", "state.json", "metrics.json", "learning_curve.png", "bc.json", "config.toml", "checkpoint/state.json"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let e = second["eval"]["episodes"].as_u64().unwrap();
+    assert_eq!(e, 6);
+    // The shipped folder loads for evaluation.
+    let o = calm().args(["eval-teacher", "--stage", "reposition", "--policy"]).arg(&out).args(["--episodes", "3", "--envs", "3", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
