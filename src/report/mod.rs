@@ -70,6 +70,11 @@ pub fn grouped_bars(path: &Path, title: &str, ylabel: &str, categories: &[String
 
 /// A grid of line plots (one panel per entry), each with several named series over `t`.
 pub fn line_panels(path: &Path, title: &str, t: &[f64], panels: &[(String, Vec<(String, Vec<f64>)>)], ylabel: &str) -> Result<(), PlotError> {
+    line_panels_x(path, title, "t [s]", t, panels, ylabel)
+}
+
+/// `line_panels` with another x-axis label.
+pub fn line_panels_x(path: &Path, title: &str, xlabel: &str, t: &[f64], panels: &[(String, Vec<(String, Vec<f64>)>)], ylabel: &str) -> Result<(), PlotError> {
     let rows = panels.len().div_ceil(2).max(1);
     let root = BitMapBackend::new(path, (1400, 300 * rows as u32 + 40)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(path, e))?;
@@ -95,7 +100,7 @@ pub fn line_panels(path: &Path, title: &str, t: &[f64], panels: &[(String, Vec<(
             .y_label_area_size(60)
             .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
             .map_err(|e| perr(path, e))?;
-        chart.configure_mesh().x_desc("t [s]").y_desc(ylabel).draw().map_err(|e| perr(path, e))?;
+        chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).draw().map_err(|e| perr(path, e))?;
         for (si, (sname, v)) in series.iter().enumerate() {
             let color = PALETTE[si % PALETTE.len()];
             chart

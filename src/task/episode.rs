@@ -63,10 +63,12 @@ impl RewardTerms {
 }
 
 impl Stage {
-    /// An upper bound of the positive per-step reward of the stage (its hold and contact terms).
+    /// An upper bound of the positive per-step reward a policy could collect without finishing
+    /// (reposition: aligned contact; grasp: contact and grasp quality before the latch; lift:
+    /// contact and height below h*); the success bonus pays it for every step left.
     pub fn max_step_reward(self) -> f64 {
         match self {
-            Stage::Reposition => 1.2,
+            Stage::Reposition => 0.3,
             Stage::Grasp => 2.2,
             Stage::Lift => 2.4,
         }
@@ -122,7 +124,7 @@ impl Episode {
         } else if s.robot_table {
             out = Some(Outcome::RobotTableContact);
         }
-        r.penalty -= 0.5 * s.unintended_contact as u8 as f64;
+        r.penalty -= 2.0 * s.unintended_contact as u8 as f64;
         match self.stage {
             Stage::Reposition => self.reposition(t, s, &prev, a2, da2, &mut r, &mut out),
             Stage::Grasp => self.grasp(t, s, &prev, a2, da2, &mut r, &mut out),

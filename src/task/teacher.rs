@@ -129,7 +129,9 @@ fn warm_start(job: &TeacherJob, ppo: &mut Ppo, mut log: impl FnMut(&str)) -> Res
 /// Metrics lines of a resumed run: keep those up to the checkpoint's iteration.
 fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
-    let kept: Vec<&str> = text.lines().filter(|l| serde_json::from_str::<IterationStats>(l).map(|s| s.iteration <= upto).unwrap_or(false)).collect();
+    // Lines are read as plain JSON: NaN metrics (no episode ended in an iteration) are `null`.
+    let iteration = |l: &str| serde_json::from_str::<serde_json::Value>(l).ok().and_then(|v| v["iteration"].as_u64());
+    let kept: Vec<&str> = text.lines().filter(|l| iteration(l).is_some_and(|i| i as usize <= upto)).collect();
     let mut body = kept.join("\n");
     if !body.is_empty() {
         body.push('\n');
@@ -140,28 +142,32 @@ fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
 /// The learning curve PNG from the metrics log.
 pub fn plot_curve(log: &Path, png: &Path, stage: Stage) -> Result<(), TaskError> {
     let text = std::fs::read_to_string(log).map_err(|e| io_err(log, e))?;
-    let rows: Vec<IterationStats> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let rows: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
     if rows.is_empty() {
         return Ok(());
     }
-    let t: Vec<f64> = rows.iter().map(|r| r.iteration as f64).collect();
+    let num = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+    let t: Vec<f64> = rows.iter().map(|r| num(r, "iteration")).collect();
     // Iterations in which no episode ended carry the last value forward.
-    let col = |f: &dyn Fn(&IterationStats) -> f64| {
+    let col = |f: &dyn Fn(&serde_json::Value) -> f64| {
         let mut last = f64::NAN;
-        rows.iter().map(|r| {
-            let v = f(r);
-            if v.is_finite() {
-                last = v;
-            }
-            last
-        }).collect::<Vec<f64>>()
+        rows.iter()
+            .map(|r| {
+                let v = f(r);
+                if v.is_finite() {
+                    last = v;
+                }
+                last
+            })
+            .collect::<Vec<f64>>()
     };
     let panels = vec![
-        ("mean return".to_string(), vec![("return".to_string(), col(&|r| r.mean_return))]),
-        ("stage success rate".to_string(), vec![("success".to_string(), col(&|r| r.success_rate))]),
-        ("KL, entropy / 10".to_string(), vec![("kl".to_string(), col(&|r| r.kl)), ("entropy/10".to_string(), col(&|r| r.entropy / 10.0))]),
+        ("mean return".to_string(), vec![("return".to_string(), col(&|r| num(r, "mean_return")))]),
+        ("stage success rate (stochastic policy)".to_string(), vec![("success".to_string(), col(&|r| num(r, "success_rate")))]),
+        ("KL".to_string(), vec![("kl".to_string(), col(&|r| num(r, "kl")))]),
+        ("learning rate x 1000, entropy / 10".to_string(), vec![("lr x 1000".to_string(), col(&|r| num(r, "lr") * 1000.0)), ("entropy/10".to_string(), col(&|r| num(r, "entropy") / 10.0))]),
     ];
-    crate::report::line_panels(png, &format!("{stage:?} teacher: PPO after the warm start"), &t, &panels, "").map_err(|e| io_err(png, e))
+    crate::report::line_panels_x(png, &format!("{stage:?} teacher: PPO after the warm start"), "PPO iteration", &t, &panels, "").map_err(|e| io_err(png, e))
 }
 
 /// Train a teacher: warm start (unless resuming), PPO with checkpoints, final evaluation.
