@@ -107,3 +107,23 @@ fn checkpoint_resumes_policy_normaliser_and_schedule() {
     std::fs::write(dir.path().join("policy.bpk"), b"garbage").unwrap();
     assert!(Ppo::load(dir.path(), &arch(), &s).is_err());
 }
+
+#[test]
+fn behaviour_cloning_fits_the_actor_mean_and_refuses_bad_data() {
+    // Targets a = tanh(W·o) of a fixed W: the cloned mean must fit them well.
+    let mut ppo = Ppo::new(arch(), settings(), 5);
+    let n = 2048;
+    let obs: Vec<f32> = (0..n * 6).map(|i| (((i * 7919) % 2000) as f32 / 1000.0) - 1.0).collect();
+    let targets: Vec<f32> = obs.chunks(6).flat_map(|o| [(o[0] - 0.5 * o[3]).tanh(), (0.8 * o[1] + o[4] * o[5]).tanh()]).collect();
+    let var: f32 = targets.iter().map(|t| t * t).sum::<f32>() / targets.len() as f32;
+    let mse = ppo.behaviour_clone(&obs, &targets, 40, 256, 3e-3).unwrap();
+    assert!(mse < 0.05 * var as f64, "mse {mse} vs target variance {var}");
+    let pred = Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs[..6 * 8], 6);
+    for (p, t) in pred.iter().zip(&targets[..16]) {
+        assert!((p - t).abs() < 0.15, "{p} vs {t}");
+    }
+    let mut bad = obs.clone();
+    bad[3] = f32::NAN;
+    assert!(ppo.behaviour_clone(&bad, &targets, 1, 256, 1e-3).is_err());
+    assert!(ppo.behaviour_clone(&obs, &targets[1..], 1, 256, 1e-3).is_err());
+}

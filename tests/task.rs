@@ -216,3 +216,16 @@ fn train_teacher_checkpoints_and_resumes_where_it_stopped() {
     let o = calm().args(["eval-teacher", "--stage", "reposition", "--policy"]).arg(&out).args(["--episodes", "3", "--envs", "3", "--json"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+#[test]
+fn shipped_teachers_load_and_solve_their_stage() {
+    // models/teacher-*/ as trained by tools/train_teachers.sh (README): each evaluated on a few
+    // episodes from its own stage's reset states (grasp/lift: the resets.json stored with it).
+    for (stage, episodes, need) in [("reposition", 8, 7), ("grasp", 8, 7), ("lift", 6, 3)] {
+        let out = calm().args(["eval-teacher", "--stage", stage, "--episodes", &episodes.to_string(), "--envs", "4", "--seed", "11", "--json"]).output().unwrap();
+        assert!(out.status.success(), "{stage}: {}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert!(v["successes"].as_u64().unwrap() >= need, "{stage}: {v}");
+        assert_eq!(v["policy"], format!("models/teacher-{stage}"));
+    }
+}

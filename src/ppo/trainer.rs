@@ -368,12 +368,19 @@ impl Ppo {
         crate::report::write_atomic(&p, &text).map_err(|e| ck(&p, e.to_string()))
     }
 
-    /// Load a policy folder with the architecture and settings it was saved with.
-    pub fn load_dir(dir: &Path) -> Result<Self, PpoError> {
+    /// Load a policy folder for inference (weights, normaliser, architecture; no optimiser
+    /// state needed): `policy.bpk` + `state.json`.
+    pub fn load_policy(dir: &Path) -> Result<(ActorCritic, RunningNorm, PolicyArch), PpoError> {
         let p = dir.join("state.json");
         let text = std::fs::read_to_string(&p).map_err(|e| ck(&p, e.to_string()))?;
         let st: State = serde_json::from_str(&text).map_err(|e| ck(&p, e.to_string()))?;
-        Self::load(dir, &st.arch, &st.settings)
+        st.norm.validate().map_err(|m| ck(&p, m))?;
+        if st.norm.dim() != st.arch.obs_dim {
+            return Err(ck(&p, format!("normaliser has {} values, the policy takes {}", st.norm.dim(), st.arch.obs_dim)));
+        }
+        let fresh = Ppo::new(st.arch.clone(), st.settings.clone(), 0);
+        let model = crate::nn::read_module(fresh.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        Ok((model.valid(), st.norm, st.arch))
     }
 
     /// Resume from a checkpoint folder; the architecture and settings must match.

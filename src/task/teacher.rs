@@ -8,11 +8,11 @@ use crate::ppo::{Ppo, PpoError};
 
 /// Load a trained teacher folder (policy.bpk + state.json) for `stage`.
 pub fn load_teacher(dir: &Path, stage: Stage) -> Result<NetworkTeacher, PpoError> {
-    let ppo = Ppo::load_dir(dir)?;
-    if ppo.arch.obs_dim != stage.teacher_obs_dim() || ppo.arch.act_dim != 6 {
-        return Err(PpoError::Checkpoint { path: dir.display().to_string(), message: format!("policy takes {} observations, the {:?} teacher {}", ppo.arch.obs_dim, stage, stage.teacher_obs_dim()) });
+    let (policy, norm, arch) = Ppo::load_policy(dir)?;
+    if arch.obs_dim != stage.teacher_obs_dim() || arch.act_dim != 6 {
+        return Err(PpoError::Checkpoint { path: dir.display().to_string(), message: format!("policy takes {} observations, the {:?} teacher {}", arch.obs_dim, stage, stage.teacher_obs_dim()) });
     }
-    Ok(NetworkTeacher { policy: ppo.policy(), norm: ppo.norm.clone(), label: dir.display().to_string() })
+    Ok(NetworkTeacher { policy, norm, label: dir.display().to_string() })
 }
 
 use std::io::Write;
