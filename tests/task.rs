@@ -229,3 +229,44 @@ fn shipped_teachers_load_and_solve_their_stage() {
         assert_eq!(v["policy"], format!("models/teacher-{stage}"));
     }
 }
+
+#[test]
+fn killed_teacher_training_resumes_from_its_last_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_config(dir.path());
+    let out = dir.path().join("teacher");
+    let mut child = calm()
+        .args(["train-teacher", "--stage", "reposition", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .args(["--iterations", "400", "--seed", "4", "--json"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once a checkpoint past iteration 2 is on disk (save_every = 1 in the tiny config).
+    let state = out.join("checkpoint/state.json");
+    let t0 = std::time::Instant::now();
+    loop {
+        let it = std::fs::read_to_string(&state).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()).and_then(|v| v["iteration"].as_u64());
+        if it.is_some_and(|i| i >= 2) {
+            break;
+        }
+        assert!(t0.elapsed().as_secs() < 300, "no checkpoint appeared");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    let _ = child.wait();
+    // A kill between the checkpoint's two renames leaves the previous one as checkpoint.old.
+    let kept = if state.exists() { state.clone() } else { out.join("checkpoint.old/state.json") };
+    let at: u64 = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&kept).unwrap()).unwrap()["iteration"].as_u64().unwrap();
+    assert!(at < 400, "the run finished before it was killed");
+    let target = at + 2;
+    let o = calm().args(["train-teacher", "--stage", "reposition", "--config"]).arg(&config).arg("--out").arg(&out).args(["--iterations", &target.to_string(), "--seed", "4", "--resume", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["iterations"].as_u64(), Some(target));
+    let iters: Vec<u64> = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"].as_u64().unwrap()).collect();
+    assert_eq!(iters, (1..=target).collect::<Vec<_>>(), "one log line per iteration, none lost or doubled");
+}

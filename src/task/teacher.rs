@@ -126,6 +126,27 @@ fn warm_start(job: &TeacherJob, ppo: &mut Ppo, mut log: impl FnMut(&str)) -> Res
     Ok(rep)
 }
 
+/// Write a checkpoint as one unit: into `ck.tmp`, then swapped in by renames, so that a kill at
+/// any moment leaves either the previous or the new checkpoint whole (`ck` or `ck.old`).
+fn save_checkpoint(ppo: &Ppo, ck: &Path) -> Result<(), TaskError> {
+    let tmp = ck.with_extension("tmp");
+    let old = ck.with_extension("old");
+    let _ = std::fs::remove_dir_all(&tmp);
+    ppo.save(&tmp).map_err(|e| io_err(&tmp, e))?;
+    let _ = std::fs::remove_dir_all(&old);
+    if ck.exists() {
+        std::fs::rename(ck, &old).map_err(|e| io_err(ck, e))?;
+    }
+    std::fs::rename(&tmp, ck).map_err(|e| io_err(ck, e))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
+
+/// The checkpoint to resume from: `ck`, or `ck.old` if a kill fell between the two renames.
+fn resume_point(ck: &Path) -> Option<PathBuf> {
+    [ck.to_path_buf(), ck.with_extension("old")].into_iter().find(|d| d.join("state.json").exists())
+}
+
 /// Metrics lines of a resumed run: keep those up to the checkpoint's iteration.
 fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
@@ -179,8 +200,8 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
     let arch = teacher_arch(&job.cfg, job.stage);
     let tc = job.cfg.teacher.clone();
     let mut bc = None;
-    let mut ppo = if job.resume && ck.join("state.json").exists() {
-        let p = Ppo::load(&ck, &arch, &job.cfg.ppo).map_err(|e| io_err(&ck, e))?;
+    let mut ppo = if let Some(from) = resume_point(&ck).filter(|_| job.resume) {
+        let p = Ppo::load(&from, &arch, &job.cfg.ppo).map_err(|e| io_err(&from, e))?;
         trim_log(&metrics, p.iteration)?;
         log(&format!("resumed at iteration {}", p.iteration));
         p
@@ -199,7 +220,7 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
             p.lr = tc.ppo_lr.clamp(job.cfg.ppo.lr_min, job.cfg.ppo.lr_max);
         }
         let _ = std::fs::remove_file(job.out.join("selection.json"));
-        p.save(&ck).map_err(|e| io_err(&ck, e))?;
+        save_checkpoint(&p, &ck)?;
         p
     };
     if bc.is_none() {
@@ -224,7 +245,7 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
         if sel.best_iteration.is_none() || r.success_rate >= sel.best_success {
             sel.best_iteration = Some(ppo.iteration);
             sel.best_success = r.success_rate;
-            ppo.save(&best_dir).map_err(|e| io_err(&best_dir, e))?;
+            save_checkpoint(ppo, &best_dir)?;
         }
         let text = serde_json::to_string_pretty(sel).map_err(|e| io_err(&best_file, e))?;
         crate::report::write_atomic(&best_file, &text).map_err(|e| io_err(&best_file, e))
@@ -247,18 +268,19 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
         }
         if ppo.iteration % job.cfg.ppo.save_every == 0 {
             file.flush().map_err(|e| io_err(&metrics, e))?;
-            ppo.save(&ck).map_err(|e| io_err(&ck, e))?;
+            save_checkpoint(&ppo, &ck)?;
         }
     }
     file.flush().map_err(|e| io_err(&metrics, e))?;
-    ppo.save(&ck).map_err(|e| io_err(&ck, e))?;
+    save_checkpoint(&ppo, &ck)?;
     let finished = ppo.iteration >= tc.iterations;
     plot_curve(&metrics, &job.out.join("learning_curve.png"), job.stage)?;
     let train_wall_s = t0.elapsed().as_secs_f64();
     let mut eval = None;
     if finished {
         // The selected policy, then its independent evaluation from the stage's reset states.
-        let best = Ppo::load(&best_dir, &arch, &job.cfg.ppo).map_err(|e| io_err(&best_dir, e))?;
+        let from = resume_point(&best_dir).unwrap_or(best_dir.clone());
+        let best = Ppo::load(&from, &arch, &job.cfg.ppo).map_err(|e| io_err(&from, e))?;
         best.save(&job.out).map_err(|e| io_err(&job.out, e))?;
         let mut teacher = load_teacher(&job.out, job.stage).map_err(|e| io_err(&job.out, e))?;
         teacher.label = format!("teacher-{}", stage_label(job.stage));
