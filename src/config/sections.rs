@@ -526,6 +526,10 @@ pub struct TeacherSection {
     /// PPO learning rate for fine-tuning a cloned actor (replaces ppo.lr; the KL schedule then
     /// adapts it within [ppo.lr_min, ppo.lr_max]).
     pub ppo_lr: f64,
+    /// KL target of the adaptive learning rate while fine-tuning (replaces ppo.kl_target).
+    pub ppo_kl_target: f64,
+    /// Keep the observation normaliser of the warm start fixed during PPO.
+    pub freeze_normalizer: bool,
     /// Every this many iterations the deterministic policy is scored on `select_episodes`
     /// episodes (seeds apart from the final evaluation's); the best one is kept.
     pub select_every: usize,
@@ -546,6 +550,7 @@ impl TeacherSection {
             return check::err("teacher.eval_episodes", "eval_episodes, select_every and select_episodes must be ≥ 1");
         }
         check::positive("teacher.ppo_lr", &[self.ppo_lr])?;
+        check::non_negative("teacher.ppo_kl_target", &[self.ppo_kl_target])?;
         Ok(())
     }
 }

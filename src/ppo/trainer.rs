@@ -82,6 +82,9 @@ pub struct Ppo {
     /// Critic warm-up: while set, updates fit the value function only (the actor stays as it is,
     /// e.g. after a behaviour-cloning warm start).
     pub actor_frozen: bool,
+    /// Keep the observation normaliser fixed (fine-tuning a cloned actor: moving statistics
+    /// would shift the inputs it was fitted on).
+    pub norm_frozen: bool,
 }
 
 fn optimizer(s: &PpoSection) -> ModuleOptimizer {
@@ -96,7 +99,7 @@ impl Ppo {
         let _ = model.value(Tensor::zeros([1, arch.obs_dim], &dev)); // materialise lazily-initialised weights now
         let _ = model.mean(Tensor::zeros([1, arch.obs_dim], &dev));
         let norm = RunningNorm::new(arch.obs_dim, settings.obs_clip);
-        Ppo { optim: optimizer(&settings), lr: settings.lr, norm, model, arch, settings, iteration: 0, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed), dev, obs: vec![], ep_return: vec![], ep_len: vec![], actor_frozen: false }
+        Ppo { optim: optimizer(&settings), lr: settings.lr, norm, model, arch, settings, iteration: 0, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed), dev, obs: vec![], ep_return: vec![], ep_len: vec![], actor_frozen: false, norm_frozen: false }
     }
 
     /// The frozen policy (plain device) for evaluation and deployment.
@@ -129,7 +132,9 @@ impl Ppo {
         let (mut finished_ret, mut finished_len, mut succ, mut ended) = (0.0, 0.0, 0usize, 0usize);
         let t0 = Instant::now();
         for _ in 0..t_steps {
-            self.norm.update(&self.obs);
+            if !self.norm_frozen {
+                self.norm.update(&self.obs);
+            }
             let o = self.norm.apply(&self.obs);
             let ot = tensor2(o.clone(), [n, od], &plain);
             let mean = to_vec(frozen.mean(ot.clone()));

@@ -199,9 +199,11 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
     let metrics = job.out.join("metrics.jsonl");
     let arch = teacher_arch(&job.cfg, job.stage);
     let tc = job.cfg.teacher.clone();
+    let mut ppo_cfg = job.cfg.ppo.clone();
+    ppo_cfg.kl_target = tc.ppo_kl_target;
     let mut bc = None;
     let mut ppo = if let Some(from) = resume_point(&ck).filter(|_| job.resume) {
-        let p = Ppo::load(&from, &arch, &job.cfg.ppo).map_err(|e| io_err(&from, e))?;
+        let p = Ppo::load(&from, &arch, &ppo_cfg).map_err(|e| io_err(&from, e))?;
         trim_log(&metrics, p.iteration)?;
         log(&format!("resumed at iteration {}", p.iteration));
         p
@@ -210,7 +212,7 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
             log("no checkpoint to resume: starting fresh");
         }
         let _ = std::fs::remove_file(&metrics);
-        let mut p = Ppo::new(arch.clone(), job.cfg.ppo.clone(), job.seed);
+        let mut p = Ppo::new(arch.clone(), ppo_cfg.clone(), job.seed);
         if tc.bc_rounds > 0 {
             let r = warm_start(job, &mut p, &mut log)?;
             let text = serde_json::to_string_pretty(&r).map_err(|e| io_err(&job.out, e))?;
@@ -259,6 +261,7 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
             break;
         }
         ppo.actor_frozen = ppo.iteration < tc.critic_warmup && tc.bc_rounds > 0;
+        ppo.norm_frozen = tc.freeze_normalizer && tc.bc_rounds > 0;
         let st = ppo.iterate(&mut env);
         writeln!(file, "{}", serde_json::to_string(&st).map_err(|e| io_err(&metrics, e))?).map_err(|e| io_err(&metrics, e))?;
         on_iter(&st);
@@ -280,7 +283,7 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
     if finished {
         // The selected policy, then its independent evaluation from the stage's reset states.
         let from = resume_point(&best_dir).unwrap_or(best_dir.clone());
-        let best = Ppo::load(&from, &arch, &job.cfg.ppo).map_err(|e| io_err(&from, e))?;
+        let best = Ppo::load(&from, &arch, &ppo_cfg).map_err(|e| io_err(&from, e))?;
         best.save(&job.out).map_err(|e| io_err(&job.out, e))?;
         let mut teacher = load_teacher(&job.out, job.stage).map_err(|e| io_err(&job.out, e))?;
         teacher.label = format!("teacher-{}", stage_label(job.stage));
