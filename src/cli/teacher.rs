@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::{Args, ValueEnum};
 
 use super::common::{progress, ProfileArgs};
+use crate::task::teacher::stage_label as stage_name;
 use crate::task::{evaluate, Handoff, ScriptedTeacher, Stage, TeacherPolicy};
 use crate::{CalmError, Result};
 
@@ -25,13 +26,6 @@ impl From<StageArg> for Stage {
     }
 }
 
-fn stage_name(s: Stage) -> &'static str {
-    match s {
-        Stage::Reposition => "reposition",
-        Stage::Grasp => "grasp",
-        Stage::Lift => "lift",
-    }
-}
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {

@@ -15,7 +15,7 @@ mod world;
 pub use contact::{BoxContacts, ContactForce, Region};
 pub use convert::{iso_from_rapier, iso_to_rapier};
 pub use env::{BatchEnv, Env, NoisyState, PhysicsSample, SimSnapshot, StepOut};
-pub use params::EpisodeParams;
+pub use params::{uniform, EpisodeParams};
 pub use recorder::{SimRecorder, SIM_TOPICS};
 pub use scripted::{Scripted, ScriptedKind};
 pub use world::SimWorld;

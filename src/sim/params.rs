@@ -25,7 +25,7 @@ pub struct EpisodeParams {
 }
 
 /// Uniform draw from `[lo, hi]` (exactly `lo` when the range is empty).
-fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
+pub fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
     if r[1] > r[0] {
         rng.random_range(r[0]..=r[1])
     } else {

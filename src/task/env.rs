@@ -41,7 +41,7 @@ pub fn reposition_start(cfg: &Config, seed: u64) -> (EpisodeParams, Joints) {
     let mut p = EpisodeParams::draw(cfg, seed);
     let t = &cfg.task;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7A5C_0000_0000_0001);
-    let mut u = |r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] };
+    let mut u = |r: [f64; 2]| crate::sim::uniform(&mut rng, r);
     p.box_size = [u(t.box_size[0]), u(t.box_size[1]), u(t.box_size[2])];
     p.box_mass = u(t.box_mass);
     let o = cfg.scene.task_origin_xy;
