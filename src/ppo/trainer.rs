@@ -87,6 +87,11 @@ pub struct Ppo {
     pub norm_frozen: bool,
 }
 
+/// The rows `rows` of a row-major `[n, w]` buffer.
+fn gather(src: &[f32], w: usize, rows: &[usize]) -> Vec<f32> {
+    rows.iter().flat_map(|&i| src[i * w..(i + 1) * w].iter().copied()).collect()
+}
+
 fn optimizer(s: &PpoSection) -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(1e-8).with_grad_clipping(Some(GradientClippingConfig::Norm(s.max_grad_norm as f32))).init()
 }
@@ -231,7 +236,6 @@ impl Ppo {
             idx.shuffle(&mut self.rng);
             for chunk in idx.chunks_exact(mb) {
                 let parts = crate::nn::parallel_parts(chunk.len());
-                let gather = |src: &[f32], w: usize, rows: &[usize]| -> Vec<f32> { rows.iter().flat_map(|&i| src[i * w..(i + 1) * w].iter().copied()).collect() };
                 let kl_cell = std::sync::Mutex::new((0.0f64, 0.0f64, 0.0f64, 0.0f64));
                 let (grads, _) = crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
                     let bp = chunk.len() / parts;
@@ -324,9 +328,8 @@ impl Ppo {
                 let (grads, _) = crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
                     let bp = chunk.len() / parts;
                     let rows = &chunk[p * bp..(p + 1) * bp];
-                    let o: Vec<f32> = rows.iter().flat_map(|&i| x[i * od..(i + 1) * od].iter().copied()).collect();
-                    let t: Vec<f32> = rows.iter().flat_map(|&i| targets[i * ad..(i + 1) * ad].iter().copied()).collect();
-                    let x = tensor2(o, [bp, od], &dev);
+                    let x = tensor2(gather(&x, od, rows), [bp, od], &dev);
+                    let t = gather(targets, ad, rows);
                     let mu = m.mean(x.clone());
                     // Critic and log-std take part with zero weight (see `update`: no orphan graphs).
                     let anchor = (m.value(x.slice([0..1])).sum() + m.log_std().sum()).mul_scalar(0.0);

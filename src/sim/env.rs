@@ -126,26 +126,16 @@ impl Env {
     /// Start a new episode: parameters drawn from `seed`, scene rebuilt (cheaper than cloning).
     pub fn reset(&mut self, seed: u64) -> Result<(), SimError> {
         let params = EpisodeParams::draw(&self.cfg, seed);
-        self.world = SimWorld::new(&self.cfg, &self.model, params)?;
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
-        self.pending.clear();
-        self.last_action = [0.0; DOF];
-        self.steps = 0;
-        self.physics.clear();
-        Ok(())
+        let q0 = self.cfg.sim.home_q;
+        self.reset_with(params, &q0)
     }
 
     /// Start an episode from a stored state (same parameters, arm and box where they were).
     pub fn restore(&mut self, snap: &SimSnapshot) -> Result<(), SimError> {
         snap.validate().map_err(SimError::Build)?;
-        self.world = SimWorld::new_at(&self.cfg, &self.model, snap.params.clone(), &snap.q)?;
+        self.reset_with(snap.params.clone(), &snap.q)?;
         self.world.set_joint_targets(&snap.target_q, &[0.0; DOF]);
         self.world.set_box_pose(&snap.box_pose());
-        self.rng = ChaCha8Rng::seed_from_u64(snap.params.seed);
-        self.pending.clear();
-        self.last_action = [0.0; DOF];
-        self.steps = 0;
-        self.physics.clear();
         Ok(())
     }
 
