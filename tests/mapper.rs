@@ -41,13 +41,13 @@ fn normalization_comes_from_the_training_part_only() {
     let dir = tempfile::tempdir().unwrap();
     let rec = PairedRecording::load(&recording(dir.path(), "", 20.0)).unwrap();
     let mut d = MapperData::from_recording(&rec);
-    let n0 = d.normalization(Some(0.001));
+    let n0 = d.normalization(Some(0.001), Some(120));
     let end = d.train_end;
     for k in end..d.len() {
         d.x[k] = [1e6; X_DIM];
         d.y[k] = [1e6; 6];
     }
-    assert_eq!(n0, d.normalization(Some(0.001)));
+    assert_eq!(n0, d.normalization(Some(0.001), Some(120)));
     n0.validate().unwrap();
 }
 
@@ -292,4 +292,88 @@ fn shipped_mapper_models_load_and_forecast() {
         }
     }
     assert_eq!(loaded, 8);
+}
+
+#[test]
+fn relative_encoding_ignores_where_on_the_trajectory_the_motion_happened() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = PairedRecording::load(&recording(dir.path(), "", 20.0)).unwrap();
+    let data = MapperData::from_recording(&rec);
+    let h = 24;
+    let rel = data.normalization(Some(0.0005), Some(h));
+    let abs = data.normalization(Some(0.0005), None);
+    assert!(rel.relative_positions && !abs.relative_positions);
+    // The same window moved elsewhere in joint space (q^cmd and q^sim of a joint by one offset).
+    let t = data.train_end - 10;
+    let window = &data.x[t + 1 - h..=t];
+    let shift = [0.3, -0.2, 0.15, 0.5, -0.4, 1.0];
+    let moved: Vec<[f64; X_DIM]> = window
+        .iter()
+        .map(|r| {
+            let mut r = *r;
+            for j in 0..6 {
+                r[j] += shift[j];
+                r[12 + j] += shift[j];
+            }
+            r
+        })
+        .collect();
+    let enc = |n: &calm::mapper::Normalization, w: &[[f64; X_DIM]]| {
+        let mut v = Vec::new();
+        n.encode_window(w, &mut v);
+        v
+    };
+    let (a, b) = (enc(&rel, window), enc(&rel, &moved));
+    assert_eq!(a.len(), h * X_DIM);
+    let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-4, "relative encoding must not see the offset (max diff {worst})");
+    let worst_abs = enc(&abs, window).iter().zip(&enc(&abs, &moved)).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst_abs > 0.1, "absolute encoding should see it ({worst_abs})");
+    // The latest q^sim is the reference: it encodes as exactly its z-scored zero.
+    let last = &a[(h - 1) * X_DIM..];
+    for j in 0..6 {
+        assert!((last[12 + j] as f64 - (0.0 - rel.x_mean[12 + j]) / rel.x_std[12 + j]).abs() < 1e-5);
+    }
+    // Mirroring encodes the negated window.
+    let neg: Vec<[f64; X_DIM]> = window.iter().map(|r| r.map(|v| -v)).collect();
+    let mut m = Vec::new();
+    rel.encode_window_signed(window, -1.0, &mut m);
+    let worst = m.iter().zip(&enc(&rel, &neg)).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-4, "mirrored window must equal the negated one (max diff {worst})");
+}
+
+#[test]
+fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
+    let dev = calm::nn::cpu();
+    let mut cfg = tiny_cfg();
+    cfg.lambda_d1 = 0.0;
+    cfg.lambda_d2 = 0.0;
+    let (f, e0) = (8, 0.5f32);
+    let pred = calm::nn::tensor3(vec![0.0; f * 6], [1, f, 6], &dev);
+    let mut tv = vec![0.0; f * 6];
+    tv[..6].fill(e0);
+    let target = calm::nn::tensor3(tv, [1, f, 6], &dev);
+    let loss = |w: f64| {
+        let mut c = cfg.clone();
+        c.first_step_weight = w;
+        calm::nn::to_vec(calm::mapper::train::alignment_loss(pred.clone(), target.clone(), &c))[0] as f64
+    };
+    let h = 0.5 * (e0 as f64).powi(2);
+    assert!((loss(0.0) - h / f as f64).abs() < 1e-7, "{}", loss(0.0));
+    assert!((loss(3.0) - (h / f as f64 + 3.0 * h)).abs() < 1e-6, "{}", loss(3.0));
+}
+
+#[test]
+fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0)).unwrap();
+    let data = MapperData::from_recording(&rec);
+    let mut cfg = tiny_cfg();
+    cfg.max_epochs = 1;
+    cfg.mirror_augmentation = true;
+    cfg.transformer.dropout = 0.0;
+    let (model, out) = train_tiny(&data, &cfg, &dir.path().join("ck"), 5, false).unwrap();
+    assert!(out.curve[0].train_loss.is_finite() && out.curve[0].heldout_loss.is_finite());
+    let ts = data.held_windows(cfg.history, cfg.horizon, 31);
+    assert!(model.forecast_batch(&data.x, &ts).iter().flatten().flatten().all(|v| v.is_finite()));
 }

@@ -88,7 +88,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
     }
     let started = std::time::Instant::now();
     let (model, training) = if a.model == MapperKind::Linear {
-        (MapperModel::linear(mc.history, mc.horizon, LinearMapper::fit(&data), data.normalization(None)), Value::Null)
+        (MapperModel::linear(mc.history, mc.horizon, LinearMapper::fit(&data), data.normalization(None, None)), Value::Null)
     } else {
         let (arch, lr) = match a.model {
             MapperKind::Mlp => (Arch::Mlp { hidden: mc.mlp.hidden.clone() }, mc.mlp.lr),

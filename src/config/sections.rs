@@ -292,9 +292,18 @@ pub struct MapperSection {
     pub huber_delta: f64,
     pub lambda_d1: f64,
     pub lambda_d2: f64,
+    /// Extra Huber weight on the first forecast step, the one streaming inference hands on
+    /// (0 = the horizon's steps weigh alike).
+    pub first_step_weight: f64,
     /// Input encoding: velocity channels enter as asinh(q̇ / velocity_scale) (rad/s) before the
     /// z-score, so the direction of slow motion (which decides friction) stays visible.
     pub velocity_scale: f64,
+    /// Position channels relative to the window's latest q^sim (see `Normalization`).
+    pub relative_positions: bool,
+    /// Train on every window and its mirror image (all inputs and the current negated, each
+    /// window with probability ½): friction, damping, delays and drive gains are odd in the
+    /// motion, so the mirrored window is as physical as the recorded one.
+    pub mirror_augmentation: bool,
     /// Global gradient-norm clip and AdamW weight decay.
     pub grad_clip: f64,
     pub weight_decay: f64,
@@ -365,6 +374,7 @@ impl MapperSection {
         check::positive("mapper.velocity_scale", &[self.velocity_scale])?;
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;
         check::non_negative("mapper.lambda_d2", &[self.lambda_d2])?;
+        check::non_negative("mapper.first_step_weight", &[self.first_step_weight])?;
         check::positive("mapper.grad_clip", &[self.grad_clip])?;
         check::non_negative("mapper.weight_decay", &[self.weight_decay])?;
         for (key, lr) in [("mapper.mlp.lr", self.mlp.lr), ("mapper.gru.lr", self.gru.lr), ("mapper.transformer.lr", self.transformer.lr)] {

@@ -66,7 +66,7 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
         total += t0.elapsed().as_secs_f64();
     }
     let n = batches.max(1) as f64;
-    let norm = Normalization { velocity_scale: None, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    let norm = Normalization { velocity_scale: None, relative_positions: false, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
     // Streaming runs on one core (a rayon pool of one thread), as it would beside the student.
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("one-thread pool");
     let (per_step, p50) = pool.install(|| stream_timing(arch, h, f, seed, norm));

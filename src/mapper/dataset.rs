@@ -23,6 +23,12 @@ pub struct Normalization {
     /// folders that predate it = plain z-score).
     #[serde(default)]
     pub velocity_scale: Option<f64>,
+    /// Position channels (q^cmd 0..6, q^sim 12..18) enter relative to the window's latest
+    /// simulated position q^sim_t (so q^cmd_t − q^sim_t is the tracking error and q^sim_t
+    /// itself is 0): the window carries the motion, not where on the trajectory it happened
+    /// (gravity, the only pose effect, is already in τ^sim). Absent in older folders = absolute.
+    #[serde(default)]
+    pub relative_positions: bool,
     pub x_mean: Vec<f64>,
     pub x_std: Vec<f64>,
     pub y_mean: Vec<f64>,
@@ -39,10 +45,37 @@ impl Normalization {
         }
     }
 
-    /// Channel `c` encoded and z-scored.
+    /// Channel `c` encoded and z-scored (absolute positions; see [`Self::encode_window`]).
     #[inline]
     pub fn input(&self, c: usize, v: f64) -> f64 {
         (self.encode(c, v) - self.x_mean[c]) / self.x_std[c]
+    }
+
+    /// The reference a window's position channel `c` is taken relative to (0 when absolute).
+    #[inline]
+    fn reference(&self, c: usize, latest: &[f64; X_DIM]) -> f64 {
+        match c {
+            _ if !self.relative_positions => 0.0,
+            0..6 => latest[12 + c],
+            12..18 => latest[c],
+            _ => 0.0,
+        }
+    }
+
+    /// One window (oldest first) encoded and z-scored into `out` (appended, rows × X_DIM):
+    /// the single input encoding of training, evaluation and streaming.
+    pub fn encode_window(&self, rows: &[[f64; X_DIM]], out: &mut Vec<f32>) {
+        self.encode_window_signed(rows, 1.0, out)
+    }
+
+    /// [`Self::encode_window`] of the window with every channel negated before the z-score
+    /// when `sign` = −1 (the mirror augmentation; the encodings are odd).
+    pub fn encode_window_signed(&self, rows: &[[f64; X_DIM]], sign: f64, out: &mut Vec<f32>) {
+        let Some(latest) = rows.last() else { return };
+        let refs: [f64; X_DIM] = std::array::from_fn(|c| self.reference(c, latest));
+        for r in rows {
+            out.extend((0..X_DIM).map(|c| ((sign * self.encode(c, r[c] - refs[c]) - self.x_mean[c]) / self.x_std[c]) as f32));
+        }
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -114,9 +147,10 @@ impl MapperData {
     }
 
     /// Statistics of the training part; velocity channels asinh-encoded with `velocity_scale`
-    /// (rad/s) when given.
-    pub fn normalization(&self, velocity_scale: Option<f64>) -> Normalization {
-        let enc = Normalization { velocity_scale, x_mean: vec![], x_std: vec![], y_mean: vec![], y_std: vec![] };
+    /// (rad/s) when given; with `relative_window = Some(H)` the position channels are taken
+    /// relative to each window's latest q^sim, their statistics over the training windows of H.
+    pub fn normalization(&self, velocity_scale: Option<f64>, relative_window: Option<usize>) -> Normalization {
+        let enc = Normalization { velocity_scale, relative_positions: false, x_mean: vec![], x_std: vec![], y_mean: vec![], y_std: vec![] };
         let n = self.train_end.max(1) as f64;
         let mut xm = vec![0.0; X_DIM];
         let mut ym = vec![0.0; 6];
@@ -138,7 +172,28 @@ impl MapperData {
                 ys[j] += (self.y[k][j] - ym[j]).powi(2) / n;
             }
         }
+        if let Some(h) = relative_window {
+            // Every 8th training window; each row relative to its window's latest q^sim.
+            let wins = self.train_windows(h, 1, 8);
+            let rows = (wins.len() * h).max(1) as f64;
+            let rel = Normalization { relative_positions: true, ..enc.clone() };
+            let pos: Vec<usize> = (0..6).chain(12..18).collect();
+            let (mut m, mut m2) = ([0.0; X_DIM], [0.0; X_DIM]);
+            for &t in &wins {
+                for r in &self.x[t + 1 - h..=t] {
+                    for &c in &pos {
+                        let v = r[c] - rel.reference(c, &self.x[t]);
+                        m[c] += v / rows;
+                        m2[c] += v * v / rows;
+                    }
+                }
+            }
+            for &c in &pos {
+                xm[c] = m[c];
+                xs[c] = (m2[c] - m[c] * m[c]).max(0.0);
+            }
+        }
         let fix = |v: Vec<f64>| v.into_iter().map(|s| s.sqrt().max(1e-6)).collect();
-        Normalization { velocity_scale: enc.velocity_scale, x_mean: xm, x_std: fix(xs), y_mean: ym, y_std: fix(ys) }
+        Normalization { velocity_scale: enc.velocity_scale, relative_positions: relative_window.is_some(), x_mean: xm, x_std: fix(xs), y_mean: ym, y_std: fix(ys) }
     }
 }

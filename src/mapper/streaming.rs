@@ -43,27 +43,39 @@ pub struct StreamingNet {
     norm: Normalization,
     history: usize,
     decimation: usize,
-    /// Ring of normalised samples, `history` rows of X_DIM.
-    ring: Vec<f32>,
+    /// Ring of raw samples, `history` rows.
+    ring: Vec<[f64; X_DIM]>,
     /// Index of the oldest row.
     head: usize,
     count: usize,
-    /// The window handed to the network, oldest first (reused).
+    /// The window in time order (reused), and encoded for the network (reused).
+    ordered: Vec<[f64; X_DIM]>,
     window: Vec<f32>,
     device: burn::tensor::Device,
 }
 
 impl StreamingNet {
     pub fn new(net: Net, norm: Normalization, history: usize, decimation: usize) -> Self {
-        StreamingNet { net, norm, history, decimation: decimation.max(1), ring: vec![0.0; history * X_DIM], head: 0, count: 0, window: vec![0.0; history * X_DIM], device: crate::nn::cpu() }
+        StreamingNet {
+            net,
+            norm,
+            history,
+            decimation: decimation.max(1),
+            ring: vec![[0.0; X_DIM]; history],
+            head: 0,
+            count: 0,
+            ordered: Vec::with_capacity(history),
+            window: Vec::with_capacity(history * X_DIM),
+            device: crate::nn::cpu(),
+        }
     }
 
     fn infer(&mut self) -> [f64; 6] {
         let h = self.history;
-        for r in 0..h {
-            let src = (self.head + r) % h;
-            self.window[r * X_DIM..(r + 1) * X_DIM].copy_from_slice(&self.ring[src * X_DIM..(src + 1) * X_DIM]);
-        }
+        self.ordered.clear();
+        self.ordered.extend((0..h).map(|r| self.ring[(self.head + r) % h]));
+        self.window.clear();
+        self.norm.encode_window(&self.ordered, &mut self.window);
         let x = crate::nn::tensor3(self.window.clone(), [1, h, X_DIM], &self.device);
         let y = crate::nn::to_vec(self.net.forward(x).narrow(1, 0, 1));
         std::array::from_fn(|j| y[j] as f64 * self.norm.y_std[j] + self.norm.y_mean[j])
@@ -73,18 +85,12 @@ impl StreamingNet {
 impl StreamingMapper for StreamingNet {
     fn push(&mut self, x: &[f64; X_DIM]) -> Option<[f64; 6]> {
         let h = self.history;
-        let mut row = [0.0f32; X_DIM];
-        for c in 0..X_DIM {
-            row[c] = self.norm.input(c, x[c]) as f32;
-        }
         if self.count == 0 {
-            for r in 0..h {
-                self.ring[r * X_DIM..(r + 1) * X_DIM].copy_from_slice(&row);
-            }
+            self.ring.fill(*x);
             self.head = 0;
         } else {
             // Overwrite the oldest row; it becomes the newest.
-            self.ring[self.head * X_DIM..(self.head + 1) * X_DIM].copy_from_slice(&row);
+            self.ring[self.head] = *x;
             self.head = (self.head + 1) % h;
         }
         self.count += 1;

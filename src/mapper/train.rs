@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::batch::{targets_tensor, windows_tensor};
+use super::batch::{targets_tensor, windows_tensor, windows_tensor_mirrored};
 use super::dataset::{MapperData, Normalization};
 use super::folder::{MapperModel, ModelSpec};
 use super::nets::{Arch, Net};
@@ -107,6 +107,9 @@ pub fn alignment_loss(pred: Tensor<3>, target: Tensor<3>, cfg: &MapperSection) -
     let f = pred.dims()[1];
     let e = pred - target;
     let mut loss = huber(e.clone());
+    if cfg.first_step_weight > 0.0 {
+        loss = loss + huber(e.clone().narrow(1, 0, 1)).mul_scalar(cfg.first_step_weight as f32);
+    }
     if f >= 2 && cfg.lambda_d1 > 0.0 {
         let d1 = e.clone().narrow(1, 1, f - 1) - e.clone().narrow(1, 0, f - 1);
         loss = loss + huber(d1.clone()).mul_scalar(cfg.lambda_d1 as f32);
@@ -129,7 +132,7 @@ fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &Mapper
     let (mut sum, mut n) = (0.0, 0usize);
     for chunk in wins.chunks(256) {
         let pred = net.forward(windows_tensor(&data.x, chunk, cfg.history, norm, &dev));
-        let l = scalar(alignment_loss(pred, targets_tensor(&data.y, chunk, cfg.horizon, norm, &dev), cfg));
+        let l = scalar(alignment_loss(pred, targets_tensor(&data.y, chunk, cfg.horizon, norm, None, &dev), cfg));
         sum += l * chunk.len() as f64;
         n += chunk.len();
     }
@@ -161,7 +164,7 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
     if train_wins.len() < cfg.batch || data.held_windows(h, f, 1).is_empty() {
         return Err(TrainError::Data(format!("{} samples give {} training windows of {h}+{f}: too few (need ≥ one batch of {} and a held-out part)", data.len(), train_wins.len(), cfg.batch)));
     }
-    let norm = data.normalization(Some(cfg.velocity_scale));
+    let norm = data.normalization(Some(cfg.velocity_scale), cfg.relative_positions.then_some(h));
     // Stopping criteria may change on resume; everything that shapes the trajectory may not.
     let mut settings = serde_json::to_value(cfg).unwrap_or_default();
     if let Some(m) = settings.as_object_mut() {
@@ -223,12 +226,16 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         dev.seed(job.seed.wrapping_add(epoch as u64 * 7919));
         let t0 = Instant::now();
         let mut sum = 0.0;
+        // Mirror augmentation: each window negated with probability ½ (drawn per epoch).
+        let mirror: Vec<bool> = (0..wins.len()).map(|_| cfg.mirror_augmentation && rng.random_bool(0.5)).collect();
         for (bi, chunk) in wins.chunks_exact(cfg.batch).enumerate() {
             let bp = chunk.len() / parts;
+            let flips = &mirror[bi * cfg.batch..(bi + 1) * cfg.batch];
             let (grads, lv) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {
                 let part = &chunk[i * bp..(i + 1) * bp];
-                let pred = m.forward(windows_tensor(&data.x, part, h, &norm, &dev));
-                alignment_loss(pred, targets_tensor(&data.y, part, f, &norm, &dev), cfg)
+                let fl = Some(&flips[i * bp..(i + 1) * bp]);
+                let pred = m.forward(windows_tensor_mirrored(&data.x, part, h, &norm, fl, &dev));
+                alignment_loss(pred, targets_tensor(&data.y, part, f, &norm, fl, &dev), cfg)
             });
             if !lv.is_finite() {
                 return Err(TrainError::Diverged { epoch });

@@ -1,0 +1,101 @@
+//! Diagnostics: where a mapper's held-out error lies (per joint, moving vs still, time since a
+//! segment boundary). `cargo run --release --example mapper_residuals -- DATA.mcap MODEL_DIR`
+use calm::mapper::{load_model, MapperData};
+use calm::record::paired::PairedRecording;
+use std::path::Path;
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let rec = PairedRecording::load(Path::new(&a[1])).unwrap();
+    let data = MapperData::from_recording(&rec);
+    let model = load_model(Path::new(&a[2])).unwrap();
+    let (h, f) = model.windows();
+    let wins = if a.get(3).map(|s| s == "train").unwrap_or(false) { data.train_windows(h, f, 1) } else { data.held_windows(h, f, 1) };
+    let pred = model.forecast_batch(&data.x, &wins);
+    // time since command velocity was last zero (per joint)
+    let n = data.len();
+    let mut since_move = vec![[0usize; 6]; n];
+    let mut since_stop = vec![[0usize; 6]; n];
+    for k in 1..n {
+        for j in 0..6 {
+            let moving = data.x[k][6 + j].abs() > 1e-9;
+            since_move[k][j] = if moving { 0 } else { since_move[k - 1][j] + 1 };
+            since_stop[k][j] = if moving { since_stop[k - 1][j] + 1 } else { 0 };
+        }
+    }
+    // commanded travel since the last direction reversal (play-operator view)
+    let mut travel = vec![[0.0f64; 6]; n];
+    let mut anchor = data.x[0];
+    let mut dir = [0.0f64; 6];
+    for k in 1..n {
+        for j in 0..6 {
+            let dq = data.x[k][j] - data.x[k - 1][j];
+            if dq.abs() > 1e-12 && dq.signum() != dir[j] {
+                dir[j] = dq.signum();
+                anchor[j] = data.x[k - 1][j];
+            }
+            travel[k][j] = (data.x[k][j] - anchor[j]).abs();
+        }
+    }
+    let bins = [(0usize, 0usize, "moving"), (1, 12, "still 0-0.1s"), (13, 36, "still 0.1-0.3s"), (37, 10000, "still >0.3s")];
+    for j in 0..6 {
+        let mut line = format!("joint {j}:");
+        let mut tot = 0.0;
+        for (lo, hi, name) in bins {
+            let (mut s, mut c) = (0.0, 0usize);
+            for (&t, p) in wins.iter().zip(&pred) {
+                let sm = since_move[t][j];
+                if sm >= lo && sm <= hi {
+                    s += (p[0][j] - data.y[t][j]).abs();
+                    c += 1;
+                }
+            }
+            tot += s;
+            line += &format!("  {name}: {:.3} A (n {c}, share {:.2})", s / c.max(1) as f64, 0.0);
+        }
+        // moving split by time since start
+        let mut l2 = String::from("   moving since start:");
+        for (lo, hi) in [(1usize, 12usize), (13, 36), (37, 100000)] {
+            let (mut s, mut c) = (0.0, 0usize);
+            for (&t, p) in wins.iter().zip(&pred) {
+                let ss = since_stop[t][j];
+                if ss >= lo && ss <= hi {
+                    s += (p[0][j] - data.y[t][j]).abs();
+                    c += 1;
+                }
+            }
+            l2 += &format!(" [{lo}-{hi}] {:.3} (n {c})", s / c.max(1) as f64);
+        }
+        println!("{line} total {:.3}\n{l2}", tot / wins.len() as f64);
+        // moving: by |qd_cmd| and by commanded travel since the last reversal/start
+        let mut l3 = String::from("   moving by |qd_cmd|:");
+        for (lo, hi) in [(0.0, 0.003), (0.003, 0.01), (0.01, 0.03), (0.03, 0.1), (0.1, 10.0)] {
+            let (mut s, mut c) = (0.0, 0usize);
+            for (&t, p) in wins.iter().zip(&pred) {
+                let v = data.x[t][6 + j].abs();
+                if v > 1e-9 && v >= lo && v < hi {
+                    s += (p[0][j] - data.y[t][j]).abs();
+                    c += 1;
+                }
+            }
+            l3 += &format!(" [{lo}-{hi}) {:.3} (n {c})", s / c.max(1) as f64);
+        }
+        println!("{l3}");
+        let mut l4 = String::from("   by travel since reversal [mrad]:");
+        for (lo, hi) in [(0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 1e9)] {
+            let (mut s, mut c) = (0.0, 0usize);
+            for (&t, p) in wins.iter().zip(&pred) {
+                let d = travel[t][j] * 1000.0;
+                if d >= lo && d < hi {
+                    s += (p[0][j] - data.y[t][j]).abs();
+                    c += 1;
+                }
+            }
+            l4 += &format!(" [{lo}-{hi}) {:.3} (n {c})", s / c.max(1) as f64);
+        }
+        println!("{l4}");
+    }
+}
+
+#[allow(dead_code)]
+fn unused() {}
