@@ -1,5 +1,7 @@
-//! Diagnostics: where a mapper's held-out error lies (per joint, moving vs still, time since a
-//! segment boundary). `cargo run --release --example mapper_residuals -- DATA.mcap MODEL_DIR`
+//! Diagnostics: where a mapper's held-out (or, with `train`, training) error lies, per joint:
+//! moving vs still, time since a stop or start, commanded speed, and commanded travel since the
+//! last direction reversal (how the friction state was found to matter).
+//! `cargo run --release --example mapper_residuals -- DATA.mcap MODEL_DIR [train]`
 use calm::mapper::{load_model, MapperData};
 use calm::record::paired::PairedRecording;
 use std::path::Path;
@@ -51,7 +53,7 @@ fn main() {
                 }
             }
             tot += s;
-            line += &format!("  {name}: {:.3} A (n {c}, share {:.2})", s / c.max(1) as f64, 0.0);
+            line += &format!("  {name}: {:.3} A (n {c})", s / c.max(1) as f64);
         }
         // moving split by time since start
         let mut l2 = String::from("   moving since start:");
@@ -94,8 +96,23 @@ fn main() {
             l4 += &format!(" [{lo}-{hi}) {:.3} (n {c})", s / c.max(1) as f64);
         }
         println!("{l4}");
+        // signed error (bias) by simulated effort quantile
+        let mut taus: Vec<f64> = wins.iter().map(|&t| data.x[t][24 + j]).collect();
+        taus.sort_by(|a, b| a.total_cmp(b));
+        let q = |f: f64| taus[((taus.len() - 1) as f64 * f) as usize];
+        let edges = [q(0.0) - 1.0, q(0.2), q(0.4), q(0.6), q(0.8), q(1.0) + 1.0];
+        let mut l5 = String::from("   mean signed error by τ^sim quintile:");
+        for w in edges.windows(2) {
+            let (mut s, mut c) = (0.0, 0usize);
+            for (&t, p) in wins.iter().zip(&pred) {
+                let v = data.x[t][24 + j];
+                if v >= w[0] && v < w[1] {
+                    s += p[0][j] - data.y[t][j];
+                    c += 1;
+                }
+            }
+            l5 += &format!(" [{:.1},{:.1}) {:+.3}", w[0], w[1], s / c.max(1) as f64);
+        }
+        println!("{l5}");
     }
 }
-
-#[allow(dead_code)]
-fn unused() {}

@@ -57,6 +57,8 @@ fn invalid_values_are_rejected_with_key_and_reason() {
         ("box_mass = [0.3, 1.0]", "box_mass = [1.0, 0.3]", "randomization.box_mass"),
         ("friction_model = \"coulomb\"", "friction_model = \"magic\"", "sim.friction_model"),
         ("kp = [3500.0,", "kp = [nan,", "sim.kp"),
+        ("mirror_augmentation = \"joint\"", "mirror_augmentation = \"sideways\"", "mapper.mirror_augmentation"),
+        ("pos_init_std = 1.0", "pos_init_std = 0.0", "mapper.transformer.pos_init_std"),
     ];
     for (from, to, key) in cases {
         let e = Config::from_toml(&quick_with(from, to), "bad.toml").unwrap_err();

@@ -137,12 +137,12 @@ fn tiny_cfg() -> calm::config::MapperSection {
 }
 
 fn tiny_transformer() -> Arch {
-    Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.1 }
+    Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.1, pos_init_std: 1.0 }
 }
 
 fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::path::Path, seed: u64, resume: bool) -> Result<(calm::mapper::MapperModel, calm::mapper::TrainOutcome), calm::mapper::TrainError> {
     let arch = match tiny_transformer() {
-        Arch::Transformer { d_model, layers, heads, d_ff, .. } => Arch::Transformer { d_model, layers, heads, d_ff, dropout: cfg.transformer.dropout },
+        Arch::Transformer { d_model, layers, heads, d_ff, pos_init_std, .. } => Arch::Transformer { d_model, layers, heads, d_ff, dropout: cfg.transformer.dropout, pos_init_std },
         other => other,
     };
     let job = TrainJob { data, arch, lr: 1e-3, cfg, seed, checkpoint: ck.to_path_buf(), resume };
@@ -244,7 +244,7 @@ fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     let data = recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
     let mut cfg = Config::profile("quick").unwrap();
     cfg.mapper = tiny_cfg();
-    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, lr: 1e-3 };
+    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0, lr: 1e-3 };
     let cfg_path = dir.path().join("tiny.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
     let out = dir.path().join("tf");
@@ -337,9 +337,18 @@ fn relative_encoding_ignores_where_on_the_trajectory_the_motion_happened() {
     // Mirroring encodes the negated window.
     let neg: Vec<[f64; X_DIM]> = window.iter().map(|r| r.map(|v| -v)).collect();
     let mut m = Vec::new();
-    rel.encode_window_signed(window, -1.0, &mut m);
+    rel.encode_window_signed(window, &[-1.0; 6], &mut m);
     let worst = m.iter().zip(&enc(&rel, &neg)).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-4, "mirrored window must equal the negated one (max diff {worst})");
+    // One joint mirrored: only its five channels change.
+    let mut one = Vec::new();
+    rel.encode_window_signed(window, &[1.0, 1.0, -1.0, 1.0, 1.0, 1.0], &mut one);
+    for (i, (x, y)) in one.iter().zip(&a).enumerate() {
+        if (i % X_DIM) % 6 != 2 {
+            assert_eq!(x, y, "channel {} of a joint not mirrored changed", i % X_DIM);
+        }
+    }
+    assert!(one.iter().zip(&a).any(|(x, y)| x != y));
 }
 
 #[test]
@@ -370,7 +379,7 @@ fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
     let data = MapperData::from_recording(&rec);
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 1;
-    cfg.mirror_augmentation = true;
+    cfg.mirror_augmentation = calm::config::Mirror::Joint;
     cfg.transformer.dropout = 0.0;
     let (model, out) = train_tiny(&data, &cfg, &dir.path().join("ck"), 5, false).unwrap();
     assert!(out.curve[0].train_loss.is_finite() && out.curve[0].heldout_loss.is_finite());

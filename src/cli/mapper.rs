@@ -90,11 +90,12 @@ pub fn train(a: TrainArgs) -> Result<()> {
     let (model, training) = if a.model == MapperKind::Linear {
         (MapperModel::linear(mc.history, mc.horizon, LinearMapper::fit(&data), data.normalization(None, None)), Value::Null)
     } else {
-        let (arch, lr) = match a.model {
-            MapperKind::Mlp => (Arch::Mlp { hidden: mc.mlp.hidden.clone() }, mc.mlp.lr),
-            MapperKind::Gru => (Arch::Gru { hidden: mc.gru.hidden, layers: mc.gru.layers }, mc.gru.lr),
-            _ => (Arch::Transformer { d_model: mc.transformer.d_model, layers: mc.transformer.layers, heads: mc.transformer.heads, d_ff: mc.transformer.d_ff, dropout: mc.transformer.dropout }, mc.transformer.lr),
+        let kind = match a.model {
+            MapperKind::Mlp => "mlp",
+            MapperKind::Gru => "gru",
+            _ => "transformer",
         };
+        let (arch, lr) = Arch::from_config(kind, mc).expect("a learned mapper kind");
         let job = TrainJob { data: &data, arch, lr, cfg: mc, seed: a.seed, checkpoint: a.out.join("checkpoint"), resume: a.resume };
         let bar = progress(0, &format!("{:?} epoch 1", a.model).to_lowercase());
         let mut last_epoch = 0;

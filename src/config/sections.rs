@@ -272,6 +272,18 @@ impl CollectSection {
 }
 
 /// Current-mapper training (`calm train-mapper`, CONTRACT §4).
+/// Which windows the mapper trains on mirrored (each drawn with probability ½ per epoch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mirror {
+    /// The windows as recorded.
+    Off,
+    /// The whole window (all six joints) negated.
+    Window,
+    /// Each joint's channels and current negated independently (joints couple through τ^sim).
+    Joint,
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapperSection {
@@ -300,10 +312,9 @@ pub struct MapperSection {
     pub velocity_scale: f64,
     /// Position channels relative to the window's latest q^sim (see `Normalization`).
     pub relative_positions: bool,
-    /// Train on every window and its mirror image (all inputs and the current negated, each
-    /// window with probability ½): friction, damping, delays and drive gains are odd in the
-    /// motion, so the mirrored window is as physical as the recorded one.
-    pub mirror_augmentation: bool,
+    /// Mirror augmentation: friction, damping, delays and drive gains are odd in the motion, so
+    /// a window with its inputs and current negated is as physical as the recorded one.
+    pub mirror_augmentation: Mirror,
     /// Global gradient-norm clip and AdamW weight decay.
     pub grad_clip: f64,
     pub weight_decay: f64,
@@ -336,6 +347,8 @@ pub struct TransformerSection {
     pub d_ff: usize,
     /// Dropout on the embedding and each residual branch during training.
     pub dropout: f64,
+    /// Initial standard deviation of the learned positional table.
+    pub pos_init_std: f64,
     pub lr: f64,
 }
 
@@ -370,6 +383,7 @@ impl MapperSection {
         if !(0.0..0.9).contains(&self.transformer.dropout) {
             return check::err("mapper.transformer.dropout", "must be in [0, 0.9)");
         }
+        check::positive("mapper.transformer.pos_init_std", &[self.transformer.pos_init_std])?;
         check::positive("mapper.huber_delta", &[self.huber_delta])?;
         check::positive("mapper.velocity_scale", &[self.velocity_scale])?;
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;

@@ -1,18 +1,15 @@
 //! Mini-batches of normalised windows: inputs `[B, H, 30]` ending at each t, targets `[B, F, 6]`
-//! starting at t; optionally mirrored (every channel and the current negated before the
+//! starting at t; optionally mirrored (a joint's channels and current negated before the
 //! z-score), window by window.
 
 use burn::tensor::{Device, Tensor};
 
 use super::dataset::{Normalization, X_DIM};
 
-/// ±1 for window `i` of a batch (`None`: all +1).
-fn sign(mirror: Option<&[bool]>, i: usize) -> f64 {
-    if mirror.is_some_and(|m| m[i]) {
-        -1.0
-    } else {
-        1.0
-    }
+/// Per-joint signs of window `i`: bit j of `mirror[i]` set = joint j negated (`None`: all +1).
+fn signs(mirror: Option<&[u8]>, i: usize) -> [f64; 6] {
+    let m = mirror.map_or(0, |m| m[i]);
+    std::array::from_fn(|j| if m >> j & 1 == 1 { -1.0 } else { 1.0 })
 }
 
 /// Normalised input windows ending at each `t`.
@@ -20,22 +17,22 @@ pub fn windows_tensor(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm: &Normali
     windows_tensor_mirrored(x, ts, h, norm, None, dev)
 }
 
-/// Normalised input windows ending at each `t`, window `i` negated where `mirror[i]`.
-pub fn windows_tensor_mirrored(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm: &Normalization, mirror: Option<&[bool]>, dev: &Device) -> Tensor<3> {
+/// Normalised input windows ending at each `t`, mirrored by the joint masks `mirror[i]`.
+pub fn windows_tensor_mirrored(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm: &Normalization, mirror: Option<&[u8]>, dev: &Device) -> Tensor<3> {
     let mut v = Vec::with_capacity(ts.len() * h * X_DIM);
     for (i, &t) in ts.iter().enumerate() {
-        norm.encode_window_signed(&x[t + 1 - h..=t], sign(mirror, i), &mut v);
+        norm.encode_window_signed(&x[t + 1 - h..=t], &signs(mirror, i), &mut v);
     }
     crate::nn::tensor3(v, [ts.len(), h, X_DIM], dev)
 }
 
-/// Normalised targets I[t .. t+F) for each `t`, window `i` negated where `mirror[i]`.
-pub fn targets_tensor(y: &[[f64; 6]], ts: &[usize], f: usize, norm: &Normalization, mirror: Option<&[bool]>, dev: &Device) -> Tensor<3> {
+/// Normalised targets I[t .. t+F) for each `t`, mirrored by the joint masks `mirror[i]`.
+pub fn targets_tensor(y: &[[f64; 6]], ts: &[usize], f: usize, norm: &Normalization, mirror: Option<&[u8]>, dev: &Device) -> Tensor<3> {
     let mut v = Vec::with_capacity(ts.len() * f * 6);
     for (i, &t) in ts.iter().enumerate() {
-        let sg = sign(mirror, i);
+        let sg = signs(mirror, i);
         for s in &y[t..t + f] {
-            v.extend((0..6).map(|j| ((sg * s[j] - norm.y_mean[j]) / norm.y_std[j]) as f32));
+            v.extend((0..6).map(|j| ((sg[j] * s[j] - norm.y_mean[j]) / norm.y_std[j]) as f32));
         }
     }
     crate::nn::tensor3(v, [ts.len(), f, 6], dev)

@@ -109,9 +109,8 @@ fn stream_timing(arch: &Arch, h: usize, f: usize, seed: u64, norm: Normalization
 
 /// The three learned mappers of a profile.
 pub fn archs(cfg: &MapperSection) -> Vec<(&'static str, Arch, f64)> {
-    vec![
-        ("mlp", Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, cfg.mlp.lr),
-        ("gru", Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, cfg.gru.lr),
-        ("transformer", Arch::Transformer { d_model: cfg.transformer.d_model, layers: cfg.transformer.layers, heads: cfg.transformer.heads, d_ff: cfg.transformer.d_ff, dropout: cfg.transformer.dropout }, cfg.transformer.lr),
-    ]
+    ["mlp", "gru", "transformer"]
+        .into_iter()
+        .filter_map(|k| Arch::from_config(k, cfg).map(|(a, lr)| (k, a, lr)))
+        .collect()
 }

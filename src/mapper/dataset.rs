@@ -65,16 +65,17 @@ impl Normalization {
     /// One window (oldest first) encoded and z-scored into `out` (appended, rows × X_DIM):
     /// the single input encoding of training, evaluation and streaming.
     pub fn encode_window(&self, rows: &[[f64; X_DIM]], out: &mut Vec<f32>) {
-        self.encode_window_signed(rows, 1.0, out)
+        self.encode_window_signed(rows, &[1.0; 6], out)
     }
 
-    /// [`Self::encode_window`] of the window with every channel negated before the z-score
-    /// when `sign` = −1 (the mirror augmentation; the encodings are odd).
-    pub fn encode_window_signed(&self, rows: &[[f64; X_DIM]], sign: f64, out: &mut Vec<f32>) {
+    /// [`Self::encode_window`] with joint j's five channels negated before the z-score where
+    /// `signs[j]` = −1 (the mirror augmentation; the encodings are odd). Channel c belongs to
+    /// joint c mod 6.
+    pub fn encode_window_signed(&self, rows: &[[f64; X_DIM]], signs: &[f64; 6], out: &mut Vec<f32>) {
         let Some(latest) = rows.last() else { return };
         let refs: [f64; X_DIM] = std::array::from_fn(|c| self.reference(c, latest));
         for r in rows {
-            out.extend((0..X_DIM).map(|c| ((sign * self.encode(c, r[c] - refs[c]) - self.x_mean[c]) / self.x_std[c]) as f32));
+            out.extend((0..X_DIM).map(|c| ((signs[c % 6] * self.encode(c, r[c] - refs[c]) - self.x_mean[c]) / self.x_std[c]) as f32));
         }
     }
 

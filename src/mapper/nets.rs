@@ -17,11 +17,36 @@ use crate::nn::{causal_softmax, elu, gelu, FusedGru, FusedGruConfig};
 pub enum Arch {
     Mlp { hidden: Vec<usize> },
     Gru { hidden: usize, layers: usize },
-    /// `dropout` (training only) on the embedding and on each residual branch.
-    Transformer { d_model: usize, layers: usize, heads: usize, d_ff: usize, #[serde(default)] dropout: f64 },
+    /// `dropout` (training only) on the embedding and on each residual branch; `pos_init_std`
+    /// the initial spread of the learned positional table (training only; older folders: 0.02).
+    Transformer {
+        d_model: usize,
+        layers: usize,
+        heads: usize,
+        d_ff: usize,
+        #[serde(default)]
+        dropout: f64,
+        #[serde(default = "legacy_pos_init_std")]
+        pos_init_std: f64,
+    },
+}
+
+fn legacy_pos_init_std() -> f64 {
+    0.02
 }
 
 impl Arch {
+    /// The profile's architecture of a learned kind ("mlp", "gru", "transformer") and its lr.
+    pub fn from_config(kind: &str, cfg: &crate::config::MapperSection) -> Option<(Arch, f64)> {
+        let t = &cfg.transformer;
+        match kind {
+            "mlp" => Some((Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, cfg.mlp.lr)),
+            "gru" => Some((Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, cfg.gru.lr)),
+            "transformer" => Some((Arch::Transformer { d_model: t.d_model, layers: t.layers, heads: t.heads, d_ff: t.d_ff, dropout: t.dropout, pos_init_std: t.pos_init_std }, t.lr)),
+            _ => None,
+        }
+    }
+
     pub fn name(&self) -> &'static str {
         match self {
             Arch::Mlp { .. } => "mlp",
@@ -37,6 +62,7 @@ impl Arch {
                 Err(format!("transformer needs positive sizes and d_model ({d_model}) divisible by heads ({heads})"))
             }
             Arch::Transformer { dropout, .. } if !(0.0..0.9).contains(dropout) => Err(format!("transformer dropout must be in [0, 0.9), got {dropout}")),
+            Arch::Transformer { pos_init_std, .. } if !(*pos_init_std > 0.0 && pos_init_std.is_finite()) => Err(format!("transformer pos_init_std must be > 0, got {pos_init_std}")),
             _ => Ok(()),
         }
     }
@@ -44,7 +70,7 @@ impl Arch {
         let core = match self {
             Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(history, horizon, hidden, dev)),
             Arch::Gru { hidden, layers } => Core::Gru(GruNet::new(horizon, *hidden, *layers, dev)),
-            Arch::Transformer { d_model, layers, heads, d_ff, dropout } => Core::Transformer(TransformerNet::new(history, horizon, [*d_model, *layers, *heads, *d_ff], *dropout, dev)),
+            Arch::Transformer { d_model, layers, heads, d_ff, dropout, pos_init_std } => Core::Transformer(TransformerNet::new(history, horizon, [*d_model, *layers, *heads, *d_ff], *dropout, *pos_init_std, dev)),
         };
         Net { core, skip_gain: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)), skip_bias: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)) }
     }
@@ -203,12 +229,12 @@ pub struct TransformerNet {
 
 impl TransformerNet {
     /// `size` = [d_model, layers, heads, d_ff].
-    fn new(history: usize, horizon: usize, size: [usize; 4], dropout: f64, dev: &Device) -> Self {
+    fn new(history: usize, horizon: usize, size: [usize; 4], dropout: f64, pos_std: f64, dev: &Device) -> Self {
         let [d, layers, heads, d_ff] = size;
         TransformerNet {
             embed: LinearConfig::new(X_DIM, d).init(dev),
             embed_ln: LayerNormConfig::new(d).init(dev),
-            pos: Initializer::Normal { mean: 0.0, std: 0.02 }.init([history, d], dev),
+            pos: Initializer::Normal { mean: 0.0, std: pos_std }.init([history, d], dev),
             blocks: (0..layers).map(|_| Block::new(d, heads, d_ff, dropout, dev)).collect(),
             ln_f: LayerNormConfig::new(d).init(dev),
             head: LinearConfig::new(d, horizon * 6).init(dev),

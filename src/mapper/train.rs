@@ -17,6 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::batch::{targets_tensor, windows_tensor, windows_tensor_mirrored};
+use crate::config::Mirror;
 use super::dataset::{MapperData, Normalization};
 use super::folder::{MapperModel, ModelSpec};
 use super::nets::{Arch, Net};
@@ -226,8 +227,15 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         dev.seed(job.seed.wrapping_add(epoch as u64 * 7919));
         let t0 = Instant::now();
         let mut sum = 0.0;
-        // Mirror augmentation: each window negated with probability ½ (drawn per epoch).
-        let mirror: Vec<bool> = (0..wins.len()).map(|_| cfg.mirror_augmentation && rng.random_bool(0.5)).collect();
+        // Mirror augmentation (drawn per epoch): each window negated with probability ½, or
+        // each joint of each window.
+        let mirror: Vec<u8> = (0..wins.len())
+            .map(|_| match cfg.mirror_augmentation {
+                Mirror::Off => 0,
+                Mirror::Window => u8::from(rng.random_bool(0.5)) * 0b11_1111,
+                Mirror::Joint => rng.random_range(0..64u8),
+            })
+            .collect();
         for (bi, chunk) in wins.chunks_exact(cfg.batch).enumerate() {
             let bp = chunk.len() / parts;
             let flips = &mirror[bi * cfg.batch..(bi + 1) * cfg.batch];
