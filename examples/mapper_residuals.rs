@@ -39,79 +39,55 @@ fn main() {
             travel[k][j] = (data.x[k][j] - anchor[j]).abs();
         }
     }
-    let bins = [(0usize, 0usize, "moving"), (1, 12, "still 0-0.1s"), (13, 36, "still 0.1-0.3s"), (37, 10000, "still >0.3s")];
+    // Mean first-step error of joint j over the windows ending where `select(t)` holds
+    // (absolute, or signed for the bias), and how many there were.
+    let mean_err = |j: usize, signed: bool, select: &dyn Fn(usize) -> bool| {
+        let (mut s, mut c) = (0.0, 0usize);
+        for (&t, p) in wins.iter().zip(&pred) {
+            if select(t) {
+                let e = p[0][j] - data.y[t][j];
+                s += if signed { e } else { e.abs() };
+                c += 1;
+            }
+        }
+        (s / c.max(1) as f64, c)
+    };
     for j in 0..6 {
         let mut line = format!("joint {j}:");
-        let mut tot = 0.0;
-        for (lo, hi, name) in bins {
-            let (mut s, mut c) = (0.0, 0usize);
-            for (&t, p) in wins.iter().zip(&pred) {
-                let sm = since_move[t][j];
-                if sm >= lo && sm <= hi {
-                    s += (p[0][j] - data.y[t][j]).abs();
-                    c += 1;
-                }
-            }
-            tot += s;
-            line += &format!("  {name}: {:.3} A (n {c})", s / c.max(1) as f64);
+        for (lo, hi, name) in [(0usize, 0usize, "moving"), (1, 12, "still 0-0.1s"), (13, 36, "still 0.1-0.3s"), (37, 1_000_000, "still >0.3s")] {
+            let (m, c) = mean_err(j, false, &|t| (lo..=hi).contains(&since_move[t][j]));
+            line += &format!("  {name}: {m:.3} A (n {c})");
         }
-        // moving split by time since start
-        let mut l2 = String::from("   moving since start:");
-        for (lo, hi) in [(1usize, 12usize), (13, 36), (37, 100000)] {
-            let (mut s, mut c) = (0.0, 0usize);
-            for (&t, p) in wins.iter().zip(&pred) {
-                let ss = since_stop[t][j];
-                if ss >= lo && ss <= hi {
-                    s += (p[0][j] - data.y[t][j]).abs();
-                    c += 1;
-                }
-            }
-            l2 += &format!(" [{lo}-{hi}] {:.3} (n {c})", s / c.max(1) as f64);
+        println!("{line}  total {:.3}", mean_err(j, false, &|_| true).0);
+        let mut l2 = String::from("   moving, steps since start:");
+        for (lo, hi) in [(1usize, 12usize), (13, 36), (37, 1_000_000)] {
+            let (m, c) = mean_err(j, false, &|t| (lo..=hi).contains(&since_stop[t][j]));
+            l2 += &format!(" [{lo}-{hi}] {m:.3} (n {c})");
         }
-        println!("{line} total {:.3}\n{l2}", tot / wins.len() as f64);
-        // moving: by |qd_cmd| and by commanded travel since the last reversal/start
-        let mut l3 = String::from("   moving by |qd_cmd|:");
+        println!("{l2}");
+        let mut l3 = String::from("   moving, by |qd_cmd| [rad/s]:");
         for (lo, hi) in [(0.0, 0.003), (0.003, 0.01), (0.01, 0.03), (0.03, 0.1), (0.1, 10.0)] {
-            let (mut s, mut c) = (0.0, 0usize);
-            for (&t, p) in wins.iter().zip(&pred) {
+            let (m, c) = mean_err(j, false, &|t| {
                 let v = data.x[t][6 + j].abs();
-                if v > 1e-9 && v >= lo && v < hi {
-                    s += (p[0][j] - data.y[t][j]).abs();
-                    c += 1;
-                }
-            }
-            l3 += &format!(" [{lo}-{hi}) {:.3} (n {c})", s / c.max(1) as f64);
+                v > 1e-9 && (lo..hi).contains(&v)
+            });
+            l3 += &format!(" [{lo}-{hi}) {m:.3} (n {c})");
         }
         println!("{l3}");
-        let mut l4 = String::from("   by travel since reversal [mrad]:");
+        let mut l4 = String::from("   by commanded travel since reversal [mrad]:");
         for (lo, hi) in [(0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 1e9)] {
-            let (mut s, mut c) = (0.0, 0usize);
-            for (&t, p) in wins.iter().zip(&pred) {
-                let d = travel[t][j] * 1000.0;
-                if d >= lo && d < hi {
-                    s += (p[0][j] - data.y[t][j]).abs();
-                    c += 1;
-                }
-            }
-            l4 += &format!(" [{lo}-{hi}) {:.3} (n {c})", s / c.max(1) as f64);
+            let (m, c) = mean_err(j, false, &|t| (lo..hi).contains(&(travel[t][j] * 1000.0)));
+            l4 += &format!(" [{lo}-{hi}) {m:.3} (n {c})");
         }
         println!("{l4}");
-        // signed error (bias) by simulated effort quantile
         let mut taus: Vec<f64> = wins.iter().map(|&t| data.x[t][24 + j]).collect();
         taus.sort_by(|a, b| a.total_cmp(b));
         let q = |f: f64| taus[((taus.len() - 1) as f64 * f) as usize];
         let edges = [q(0.0) - 1.0, q(0.2), q(0.4), q(0.6), q(0.8), q(1.0) + 1.0];
         let mut l5 = String::from("   mean signed error by τ^sim quintile:");
         for w in edges.windows(2) {
-            let (mut s, mut c) = (0.0, 0usize);
-            for (&t, p) in wins.iter().zip(&pred) {
-                let v = data.x[t][24 + j];
-                if v >= w[0] && v < w[1] {
-                    s += p[0][j] - data.y[t][j];
-                    c += 1;
-                }
-            }
-            l5 += &format!(" [{:.1},{:.1}) {:+.3}", w[0], w[1], s / c.max(1) as f64);
+            let (m, _) = mean_err(j, true, &|t| (w[0]..w[1]).contains(&data.x[t][24 + j]));
+            l5 += &format!(" [{:.1},{:.1}) {m:+.3}", w[0], w[1]);
         }
         println!("{l5}");
     }
