@@ -45,12 +45,6 @@ impl Normalization {
         }
     }
 
-    /// Channel `c` encoded and z-scored (absolute positions; see [`Self::encode_window`]).
-    #[inline]
-    pub fn input(&self, c: usize, v: f64) -> f64 {
-        (self.encode(c, v) - self.x_mean[c]) / self.x_std[c]
-    }
-
     /// The reference a window's position channel `c` is taken relative to (0 when absolute).
     #[inline]
     fn reference(&self, c: usize, latest: &[f64; X_DIM]) -> f64 {
