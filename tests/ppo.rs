@@ -4,7 +4,7 @@
 
 use calm::config::Config;
 use calm::ppo::point_mass::PointMass;
-use calm::ppo::{gae, PolicyArch, Ppo, Rollout, VecEnv};
+use calm::ppo::{gae, EnvError, PolicyArch, Ppo, Rollout, StepResult, VecEnv};
 
 fn settings() -> calm::config::PpoSection {
     let mut s = Config::profile("quick").unwrap().ppo;
@@ -42,11 +42,11 @@ fn gae_matches_hand_computation_and_stops_at_episode_ends() {
 fn deterministic_successes(ppo: &Ppo) -> usize {
     let pol = ppo.policy();
     let mut ev = PointMass::new(64, 99);
-    let mut obs = ev.reset();
+    let mut obs = ev.reset().unwrap();
     let mut successes = 0;
     for _ in 0..60 {
         let a = Ppo::act_mean(&pol, &ppo.norm, &obs, 6);
-        let out = ev.step(&a);
+        let out = ev.step(&a).unwrap();
         successes += out.success.iter().filter(|s| **s == Some(true)).count();
         obs = out.obs;
     }
@@ -61,11 +61,11 @@ fn ppo_learns_point_mass_reach_within_bounded_iterations() {
     // the iteration at which this happens varies (92 here, 124 on another Xeon); the bound does not.
     let mut env = PointMass::new(32, 7);
     let mut ppo = Ppo::new(arch(), settings(), 7);
-    let first = ppo.iterate(&mut env);
+    let first = ppo.iterate(&mut env).unwrap();
     let mut last = first.clone();
     let mut det = 0;
     for _ in 0..249 {
-        last = ppo.iterate(&mut env);
+        last = ppo.iterate(&mut env).unwrap();
         assert!(last.kl.is_finite() && last.value_loss.is_finite(), "{last:?}");
         if last.success_rate >= 0.8 && last.mean_return > -16.0 {
             det = deterministic_successes(&ppo);
@@ -90,14 +90,14 @@ fn checkpoint_resumes_policy_normaliser_and_schedule() {
     s.steps_per_env = 16;
     let mut ppo = Ppo::new(arch(), s.clone(), 3);
     for _ in 0..3 {
-        ppo.iterate(&mut env);
+        ppo.iterate(&mut env).unwrap();
     }
     ppo.save(dir.path()).unwrap();
     let back = Ppo::load(dir.path(), &arch(), &s).unwrap();
     assert_eq!(back.iteration, 3);
     assert_eq!(back.lr, ppo.lr);
     assert_eq!(back.norm, ppo.norm);
-    let obs = PointMass::new(8, 5).reset();
+    let obs = PointMass::new(8, 5).reset().unwrap();
     assert_eq!(Ppo::act_mean(&back.policy(), &back.norm, &obs, 6), Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 6));
     // Another architecture is refused, with the reason.
     let mut other = arch();
@@ -126,4 +126,46 @@ fn behaviour_cloning_fits_the_actor_mean_and_refuses_bad_data() {
     bad[3] = f32::NAN;
     assert!(ppo.behaviour_clone(&bad, &targets, 1, 256, 1e-3).is_err());
     assert!(ppo.behaviour_clone(&obs, &targets[1..], 1, 256, 1e-3).is_err());
+}
+
+/// An environment that fails part-way through a rollout (as a simulator can).
+struct FailingEnv {
+    inner: PointMass,
+    steps_left: usize,
+}
+
+impl VecEnv for FailingEnv {
+    fn num_envs(&self) -> usize {
+        self.inner.num_envs()
+    }
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+    fn act_dim(&self) -> usize {
+        self.inner.act_dim()
+    }
+    fn reset(&mut self) -> Result<Vec<f32>, EnvError> {
+        self.inner.reset()
+    }
+    fn step(&mut self, actions: &[f32]) -> Result<StepResult, EnvError> {
+        if self.steps_left == 0 {
+            return Err(EnvError("simulated contact blow-up".into()));
+        }
+        self.steps_left -= 1;
+        self.inner.step(actions)
+    }
+}
+
+#[test]
+fn regression_env_failure_is_an_error_not_a_panic() {
+    let mut env = FailingEnv { inner: PointMass::new(4, 1), steps_left: 5 };
+    let mut ppo = Ppo::new(arch(), settings(), 1);
+    let e = ppo.iterate(&mut env).err().expect("a failing environment must fail the iteration").to_string();
+    assert!(e.contains("iteration 1") && e.contains("simulated contact blow-up"), "{e}");
+    assert_eq!(ppo.iteration, 0, "a failed iteration is not counted");
+    // The point mass refuses non-finite actions instead of integrating them.
+    let mut pm = PointMass::new(2, 1);
+    pm.reset().unwrap();
+    let e = pm.step(&[0.0, f32::NAN, 0.0, 0.0]).err().unwrap().to_string();
+    assert!(e.contains("not finite"), "{e}");
 }

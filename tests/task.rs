@@ -120,7 +120,7 @@ fn stage_env_rejects_non_finite_actions_and_needs_resets_for_grasp() {
     let mut env = StageEnv::new(&c, Stage::Reposition, 1, 0, 1, vec![]).unwrap();
     let e = env.step_checked(&[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0]).err().expect("NaN action must be refused").to_string();
     assert!(e.contains("not finite"), "{e}");
-    assert_eq!(env.reset().len(), 53);
+    assert_eq!(env.reset().unwrap().len(), 53);
 }
 
 #[test]

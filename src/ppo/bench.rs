@@ -10,7 +10,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::{PolicyArch, Ppo, StepResult, VecEnv};
+use super::{EnvError, PolicyArch, Ppo, StepResult, VecEnv};
 use crate::config::Config;
 
 /// Random observations, zero reward, 100-step episodes.
@@ -38,14 +38,14 @@ impl VecEnv for NoiseEnv {
     fn act_dim(&self) -> usize {
         self.ad
     }
-    fn reset(&mut self) -> Vec<f32> {
-        self.obs()
+    fn reset(&mut self) -> Result<Vec<f32>, EnvError> {
+        Ok(self.obs())
     }
-    fn step(&mut self, _a: &[f32]) -> StepResult {
+    fn step(&mut self, _a: &[f32]) -> Result<StepResult, EnvError> {
         self.t += 1;
         let end = self.t % 100 == 0;
         let obs = self.obs();
-        StepResult { final_obs: obs.clone(), obs, reward: vec![0.0; self.n], done: vec![end; self.n], truncated: vec![end; self.n], success: vec![end.then_some(false); self.n] }
+        Ok(StepResult { final_obs: obs.clone(), obs, reward: vec![0.0; self.n], done: vec![end; self.n], truncated: vec![end; self.n], success: vec![end.then_some(false); self.n] })
     }
 }
 
@@ -67,15 +67,15 @@ pub struct PpoBench {
     pub overall_steps_per_s: f64,
 }
 
-pub fn bench_ppo(cfg: &Config, obs_dim: usize, iterations: usize, sim_seconds: f64, seed: u64) -> Result<PpoBench, crate::sim::SimError> {
+pub fn bench_ppo(cfg: &Config, obs_dim: usize, iterations: usize, sim_seconds: f64, seed: u64) -> Result<PpoBench, crate::CalmError> {
     let s = cfg.ppo.clone();
     let arch = PolicyArch { obs_dim, act_dim: 6, hidden: s.hidden.clone(), activation: s.activation.clone(), init_log_std: s.init_log_std };
     let mut env = NoiseEnv { n: s.num_envs, od: obs_dim, ad: 6, t: 0, rng: ChaCha8Rng::seed_from_u64(seed) };
     let mut ppo = Ppo::new(arch, s.clone(), seed);
-    ppo.iterate(&mut env); // warm-up
+    ppo.iterate(&mut env)?; // warm-up
     let (mut up, mut pol) = (0.0, 0.0);
     for _ in 0..iterations.max(1) {
-        let st = ppo.iterate(&mut env);
+        let st = ppo.iterate(&mut env)?;
         up += st.update_samples_per_s;
         pol += st.collect_steps_per_s;
     }

@@ -23,10 +23,16 @@ pub trait VecEnv {
     fn obs_dim(&self) -> usize;
     fn act_dim(&self) -> usize;
     /// Reset every environment; observations, row-major `[num_envs, obs_dim]`.
-    fn reset(&mut self) -> Vec<f32>;
+    fn reset(&mut self) -> Result<Vec<f32>, EnvError>;
     /// Step all environments; finished ones reset automatically.
-    fn step(&mut self, actions: &[f32]) -> StepResult;
+    fn step(&mut self, actions: &[f32]) -> Result<StepResult, EnvError>;
 }
+
+/// An environment that could not reset or step (a simulator error, bad actions): the trainer
+/// stops with it instead of panicking.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct EnvError(pub String);
 
 pub struct StepResult {
     /// Observations after the step (after the automatic reset for finished environments).

@@ -7,7 +7,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{StepResult, VecEnv};
+use super::{EnvError, StepResult, VecEnv};
 
 const DT: f32 = 0.05;
 const STEPS: usize = 60;
@@ -46,14 +46,20 @@ impl VecEnv for PointMass {
     fn act_dim(&self) -> usize {
         2
     }
-    fn reset(&mut self) -> Vec<f32> {
+    fn reset(&mut self) -> Result<Vec<f32>, EnvError> {
         for e in 0..self.n {
             self.reset_one(e);
         }
-        self.state.iter().flat_map(Self::obs).collect()
+        Ok(self.state.iter().flat_map(Self::obs).collect())
     }
-    fn step(&mut self, actions: &[f32]) -> StepResult {
+    fn step(&mut self, actions: &[f32]) -> Result<StepResult, EnvError> {
         let n = self.n;
+        if actions.len() != n * 2 {
+            return Err(EnvError(format!("point mass: {n} envs need {} actions, got {}", n * 2, actions.len())));
+        }
+        if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(EnvError(format!("point mass: action {i} is not finite ({})", actions[i])));
+        }
         let (mut obs, mut final_obs) = (Vec::with_capacity(n * 6), Vec::with_capacity(n * 6));
         let (mut reward, mut done, mut truncated, mut success) = (vec![0.0; n], vec![false; n], vec![false; n], vec![None; n]);
         for e in 0..n {
@@ -74,6 +80,6 @@ impl VecEnv for PointMass {
             }
             obs.extend(Self::obs(&self.state[e]));
         }
-        StepResult { obs, reward, done, truncated, final_obs, success }
+        Ok(StepResult { obs, reward, done, truncated, final_obs, success })
     }
 }

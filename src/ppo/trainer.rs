@@ -30,6 +30,8 @@ pub enum PpoError {
     Checkpoint { path: String, message: String },
     #[error("PPO: {0}")]
     Invalid(String),
+    #[error("PPO environment, iteration {iteration}: {source}")]
+    Env { iteration: usize, source: super::EnvError },
 }
 
 fn ck(path: &Path, m: impl Into<String>) -> PpoError {
@@ -120,10 +122,12 @@ impl Ppo {
     }
 
     /// One PPO iteration: collect `steps` per environment, then update.
-    pub fn iterate(&mut self, env: &mut dyn VecEnv) -> IterationStats {
+    pub fn iterate(&mut self, env: &mut dyn VecEnv) -> Result<IterationStats, PpoError> {
+        let iteration = self.iteration + 1;
+        let env_err = |source| PpoError::Env { iteration, source };
         let (n, od, ad) = (env.num_envs(), self.arch.obs_dim, self.arch.act_dim);
         if self.obs.len() != n * od {
-            self.obs = env.reset();
+            self.obs = env.reset().map_err(env_err)?;
             self.ep_return = vec![0.0; n];
             self.ep_len = vec![0; n];
         }
@@ -156,7 +160,7 @@ impl Ppo {
                 logp[e] = lp;
             }
             let clipped: Vec<f32> = act.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
-            let out = env.step(&clipped);
+            let out = env.step(&clipped).map_err(env_err)?;
             let mut rew = out.reward.clone();
             // Time-out bootstrapping: an episode cut by its time limit is not a terminal state.
             let cut: Vec<usize> = (0..n).filter(|&e| out.done[e] && out.truncated[e]).collect();
@@ -203,7 +207,7 @@ impl Ppo {
         let update_s = t1.elapsed().as_secs_f64();
         self.iteration += 1;
         let samples = (n * t_steps) as f64;
-        IterationStats {
+        Ok(IterationStats {
             iteration: self.iteration,
             mean_return: if ended > 0 { finished_ret / ended as f64 } else { f64::NAN },
             mean_length: if ended > 0 { finished_len / ended as f64 } else { f64::NAN },
@@ -217,7 +221,7 @@ impl Ppo {
             collect_steps_per_s: samples / collect_s.max(1e-9),
             update_samples_per_s: samples * updates as f64 / update_s.max(1e-9),
             steps_per_s: samples / (collect_s + update_s).max(1e-9),
-        }
+        })
     }
 
     /// Epochs of minibatch updates; returns mean (KL, entropy, value loss, surrogate) and the

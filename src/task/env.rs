@@ -10,7 +10,7 @@ use super::episode::{Episode, Outcome, SQUEEZE_Q};
 use super::obs::Stage;
 use super::state::{TaskGeometry, TaskState};
 use crate::config::Config;
-use crate::ppo::{StepResult, VecEnv};
+use crate::ppo::{EnvError, StepResult, VecEnv};
 use crate::robot::{Joints, RobotModel};
 use crate::sim::{BatchEnv, EpisodeParams, SimError, SimSnapshot};
 
@@ -80,6 +80,8 @@ pub enum TaskError {
     Sim(#[from] SimError),
     #[error("handoff file '{path}': {message}")]
     Handoff { path: String, message: String },
+    #[error(transparent)]
+    Ppo(#[from] crate::ppo::PpoError),
 }
 
 impl StageEnv {
@@ -230,16 +232,13 @@ impl VecEnv for StageEnv {
     fn act_dim(&self) -> usize {
         6
     }
-    fn reset(&mut self) -> Vec<f32> {
+    fn reset(&mut self) -> Result<Vec<f32>, EnvError> {
         for i in 0..self.num_envs() {
-            if let Err(e) = self.reset_env(i) {
-                panic!("stage env reset failed: {e}");
-            }
+            self.reset_env(i).map_err(|e| EnvError(format!("{:?} stage, resetting env {i}: {e}", self.stage)))?;
         }
-        self.observations()
+        Ok(self.observations())
     }
-    fn step(&mut self, actions: &[f32]) -> StepResult {
-        // The trainer clips sampled actions to [-1, 1]; the simulator cannot fail on those.
-        self.step_checked(actions).unwrap_or_else(|e| panic!("stage env step failed: {e}"))
+    fn step(&mut self, actions: &[f32]) -> Result<StepResult, EnvError> {
+        self.step_checked(actions).map_err(|e| EnvError(format!("{:?} stage step: {e}", self.stage)))
     }
 }

@@ -117,7 +117,7 @@ fn warm_start(job: &TeacherJob, ppo: &mut Ppo, mut log: impl FnMut(&str)) -> Res
         }
         let _ = env.take_finished();
         rep.collect_success.push(if ended > 0 { ok as f64 / ended as f64 } else { f64::NAN });
-        let mse = ppo.behaviour_clone(&all_obs, &all_act, tc.bc_epochs, tc.bc_batch, tc.bc_lr).map_err(|e| io_err(&job.out, e))?;
+        let mse = ppo.behaviour_clone(&all_obs, &all_act, tc.bc_epochs, tc.bc_batch, tc.bc_lr)?;
         rep.mse.push(mse);
         log(&format!("bc round {round}: {} samples, mse {mse:.5}, success while collecting {:.2}", all_obs.len() / od, rep.collect_success[round]));
     }
@@ -262,7 +262,7 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
         }
         ppo.actor_frozen = ppo.iteration < tc.critic_warmup && tc.bc_rounds > 0;
         ppo.norm_frozen = tc.freeze_normalizer && tc.bc_rounds > 0;
-        let st = ppo.iterate(&mut env);
+        let st = ppo.iterate(&mut env)?;
         writeln!(file, "{}", serde_json::to_string(&st).map_err(|e| io_err(&metrics, e))?).map_err(|e| io_err(&metrics, e))?;
         on_iter(&st);
         if ppo.iteration % tc.select_every == 0 {
