@@ -373,6 +373,28 @@ fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
 }
 
 #[test]
+fn time_budget_starts_no_epoch_that_would_end_past_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [1, 1, 1, 1, 1, 1]\n", 30.0)).unwrap();
+    let data = MapperData::from_recording(&rec);
+    let mut cfg = tiny_cfg();
+    cfg.max_epochs = 5;
+    // Far less than one epoch: a fresh run still trains one, then stops for the budget.
+    cfg.max_minutes = 1e-6;
+    let ck = dir.path().join("ck");
+    let (_, out) = train_tiny(&data, &cfg, &ck, 3, false).unwrap();
+    assert_eq!((out.epochs, out.stopped.as_str()), (1, "time_budget"), "{out:?}");
+    // Resuming with the budget spent adds nothing and still returns the best weights.
+    let (model, out) = train_tiny(&data, &cfg, &ck, 3, true).unwrap();
+    assert_eq!((out.epochs, out.stopped.as_str(), out.resumed), (1, "time_budget", true));
+    assert!(model.forecast_batch(&data.x, &data.held_windows(24, 8, 50)).iter().flatten().flatten().all(|v| v.is_finite()));
+    // A budget that fits the epochs lets them all run.
+    cfg.max_minutes = 60.0;
+    let (_, out) = train_tiny(&data, &cfg, &ck, 3, true).unwrap();
+    assert_eq!(out.epochs, 5, "{out:?}");
+}
+
+#[test]
 fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
     let dir = tempfile::tempdir().unwrap();
     let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0)).unwrap();

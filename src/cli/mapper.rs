@@ -116,6 +116,9 @@ pub fn train(a: TrainArgs) -> Result<()> {
     let mut metrics = eval::evaluate(&model, &data, 1);
     metrics["data"] = json!(a.data.display().to_string());
     metrics["profile"] = json!(cfg.profile);
+    if let Some(c) = &a.profile.config {
+        metrics["config"] = json!(c.display().to_string());
+    }
     metrics["seed"] = json!(a.seed);
     metrics["training"] = training;
     metrics["wall_seconds"] = json!(started.elapsed().as_secs_f64());

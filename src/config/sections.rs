@@ -271,7 +271,6 @@ impl CollectSection {
     }
 }
 
-/// Current-mapper training (`calm train-mapper`, CONTRACT §4).
 /// Which windows the mapper trains on mirrored (each drawn with probability ½ per epoch).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -284,6 +283,7 @@ pub enum Mirror {
     Joint,
 }
 
+/// Current-mapper training (`calm train-mapper`, CONTRACT §4).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapperSection {
@@ -298,7 +298,8 @@ pub struct MapperSection {
     pub train_stride: usize,
     /// Every `eval_stride`-th held-out window enters the per-epoch held-out loss.
     pub eval_stride: usize,
-    /// Wall-clock budget; training stops (with a checkpoint) after the epoch that crosses it.
+    /// Wall-clock budget: no epoch starts that would end past it (judged by the mean epoch so
+    /// far); the last checkpoint stays for `--resume`.
     pub max_minutes: f64,
     /// Loss: Huber(δ) on normalised currents + λ_Δ·Huber on first differences + λ_Δ²·second.
     pub huber_delta: f64,

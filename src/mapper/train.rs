@@ -213,7 +213,12 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             stopped = "early_stopping".into();
             break;
         }
-        if elapsed0 + started.elapsed().as_secs_f64() > cfg.max_minutes * 60.0 {
+        // The budget is a limit, not a start line: no epoch starts that would end past it
+        // (judged by the mean epoch so far, training + held-out evaluation + checkpoint); a
+        // fresh run trains at least one epoch.
+        let elapsed = elapsed0 + started.elapsed().as_secs_f64();
+        let mean_epoch = if state.epochs_done > 0 { state.elapsed_s / state.epochs_done as f64 } else { 0.0 };
+        if state.epochs_done > 0 && elapsed + mean_epoch > cfg.max_minutes * 60.0 {
             stopped = "time_budget".into();
             break;
         }
