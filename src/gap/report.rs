@@ -9,7 +9,7 @@ use crate::report::{grouped_bars, line_panels, write_atomic};
 pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super::GapError> {
     std::fs::create_dir_all(dir).map_err(|e| super::GapError::Io(format!("{}: {e}", dir.display())))?;
     let io = |e: crate::report::PlotError| super::GapError::Io(e.to_string());
-    let joints: Vec<String> = (0..6).map(|j| format!("joint {j}")).collect();
+    let joints: Vec<String> = (0..6).map(crate::robot::joint_label).collect();
     // Where: MAE per regime per joint.
     let series: Vec<(String, Vec<f64>)> = REGIMES
         .iter()
@@ -30,7 +30,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
     let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
         .map(|j| {
             (
-                format!("joint {j}"),
+                crate::robot::joint_label(j),
                 vec![
                     ("hardware current".to_string(), d.traces.hardware[j].clone()),
                     ("calibrated baseline".to_string(), d.traces.calibrated[j].clone()),

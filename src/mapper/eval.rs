@@ -66,11 +66,11 @@ pub fn plot(models: &[(String, MapperModel)], metrics: &[(String, Value)], data:
             for ((name, _), p) in models.iter().zip(&preds) {
                 series.push((format!("{name} prediction"), p.iter().map(|fc| fc[0][j]).collect()));
             }
-            (format!("joint {j}"), series)
+            (crate::robot::joint_label(j), series)
         })
         .collect();
     crate::report::line_panels(path_a, "Held-out current: measured vs mapper predictions", &t, &panels, "current [A]")?;
-    let joints: Vec<String> = (0..6).map(|j| format!("joint {j}")).collect();
+    let joints: Vec<String> = (0..6).map(crate::robot::joint_label).collect();
     let series: Vec<(String, Vec<f64>)> = metrics.iter().map(|(n, v)| (n.clone(), v["mae_per_joint"].as_array().map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()).unwrap_or_default())).collect();
     crate::report::grouped_bars(path_b, "Held-out current MAE per joint", "MAE [A]", &joints, &series)
 }
