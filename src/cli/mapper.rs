@@ -137,11 +137,14 @@ fn plot_curve(out: &std::path::Path, o: &mapper::TrainOutcome) -> Result<()> {
         return Ok(());
     }
     let t: Vec<f64> = o.curve.iter().map(|c| c.epoch as f64).collect();
-    let panels = vec![(
-        "loss (normalised units)".to_string(),
-        vec![("train".to_string(), o.curve.iter().map(|c| c.train_loss).collect()), ("held-out".to_string(), o.curve.iter().map(|c| c.heldout_loss).collect())],
-    )];
-    crate::report::line_panels(&out.join("learning_curve.png"), "Mapper training", &t, &panels, "loss")?;
+    let panels = vec![
+        (
+            "loss (normalised units)".to_string(),
+            vec![("train".to_string(), o.curve.iter().map(|c| c.train_loss).collect()), ("held-out".to_string(), o.curve.iter().map(|c| c.heldout_loss).collect())],
+        ),
+        ("learning rate".to_string(), vec![("lr".to_string(), o.curve.iter().map(|c| c.lr).collect())]),
+    ];
+    crate::report::line_panels_x(&out.join("learning_curve.png"), "Mapper training", "epoch", &t, &panels, "loss / lr")?;
     Ok(())
 }
 
