@@ -11,6 +11,11 @@ use calm::record::paired::{PairedInfo, PairedRecording, PairedWriter};
 use calm::robot::ModelName;
 use calm::twin::Twin;
 
+/// The mapper data of a `recording` (see there).
+fn twin_data(dir: &std::path::Path, fx: &str, seconds: f64) -> MapperData {
+    MapperData::from_recording(&PairedRecording::load(&recording(dir, fx, seconds)).unwrap())
+}
+
 fn recording(dir: &std::path::Path, fx: &str, seconds: f64) -> std::path::PathBuf {
     let cfg = Config::profile("quick").unwrap();
     let path = dir.join("p.mcap");
@@ -25,8 +30,7 @@ fn recording(dir: &std::path::Path, fx: &str, seconds: f64) -> std::path::PathBu
 #[test]
 fn windows_never_cross_the_chronological_split() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "", 20.0)).unwrap();
-    let d = MapperData::from_recording(&rec);
+    let d = twin_data(dir.path(), "", 20.0);
     assert_eq!(d.train_end, (d.len() as f64 * 0.8) as usize);
     let (h, f) = (120, 60);
     let tr = d.train_windows(h, f, 1);
@@ -39,8 +43,7 @@ fn windows_never_cross_the_chronological_split() {
 #[test]
 fn normalization_comes_from_the_training_part_only() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "", 20.0)).unwrap();
-    let mut d = MapperData::from_recording(&rec);
+    let mut d = twin_data(dir.path(), "", 20.0);
     let n0 = d.normalization(Some(0.001), Some(120));
     let end = d.train_end;
     for k in end..d.len() {
@@ -54,8 +57,7 @@ fn normalization_comes_from_the_training_part_only() {
 #[test]
 fn linear_baseline_recovers_the_drive_gain_on_an_effect_free_twin() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "", 30.0)).unwrap();
-    let d = MapperData::from_recording(&rec);
+    let d = twin_data(dir.path(), "", 30.0);
     let m = LinearMapper::fit(&d);
     let k = drive_gains(ModelName::Ur7e);
     for j in 0..3 {
@@ -152,8 +154,7 @@ fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::pa
 #[test]
 fn training_resumes_after_an_interruption_and_continues_the_same_run() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0)).unwrap();
-    let data = MapperData::from_recording(&rec);
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
     let mut cfg = tiny_cfg();
     // Dropout draws from burn's shared RNG, whose order across the data-parallel threads is not
     // fixed: bit-exact continuation is checked without it.
@@ -182,8 +183,7 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
 #[test]
 fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [4, 4, 3, 1, 1, 1]\n", 30.0)).unwrap();
-    let data = MapperData::from_recording(&rec);
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [4, 4, 3, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 1;
     let (model, _) = train_tiny(&data, &cfg, &dir.path().join("ck"), 1, false).unwrap();
@@ -297,8 +297,7 @@ fn shipped_mapper_models_load_and_forecast() {
 #[test]
 fn relative_encoding_ignores_where_on_the_trajectory_the_motion_happened() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "", 20.0)).unwrap();
-    let data = MapperData::from_recording(&rec);
+    let data = twin_data(dir.path(), "", 20.0);
     let h = 24;
     let rel = data.normalization(Some(0.0005), Some(h));
     let abs = data.normalization(Some(0.0005), None);
@@ -375,8 +374,7 @@ fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
 #[test]
 fn time_budget_starts_no_epoch_that_would_end_past_it() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [1, 1, 1, 1, 1, 1]\n", 30.0)).unwrap();
-    let data = MapperData::from_recording(&rec);
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [1, 1, 1, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 5;
     // Far less than one epoch: a fresh run still trains one, then stops for the budget.
@@ -397,8 +395,7 @@ fn time_budget_starts_no_epoch_that_would_end_past_it() {
 #[test]
 fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = PairedRecording::load(&recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0)).unwrap();
-    let data = MapperData::from_recording(&rec);
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 1;
     cfg.mirror_augmentation = calm::config::Mirror::Joint;
