@@ -39,6 +39,40 @@ fn causal_softmax_matches_masked_softmax_in_value_and_gradient() {
     assert!(max_diff(&to_vec(ga), &to_vec(gb)) < 1e-5);
 }
 
+/// The last Q query rows of a square causal softmax are the rectangular `[.., Q, T]` one
+/// (regression: the mask offset of the dense-supervision last layer).
+#[test]
+fn rectangular_causal_softmax_equals_the_last_rows_of_the_square_one() {
+    let dev = cpu_autodiff();
+    dev.seed(3);
+    let (q, t) = (5, 13);
+    let x: Tensor<4> = Tensor::random([2, 3, t, t], Distribution::Normal(0.0, 2.0), &dev);
+    let w: Tensor<4> = Tensor::random([2, 3, q, t], Distribution::Normal(0.0, 1.0), &dev);
+    let tail = x.clone().narrow(2, t - q, q).detach().require_grad();
+    let a = causal_softmax(tail.clone());
+    let b = reference_causal_softmax(x.detach().require_grad()).narrow(2, t - q, q);
+    assert!(max_diff(&to_vec(a.clone()), &to_vec(b)) < 1e-6);
+    // Row 0 is token t − q: it sees columns 0..=t − q and nothing after.
+    let v = to_vec(a.clone());
+    assert!(v[t - q] > 0.0 && v[t - q + 1..t].iter().all(|p| *p == 0.0));
+    // Gradient against burn's masked softmax on the same rectangular input.
+    let mut m = vec![0.0f32; q * t];
+    for i in 0..q {
+        for j in t - q + i + 1..t {
+            m[i * t + j] = -1.0e9;
+        }
+    }
+    let bias: Tensor<4> = calm::nn::tensor2(m, [q, t], &dev).reshape([1, 1, q, t]);
+    let r = burn::tensor::activation::softmax(tail.clone() + bias, 3);
+    let ga = tail.grad(&(a * w.clone()).sum().backward()).unwrap();
+    let gr = tail.grad(&(r * w).sum().backward()).unwrap();
+    assert!(max_diff(&to_vec(ga), &to_vec(gr)) < 1e-5);
+    // One query (the streaming case) is a plain softmax over every key.
+    let one = causal_softmax(tail.clone().narrow(2, q - 1, 1));
+    let plain = burn::tensor::activation::softmax(tail.narrow(2, q - 1, 1), 3);
+    assert!(max_diff(&to_vec(one), &to_vec(plain)) < 1e-6);
+}
+
 #[test]
 fn fused_gelu_matches_the_tanh_form_and_its_gradient() {
     let dev = cpu_autodiff();

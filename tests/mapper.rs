@@ -147,8 +147,30 @@ fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::pa
         Arch::Transformer { d_model, layers, heads, d_ff, pos_init_std, .. } => Arch::Transformer { d_model, layers, heads, d_ff, dropout: cfg.transformer.dropout, pos_init_std },
         other => other,
     };
-    let job = TrainJob { data, arch, lr: 1e-3, cfg, seed, checkpoint: ck.to_path_buf(), resume };
+    let job = TrainJob { data, arch, lr: 1e-3, dense: 1, cfg, seed, checkpoint: ck.to_path_buf(), resume };
     calm::mapper::train::train(job, &mut |_, _, _, _| {})
+}
+
+/// Dense supervision (the loss on the last k tokens' forecasts) trains, keeps positions relative
+/// to the first supervised token, refuses the MLP, and a checkpoint of one k does not resume
+/// under another.
+#[test]
+fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
+    let mut cfg = tiny_cfg();
+    cfg.max_epochs = 1;
+    let ck = dir.path().join("ck");
+    let job = |dense: usize, arch: Arch, resume: bool| TrainJob { data: &data, arch, lr: 1e-3, dense, cfg: &cfg, seed: 2, checkpoint: ck.clone(), resume };
+    let (model, out) = calm::mapper::train::train(job(4, tiny_transformer(), false), &mut |_, _, _, _| {}).unwrap();
+    assert!(out.best_heldout_loss.is_finite() && out.curve[0].train_loss.is_finite());
+    assert_eq!(model.norm.anchor_lag, 3, "positions relative to the first of the 4 supervised tokens");
+    let e = calm::mapper::train::train(job(2, tiny_transformer(), true), &mut |_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("other settings"), "{e}");
+    let e = calm::mapper::train::train(job(4, Arch::Mlp { hidden: vec![8] }, false), &mut |_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("MLP"), "{e}");
+    let (gru, _) = calm::mapper::train::train(job(3, Arch::Gru { hidden: 8, layers: 1 }, false), &mut |_, _, _, _| {}).unwrap();
+    assert_eq!(gru.norm.anchor_lag, 2);
 }
 
 #[test]
@@ -244,7 +266,7 @@ fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     let data = recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
     let mut cfg = Config::profile("quick").unwrap();
     cfg.mapper = tiny_cfg();
-    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0, lr: 1e-3 };
+    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0, lr: 1e-3, dense_positions: 1 };
     let cfg_path = dir.path().join("tiny.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
     let out = dir.path().join("tf");

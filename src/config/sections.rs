@@ -337,6 +337,14 @@ pub struct GruSection {
     pub hidden: usize,
     pub layers: usize,
     pub lr: f64,
+    /// Dense supervision: the loss on the forecasts from each of the window's last k steps
+    /// (1 = the final one only; see `Net::forward_tail`).
+    #[serde(default = "one")]
+    pub dense_positions: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -351,6 +359,9 @@ pub struct TransformerSection {
     /// Initial standard deviation of the learned positional table.
     pub pos_init_std: f64,
     pub lr: f64,
+    /// Dense supervision, as for the GRU: the loss on the last k tokens' forecasts.
+    #[serde(default = "one")]
+    pub dense_positions: usize,
 }
 
 impl MapperSection {
@@ -372,6 +383,11 @@ impl MapperSection {
         ] {
             if v == 0 {
                 return check::err(key, "must be ≥ 1");
+            }
+        }
+        for (key, k) in [("mapper.gru.dense_positions", self.gru.dense_positions), ("mapper.transformer.dense_positions", self.transformer.dense_positions)] {
+            if k == 0 || k > self.history {
+                return check::err(key, format!("must be in 1..={} (the history)", self.history));
             }
         }
         if self.transformer.d_model % self.transformer.heads != 0 {

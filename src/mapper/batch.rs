@@ -28,12 +28,20 @@ pub fn windows_tensor_mirrored(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm:
 
 /// Normalised targets I[t .. t+F) for each `t`, mirrored by the joint masks `mirror[i]`.
 pub fn targets_tensor(y: &[[f64; 6]], ts: &[usize], f: usize, norm: &Normalization, mirror: Option<&[u8]>, dev: &Device) -> Tensor<3> {
-    let mut v = Vec::with_capacity(ts.len() * f * 6);
+    targets_tensor_dense(y, ts, f, 1, norm, mirror, dev)
+}
+
+/// The targets of dense supervision, `[B·k, F, 6]` window-major: for window `t`, the
+/// forecasts I[s .. s+F) of its last `k` tokens s = t − k + 1 ..= t (k = 1: [`targets_tensor`]).
+pub fn targets_tensor_dense(y: &[[f64; 6]], ts: &[usize], f: usize, k: usize, norm: &Normalization, mirror: Option<&[u8]>, dev: &Device) -> Tensor<3> {
+    let mut v = Vec::with_capacity(ts.len() * k * f * 6);
     for (i, &t) in ts.iter().enumerate() {
         let sg = signs(mirror, i);
-        for s in &y[t..t + f] {
-            v.extend((0..6).map(|j| ((sg[j] * s[j] - norm.y_mean[j]) / norm.y_std[j]) as f32));
+        for s0 in t + 1 - k..=t {
+            for s in &y[s0..s0 + f] {
+                v.extend((0..6).map(|j| ((sg[j] * s[j] - norm.y_mean[j]) / norm.y_std[j]) as f32));
+            }
         }
     }
-    crate::nn::tensor3(v, [ts.len(), f, 6], dev)
+    crate::nn::tensor3(v, [ts.len() * k, f, 6], dev)
 }

@@ -66,7 +66,7 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
         total += t0.elapsed().as_secs_f64();
     }
     let n = batches.max(1) as f64;
-    let norm = Normalization { velocity_scale: None, relative_positions: false, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    let norm = Normalization { velocity_scale: None, relative_positions: false, anchor_lag: 0, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
     // Streaming runs on one core (a rayon pool of one thread), as it would beside the student.
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("one-thread pool");
     let (per_step, p50) = pool.install(|| stream_timing(arch, h, f, seed, norm));
@@ -111,6 +111,6 @@ fn stream_timing(arch: &Arch, h: usize, f: usize, seed: u64, norm: Normalization
 pub fn archs(cfg: &MapperSection) -> Vec<(&'static str, Arch, f64)> {
     ["mlp", "gru", "transformer"]
         .into_iter()
-        .filter_map(|k| Arch::from_config(k, cfg).map(|(a, lr)| (k, a, lr)))
+        .filter_map(|k| Arch::from_config(k, cfg).map(|(a, lr, _)| (k, a, lr)))
         .collect()
 }

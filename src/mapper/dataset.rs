@@ -29,6 +29,12 @@ pub struct Normalization {
     /// (gravity, the only pose effect, is already in τ^sim). Absent in older folders = absolute.
     #[serde(default)]
     pub relative_positions: bool,
+    /// With relative positions: the reference is the row `anchor_lag` samples before the
+    /// window's latest (0 = the latest). Dense supervision forecasts from each of the last k
+    /// tokens, and a reference after a token would hand it its own future: it trains with
+    /// k − 1, and so the deployed model reads its windows (absent in older folders = 0).
+    #[serde(default)]
+    pub anchor_lag: usize,
     pub x_mean: Vec<f64>,
     pub x_std: Vec<f64>,
     pub y_mean: Vec<f64>,
@@ -45,15 +51,22 @@ impl Normalization {
         }
     }
 
-    /// The reference a window's position channel `c` is taken relative to (0 when absolute).
+    /// The reference a window's position channel `c` is taken relative to (0 when absolute),
+    /// from the window's anchor row.
     #[inline]
-    fn reference(&self, c: usize, latest: &[f64; X_DIM]) -> f64 {
+    fn reference(&self, c: usize, anchor: &[f64; X_DIM]) -> f64 {
         match c {
             _ if !self.relative_positions => 0.0,
-            0..6 => latest[12 + c],
-            12..18 => latest[c],
+            0..6 => anchor[12 + c],
+            12..18 => anchor[c],
             _ => 0.0,
         }
+    }
+
+    /// The anchor row of a window (oldest first): `anchor_lag` rows before the latest, or the
+    /// oldest in a shorter window.
+    fn anchor<'a>(&self, rows: &'a [[f64; X_DIM]]) -> Option<&'a [f64; X_DIM]> {
+        rows.len().checked_sub(1).map(|last| &rows[last.saturating_sub(self.anchor_lag)])
     }
 
     /// One window (oldest first) encoded and z-scored into `out` (appended, rows × X_DIM):
@@ -66,8 +79,8 @@ impl Normalization {
     /// `signs[j]` = −1 (the mirror augmentation; the encodings are odd). Channel c belongs to
     /// joint c mod 6.
     pub fn encode_window_signed(&self, rows: &[[f64; X_DIM]], signs: &[f64; 6], out: &mut Vec<f32>) {
-        let Some(latest) = rows.last() else { return };
-        let refs: [f64; X_DIM] = std::array::from_fn(|c| self.reference(c, latest));
+        let Some(anchor) = self.anchor(rows) else { return };
+        let refs: [f64; X_DIM] = std::array::from_fn(|c| self.reference(c, anchor));
         for r in rows {
             out.extend((0..X_DIM).map(|c| ((signs[c % 6] * self.encode(c, r[c] - refs[c]) - self.x_mean[c]) / self.x_std[c]) as f32));
         }
@@ -145,7 +158,13 @@ impl MapperData {
     /// (rad/s) when given; with `relative_window = Some(H)` the position channels are taken
     /// relative to each window's latest q^sim, their statistics over the training windows of H.
     pub fn normalization(&self, velocity_scale: Option<f64>, relative_window: Option<usize>) -> Normalization {
-        let enc = Normalization { velocity_scale, relative_positions: false, x_mean: vec![], x_std: vec![], y_mean: vec![], y_std: vec![] };
+        self.normalization_anchored(velocity_scale, relative_window, 0)
+    }
+
+    /// [`Self::normalization`] with positions relative to the row `anchor_lag` samples before
+    /// each window's latest (see [`Normalization::anchor_lag`]).
+    pub fn normalization_anchored(&self, velocity_scale: Option<f64>, relative_window: Option<usize>, anchor_lag: usize) -> Normalization {
+        let enc = Normalization { velocity_scale, relative_positions: false, anchor_lag, x_mean: vec![], x_std: vec![], y_mean: vec![], y_std: vec![] };
         let n = self.train_end.max(1) as f64;
         let mut xm = vec![0.0; X_DIM];
         let mut ym = vec![0.0; 6];
@@ -175,9 +194,11 @@ impl MapperData {
             let pos: Vec<usize> = (0..6).chain(12..18).collect();
             let (mut m, mut m2) = ([0.0; X_DIM], [0.0; X_DIM]);
             for &t in &wins {
-                for r in &self.x[t + 1 - h..=t] {
+                let win = &self.x[t + 1 - h..=t];
+                let anchor = rel.anchor(win).expect("h ≥ 1");
+                for r in win {
                     for &c in &pos {
-                        let v = r[c] - rel.reference(c, &self.x[t]);
+                        let v = r[c] - rel.reference(c, anchor);
                         m[c] += v / rows;
                         m2[c] += v * v / rows;
                     }
@@ -189,6 +210,6 @@ impl MapperData {
             }
         }
         let fix = |v: Vec<f64>| v.into_iter().map(|s| s.sqrt().max(1e-6)).collect();
-        Normalization { velocity_scale: enc.velocity_scale, relative_positions: relative_window.is_some(), x_mean: xm, x_std: fix(xs), y_mean: ym, y_std: fix(ys) }
+        Normalization { velocity_scale: enc.velocity_scale, relative_positions: relative_window.is_some(), anchor_lag, x_mean: xm, x_std: fix(xs), y_mean: ym, y_std: fix(ys) }
     }
 }

@@ -128,6 +128,9 @@ pub fn load_model(dir: &Path) -> Result<MapperModel, ModelFolderError> {
     if h == 0 || f == 0 || h > 100_000 || f > 100_000 {
         return Err(ModelFolderError::bad(dir, format!("model.json: window sizes must be positive (history {h}, horizon {f})")));
     }
+    if norm.anchor_lag >= h {
+        return Err(ModelFolderError::bad(dir, format!("normalization.json: anchor_lag {} does not fit a history of {h}", norm.anchor_lag)));
+    }
     let net = match &spec {
         ModelSpec::Linear { weights, .. } => {
             if weights.slope.iter().chain(&weights.offset).any(|v| !v.is_finite()) {

@@ -8,12 +8,14 @@ pub mod bench;
 mod dataset;
 pub mod eval;
 mod folder;
+mod frozen;
 mod linear;
 pub mod nets;
 mod streaming;
 pub mod train;
 
 pub use dataset::{MapperData, Normalization, X_DIM};
+pub use frozen::FrozenNet;
 pub use folder::{load_model, save_model, MapperModel, ModelFolderError, ModelSpec};
 pub use linear::LinearMapper;
 pub use streaming::{streaming, StreamingLinear, StreamingMapper, StreamingNet};

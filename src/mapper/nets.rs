@@ -4,11 +4,11 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Dropout, DropoutConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::dataset::X_DIM;
+use super::frozen::{Dense, FrozenBlock, FrozenCore, FrozenNet, Norm};
 use crate::nn::{causal_softmax, elu, gelu, FusedGru, FusedGruConfig};
 
 /// Architecture of a learned mapper (stored in `model.json`).
@@ -36,13 +36,14 @@ fn legacy_pos_init_std() -> f64 {
 }
 
 impl Arch {
-    /// The profile's architecture of a learned kind ("mlp", "gru", "transformer") and its lr.
-    pub fn from_config(kind: &str, cfg: &crate::config::MapperSection) -> Option<(Arch, f64)> {
+    /// The profile's architecture of a learned kind ("mlp", "gru", "transformer"), its lr and
+    /// its dense-supervision positions (the MLP: 1).
+    pub fn from_config(kind: &str, cfg: &crate::config::MapperSection) -> Option<(Arch, f64, usize)> {
         let t = &cfg.transformer;
         match kind {
-            "mlp" => Some((Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, cfg.mlp.lr)),
-            "gru" => Some((Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, cfg.gru.lr)),
-            "transformer" => Some((Arch::Transformer { d_model: t.d_model, layers: t.layers, heads: t.heads, d_ff: t.d_ff, dropout: t.dropout, pos_init_std: t.pos_init_std }, t.lr)),
+            "mlp" => Some((Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, cfg.mlp.lr, 1)),
+            "gru" => Some((Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, cfg.gru.lr, cfg.gru.dense_positions)),
+            "transformer" => Some((Arch::Transformer { d_model: t.d_model, layers: t.layers, heads: t.heads, d_ff: t.d_ff, dropout: t.dropout, pos_init_std: t.pos_init_std }, t.lr, t.dense_positions)),
             _ => None,
         }
     }
@@ -94,17 +95,59 @@ pub struct Net {
 }
 
 impl Net {
-    /// `x` [B, H, 30] → `[B, F, 6]`.
+    /// `x` [B, H, 30] → `[B, F, 6]`, the forecast from the window's final token.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [_, t, _] = x.dims();
-        let tau = x.clone().narrow(1, t - 1, 1).narrow(2, 24, 6);
+        self.forward_tail(x, 1)
+    }
+
+    /// The forecasts from each of the window's last `k` tokens, `[B·k, F, 6]` (window-major):
+    /// token T − k + i forecasts from the inputs up to itself only (the GRU's state there, the
+    /// Transformer's causal attention), so every one is a causal prediction of its own future —
+    /// the dense supervision of training. `k = 1` is [`Self::forward`]; the MLP has only that.
+    pub fn forward_tail(&self, x: Tensor<3>, k: usize) -> Tensor<3> {
+        let [b, t, _] = x.dims();
+        assert!(k >= 1 && k <= t, "forward_tail: k = {k} outside 1..={t}");
+        let tau = x.clone().narrow(1, t - k, k).narrow(2, 24, 6).reshape([b * k, 1, 6]);
         let skip = tau * self.skip_gain.val() + self.skip_bias.val();
         let base = match &self.core {
-            Core::Mlp(m) => m.forward(x),
-            Core::Gru(m) => m.forward(x),
-            Core::Transformer(m) => m.forward(x),
+            Core::Mlp(m) => {
+                assert_eq!(k, 1, "the MLP forecasts from the whole window only");
+                m.forward(x)
+            }
+            Core::Gru(m) => m.forward_tail(x, k),
+            Core::Transformer(m) => m.forward_tail(x, k),
         };
         base + skip
+    }
+
+    /// The network as a burn-free [`FrozenNet`] for windows of `history` steps (the streaming
+    /// path: no allocation per inference, the calling thread only).
+    pub fn freeze(&self, history: usize) -> FrozenNet {
+        let six = |p: &Param<Tensor<3>>| -> [f32; 6] {
+            let v = crate::nn::to_vec(p.val());
+            std::array::from_fn(|j| v[j])
+        };
+        let core = match &self.core {
+            Core::Mlp(m) => FrozenCore::Mlp { layers: m.layers.iter().map(dense).collect(), head: dense(&m.head) },
+            Core::Gru(m) => {
+                let (ih, hh) = m.gru.linears();
+                FrozenCore::Gru { ih: ih.iter().map(dense).collect(), hh: hh.iter().map(dense).collect(), head: dense(&m.head) }
+            }
+            Core::Transformer(m) => {
+                let pos = m.pos.val();
+                let [pos_rows, _] = pos.dims();
+                FrozenCore::Transformer {
+                    embed: dense(&m.embed),
+                    embed_ln: norm(&m.embed_ln),
+                    pos: crate::nn::to_vec(pos),
+                    pos_rows,
+                    blocks: m.blocks.iter().map(|b| FrozenBlock { ln1: norm(&b.ln1), qkv: dense(&b.qkv), out: dense(&b.out), ln2: norm(&b.ln2), ff1: dense(&b.ff1), ff2: dense(&b.ff2), heads: b.heads }).collect(),
+                    ln_f: norm(&m.ln_f),
+                    head: dense(&m.head),
+                }
+            }
+        };
+        FrozenNet::new(core, six(&self.skip_gain), six(&self.skip_bias), history)
     }
 
     /// Set the skip to a per-joint map y_n = gain·τ_n + bias (normalised units).
@@ -114,6 +157,16 @@ impl Net {
         self.skip_bias = Param::from_tensor(crate::nn::tensor3(bias.to_vec(), [1, 1, 6], &dev));
         self
     }
+}
+
+fn dense(l: &Linear) -> Dense {
+    let w = l.weight.val();
+    let [d_in, d_out] = w.dims();
+    Dense::new(crate::nn::to_vec(w), l.bias.as_ref().map(|b| crate::nn::to_vec(b.val())), d_in, d_out)
+}
+
+fn norm(l: &LayerNorm) -> Norm {
+    Norm::new(crate::nn::to_vec(l.gamma.val()), l.beta.as_ref().map(|b| crate::nn::to_vec(b.val())))
 }
 
 #[derive(Module, Debug)]
@@ -149,11 +202,14 @@ impl GruNet {
     fn new(horizon: usize, hidden: usize, layers: usize, dev: &Device) -> Self {
         GruNet { gru: FusedGruConfig { input: X_DIM, hidden, layers }.init(dev), head: LinearConfig::new(hidden, horizon * 6).init(dev), horizon }
     }
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+    /// The head on the top layer's state at each of the last `k` steps: `[B·k, F, 6]`.
+    fn forward_tail(&self, x: Tensor<3>, k: usize) -> Tensor<3> {
         let [b, h, c] = x.dims();
         // The window is data (never tracked), so slicing it per step costs no backward work.
         let steps = (0..h).map(|t| x.clone().narrow(1, t, 1).reshape([b, c])).collect();
-        self.head.forward(self.gru.forward_last(steps)).reshape([b, self.horizon, 6])
+        let states = self.gru.forward_tail(steps, k);
+        let top = if k == 1 { states.into_iter().next().expect("one state") } else { Tensor::stack::<3>(states, 1).reshape([b * k, self.gru.hidden()]) };
+        self.head.forward(top).reshape([b * k, self.horizon, 6])
     }
 }
 
@@ -184,10 +240,11 @@ impl Block {
         }
     }
 
-    /// `x` [B, T, D], causally masked. With `last_only` only
-    /// the final token's output is computed (`[B, 1, D]`): the exact value of the full layer at
-    /// that token, since the head reads nothing else.
-    fn forward(&self, x: Tensor<3>, last_only: bool) -> Tensor<3> {
+    /// `x` [B, T, D], causally masked; the outputs of the last `queries` tokens only
+    /// (`[B, queries, D]`): each the exact value of the full layer at that token, as causal
+    /// attention lets no token see a later one (the final layer computes just the tokens the
+    /// head reads).
+    fn forward(&self, x: Tensor<3>, queries: usize) -> Tensor<3> {
         let [b, t, d] = x.dims();
         let (hd, dk) = (self.heads, d / self.heads);
         let qkv = self.qkv.forward(self.ln1.forward(x.clone()));
@@ -196,19 +253,18 @@ impl Block {
         let k = parts.pop().expect("k");
         let mut q = parts.pop().expect("q");
         let split = |z: Tensor<3>, tq: usize| z.reshape([b, tq, hd, dk]).swap_dims(1, 2);
-        let (x_res, tq) = if last_only {
-            q = q.narrow(1, t - 1, 1);
-            (x.narrow(1, t - 1, 1), 1)
+        let x_res = if queries < t {
+            q = q.narrow(1, t - queries, queries);
+            x.narrow(1, t - queries, queries)
         } else {
-            (x, t)
+            x
         };
-        let q = split(q, tq).mul_scalar(1.0 / (dk as f32).sqrt());
+        let q = split(q, queries).mul_scalar(1.0 / (dk as f32).sqrt());
         let k = split(k, t);
         let v = split(v, t);
-        let scores = q.matmul(k.swap_dims(2, 3));
-        // The final token attends to all; every other row through the fused causal softmax.
-        let att = if last_only { softmax(scores, 3) } else { causal_softmax(scores) };
-        let ctx = att.matmul(v).swap_dims(1, 2).reshape([b, tq, d]);
+        // [B, heads, queries, T]: query i (token T − queries + i) keeps keys 0..=T − queries + i.
+        let att = causal_softmax(q.matmul(k.swap_dims(2, 3)));
+        let ctx = att.matmul(v).swap_dims(1, 2).reshape([b, queries, d]);
         let x = x_res + self.drop.forward(self.out.forward(ctx));
         let y = self.ff2.forward(gelu(self.ff1.forward(self.ln2.forward(x.clone()))));
         x + self.drop.forward(y)
@@ -243,7 +299,8 @@ impl TransformerNet {
         }
     }
 
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+    /// The head on each of the last `k` tokens: `[B·k, F, 6]`.
+    fn forward_tail(&self, x: Tensor<3>, k: usize) -> Tensor<3> {
         let [b, t, _] = x.dims();
         let pos = self.pos.val();
         let [h, d] = pos.dims();
@@ -252,9 +309,9 @@ impl TransformerNet {
         let mut z = self.drop.forward(gelu(self.embed_ln.forward(self.embed.forward(x))) + pos);
         let n = self.blocks.len();
         for (i, blk) in self.blocks.iter().enumerate() {
-            z = blk.forward(z, i + 1 == n);
+            z = blk.forward(z, if i + 1 == n { k } else { t });
         }
-        let last = self.ln_f.forward(z).reshape([b, d]);
-        self.head.forward(last).reshape([b, self.horizon, 6])
+        let tail = self.ln_f.forward(z).reshape([b * k, d]);
+        self.head.forward(tail).reshape([b * k, self.horizon, 6])
     }
 }

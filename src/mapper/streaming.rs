@@ -1,11 +1,13 @@
 //! Streaming inference: a frozen mapper fed one x_m at a time at 120 Hz, returning the latest
 //! mapped current every `decimation` updates (4: the student's 30 Hz). The history lives in a
-//! preallocated ring; pushes between inferences allocate nothing. Until H samples have arrived
-//! the window is padded with the episode's first sample.
+//! preallocated ring and the network runs as a [`FrozenNet`] over scratch sized once: no push
+//! allocates, and inference runs on the calling thread. Until H samples have arrived the window
+//! is padded with the episode's first sample.
 
 use super::dataset::{Normalization, X_DIM};
 use super::folder::{MapperModel, ModelSpec};
 use super::linear::LinearMapper;
+use super::frozen::FrozenNet;
 use super::nets::Net;
 
 pub trait StreamingMapper {
@@ -39,7 +41,7 @@ impl StreamingMapper for StreamingLinear {
 
 /// A learned mapper run on its window every `decimation` pushes.
 pub struct StreamingNet {
-    net: Net,
+    net: FrozenNet,
     norm: Normalization,
     history: usize,
     decimation: usize,
@@ -51,13 +53,12 @@ pub struct StreamingNet {
     /// The window in time order (reused), and encoded for the network (reused).
     ordered: Vec<[f64; X_DIM]>,
     window: Vec<f32>,
-    device: burn::tensor::Device,
 }
 
 impl StreamingNet {
     pub fn new(net: Net, norm: Normalization, history: usize, decimation: usize) -> Self {
         StreamingNet {
-            net,
+            net: net.freeze(history),
             norm,
             history,
             decimation: decimation.max(1),
@@ -66,7 +67,6 @@ impl StreamingNet {
             count: 0,
             ordered: Vec::with_capacity(history),
             window: Vec::with_capacity(history * X_DIM),
-            device: crate::nn::cpu(),
         }
     }
 
@@ -76,8 +76,7 @@ impl StreamingNet {
         self.ordered.extend((0..h).map(|r| self.ring[(self.head + r) % h]));
         self.window.clear();
         self.norm.encode_window(&self.ordered, &mut self.window);
-        let x = crate::nn::tensor3(self.window.clone(), [1, h, X_DIM], &self.device);
-        let y = crate::nn::to_vec(self.net.forward(x).narrow(1, 0, 1));
+        let y = self.net.forward_first(&self.window);
         std::array::from_fn(|j| y[j] as f64 * self.norm.y_std[j] + self.norm.y_mean[j])
     }
 }

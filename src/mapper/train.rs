@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::batch::{targets_tensor, windows_tensor, windows_tensor_mirrored};
+use super::batch::{targets_tensor, targets_tensor_dense, windows_tensor, windows_tensor_mirrored};
 use crate::config::Mirror;
 use super::dataset::{MapperData, Normalization};
 use super::folder::{MapperModel, ModelSpec};
@@ -83,6 +83,9 @@ pub struct TrainJob<'a> {
     pub data: &'a MapperData,
     pub arch: Arch,
     pub lr: f64,
+    /// Dense supervision: the loss covers the forecasts from each of the window's last
+    /// `dense` tokens (1: the final token only, the one deployed; the MLP has only that).
+    pub dense: usize,
     pub cfg: &'a MapperSection,
     pub seed: u64,
     /// Checkpoint folder (created).
@@ -165,12 +168,20 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
     if train_wins.len() < cfg.batch || data.held_windows(h, f, 1).is_empty() {
         return Err(TrainError::Data(format!("{} samples give {} training windows of {h}+{f}: too few (need ≥ one batch of {} and a held-out part)", data.len(), train_wins.len(), cfg.batch)));
     }
-    let norm = data.normalization(Some(cfg.velocity_scale), cfg.relative_positions.then_some(h));
+    let k = job.dense;
+    if k == 0 || k > h || (k > 1 && matches!(job.arch, Arch::Mlp { .. })) {
+        return Err(TrainError::Data(format!("dense supervision over {k} positions: needs 1..={h}, and 1 for the MLP")));
+    }
+    // Positions relative to the first supervised token, so none of them sees its own future.
+    let norm = data.normalization_anchored(Some(cfg.velocity_scale), cfg.relative_positions.then_some(h), if cfg.relative_positions { k - 1 } else { 0 });
     // Stopping criteria may change on resume; everything that shapes the trajectory may not.
     let mut settings = serde_json::to_value(cfg).unwrap_or_default();
     if let Some(m) = settings.as_object_mut() {
         for k in ["max_epochs", "max_minutes", "patience", "mlp", "gru", "transformer"] {
             m.remove(k);
+        }
+        if k > 1 {
+            m.insert("dense_positions".into(), k.into());
         }
     }
     let fingerprint = Fingerprint { arch: job.arch.clone(), lr: job.lr, seed: job.seed, samples: data.len(), settings };
@@ -247,8 +258,8 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             let (grads, lv) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {
                 let part = &chunk[i * bp..(i + 1) * bp];
                 let fl = Some(&flips[i * bp..(i + 1) * bp]);
-                let pred = m.forward(windows_tensor_mirrored(&data.x, part, h, &norm, fl, &dev));
-                alignment_loss(pred, targets_tensor(&data.y, part, f, &norm, fl, &dev), cfg)
+                let pred = m.forward_tail(windows_tensor_mirrored(&data.x, part, h, &norm, fl, &dev), k);
+                alignment_loss(pred, targets_tensor_dense(&data.y, part, f, k, &norm, fl, &dev), cfg)
             });
             if !lv.is_finite() {
                 return Err(TrainError::Diverged { epoch });

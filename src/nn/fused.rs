@@ -2,8 +2,9 @@
 //! row-parallel on rayon — where burn decomposes them into 5–8 scalar, single-threaded passes
 //! (profiled: softmax and GELU took ~60 % of a Transformer-mapper training step).
 //!
-//! - [`causal_softmax`]: softmax over the last axis of `[…, T, T]` scores with the causal mask
-//!   applied inside (column j > row i gets probability 0), so no mask tensor is added either.
+//! - [`causal_softmax`]: softmax over the last axis of `[…, Q, T]` scores (the last Q of T
+//!   queries against all T keys) with the causal mask applied inside (query row i, token
+//!   T − Q + i, keeps columns 0..=T − Q + i), so no mask tensor is added either.
 //! - [`gelu`]: tanh-form GELU, x·σ(2√(2/π)(x + 0.044715x³)).
 //! - [`elu`]: ELU(α = 1); burn's clamp-based form spends its backward in mask fills (a third of
 //!   a PPO update, perf).
@@ -52,20 +53,31 @@ fn contiguous_f32(t: &FlexTensor) -> Option<FlexTensor> {
     (t.dtype() == DType::F32).then(|| t.to_contiguous())
 }
 
-/// Rows per rayon task (at least one full T×T block so row indices stay aligned).
-fn rows_per_task(t: usize) -> usize {
-    t * (1 + 4096 / (t * t).max(1))
+/// (queries Q, keys T) of `[…, Q, T]` scores.
+fn score_dims(x: &FlexTensor) -> (usize, usize) {
+    let s = x.layout().shape();
+    (s[s.len() - 2], s[s.len() - 1])
+}
+
+/// Rows per rayon task (whole Q×T blocks, so row indices stay aligned).
+fn rows_per_task(q: usize, t: usize) -> usize {
+    q * (1 + 4096 / (q * t).max(1))
+}
+
+/// Columns query row `r` of a task's chunk may see (0..n).
+#[inline]
+fn visible(r: usize, q: usize, t: usize) -> usize {
+    r % q + (t - q) + 1
 }
 
 fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
-    let shape = x.layout().shape().clone();
-    let t = shape[shape.len() - 1];
+    let (q, t) = score_dims(x);
     let input: &[f32] = x.storage();
     let mut out = out_buffer(input.len());
-    let chunk = rows_per_task(t) * t;
+    let chunk = rows_per_task(q, t) * t;
     out.par_chunks_mut(chunk).zip(input.par_chunks(chunk)).for_each(|(o, i)| {
         for (r, (orow, irow)) in o.chunks_exact_mut(t).zip(i.chunks_exact(t)).enumerate() {
-            let n = r % t + 1; // row i sees columns 0..=i
+            let n = visible(r, q, t);
             let m = irow[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let mut s = 0.0f32;
             for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
@@ -86,14 +98,14 @@ fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
 
 /// dS = P ⊙ (dP − Σ_j dP_j P_j) on the unmasked part, 0 elsewhere.
 fn softmax_bwd(p: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
-    let t = p.layout().shape()[p.layout().shape().len() - 1];
+    let (q, t) = score_dims(p);
     let g = grad.to_contiguous();
     let (pv, gv): (&[f32], &[f32]) = (p.storage(), g.storage());
     let mut out = out_buffer(pv.len());
-    let chunk = rows_per_task(t) * t;
+    let chunk = rows_per_task(q, t) * t;
     out.par_chunks_mut(chunk).zip(pv.par_chunks(chunk).zip(gv.par_chunks(chunk))).for_each(|(o, (pc, gc))| {
         for (r, ((orow, prow), grow)) in o.chunks_exact_mut(t).zip(pc.chunks_exact(t)).zip(gc.chunks_exact(t)).enumerate() {
-            let n = r % t + 1;
+            let n = visible(r, q, t);
             let dot: f32 = prow[..n].iter().zip(&grow[..n]).map(|(a, b)| a * b).sum();
             for j in 0..n {
                 orow[j].write(prow[j] * (grow[j] - dot));
@@ -213,20 +225,22 @@ fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(x: Tensor<D>,
     Err(x)
 }
 
-/// Causally masked softmax over the last axis of `[…, T, T]` (row i keeps columns 0..=i).
+/// Causally masked softmax over the last axis of `[…, Q, T]`: the scores of the last Q of T
+/// tokens against all T (row i, token T − Q + i, keeps columns 0..=T − Q + i; Q = T is the
+/// square mask, Q = 1 the final token seeing everything).
 pub fn causal_softmax<const D: usize>(scores: Tensor<D>) -> Tensor<D> {
     let dims = scores.dims();
-    assert!(D >= 2 && dims[D - 1] == dims[D - 2], "causal_softmax needs square [.., T, T] scores, got {dims:?}");
+    assert!(D >= 2 && dims[D - 2] >= 1 && dims[D - 2] <= dims[D - 1], "causal_softmax needs [.., Q, T] scores with 1 ≤ Q ≤ T, got {dims:?}");
     apply(scores, CausalSoftmaxOp, softmax_fwd, true).unwrap_or_else(|x| {
-        let t = dims[D - 1];
-        let mut m = vec![0.0f32; t * t];
-        for i in 0..t {
-            for j in i + 1..t {
+        let (q, t) = (dims[D - 2], dims[D - 1]);
+        let mut m = vec![0.0f32; q * t];
+        for i in 0..q {
+            for j in t - q + i + 1..t {
                 m[i * t + j] = -1.0e9;
             }
         }
         let mut shape = [1usize; D];
-        shape[D - 2] = t;
+        shape[D - 2] = q;
         shape[D - 1] = t;
         let bias: Tensor<D> = Tensor::from_data(burn::tensor::TensorData::new(m, shape), &x.device());
         burn::tensor::activation::softmax(x + bias, D - 1)

@@ -38,6 +38,10 @@ impl FusedGru {
     pub fn layers(&self) -> usize {
         self.ih.len()
     }
+    /// Per layer, the input and the hidden projection (each to the 3H gates r, z, n).
+    pub fn linears(&self) -> (&[Linear], &[Linear]) {
+        (&self.ih, &self.hh)
+    }
 
     /// One step of every layer: `x` [B, In], `h` one [B, H] per layer (updated in place).
     pub fn step(&self, x: Tensor<2>, h: &mut [Tensor<2>]) -> Tensor<2> {
@@ -57,13 +61,22 @@ impl FusedGru {
 
     /// Run over the steps from a zero state; returns the top layer's final hidden state.
     pub fn forward_last(&self, steps: Vec<Tensor<2>>) -> Tensor<2> {
-        let b = steps[0].dims()[0];
+        self.forward_tail(steps, 1).pop().expect("at least one step")
+    }
+
+    /// Run over the steps from a zero state; returns the top layer's hidden state after each
+    /// of the last `k` steps (oldest first).
+    pub fn forward_tail(&self, steps: Vec<Tensor<2>>, k: usize) -> Vec<Tensor<2>> {
+        let (n, b) = (steps.len(), steps[0].dims()[0]);
         let dev = steps[0].device();
         let mut h: Vec<Tensor<2>> = (0..self.layers()).map(|_| Tensor::zeros([b, self.hidden], &dev)).collect();
-        let mut out = None;
-        for x in steps {
-            out = Some(self.step(x, &mut h));
+        let mut out = Vec::with_capacity(k);
+        for (i, x) in steps.into_iter().enumerate() {
+            let top = self.step(x, &mut h);
+            if i + k >= n {
+                out.push(top);
+            }
         }
-        out.expect("at least one step")
+        out
     }
 }

@@ -1,0 +1,155 @@
+//! Streaming inference of the learned mappers: the burn-free frozen forward equals burn's, pushes
+//! allocate nothing once running (a counting allocator, this thread only), and the dense
+//! supervision forward is causal.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use burn::tensor::Tensor;
+use calm::mapper::nets::Arch;
+use calm::mapper::train::init_net;
+use calm::mapper::{Normalization, StreamingMapper, StreamingNet, X_DIM};
+
+struct Counting;
+
+thread_local! {
+    static COUNT: Cell<Option<usize>> = const { Cell::new(None) };
+}
+
+// SAFETY: forwards to the system allocator; the counter is a const-initialised thread local.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = COUNT.try_with(|c| c.set(c.get().map(|n| n + 1)));
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        let _ = COUNT.try_with(|c| c.set(c.get().map(|n| n + 1)));
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+/// Allocations this thread makes inside `f`.
+fn allocations<R>(f: impl FnOnce() -> R) -> (usize, R) {
+    COUNT.with(|c| c.set(Some(0)));
+    let r = f();
+    let n = COUNT.with(|c| c.replace(None)).unwrap_or(0);
+    (n, r)
+}
+
+const H: usize = 20;
+const F: usize = 5;
+
+fn archs() -> Vec<Arch> {
+    vec![
+        Arch::Mlp { hidden: vec![32, 17] },
+        Arch::Gru { hidden: 12, layers: 2 },
+        Arch::Transformer { d_model: 16, layers: 1, heads: 4, d_ff: 24, dropout: 0.0, pos_init_std: 1.0 },
+        Arch::Transformer { d_model: 16, layers: 3, heads: 2, d_ff: 20, dropout: 0.0, pos_init_std: 1.0 },
+    ]
+}
+
+fn sample(k: usize) -> [f64; X_DIM] {
+    std::array::from_fn(|c| ((k * 7 + c * 3) as f64 * 0.05).sin() * (1.0 + c as f64 * 0.1))
+}
+
+fn norm() -> Normalization {
+    Normalization { velocity_scale: Some(0.5), relative_positions: true, anchor_lag: 3, x_mean: vec![0.1; X_DIM], x_std: vec![1.3; X_DIM], y_mean: vec![0.2; 6], y_std: vec![0.7; 6] }
+}
+
+#[test]
+fn frozen_forward_equals_burn_for_every_learned_mapper() {
+    let dev = calm::nn::cpu();
+    for (i, arch) in archs().iter().enumerate() {
+        let net = init_net(arch, H, F, 11 + i as u64, &dev).with_skip([0.5, -0.3, 0.2, 1.0, 0.0, 0.7], [0.1, 0.0, -0.2, 0.3, 0.05, -0.1]);
+        let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
+        let mut window = Vec::new();
+        norm().encode_window(&rows, &mut window);
+        let want = calm::nn::to_vec(net.forward(calm::nn::tensor3(window.clone(), [1, H, X_DIM], &dev)));
+        let got = net.freeze(H).forward_first(&window);
+        for j in 0..6 {
+            assert!((got[j] - want[j]).abs() < 1e-4 * (1.0 + want[j].abs()), "{} joint {j}: frozen {} vs burn {}", arch.name(), got[j], want[j]);
+        }
+    }
+}
+
+#[test]
+fn streaming_pushes_allocate_nothing_once_running() {
+    let dev = calm::nn::cpu();
+    for arch in archs() {
+        let mut s = StreamingNet::new(init_net(&arch, H, F, 3, &dev), norm(), H, 4);
+        for k in 0..H + 8 {
+            s.push(&sample(k));
+        }
+        let (n, outs) = allocations(|| {
+            let mut outs = 0;
+            for k in 0..64 {
+                if let Some(c) = s.push(&sample(H + 8 + k)) {
+                    assert!(c.iter().all(|v| v.is_finite()));
+                    outs += 1;
+                }
+            }
+            outs
+        });
+        assert_eq!(outs, 16, "every 4th push answers");
+        // The counter sees allocations: burn's forward of the same network makes some.
+        let net = init_net(&arch, H, F, 3, &dev);
+        let x = calm::nn::tensor3(vec![0.1; H * X_DIM], [1, H, X_DIM], &dev);
+        let (n_burn, _) = allocations(|| calm::nn::to_vec(net.forward(x)));
+        assert!(n_burn > 0, "the counting allocator counts nothing");
+        assert_eq!(n, 0, "{}: {n} allocations in 64 streaming pushes", arch.name());
+    }
+}
+
+#[test]
+fn dense_forward_is_causal_and_ends_in_the_plain_forward() {
+    let dev = calm::nn::cpu();
+    let k = 6;
+    for arch in archs().into_iter().skip(1) {
+        let net = init_net(&arch, H, F, 5, &dev);
+        let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
+        let mut a = Vec::new();
+        norm().encode_window(&rows, &mut a);
+        let mut b = a.clone();
+        for v in &mut b[(H - 1) * X_DIM..] {
+            *v += 0.5; // change only the final input row
+        }
+        let fa = |w: &Vec<f32>| calm::nn::to_vec(net.forward_tail(calm::nn::tensor3(w.clone(), [1, H, X_DIM], &dev), k));
+        let (ta, tb) = (fa(&a), fa(&b));
+        let per = F * 6;
+        assert_eq!(ta.len(), k * per);
+        // Tokens before the last see none of the change; the last does.
+        let diff = |r: usize| (0..per).map(|i| (ta[r * per + i] - tb[r * per + i]).abs()).fold(0.0, f32::max);
+        for r in 0..k - 1 {
+            assert!(diff(r) < 1e-6, "{}: token {} changed by {} with a later input", arch.name(), H - k + r, diff(r));
+        }
+        assert!(diff(k - 1) > 1e-4, "{}: the final token ignores its own input", arch.name());
+        let plain: Vec<f32> = calm::nn::to_vec(net.forward(Tensor::from_data(burn::tensor::TensorData::new(a.clone(), [1, H, X_DIM]), &dev)));
+        let last = &ta[(k - 1) * per..];
+        assert!(plain.iter().zip(last).all(|(x, y)| (x - y).abs() < 1e-5), "{}: forward_tail's last row is forward", arch.name());
+    }
+}
+
+#[test]
+fn anchor_lag_takes_positions_relative_to_an_earlier_row() {
+    let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
+    let n = Normalization { velocity_scale: None, relative_positions: true, anchor_lag: 4, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    let mut out = Vec::new();
+    n.encode_window(&rows, &mut out);
+    let anchor = &rows[H - 1 - 4];
+    for (r, row) in rows.iter().enumerate() {
+        for j in 0..6 {
+            // q^cmd and q^sim relative to the anchor's q^sim; velocities and τ untouched.
+            assert!((out[r * X_DIM + j] as f64 - (row[j] - anchor[12 + j])).abs() < 1e-5);
+            assert!((out[r * X_DIM + 12 + j] as f64 - (row[12 + j] - anchor[12 + j])).abs() < 1e-5);
+            assert!((out[r * X_DIM + 24 + j] as f64 - row[24 + j]).abs() < 1e-5);
+        }
+    }
+    // The anchor row's own q^sim is zero.
+    assert!((0..6).all(|j| out[(H - 5) * X_DIM + 12 + j].abs() < 1e-6));
+}
