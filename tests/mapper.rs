@@ -147,8 +147,54 @@ fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::pa
         Arch::Transformer { d_model, layers, heads, d_ff, pos_init_std, .. } => Arch::Transformer { d_model, layers, heads, d_ff, dropout: cfg.transformer.dropout, pos_init_std },
         other => other,
     };
-    let job = TrainJob { data, arch, lr: 1e-3, dense: 1, cfg, seed, checkpoint: ck.to_path_buf(), resume };
+    let job = TrainJob { data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg, seed, checkpoint: ck.to_path_buf(), resume };
     calm::mapper::train::train(job, &mut |_, _, _, _| {})
+}
+
+/// A budget-schedule run killed mid-epoch (a panic in the progress callback after two epochs'
+/// checkpoints) resumes onto the uninterrupted run's trajectory, learning rates included.
+#[test]
+fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
+    let mut cfg = tiny_cfg();
+    cfg.transformer.dropout = 0.0;
+    cfg.max_epochs = 4;
+    cfg.lr_schedule = calm::config::LrSchedule::Budget;
+    let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 5, false).unwrap();
+    let lrs: Vec<f64> = full.curve.iter().map(|c| c.lr).collect();
+    assert!(lrs.windows(2).all(|w| w[1] < w[0]), "the budget schedule decays every epoch: {lrs:?}");
+    let part = dir.path().join("part");
+    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let arch = Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0 };
+        let job = TrainJob { data: &data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg: &cfg, seed: 5, checkpoint: part.clone(), resume: false };
+        calm::mapper::train::train(job, &mut |epoch, _, _, _| assert!(epoch < 3, "killed in epoch 3"))
+    }));
+    assert!(killed.is_err());
+    let (_, resumed) = train_tiny(&data, &cfg, &part, 5, true).unwrap();
+    assert!(resumed.resumed);
+    assert_eq!(resumed.curve.len(), 4);
+    for (a, b) in resumed.curve.iter().zip(&full.curve) {
+        assert_eq!(a.lr, b.lr, "epoch {}", a.epoch);
+        assert!((a.heldout_loss - b.heldout_loss).abs() <= 1e-6 * b.heldout_loss.abs().max(1e-3), "epoch {}: {} vs {}", a.epoch, a.heldout_loss, b.heldout_loss);
+    }
+}
+
+/// The budget schedule decays linearly to zero over the epochs the budget holds (the time
+/// budget at the mean epoch, or max_epochs if fewer), never below half the last step.
+#[test]
+fn budget_schedule_decays_linearly_over_the_epochs_the_budget_holds() {
+    use calm::mapper::train::budget_lr;
+    assert_eq!(budget_lr(2e-3, 1, 60, 1200.0, 0.0), 2e-3, "epoch 1 runs at the full rate");
+    // 1,200 s at 40 s per epoch: 30 epochs.
+    assert!((budget_lr(1.0, 16, 60, 1200.0, 40.0) - 0.5).abs() < 1e-12);
+    assert!((budget_lr(1.0, 30, 60, 1200.0, 40.0) - 1.0 / 30.0).abs() < 1e-12);
+    assert!((budget_lr(1.0, 45, 60, 1200.0, 40.0) - 0.5 / 30.0).abs() < 1e-12, "past the estimate: the floor");
+    // max_epochs binds first.
+    assert!((budget_lr(1.0, 6, 10, 1200.0, 40.0) - 0.5).abs() < 1e-12);
+    for e in 1..40 {
+        assert!(budget_lr(1.0, e + 1, 60, 1200.0, 40.0) <= budget_lr(1.0, e, 60, 1200.0, 40.0));
+    }
 }
 
 /// Dense supervision (the loss on the last k tokens' forecasts) trains, keeps positions relative
@@ -161,7 +207,7 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 1;
     let ck = dir.path().join("ck");
-    let job = |dense: usize, arch: Arch, resume: bool| TrainJob { data: &data, arch, lr: 1e-3, dense, cfg: &cfg, seed: 2, checkpoint: ck.clone(), resume };
+    let job = |dense: usize, arch: Arch, resume: bool| TrainJob { data: &data, arch, lr: 1e-3, dense, schedule: cfg.lr_schedule, cfg: &cfg, seed: 2, checkpoint: ck.clone(), resume };
     let (model, out) = calm::mapper::train::train(job(4, tiny_transformer(), false), &mut |_, _, _, _| {}).unwrap();
     assert!(out.best_heldout_loss.is_finite() && out.curve[0].train_loss.is_finite());
     assert_eq!(model.norm.anchor_lag, 3, "positions relative to the first of the 4 supervised tokens");
@@ -181,6 +227,9 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
     // Dropout draws from burn's shared RNG, whose order across the data-parallel threads is not
     // fixed: bit-exact continuation is checked without it.
     cfg.transformer.dropout = 0.0;
+    // Stopping at max_epochs stands in for the interruption here, and the budget schedule plans
+    // its decay over max_epochs (a killed budget run: the next test).
+    cfg.lr_schedule = calm::config::LrSchedule::Plateau;
     // One uninterrupted run of 3 epochs, and a run stopped after 2 then resumed to 3.
     cfg.max_epochs = 3;
     let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 3, false).unwrap();
@@ -266,7 +315,7 @@ fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     let data = recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
     let mut cfg = Config::profile("quick").unwrap();
     cfg.mapper = tiny_cfg();
-    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0, lr: 1e-3, dense_positions: 1 };
+    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0, lr: 1e-3, dense_positions: 1, lr_schedule: None };
     let cfg_path = dir.path().join("tiny.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
     let out = dir.path().join("tf");

@@ -95,8 +95,8 @@ pub fn train(a: TrainArgs) -> Result<()> {
             MapperKind::Gru => "gru",
             _ => "transformer",
         };
-        let (arch, lr, dense) = Arch::from_config(kind, mc).expect("a learned mapper kind");
-        let job = TrainJob { data: &data, arch, lr, dense, cfg: mc, seed: a.seed, checkpoint: a.out.join("checkpoint"), resume: a.resume };
+        let r = Arch::from_config(kind, mc).expect("a learned mapper kind");
+        let job = TrainJob { data: &data, arch: r.arch, lr: r.lr, dense: r.dense, schedule: r.schedule, cfg: mc, seed: a.seed, checkpoint: a.out.join("checkpoint"), resume: a.resume };
         let bar = progress(0, &format!("{:?} epoch 1", a.model).to_lowercase());
         let mut last_epoch = 0;
         let mut on_batch = |epoch: usize, done: usize, total: usize, loss: f64| {

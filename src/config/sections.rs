@@ -271,6 +271,18 @@ impl CollectSection {
     }
 }
 
+/// How the mapper's learning rate moves over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// Halved after every second epoch without a better held-out loss.
+    #[default]
+    Plateau,
+    /// Linear decay to zero over the run's budget: at epoch e of the E the budget holds
+    /// (min of `max_epochs` and `max_minutes` / the mean epoch so far), lr·(1 − (e − 1)/E).
+    Budget,
+}
+
 /// Which windows the mapper trains on mirrored (each drawn with probability ½ per epoch).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -316,6 +328,9 @@ pub struct MapperSection {
     /// Mirror augmentation: friction, damping, delays and drive gains are odd in the motion, so
     /// a window with its inputs and current negated is as physical as the recorded one.
     pub mirror_augmentation: Mirror,
+    /// Learning-rate schedule (default: plateau halving).
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
     /// Global gradient-norm clip and AdamW weight decay.
     pub grad_clip: f64,
     pub weight_decay: f64,
@@ -329,6 +344,9 @@ pub struct MapperSection {
 pub struct MlpSection {
     pub hidden: Vec<usize>,
     pub lr: f64,
+    /// This model's schedule where it differs from `[mapper] lr_schedule`.
+    #[serde(default)]
+    pub lr_schedule: Option<LrSchedule>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -341,6 +359,9 @@ pub struct GruSection {
     /// (1 = the final one only; see `Net::forward_tail`).
     #[serde(default = "one")]
     pub dense_positions: usize,
+    /// This model's schedule where it differs from `[mapper] lr_schedule`.
+    #[serde(default)]
+    pub lr_schedule: Option<LrSchedule>,
 }
 
 fn one() -> usize {
@@ -362,6 +383,9 @@ pub struct TransformerSection {
     /// Dense supervision, as for the GRU: the loss on the last k tokens' forecasts.
     #[serde(default = "one")]
     pub dense_positions: usize,
+    /// This model's schedule where it differs from `[mapper] lr_schedule`.
+    #[serde(default)]
+    pub lr_schedule: Option<LrSchedule>,
 }
 
 impl MapperSection {

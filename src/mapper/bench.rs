@@ -111,6 +111,6 @@ fn stream_timing(arch: &Arch, h: usize, f: usize, seed: u64, norm: Normalization
 pub fn archs(cfg: &MapperSection) -> Vec<(&'static str, Arch, f64)> {
     ["mlp", "gru", "transformer"]
         .into_iter()
-        .filter_map(|k| Arch::from_config(k, cfg).map(|(a, lr, _)| (k, a, lr)))
+        .filter_map(|k| Arch::from_config(k, cfg).map(|r| (k, r.arch, r.lr)))
         .collect()
 }

@@ -31,19 +31,34 @@ pub enum Arch {
     },
 }
 
+/// How a profile trains one learned kind.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recipe {
+    pub arch: Arch,
+    pub lr: f64,
+    pub dense: usize,
+    pub schedule: crate::config::LrSchedule,
+}
+
 fn legacy_pos_init_std() -> f64 {
     0.02
 }
 
 impl Arch {
-    /// The profile's architecture of a learned kind ("mlp", "gru", "transformer"), its lr and
-    /// its dense-supervision positions (the MLP: 1).
-    pub fn from_config(kind: &str, cfg: &crate::config::MapperSection) -> Option<(Arch, f64, usize)> {
+    /// The profile's recipe for a learned kind ("mlp", "gru", "transformer"): architecture, lr,
+    /// dense-supervision positions (the MLP: 1) and schedule (the model's own, else `[mapper]`'s).
+    pub fn from_config(kind: &str, cfg: &crate::config::MapperSection) -> Option<Recipe> {
         let t = &cfg.transformer;
+        let own = |s: Option<crate::config::LrSchedule>| s.unwrap_or(cfg.lr_schedule);
         match kind {
-            "mlp" => Some((Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, cfg.mlp.lr, 1)),
-            "gru" => Some((Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, cfg.gru.lr, cfg.gru.dense_positions)),
-            "transformer" => Some((Arch::Transformer { d_model: t.d_model, layers: t.layers, heads: t.heads, d_ff: t.d_ff, dropout: t.dropout, pos_init_std: t.pos_init_std }, t.lr, t.dense_positions)),
+            "mlp" => Some(Recipe { arch: Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, lr: cfg.mlp.lr, dense: 1, schedule: own(cfg.mlp.lr_schedule) }),
+            "gru" => Some(Recipe { arch: Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, lr: cfg.gru.lr, dense: cfg.gru.dense_positions, schedule: own(cfg.gru.lr_schedule) }),
+            "transformer" => Some(Recipe {
+                arch: Arch::Transformer { d_model: t.d_model, layers: t.layers, heads: t.heads, d_ff: t.d_ff, dropout: t.dropout, pos_init_std: t.pos_init_std },
+                lr: t.lr,
+                dense: t.dense_positions,
+                schedule: own(t.lr_schedule),
+            }),
             _ => None,
         }
     }

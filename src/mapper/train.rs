@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::batch::{targets_tensor, targets_tensor_dense, windows_tensor, windows_tensor_mirrored};
-use crate::config::Mirror;
+use crate::config::{LrSchedule, Mirror};
 use super::dataset::{MapperData, Normalization};
 use super::folder::{MapperModel, ModelSpec};
 use super::nets::{Arch, Net};
@@ -86,6 +86,8 @@ pub struct TrainJob<'a> {
     /// Dense supervision: the loss covers the forecasts from each of the window's last
     /// `dense` tokens (1: the final token only, the one deployed; the MLP has only that).
     pub dense: usize,
+    /// The learning-rate schedule (the profile's, or the model's own: `Arch::from_config`).
+    pub schedule: LrSchedule,
     pub cfg: &'a MapperSection,
     pub seed: u64,
     /// Checkpoint folder (created).
@@ -160,6 +162,15 @@ fn skip_from_linear(lin: &super::linear::LinearMapper, norm: &Normalization) -> 
     (gain, bias)
 }
 
+/// The budget schedule's lr for `epoch` (1-based): linear decay to zero over the epochs the run
+/// holds — `max_epochs`, or fewer where the time budget at the mean epoch so far ends sooner
+/// (the first epoch, with no mean yet, runs at the full rate).
+pub fn budget_lr(lr: f64, epoch: usize, max_epochs: usize, budget_s: f64, mean_epoch_s: f64) -> f64 {
+    let by_time = if mean_epoch_s > 0.0 { (budget_s / mean_epoch_s).floor().max(1.0) as usize } else { max_epochs };
+    let total = max_epochs.min(by_time).max(1);
+    lr * (1.0 - (epoch.saturating_sub(1) as f64 / total as f64)).max(0.0).max(0.5 / total as f64)
+}
+
 pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOutcome), TrainError> {
     let cfg = job.cfg;
     let (h, f) = (cfg.history, cfg.horizon);
@@ -182,6 +193,12 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         }
         if k > 1 {
             m.insert("dense_positions".into(), k.into());
+        }
+        // The schedule this model trains under; the default leaves the fingerprints of
+        // checkpoints that predate the setting.
+        m.remove("lr_schedule");
+        if job.schedule != LrSchedule::Plateau {
+            m.insert("lr_schedule".into(), serde_json::to_value(job.schedule).unwrap_or_default());
         }
     }
     let fingerprint = Fingerprint { arch: job.arch.clone(), lr: job.lr, seed: job.seed, samples: data.len(), settings };
@@ -234,6 +251,9 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             break;
         }
         let epoch = state.epochs_done + 1;
+        if job.schedule == LrSchedule::Budget {
+            state.lr = budget_lr(job.lr, epoch, cfg.max_epochs, cfg.max_minutes * 60.0, mean_epoch);
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(job.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
         let offset = rng.random_range(0..stride);
         let mut wins: Vec<usize> = train_wins.iter().copied().skip(offset).step_by(stride).collect();
@@ -280,7 +300,7 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             crate::nn::write_module_atomic(net.clone(), &best_p).map_err(|m| ck_err(&best_p, m))?;
         } else {
             state.bad_epochs += 1;
-            if state.bad_epochs % 2 == 0 {
+            if state.bad_epochs % 2 == 0 && job.schedule == LrSchedule::Plateau {
                 state.lr *= 0.5;
             }
         }

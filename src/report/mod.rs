@@ -21,7 +21,7 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
     RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
+    RGBColor(23, 190, 207),
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
 ];
@@ -81,7 +81,11 @@ pub fn line_panels_x(path: &Path, title: &str, xlabel: &str, t: &[f64], panels: 
     let root = root.titled(title, ("sans-serif", 24)).map_err(|e| perr(path, e))?;
     let areas = root.split_evenly((rows, 2));
     let (t0, t1) = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0).max(t.first().copied().unwrap_or(0.0) + 1e-6));
-    for (area, (name, series)) in areas.iter().zip(panels) {
+    // Panels that repeat the first one's series share its legend, drawn once; a panel with a
+    // legend gets headroom above its data so the legend covers none of it.
+    let names = |series: &[(String, Vec<f64>)]| series.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
+    let first = panels.first().map(|(_, s)| names(s)).unwrap_or_default();
+    for (pi, (area, (name, series))) in areas.iter().zip(panels).enumerate() {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for (_, v) in series {
             for x in v.iter().filter(|x| x.is_finite()) {
@@ -92,13 +96,15 @@ pub fn line_panels_x(path: &Path, title: &str, xlabel: &str, t: &[f64], panels: 
         if !(lo.is_finite() && hi.is_finite()) {
             continue;
         }
+        let legend = pi == 0 || names(series) != first;
         let pad = ((hi - lo) * 0.08).max(1e-6);
+        let top = if legend { pad + (hi - lo).max(1e-6) * 0.09 * series.len() as f64 } else { pad };
         let mut chart = ChartBuilder::on(area)
             .caption(name, ("sans-serif", 18))
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(60)
-            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + top))
             .map_err(|e| perr(path, e))?;
         chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).draw().map_err(|e| perr(path, e))?;
         for (si, (sname, v)) in series.iter().enumerate() {
@@ -107,9 +113,11 @@ pub fn line_panels_x(path: &Path, title: &str, xlabel: &str, t: &[f64], panels: 
                 .draw_series(LineSeries::new(t.iter().copied().zip(v.iter().copied()), color.stroke_width(if si == 0 { 2 } else { 1 })))
                 .map_err(|e| perr(path, e))?
                 .label(sname.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color));
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(3)));
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| perr(path, e))?;
+        if legend {
+            chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.9)).border_style(BLACK).draw().map_err(|e| perr(path, e))?;
+        }
     }
     root.present().map_err(|e| perr(path, e))
 }
