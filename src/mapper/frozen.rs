@@ -376,6 +376,18 @@ fn lanes_sum(v: &[f32]) -> f32 {
 #[inline(always)]
 fn matmul_bias(x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32], n: usize, out: &mut [f32]) {
     assert!(x.len() >= rows * k && w.len() >= k * n && b.len() >= n && out.len() >= rows * n, "matmul shapes");
+    if rows == 1 && k * n > 1 << 16 {
+        // A matrix-vector product whose weights outgrow the L2 cache (the MLP's first layer):
+        // stream them row by row, in memory order, into an output that stays in L1.
+        let o = &mut out[..n];
+        o.copy_from_slice(&b[..n]);
+        for (xv, wr) in x[..k].iter().zip(w.chunks_exact(n)) {
+            for (oj, wj) in o.iter_mut().zip(wr) {
+                *oj = xv.mul_add(*wj, *oj);
+            }
+        }
+        return;
+    }
     let mut r0 = 0;
     while r0 < rows {
         let rb = 4.min(rows - r0);
@@ -476,7 +488,7 @@ mod tests {
 
     #[test]
     fn matmul_bias_matches_the_naive_product_on_ragged_shapes() {
-        for &(rows, k, n) in &[(1, 30, 6), (5, 7, 33), (8, 16, 16), (120, 30, 128), (3, 1, 1)] {
+        for &(rows, k, n) in &[(1, 30, 6), (5, 7, 33), (8, 16, 16), (120, 30, 128), (3, 1, 1), (1, 700, 100), (1, 301, 257)] {
             let x: Vec<f32> = (0..rows * k).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1).collect();
             let w: Vec<f32> = (0..k * n).map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2).collect();
             let b: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
