@@ -151,6 +151,15 @@ fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::pa
     calm::mapper::train::train(job, &mut |_, _, _, _| {})
 }
 
+/// A resumed run's epochs equal the uninterrupted run's: learning rate and held-out loss.
+fn assert_same_trajectory(resumed: &[calm::mapper::train::EpochRecord], full: &[calm::mapper::train::EpochRecord]) {
+    assert_eq!(resumed.len(), full.len());
+    for (a, b) in resumed.iter().zip(full) {
+        assert_eq!(a.lr, b.lr, "epoch {}: the learning rate departs", a.epoch);
+        assert!((a.heldout_loss - b.heldout_loss).abs() <= 1e-6 * b.heldout_loss.abs().max(1e-3), "epoch {}: resumed run departs from the uninterrupted one: {} vs {}", a.epoch, a.heldout_loss, b.heldout_loss);
+    }
+}
+
 /// A budget-schedule run killed mid-epoch (a panic in the progress callback after two epochs'
 /// checkpoints) resumes onto the uninterrupted run's trajectory, learning rates included.
 #[test]
@@ -174,10 +183,7 @@ fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
     let (_, resumed) = train_tiny(&data, &cfg, &part, 5, true).unwrap();
     assert!(resumed.resumed);
     assert_eq!(resumed.curve.len(), 4);
-    for (a, b) in resumed.curve.iter().zip(&full.curve) {
-        assert_eq!(a.lr, b.lr, "epoch {}", a.epoch);
-        assert!((a.heldout_loss - b.heldout_loss).abs() <= 1e-6 * b.heldout_loss.abs().max(1e-3), "epoch {}: {} vs {}", a.epoch, a.heldout_loss, b.heldout_loss);
-    }
+    assert_same_trajectory(&resumed.curve, &full.curve);
 }
 
 /// The budget schedule decays linearly to zero over the epochs the budget holds (the time
@@ -228,7 +234,8 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
     // fixed: bit-exact continuation is checked without it.
     cfg.transformer.dropout = 0.0;
     // Stopping at max_epochs stands in for the interruption here, and the budget schedule plans
-    // its decay over max_epochs (a killed budget run: the next test).
+    // its decay over max_epochs (a killed budget run:
+    // a_killed_budget_schedule_run_resumes_onto_the_same_trajectory).
     cfg.lr_schedule = calm::config::LrSchedule::Plateau;
     // One uninterrupted run of 3 epochs, and a run stopped after 2 then resumed to 3.
     cfg.max_epochs = 3;
@@ -242,9 +249,7 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
     assert!(three.resumed);
     assert_eq!(three.epochs, 3);
     assert_eq!(three.curve.len(), 3);
-    for (a, b) in three.curve.iter().zip(&full.curve) {
-        assert!((a.heldout_loss - b.heldout_loss).abs() <= 1e-6 * b.heldout_loss.abs().max(1e-3), "resumed run departs from the uninterrupted one: {} vs {}", a.heldout_loss, b.heldout_loss);
-    }
+    assert_same_trajectory(&three.curve, &full.curve);
     assert!(full.curve.iter().all(|c| c.heldout_loss.is_finite() && c.train_loss.is_finite()));
     // Another seed (or architecture, or data) refuses to resume into the same checkpoint.
     let e = train_tiny(&data, &cfg, &part, 4, true).unwrap_err().to_string();
