@@ -310,8 +310,8 @@ pub struct MapperSection {
     pub train_stride: usize,
     /// Every `eval_stride`-th held-out window enters the per-epoch held-out loss.
     pub eval_stride: usize,
-    /// Wall-clock budget: no epoch starts that would end past it (judged by the mean epoch so
-    /// far); the last checkpoint stays for `--resume`.
+    /// Wall-clock budget: no epoch starts that would end past it (judged by the longest epoch
+    /// so far); the last checkpoint stays for `--resume`.
     pub max_minutes: f64,
     /// Loss: Huber(δ) on normalised currents + λ_Δ·Huber on first differences + λ_Δ²·second.
     pub huber_delta: f64,

@@ -62,6 +62,10 @@ struct State {
     bad_epochs: usize,
     lr: f64,
     elapsed_s: f64,
+    /// The longest epoch so far, training + held-out evaluation + checkpoint (older
+    /// checkpoints: 0, the mean alone then guards the budget).
+    #[serde(default)]
+    longest_epoch_s: f64,
     curve: Vec<EpochRecord>,
 }
 
@@ -214,7 +218,7 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         .with_weight_decay(cfg.weight_decay as f32)
         .with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip as f32)))
         .init();
-    let mut state = State { fingerprint: fingerprint.clone(), epochs_done: 0, best_loss: f64::INFINITY, best_epoch: 0, bad_epochs: 0, lr: job.lr, elapsed_s: 0.0, curve: vec![] };
+    let mut state = State { fingerprint: fingerprint.clone(), epochs_done: 0, best_loss: f64::INFINITY, best_epoch: 0, bad_epochs: 0, lr: job.lr, elapsed_s: 0.0, longest_epoch_s: 0.0, curve: vec![] };
     let resumed = job.resume && state_p.exists();
     if resumed {
         let text = std::fs::read_to_string(&state_p).map_err(|e| ck_err(&state_p, e.to_string()))?;
@@ -242,11 +246,13 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             break;
         }
         // The budget is a limit, not a start line: no epoch starts that would end past it
-        // (judged by the mean epoch so far, training + held-out evaluation + checkpoint); a
-        // fresh run trains at least one epoch.
+        // (judged by the longest epoch so far, training + held-out evaluation:
+        // by the mean, one slower epoch ran a seed-2 Transformer to 1,201 s of 1,200); a fresh
+        // run trains at least one epoch.
+        let epoch_start = Instant::now();
         let elapsed = elapsed0 + started.elapsed().as_secs_f64();
         let mean_epoch = if state.epochs_done > 0 { state.elapsed_s / state.epochs_done as f64 } else { 0.0 };
-        if state.epochs_done > 0 && elapsed + mean_epoch > cfg.max_minutes * 60.0 {
+        if state.epochs_done > 0 && elapsed + mean_epoch.max(state.longest_epoch_s) > cfg.max_minutes * 60.0 {
             stopped = "time_budget".into();
             break;
         }
@@ -307,6 +313,8 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         state.curve.push(EpochRecord { epoch, train_loss: sum / n_batches.max(1) as f64, heldout_loss: held, lr: state.lr, seconds: secs, samples_per_s: (n_batches * cfg.batch) as f64 / secs.max(1e-9) });
         state.epochs_done = epoch;
         state.elapsed_s = elapsed0 + started.elapsed().as_secs_f64();
+        // (The checkpoint writes below, a fraction of a second, are not in it.)
+        state.longest_epoch_s = state.longest_epoch_s.max(epoch_start.elapsed().as_secs_f64());
         crate::nn::write_module_atomic(net.clone(), &net_p).map_err(|m| ck_err(&net_p, m))?;
         let tmp = opt_p.with_extension("tmp");
         optim.save(&tmp).map_err(|e| ck_err(&opt_p, format!("{e:?}")))?;
