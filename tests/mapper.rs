@@ -126,6 +126,14 @@ fn train_and_eval_cli_and_corrupt_folders() {
 use calm::mapper::nets::Arch;
 use calm::mapper::{save_model, StreamingNet, TrainJob};
 
+/// In-process training draws from burn's one process-wide RNG (`Device::seed`), which tests
+/// running in parallel would interleave: the tests that train here run one at a time
+/// (regression: the killed-run resume test failed one run in two beside the others).
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn tiny_cfg() -> calm::config::MapperSection {
     let mut c = Config::profile("quick").unwrap().mapper;
     c.history = 24;
@@ -164,6 +172,7 @@ fn assert_same_trajectory(resumed: &[calm::mapper::train::EpochRecord], full: &[
 /// checkpoints) resumes onto the uninterrupted run's trajectory, learning rates included.
 #[test]
 fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
@@ -208,6 +217,7 @@ fn budget_schedule_decays_linearly_over_the_epochs_the_budget_holds() {
 /// under another.
 #[test]
 fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
@@ -227,6 +237,7 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
 
 #[test]
 fn training_resumes_after_an_interruption_and_continues_the_same_run() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
     let mut cfg = tiny_cfg();
@@ -258,6 +269,7 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
 
 #[test]
 fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [4, 4, 3, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
@@ -372,6 +384,7 @@ fn shipped_mapper_models_load_and_forecast() {
 
 #[test]
 fn relative_encoding_ignores_where_on_the_trajectory_the_motion_happened() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(dir.path(), "", 20.0);
     let h = 24;
@@ -428,6 +441,7 @@ fn relative_encoding_ignores_where_on_the_trajectory_the_motion_happened() {
 
 #[test]
 fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
+    let _serial = serial();
     let dev = calm::nn::cpu();
     let mut cfg = tiny_cfg();
     cfg.lambda_d1 = 0.0;
@@ -449,6 +463,7 @@ fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
 
 #[test]
 fn time_budget_starts_no_epoch_that_would_end_past_it() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [1, 1, 1, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
@@ -470,6 +485,7 @@ fn time_budget_starts_no_epoch_that_would_end_past_it() {
 
 #[test]
 fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
     let mut cfg = tiny_cfg();
