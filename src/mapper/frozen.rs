@@ -8,8 +8,8 @@
 use super::dataset::X_DIM;
 
 const LN_EPS: f32 = 1e-5;
-const GELU_C: f32 = 1.595_769_1; // 2·√(2/π)
-const GELU_A: f32 = 0.044715;
+// The tanh-form GELU constants of the training network's fused op.
+use crate::nn::fused::{GELU_A, GELU_C};
 
 /// A linear layer `y = x·W + b`, W row-major `[d_in, d_out]` (burn's layout).
 #[derive(Debug, Clone)]

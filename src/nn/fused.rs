@@ -23,8 +23,8 @@ use rayon::prelude::*;
 
 type AdTensor = burn_backend::tensor::FloatTensor<Autodiff<Flex>>;
 
-const GELU_C: f32 = 1.595_769_1; // 2·√(2/π)
-const GELU_A: f32 = 0.044715;
+pub(crate) const GELU_C: f32 = 1.595_769_1; // 2·√(2/π)
+pub(crate) const GELU_A: f32 = 0.044715;
 
 fn f32_tensor(v: Vec<f32>, like: &FlexTensor) -> FlexTensor {
     FlexTensor::new(Bytes::from_elems(v), Layout::contiguous(like.layout().shape().clone()), DType::F32)
