@@ -195,6 +195,42 @@ fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
     assert_same_trajectory(&resumed.curve, &full.curve);
 }
 
+/// A weight-averaged run killed mid-epoch resumes onto the uninterrupted run's trajectory: the
+/// average (`ema.bpk`) and its update count come back with the raw weights, and the held-out
+/// loss it reports is the average's (regression guard: a resume restarting the average from
+/// the raw weights departs at the first resumed epoch).
+#[test]
+fn a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
+    let mut cfg = tiny_cfg();
+    cfg.transformer.dropout = 0.0;
+    cfg.max_epochs = 4;
+    cfg.lr_schedule = calm::config::LrSchedule::Plateau;
+    cfg.ema_decay = 0.9;
+    let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 5, false).unwrap();
+    let mut raw = cfg.clone();
+    raw.ema_decay = 0.0;
+    let (_, plain) = train_tiny(&data, &raw, &dir.path().join("raw"), 5, false).unwrap();
+    assert_ne!(full.curve[0].heldout_loss, plain.curve[0].heldout_loss, "averaging changes the model judged");
+    assert_eq!(full.curve[0].train_loss, plain.curve[0].train_loss, "but not the raw weights' training");
+    let part = dir.path().join("part");
+    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let arch = Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0 };
+        let job = TrainJob { data: &data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg: &cfg, seed: 5, checkpoint: part.clone(), resume: false };
+        calm::mapper::train::train(job, &mut |epoch, _, _, _| assert!(epoch < 3, "killed in epoch 3"))
+    }));
+    assert!(killed.is_err());
+    assert!(part.join("ema.bpk").is_file());
+    let (_, resumed) = train_tiny(&data, &cfg, &part, 5, true).unwrap();
+    assert!(resumed.resumed);
+    assert_same_trajectory(&resumed.curve, &full.curve);
+    // A checkpoint made without averaging is not resumed with it.
+    let err = train_tiny(&data, &cfg, &dir.path().join("raw"), 5, true).unwrap_err();
+    assert!(err.to_string().contains("other settings"), "{err}");
+}
+
 /// The budget schedule decays linearly to zero over the epochs the budget holds (the time
 /// budget at the mean epoch, or max_epochs if fewer), never below half the last step.
 #[test]

@@ -331,6 +331,11 @@ pub struct MapperSection {
     /// Learning-rate schedule (default: plateau halving).
     #[serde(default)]
     pub lr_schedule: LrSchedule,
+    /// Weight averaging: the held-out loss, the best checkpoint and the shipped model use an
+    /// exponential moving average of the weights with this decay per optimiser step (0 = off,
+    /// the raw weights; `nn::Ema`).
+    #[serde(default)]
+    pub ema_decay: f64,
     /// Global gradient-norm clip and AdamW weight decay.
     pub grad_clip: f64,
     pub weight_decay: f64,
@@ -431,6 +436,9 @@ impl MapperSection {
         check::non_negative("mapper.lambda_d2", &[self.lambda_d2])?;
         check::non_negative("mapper.first_step_weight", &[self.first_step_weight])?;
         check::positive("mapper.grad_clip", &[self.grad_clip])?;
+        if !(0.0..1.0).contains(&self.ema_decay) {
+            return check::err("mapper.ema_decay", "must be in [0, 1) (0 = off)");
+        }
         check::non_negative("mapper.weight_decay", &[self.weight_decay])?;
         for (key, lr) in [("mapper.mlp.lr", self.mlp.lr), ("mapper.gru.lr", self.gru.lr), ("mapper.transformer.lr", self.transformer.lr)] {
             check::positive(key, &[lr])?;

@@ -66,6 +66,9 @@ struct State {
     /// checkpoints: 0, the mean alone then guards the budget).
     #[serde(default)]
     longest_epoch_s: f64,
+    /// Weight-averaging updates so far (the shadow itself is `ema.bpk`; 0 without averaging).
+    #[serde(default)]
+    ema_steps: u64,
     curve: Vec<EpochRecord>,
 }
 
@@ -204,11 +207,15 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         if job.schedule != LrSchedule::Plateau {
             m.insert("lr_schedule".into(), serde_json::to_value(job.schedule).unwrap_or_default());
         }
+        // Likewise weight averaging: off leaves older fingerprints as they were.
+        if cfg.ema_decay == 0.0 {
+            m.remove("ema_decay");
+        }
     }
     let fingerprint = Fingerprint { arch: job.arch.clone(), lr: job.lr, seed: job.seed, samples: data.len(), settings };
     let ck = &job.checkpoint;
     std::fs::create_dir_all(ck).map_err(|e| ck_err(ck, e.to_string()))?;
-    let (state_p, net_p, opt_p, best_p) = (ck.join("state.json"), ck.join("net.bpk"), ck.join("optim.bpk"), ck.join("best.bpk"));
+    let (state_p, net_p, opt_p, best_p, ema_p) = (ck.join("state.json"), ck.join("net.bpk"), ck.join("optim.bpk"), ck.join("best.bpk"), ck.join("ema.bpk"));
 
     let dev = crate::nn::cpu_autodiff();
     let (gain, bias) = skip_from_linear(&super::linear::LinearMapper::fit(data), &norm);
@@ -218,7 +225,7 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         .with_weight_decay(cfg.weight_decay as f32)
         .with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip as f32)))
         .init();
-    let mut state = State { fingerprint: fingerprint.clone(), epochs_done: 0, best_loss: f64::INFINITY, best_epoch: 0, bad_epochs: 0, lr: job.lr, elapsed_s: 0.0, longest_epoch_s: 0.0, curve: vec![] };
+    let mut state = State { fingerprint: fingerprint.clone(), epochs_done: 0, best_loss: f64::INFINITY, best_epoch: 0, bad_epochs: 0, lr: job.lr, elapsed_s: 0.0, longest_epoch_s: 0.0, ema_steps: 0, curve: vec![] };
     let resumed = job.resume && state_p.exists();
     if resumed {
         let text = std::fs::read_to_string(&state_p).map_err(|e| ck_err(&state_p, e.to_string()))?;
@@ -234,6 +241,13 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         let _ = std::fs::remove_file(&state_p);
         let _ = std::fs::remove_file(&best_p);
     }
+    // The weight average follows the raw weights from here (a resumed run from its saved shadow).
+    let mut ema = if cfg.ema_decay > 0.0 {
+        let start = if resumed { crate::nn::read_module(net.valid(), &ema_p).map_err(|m| ck_err(&ema_p, m))? } else { net.valid() };
+        Some(crate::nn::Ema::new(&start, cfg.ema_decay, state.ema_steps))
+    } else {
+        None
+    };
 
     let parts = crate::nn::parallel_parts(cfg.batch);
     let started = Instant::now();
@@ -292,10 +306,18 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             }
             sum += lv;
             net = optim.step(state.lr, net, grads);
+            if let Some(e) = ema.as_mut() {
+                e.update(&net);
+            }
             progress(epoch, bi + 1, n_batches, sum / (bi + 1) as f64);
         }
         let secs = t0.elapsed().as_secs_f64();
-        let held = heldout_loss(&net.valid(), data, &norm, cfg);
+        // The model judged, kept as the best and shipped: the weight average where there is one.
+        let judged = match &ema {
+            Some(e) => e.apply(net.valid()),
+            None => net.valid(),
+        };
+        let held = heldout_loss(&judged, data, &norm, cfg);
         if !held.is_finite() {
             return Err(TrainError::Diverged { epoch });
         }
@@ -303,7 +325,7 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             state.best_loss = held;
             state.best_epoch = epoch;
             state.bad_epochs = 0;
-            crate::nn::write_module_atomic(net.clone(), &best_p).map_err(|m| ck_err(&best_p, m))?;
+            crate::nn::write_module_atomic(judged.clone(), &best_p).map_err(|m| ck_err(&best_p, m))?;
         } else {
             state.bad_epochs += 1;
             if state.bad_epochs % 2 == 0 && job.schedule == LrSchedule::Plateau {
@@ -316,6 +338,10 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         // (The checkpoint writes below, a fraction of a second, are not in it.)
         state.longest_epoch_s = state.longest_epoch_s.max(epoch_start.elapsed().as_secs_f64());
         crate::nn::write_module_atomic(net.clone(), &net_p).map_err(|m| ck_err(&net_p, m))?;
+        if let Some(e) = &ema {
+            crate::nn::write_module_atomic(judged, &ema_p).map_err(|m| ck_err(&ema_p, m))?;
+            state.ema_steps = e.steps();
+        }
         let tmp = opt_p.with_extension("tmp");
         optim.save(&tmp).map_err(|e| ck_err(&opt_p, format!("{e:?}")))?;
         std::fs::rename(&tmp, &opt_p).map_err(|e| ck_err(&opt_p, e.to_string()))?;

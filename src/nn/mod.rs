@@ -4,12 +4,14 @@
 //! tensor conversion.
 
 mod act;
+mod ema;
 pub mod fused;
 mod gru;
 mod io;
 mod parallel;
 
 pub use act::{sigmoid, tanh};
+pub use ema::Ema;
 pub use fused::{causal_softmax, elu, gelu};
 pub use gru::{FusedGru, FusedGruConfig};
 pub use parallel::{mean_grads, parallel_parts};
