@@ -31,6 +31,9 @@ pub struct ModelBench {
     pub stream_us_per_step: f64,
     /// Median time of a push that runs the network (the 30 Hz student step's mapper cost).
     pub stream_us_per_inference_p50: f64,
+    /// The instruction set the frozen streaming forward ran on ("avx512", "avx2", "plain";
+    /// `CALM_FROZEN_ISA` caps it).
+    pub stream_isa: String,
 }
 
 pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batches: usize, seed: u64) -> ModelBench {
@@ -82,6 +85,7 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
         train_ms_per_batch: total / n * 1e3,
         stream_us_per_step: per_step,
         stream_us_per_inference_p50: p50,
+        stream_isa: format!("{:?}", super::frozen::isa()).to_lowercase(),
     }
 }
 

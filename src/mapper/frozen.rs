@@ -34,10 +34,10 @@ impl Dense {
         Dense { w, b: self.b[..n].to_vec(), d_in: self.d_in, d_out: n }
     }
 
-    /// `out[rows, d_out] = x[rows, d_in]·W + b`.
+    /// `out[rows, d_out] = x[rows, d_in]·W + b` (tiles of up to RB rows × TC columns).
     #[inline(always)]
-    fn forward(&self, x: &[f32], rows: usize, out: &mut [f32]) {
-        matmul_bias(&x[..rows * self.d_in], rows, self.d_in, &self.w, &self.b, self.d_out, &mut out[..rows * self.d_out]);
+    fn forward<const TC: usize, const RB: usize>(&self, x: &[f32], rows: usize, out: &mut [f32]) {
+        matmul_bias::<TC, RB>(&x[..rows * self.d_in], rows, self.d_in, &self.w, &self.b, self.d_out, &mut out[..rows * self.d_out]);
     }
 }
 
@@ -191,27 +191,43 @@ impl FrozenNet {
     }
 
     /// The first forecast step (normalised) of one normalised window `[history, 30]` (row-major,
-    /// oldest first). Allocates nothing. Compiled for AVX2 + FMA where the CPU has them (checked
-    /// on each call), plain otherwise.
+    /// oldest first). Allocates nothing. Compiled for AVX-512 or AVX2 + FMA where the CPU has
+    /// them (checked on each call; `CALM_FROZEN_ISA=avx2|plain` caps it), plain otherwise.
     pub fn forward_first(&mut self, window: &[f32]) -> [f32; 6] {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                // SAFETY: the CPU supports the features the function is compiled for.
-                return unsafe { self.forward_avx2(window) };
-            }
-        }
-        self.forward_impl(window)
+        self.forward_first_on(isa(), window)
     }
 
+    /// [`Self::forward_first`] on the instruction set `want`, or the widest below it this CPU
+    /// has.
+    pub fn forward_first_on(&mut self, want: Isa, window: &[f32]) -> [f32; 6] {
+        match want {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU has the features the function is compiled for (checked here).
+            Isa::Avx512 if has_avx512() => unsafe { self.forward_avx512(window) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            Isa::Avx512 | Isa::Avx2 if has_avx2() => unsafe { self.forward_avx2(window) },
+            _ => self.forward_impl::<16, 4>(window),
+        }
+    }
+
+    /// Two 8-wide registers per tile row, 4 rows: 8 accumulators.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn forward_avx2(&mut self, window: &[f32]) -> [f32; 6] {
-        self.forward_impl(window)
+        self.forward_impl::<16, 4>(window)
+    }
+
+    /// Two 16-wide registers per tile row, 6 rows: 12 of the 32 registers accumulate, enough
+    /// independent multiply-adds to cover the FMA latency on both ports.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+    unsafe fn forward_avx512(&mut self, window: &[f32]) -> [f32; 6] {
+        self.forward_impl::<32, 6>(window)
     }
 
     #[inline(always)]
-    fn forward_impl(&mut self, window: &[f32]) -> [f32; 6] {
+    fn forward_impl<const TC: usize, const RB: usize>(&mut self, window: &[f32]) -> [f32; 6] {
         let t = self.history;
         assert_eq!(window.len(), t * X_DIM, "window of {} values, expected {t}×{X_DIM}", window.len());
         let s = &mut self.scratch;
@@ -221,14 +237,14 @@ impl FrozenNet {
                 s.a[..t * X_DIM].copy_from_slice(window);
                 let mut width = t * X_DIM;
                 for l in layers {
-                    l.forward(&s.a[..width], 1, &mut s.b);
+                    l.forward::<TC, RB>(&s.a[..width], 1, &mut s.b);
                     for v in &mut s.b[..l.d_out] {
                         *v = elu(*v);
                     }
                     std::mem::swap(&mut s.a, &mut s.b);
                     width = l.d_out;
                 }
-                head.forward(&s.a[..width], 1, &mut y);
+                head.forward::<TC, RB>(&s.a[..width], 1, &mut y);
             }
             FrozenCore::Gru { ih, hh, head } => {
                 // Layer by layer: the input projections of all steps in one matmul, then the
@@ -237,10 +253,10 @@ impl FrozenNet {
                 let mut d_in = X_DIM;
                 for (wi, wh) in ih.iter().zip(hh) {
                     let hd = wh.d_in;
-                    wi.forward(&s.a[..t * d_in], t, &mut s.c);
+                    wi.forward::<TC, RB>(&s.a[..t * d_in], t, &mut s.c);
                     s.d[..hd].fill(0.0);
                     for step in 0..t {
-                        wh.forward(&s.d[..hd], 1, &mut s.e);
+                        wh.forward::<TC, RB>(&s.d[..hd], 1, &mut s.e);
                         let (ir, rest) = s.c[step * 3 * hd..(step + 1) * 3 * hd].split_at(hd);
                         let (iz, inn) = rest.split_at(hd);
                         let (hr, rest) = s.e[..3 * hd].split_at(hd);
@@ -256,12 +272,12 @@ impl FrozenNet {
                     std::mem::swap(&mut s.a, &mut s.b);
                     d_in = hd;
                 }
-                head.forward(&s.a[(t - 1) * d_in..t * d_in], 1, &mut y);
+                head.forward::<TC, RB>(&s.a[(t - 1) * d_in..t * d_in], 1, &mut y);
             }
             FrozenCore::Transformer { embed, embed_ln, pos, pos_rows, blocks, ln_f, head } => {
                 let d = embed.d_out;
                 // z (in a) = GELU(LN(x·W_e + b_e)) + pos[rows − t ..].
-                embed.forward(window, t, &mut s.b);
+                embed.forward::<TC, RB>(window, t, &mut s.b);
                 embed_ln.forward(&s.b, t, &mut s.a);
                 let p0 = (pos_rows - t) * d;
                 for (z, p) in s.a[..t * d].iter_mut().zip(&pos[p0..p0 + t * d]) {
@@ -271,12 +287,12 @@ impl FrozenNet {
                 let mut rows = t; // tokens z holds (the last layer keeps only the final one)
                 for (li, blk) in blocks.iter().enumerate() {
                     let queries = if li + 1 == n { 1 } else { t };
-                    block_forward(blk, s, rows, queries, d);
+                    block_forward::<TC, RB>(blk, s, rows, queries, d);
                     rows = queries;
                 }
                 let last = &s.a[(rows - 1) * d..rows * d];
                 ln_f.forward(last, 1, &mut s.b);
-                head.forward(&s.b[..d], 1, &mut y);
+                head.forward::<TC, RB>(&s.b[..d], 1, &mut y);
             }
         }
         let tau = &window[(t - 1) * X_DIM + 24..t * X_DIM];
@@ -286,12 +302,12 @@ impl FrozenNet {
 
 /// One encoder layer on `s.a` ([t, d] tokens) → `s.a` ([queries, d], the last `queries` tokens).
 #[inline(always)]
-fn block_forward(blk: &FrozenBlock, s: &mut Scratch, t: usize, queries: usize, d: usize) {
+fn block_forward<const TC: usize, const RB: usize>(blk: &FrozenBlock, s: &mut Scratch, t: usize, queries: usize, d: usize) {
     let (hd, dk) = (blk.heads, d / blk.heads);
     let scale = 1.0 / (dk as f32).sqrt();
     // qkv (c) = LN1(z)·W + b: [t, 3d].
     blk.ln1.forward(&s.a, t, &mut s.b);
-    blk.qkv.forward(&s.b, t, &mut s.c);
+    blk.qkv.forward::<TC, RB>(&s.b, t, &mut s.c);
     // ctx (b) [queries, d]: query i is token q0 + i and sees tokens 0..=q0 + i. Per head, K
     // transposed (kt [dk, t]) so each query's scores are dk contiguous multiply-adds over keys.
     let q0 = t - queries;
@@ -329,18 +345,18 @@ fn block_forward(blk: &FrozenBlock, s: &mut Scratch, t: usize, queries: usize, d
         }
     }
     // x (d) = z[q0..] + ctx·W_o + b_o.
-    blk.out.forward(&s.b, queries, &mut s.d);
+    blk.out.forward::<TC, RB>(&s.b, queries, &mut s.d);
     for (o, z) in s.d[..queries * d].iter_mut().zip(&s.a[q0 * d..t * d]) {
         *o += z;
     }
     // z (a) = x + FFN(LN2(x)).
     blk.ln2.forward(&s.d, queries, &mut s.b);
-    blk.ff1.forward(&s.b, queries, &mut s.e);
+    blk.ff1.forward::<TC, RB>(&s.b, queries, &mut s.e);
     let f = blk.ff1.d_out;
     for v in &mut s.e[..queries * f] {
         *v = gelu(*v);
     }
-    blk.ff2.forward(&s.e, queries, &mut s.a);
+    blk.ff2.forward::<TC, RB>(&s.e, queries, &mut s.a);
     for (z, x) in s.a[..queries * d].iter_mut().zip(&s.d[..queries * d]) {
         *z += x;
     }
@@ -371,10 +387,54 @@ fn lanes_sum(v: &[f32]) -> f32 {
     chunks.remainder().iter().sum::<f32>() + s.iter().sum::<f32>()
 }
 
-/// `out[rows, n] = x[rows, k]·w[k, n] + b`: register tiles of up to 4 rows × 16 columns
+/// The instruction set the frozen forward runs on (detected once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    Avx512,
+    Avx2,
+    Plain,
+}
+
+/// The widest instruction set this CPU offers the frozen forward, capped by the environment
+/// variable `CALM_FROZEN_ISA` (`avx2` or `plain`; for comparisons and tests).
+pub fn isa() -> Isa {
+    static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *ISA.get_or_init(|| match std::env::var("CALM_FROZEN_ISA").unwrap_or_default().as_str() {
+        "plain" => Isa::Plain,
+        "avx2" if has_avx2() => Isa::Avx2,
+        "avx2" => Isa::Plain,
+        _ if has_avx512() => Isa::Avx512,
+        _ if has_avx2() => Isa::Avx2,
+        _ => Isa::Plain,
+    })
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        has_avx2() && std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512vl")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `out[rows, n] = x[rows, k]·w[k, n] + b`: register tiles of up to RB (≤ 8) rows × TC columns
 /// accumulated over k (vectorised in the caller's target features).
 #[inline(always)]
-fn matmul_bias(x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32], n: usize, out: &mut [f32]) {
+fn matmul_bias<const TC: usize, const RB: usize>(x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32], n: usize, out: &mut [f32]) {
     assert!(x.len() >= rows * k && w.len() >= k * n && b.len() >= n && out.len() >= rows * n, "matmul shapes");
     if rows == 1 && k * n > 1 << 16 {
         // A matrix-vector product whose weights outgrow the L2 cache (the MLP's first layer):
@@ -390,16 +450,20 @@ fn matmul_bias(x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32], n: usize,
     }
     let mut r0 = 0;
     while r0 < rows {
-        let rb = 4.min(rows - r0);
+        let rb = RB.min(rows - r0);
         let mut c0 = 0;
-        while c0 + TILE <= n {
+        while c0 + TC <= n {
             match rb {
-                4 => tile::<4>(x, r0, k, w, b, n, c0, out),
-                3 => tile::<3>(x, r0, k, w, b, n, c0, out),
-                2 => tile::<2>(x, r0, k, w, b, n, c0, out),
-                _ => tile_row(&x[r0 * k..(r0 + 1) * k], w, b, n, c0, &mut out[r0 * n..(r0 + 1) * n]),
+                8 => tile::<8, TC>(x, r0, k, w, b, n, c0, out),
+                7 => tile::<7, TC>(x, r0, k, w, b, n, c0, out),
+                6 => tile::<6, TC>(x, r0, k, w, b, n, c0, out),
+                5 => tile::<5, TC>(x, r0, k, w, b, n, c0, out),
+                4 => tile::<4, TC>(x, r0, k, w, b, n, c0, out),
+                3 => tile::<3, TC>(x, r0, k, w, b, n, c0, out),
+                2 => tile::<2, TC>(x, r0, k, w, b, n, c0, out),
+                _ => tile_row::<TC>(&x[r0 * k..(r0 + 1) * k], w, b, n, c0, &mut out[r0 * n..(r0 + 1) * n]),
             }
-            c0 += TILE;
+            c0 += TC;
         }
         if c0 < n {
             for i in r0..r0 + rb {
@@ -417,55 +481,53 @@ fn matmul_bias(x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32], n: usize,
     }
 }
 
-const TILE: usize = 16;
-
-/// One row × columns c0..c0+16 (a matrix-vector product): k in four interleaved partial sums,
+/// One row × columns c0..c0+TC (a matrix-vector product): k in four interleaved partial sums,
 /// so the multiply-adds do not wait on each other.
 #[inline(always)]
-fn tile_row(x: &[f32], w: &[f32], b: &[f32], n: usize, c0: usize, out: &mut [f32]) {
-    let mut acc = [[0.0f32; TILE]; 4];
+fn tile_row<const TC: usize>(x: &[f32], w: &[f32], b: &[f32], n: usize, c0: usize, out: &mut [f32]) {
+    let mut acc = [[0.0f32; TC]; 4];
     let k = x.len();
     let mut kk = 0;
     while kk + 4 <= k {
         for (u, a) in acc.iter_mut().enumerate() {
             let xv = x[kk + u];
-            let wk: &[f32; TILE] = w[(kk + u) * n + c0..(kk + u) * n + c0 + TILE].try_into().expect("tile");
-            for j in 0..TILE {
+            let wk: &[f32; TC] = w[(kk + u) * n + c0..(kk + u) * n + c0 + TC].try_into().expect("tile");
+            for j in 0..TC {
                 a[j] = xv.mul_add(wk[j], a[j]);
             }
         }
         kk += 4;
     }
     while kk < k {
-        let wk: &[f32; TILE] = w[kk * n + c0..kk * n + c0 + TILE].try_into().expect("tile");
-        for j in 0..TILE {
+        let wk: &[f32; TC] = w[kk * n + c0..kk * n + c0 + TC].try_into().expect("tile");
+        for j in 0..TC {
             acc[0][j] = x[kk].mul_add(wk[j], acc[0][j]);
         }
         kk += 1;
     }
-    for j in 0..TILE {
+    for j in 0..TC {
         out[c0 + j] = b[c0 + j] + (acc[0][j] + acc[1][j]) + (acc[2][j] + acc[3][j]);
     }
 }
 
-/// Rows r0..r0+R × columns c0..c0+16 of the product, accumulated in registers.
+/// Rows r0..r0+R × columns c0..c0+TC of the product, accumulated in registers.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn tile<const R: usize>(x: &[f32], r0: usize, k: usize, w: &[f32], b: &[f32], n: usize, c0: usize, out: &mut [f32]) {
-    let bias: &[f32; TILE] = b[c0..c0 + TILE].try_into().expect("tile");
+fn tile<const R: usize, const TC: usize>(x: &[f32], r0: usize, k: usize, w: &[f32], b: &[f32], n: usize, c0: usize, out: &mut [f32]) {
+    let bias: &[f32; TC] = b[c0..c0 + TC].try_into().expect("tile");
     let mut acc = [*bias; R];
     let xs: [&[f32]; R] = std::array::from_fn(|i| &x[(r0 + i) * k..(r0 + i + 1) * k]);
     for kk in 0..k {
-        let wk: &[f32; TILE] = w[kk * n + c0..kk * n + c0 + TILE].try_into().expect("tile");
+        let wk: &[f32; TC] = w[kk * n + c0..kk * n + c0 + TC].try_into().expect("tile");
         for i in 0..R {
             let xv = xs[i][kk];
-            for j in 0..TILE {
+            for j in 0..TC {
                 acc[i][j] = xv.mul_add(wk[j], acc[i][j]);
             }
         }
     }
     for (i, a) in acc.iter().enumerate() {
-        out[(r0 + i) * n + c0..(r0 + i) * n + c0 + TILE].copy_from_slice(a);
+        out[(r0 + i) * n + c0..(r0 + i) * n + c0 + TC].copy_from_slice(a);
     }
 }
 
@@ -486,18 +548,52 @@ mod tests {
         assert!(fast_exp(-200.0) < 1e-37 && fast_exp(200.0).is_finite());
     }
 
+    /// The plain, AVX2 and AVX-512 builds of one forward agree (each where the CPU has it; the
+    /// wide tiles cover 120 rows in blocks of 6 and the 1-row matrix-vector tail).
+    #[test]
+    fn every_instruction_set_gives_the_same_forecast() {
+        let mut seed = 1u32;
+        let mut r = |n: usize, scale: f32| -> Vec<f32> {
+            (0..n)
+                .map(|_| {
+                    seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    ((seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * scale
+                })
+                .collect()
+        };
+        let (t, d, f) = (120, 64, 128);
+        let mut dense = |i: usize, o: usize| Dense::new(r(i * o, 2.0 / (i as f32).sqrt()), Some(r(o, 0.1)), i, o);
+        let norm = |d: usize| Norm::new(vec![1.0; d], None);
+        let blocks = (0..2).map(|_| FrozenBlock { ln1: norm(d), qkv: dense(d, 3 * d), out: dense(d, d), ln2: norm(d), ff1: dense(d, f), ff2: dense(f, d), heads: 4 }).collect();
+        let core = FrozenCore::Transformer { embed: dense(X_DIM, d), embed_ln: norm(d), pos: vec![0.1; t * d], pos_rows: t, blocks, ln_f: norm(d), head: dense(d, 60 * 6) };
+        let mut net = FrozenNet::new(core, [0.5; 6], [0.0; 6], t);
+        let window = r(t * X_DIM, 2.0);
+        let plain = net.forward_first_on(Isa::Plain, &window);
+        for isa in [Isa::Avx2, Isa::Avx512] {
+            let got = net.forward_first_on(isa, &window);
+            for (a, b) in got.iter().zip(&plain) {
+                assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{isa:?}: {got:?} vs plain {plain:?}");
+            }
+        }
+        assert!(plain.iter().all(|v| v.is_finite()));
+    }
+
     #[test]
     fn matmul_bias_matches_the_naive_product_on_ragged_shapes() {
-        for &(rows, k, n) in &[(1, 30, 6), (5, 7, 33), (8, 16, 16), (120, 30, 128), (3, 1, 1), (1, 700, 100), (1, 301, 257)] {
+        for &(rows, k, n) in &[(1, 30, 6), (5, 7, 33), (8, 16, 16), (120, 30, 128), (3, 1, 1), (1, 700, 100), (1, 301, 257), (13, 40, 96), (7, 9, 70)] {
             let x: Vec<f32> = (0..rows * k).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1).collect();
             let w: Vec<f32> = (0..k * n).map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2).collect();
             let b: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
             let mut out = vec![0.0; rows * n];
-            matmul_bias(&x, rows, k, &w, &b, n, &mut out);
+            matmul_bias::<16, 4>(&x, rows, k, &w, &b, n, &mut out);
+            let mut wide = vec![0.0; rows * n];
+            matmul_bias::<32, 6>(&x, rows, k, &w, &b, n, &mut wide);
+            assert_eq!(out.len(), wide.len());
             for r in 0..rows {
                 for c in 0..n {
                     let want: f32 = b[c] + (0..k).map(|kk| x[r * k + kk] * w[kk * n + c]).sum::<f32>();
                     assert!((out[r * n + c] - want).abs() < 1e-4, "({rows},{k},{n}) at ({r},{c}): {} vs {want}", out[r * n + c]);
+                    assert!((wide[r * n + c] - want).abs() < 1e-4, "wide tiles ({rows},{k},{n}) at ({r},{c}): {} vs {want}", wide[r * n + c]);
                 }
             }
         }
