@@ -191,8 +191,8 @@ impl FrozenNet {
     }
 
     /// The first forecast step (normalised) of one normalised window `[history, 30]` (row-major,
-    /// oldest first). Allocates nothing. Compiled for AVX-512 or AVX2 + FMA where the CPU has
-    /// them (checked on each call; `CALM_FROZEN_ISA=avx2|plain` caps it), plain otherwise.
+    /// oldest first). Allocates nothing. Compiled for AVX2 + FMA where the CPU has them, plain
+    /// otherwise ([`isa`]).
     pub fn forward_first(&mut self, window: &[f32]) -> [f32; 6] {
         self.forward_first_on(isa(), window)
     }
@@ -218,12 +218,11 @@ impl FrozenNet {
         self.forward_impl::<16, 4>(window)
     }
 
-    /// Two 16-wide registers per tile row, 6 rows: 12 of the 32 registers accumulate, enough
-    /// independent multiply-adds to cover the FMA latency on both ports.
+    /// One 16-wide register per tile row, 8 rows: 8 accumulators.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
     unsafe fn forward_avx512(&mut self, window: &[f32]) -> [f32; 6] {
-        self.forward_impl::<32, 6>(window)
+        self.forward_impl::<16, 8>(window)
     }
 
     #[inline(always)]
@@ -395,15 +394,17 @@ pub enum Isa {
     Plain,
 }
 
-/// The widest instruction set this CPU offers the frozen forward, capped by the environment
-/// variable `CALM_FROZEN_ISA` (`avx2` or `plain`; for comparisons and tests).
+/// The instruction set the frozen forward runs on: AVX2 + FMA where the CPU has them, else plain;
+/// the environment variable `CALM_FROZEN_ISA` picks `plain`, `avx2` or `avx512` (for
+/// comparisons: the AVX-512 build, 8 rows × 16 columns per tile, was slower here — quick
+/// Transformer 1.46 vs 1.09 ms per inference, and 12.5 ms with 6 × 32 tiles; README "Speed").
 pub fn isa() -> Isa {
     static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
     *ISA.get_or_init(|| match std::env::var("CALM_FROZEN_ISA").unwrap_or_default().as_str() {
         "plain" => Isa::Plain,
         "avx2" if has_avx2() => Isa::Avx2,
         "avx2" => Isa::Plain,
-        _ if has_avx512() => Isa::Avx512,
+        "avx512" if has_avx512() => Isa::Avx512,
         _ if has_avx2() => Isa::Avx2,
         _ => Isa::Plain,
     })
