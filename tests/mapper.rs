@@ -168,6 +168,17 @@ fn assert_same_trajectory(resumed: &[calm::mapper::train::EpochRecord], full: &[
     }
 }
 
+/// A fresh tiny-Transformer run (seed 5) into `part`, killed by a panic in epoch 3, after two
+/// epochs' checkpoints.
+fn kill_in_epoch_3(data: &MapperData, cfg: &calm::config::MapperSection, part: &std::path::Path) {
+    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let arch = Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0 };
+        let job = TrainJob { data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg, seed: 5, checkpoint: part.to_path_buf(), resume: false };
+        calm::mapper::train::train(job, &mut |epoch, _, _, _| assert!(epoch < 3, "killed in epoch 3"))
+    }));
+    assert!(killed.is_err());
+}
+
 /// A budget-schedule run killed mid-epoch (a panic in the progress callback after two epochs'
 /// checkpoints) resumes onto the uninterrupted run's trajectory, learning rates included.
 #[test]
@@ -183,12 +194,7 @@ fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
     let lrs: Vec<f64> = full.curve.iter().map(|c| c.lr).collect();
     assert!(lrs.windows(2).all(|w| w[1] < w[0]), "the budget schedule decays every epoch: {lrs:?}");
     let part = dir.path().join("part");
-    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let arch = Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0 };
-        let job = TrainJob { data: &data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg: &cfg, seed: 5, checkpoint: part.clone(), resume: false };
-        calm::mapper::train::train(job, &mut |epoch, _, _, _| assert!(epoch < 3, "killed in epoch 3"))
-    }));
-    assert!(killed.is_err());
+    kill_in_epoch_3(&data, &cfg, &part);
     let (_, resumed) = train_tiny(&data, &cfg, &part, 5, true).unwrap();
     assert!(resumed.resumed);
     assert_eq!(resumed.curve.len(), 4);
@@ -216,12 +222,7 @@ fn a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
     assert_ne!(full.curve[0].heldout_loss, plain.curve[0].heldout_loss, "averaging changes the model judged");
     assert_eq!(full.curve[0].train_loss, plain.curve[0].train_loss, "but not the raw weights' training");
     let part = dir.path().join("part");
-    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let arch = Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0 };
-        let job = TrainJob { data: &data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg: &cfg, seed: 5, checkpoint: part.clone(), resume: false };
-        calm::mapper::train::train(job, &mut |epoch, _, _, _| assert!(epoch < 3, "killed in epoch 3"))
-    }));
-    assert!(killed.is_err());
+    kill_in_epoch_3(&data, &cfg, &part);
     assert!(part.join("ema.bpk").is_file());
     let (_, resumed) = train_tiny(&data, &cfg, &part, 5, true).unwrap();
     assert!(resumed.resumed);
