@@ -168,6 +168,17 @@ fn assert_same_trajectory(resumed: &[calm::mapper::train::EpochRecord], full: &[
     }
 }
 
+/// 30 s of Coulomb-friction twin data and a 4-epoch tiny config without dropout, for the
+/// killed-run tests.
+fn killed_run_case() -> (tempfile::TempDir, MapperData, calm::config::MapperSection) {
+    let dir = tempfile::tempdir().unwrap();
+    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
+    let mut cfg = tiny_cfg();
+    cfg.transformer.dropout = 0.0;
+    cfg.max_epochs = 4;
+    (dir, data, cfg)
+}
+
 /// A fresh tiny-Transformer run (seed 5) into `part`, killed by a panic in epoch 3, after two
 /// epochs' checkpoints.
 fn kill_in_epoch_3(data: &MapperData, cfg: &calm::config::MapperSection, part: &std::path::Path) {
@@ -184,11 +195,7 @@ fn kill_in_epoch_3(data: &MapperData, cfg: &calm::config::MapperSection, part: &
 #[test]
 fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
     let _serial = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
-    let mut cfg = tiny_cfg();
-    cfg.transformer.dropout = 0.0;
-    cfg.max_epochs = 4;
+    let (dir, data, mut cfg) = killed_run_case();
     cfg.lr_schedule = calm::config::LrSchedule::Budget;
     let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 5, false).unwrap();
     let lrs: Vec<f64> = full.curve.iter().map(|c| c.lr).collect();
@@ -208,11 +215,7 @@ fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
 #[test]
 fn a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
     let _serial = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
-    let mut cfg = tiny_cfg();
-    cfg.transformer.dropout = 0.0;
-    cfg.max_epochs = 4;
+    let (dir, data, mut cfg) = killed_run_case();
     cfg.lr_schedule = calm::config::LrSchedule::Plateau;
     cfg.ema_decay = 0.9;
     let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 5, false).unwrap();
