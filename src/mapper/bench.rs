@@ -31,8 +31,8 @@ pub struct ModelBench {
     pub stream_us_per_step: f64,
     /// Median time of a push that runs the network (the 30 Hz student step's mapper cost).
     pub stream_us_per_inference_p50: f64,
-    /// The instruction set the frozen streaming forward ran on ("avx512", "avx2", "plain";
-    /// `CALM_FROZEN_ISA` caps it).
+    /// The instruction set the frozen streaming forward ran on ("avx2" where the CPU has it,
+    /// "plain", or what `CALM_FROZEN_ISA` picks, "avx512" included).
     pub stream_isa: String,
 }
 
