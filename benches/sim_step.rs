@@ -11,7 +11,9 @@ fn env_step(c: &mut Criterion) {
         for _ in 0..30 {
             env.step(&[0.0; 6]).unwrap();
         }
-        c.bench_function(&format!("env_step_{profile}"), |b| b.iter(|| env.step(&[0.0; 6]).unwrap()));
+        c.bench_function(&format!("env_step_{profile}"), |b| {
+            b.iter(|| env.step(&[0.0; 6]).unwrap())
+        });
     }
 }
 

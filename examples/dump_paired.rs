@@ -10,7 +10,16 @@ fn main() {
     let mut out = std::io::BufWriter::new(std::fs::File::create(&a[2]).expect("create"));
     for s in &rec.samples {
         let mut row = vec![s.t];
-        for v in [&s.cmd_q, &s.cmd_qd, &s.sim_q, &s.sim_qd, &s.sim_tau, &s.hw_q, &s.hw_qd, &s.hw_current] {
+        for v in [
+            &s.cmd_q,
+            &s.cmd_qd,
+            &s.sim_q,
+            &s.sim_qd,
+            &s.sim_tau,
+            &s.hw_q,
+            &s.hw_qd,
+            &s.hw_current,
+        ] {
             row.extend_from_slice(v);
         }
         let line: Vec<String> = row.iter().map(|v| format!("{v:.9e}")).collect();

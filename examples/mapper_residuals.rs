@@ -12,7 +12,11 @@ fn main() {
     let data = MapperData::from_recording(&rec);
     let model = load_model(Path::new(&a[2])).unwrap();
     let (h, f) = model.windows();
-    let wins = if a.get(3).map(|s| s == "train").unwrap_or(false) { data.train_windows(h, f, 1) } else { data.held_windows(h, f, 1) };
+    let wins = if a.get(3).map(|s| s == "train").unwrap_or(false) {
+        data.train_windows(h, f, 1)
+    } else {
+        data.held_windows(h, f, 1)
+    };
     let pred = model.forecast_batch(&data.x, &wins);
     // time since command velocity was last zero (per joint)
     let n = data.len();
@@ -54,7 +58,12 @@ fn main() {
     };
     for j in 0..6 {
         let mut line = format!("joint {j}:");
-        for (lo, hi, name) in [(0usize, 0usize, "moving"), (1, 12, "still 0-0.1s"), (13, 36, "still 0.1-0.3s"), (37, 1_000_000, "still >0.3s")] {
+        for (lo, hi, name) in [
+            (0usize, 0usize, "moving"),
+            (1, 12, "still 0-0.1s"),
+            (13, 36, "still 0.1-0.3s"),
+            (37, 1_000_000, "still >0.3s"),
+        ] {
             let (m, c) = mean_err(j, false, &|t| (lo..=hi).contains(&since_move[t][j]));
             line += &format!("  {name}: {m:.3} A (n {c})");
         }
@@ -66,7 +75,13 @@ fn main() {
         }
         println!("{l2}");
         let mut l3 = String::from("   moving, by |qd_cmd| [rad/s]:");
-        for (lo, hi) in [(0.0, 0.003), (0.003, 0.01), (0.01, 0.03), (0.03, 0.1), (0.1, 10.0)] {
+        for (lo, hi) in [
+            (0.0, 0.003),
+            (0.003, 0.01),
+            (0.01, 0.03),
+            (0.03, 0.1),
+            (0.1, 10.0),
+        ] {
             let (m, c) = mean_err(j, false, &|t| {
                 let v = data.x[t][6 + j].abs();
                 v > 1e-9 && (lo..hi).contains(&v)
@@ -75,7 +90,13 @@ fn main() {
         }
         println!("{l3}");
         let mut l4 = String::from("   by commanded travel since reversal [mrad]:");
-        for (lo, hi) in [(0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 1e9)] {
+        for (lo, hi) in [
+            (0.0, 1.0),
+            (1.0, 3.0),
+            (3.0, 10.0),
+            (10.0, 30.0),
+            (30.0, 1e9),
+        ] {
             let (m, c) = mean_err(j, false, &|t| (lo..hi).contains(&(travel[t][j] * 1000.0)));
             l4 += &format!(" [{lo}-{hi}) {m:.3} (n {c})");
         }

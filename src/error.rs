@@ -44,9 +44,15 @@ pub type Result<T> = std::result::Result<T, CalmError>;
 
 impl CalmError {
     pub fn arg(arg: &str, message: impl Into<String>) -> Self {
-        CalmError::Arg { arg: arg.to_string(), message: message.into() }
+        CalmError::Arg {
+            arg: arg.to_string(),
+            message: message.into(),
+        }
     }
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
-        CalmError::Io { context: context.into(), source }
+        CalmError::Io {
+            context: context.into(),
+            source,
+        }
     }
 }

@@ -43,7 +43,10 @@ fn wrong_type_names_the_key_path() {
 
 #[test]
 fn wrong_count_names_the_key() {
-    let t = quick_with("armature = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]", "armature = [0.1, 0.1]");
+    let t = quick_with(
+        "armature = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]",
+        "armature = [0.1, 0.1]",
+    );
     let s = Config::from_toml(&t, "my.toml").unwrap_err().to_string();
     assert!(s.contains("sim.armature"), "{s}");
 }
@@ -54,11 +57,27 @@ fn invalid_values_are_rejected_with_key_and_reason() {
         ("\nsubsteps = 2", "\nsubsteps = 0", "sim.substeps"),
         ("policy_hz = 30.0", "policy_hz = 50.0", "sim.policy_hz"),
         ("box_mass = 0.5", "box_mass = -0.5", "scene.box_mass"),
-        ("box_mass = [0.3, 1.0]", "box_mass = [1.0, 0.3]", "randomization.box_mass"),
-        ("friction_model = \"coulomb\"", "friction_model = \"magic\"", "sim.friction_model"),
+        (
+            "box_mass = [0.3, 1.0]",
+            "box_mass = [1.0, 0.3]",
+            "randomization.box_mass",
+        ),
+        (
+            "friction_model = \"coulomb\"",
+            "friction_model = \"magic\"",
+            "sim.friction_model",
+        ),
         ("kp = [3500.0,", "kp = [nan,", "sim.kp"),
-        ("mirror_augmentation = \"joint\"", "mirror_augmentation = \"sideways\"", "mapper.mirror_augmentation"),
-        ("pos_init_std = 1.0", "pos_init_std = 0.0", "mapper.transformer.pos_init_std"),
+        (
+            "mirror_augmentation = \"joint\"",
+            "mirror_augmentation = \"sideways\"",
+            "mapper.mirror_augmentation",
+        ),
+        (
+            "pos_init_std = 1.0",
+            "pos_init_std = 0.0",
+            "mapper.transformer.pos_init_std",
+        ),
     ];
     for (from, to, key) in cases {
         let e = Config::from_toml(&quick_with(from, to), "bad.toml").unwrap_err();
@@ -69,7 +88,12 @@ fn invalid_values_are_rejected_with_key_and_reason() {
 
 #[test]
 fn unknown_model_is_rejected() {
-    let s = Config::from_toml(&quick_with("model = \"ur7e\"", "model = \"ur99\""), "x.toml").unwrap_err().to_string();
+    let s = Config::from_toml(
+        &quick_with("model = \"ur7e\"", "model = \"ur99\""),
+        "x.toml",
+    )
+    .unwrap_err()
+    .to_string();
     assert!(s.contains("robot.model"), "{s}");
 }
 

@@ -14,7 +14,10 @@ fn random_q(rng: &mut ChaCha8Rng) -> [f64; 6] {
 fn static_rnea_equals_gradient_of_potential_energy() {
     let mut rng = ChaCha8Rng::seed_from_u64(10);
     let h = 1e-6;
-    let payload = Payload { mass: 2.0, com: Vector3::new(0.01, -0.02, 0.05) };
+    let payload = Payload {
+        mass: 2.0,
+        com: Vector3::new(0.01, -0.02, 0.05),
+    };
     for name in ModelName::ALL {
         let m = RobotModel::builtin(name);
         for p in [None, Some(&payload)] {
@@ -26,8 +29,14 @@ fn static_rnea_equals_gradient_of_potential_energy() {
                     qp[i] += h;
                     let mut qm = q;
                     qm[i] -= h;
-                    let dv = (m.energy(&qp, &[0.0; 6], p).1 - m.energy(&qm, &[0.0; 6], p).1) / (2.0 * h);
-                    assert!((g[i] - dv).abs() < 1e-6, "{name} joint {i}: rnea {} vs dV/dq {}", g[i], dv);
+                    let dv =
+                        (m.energy(&qp, &[0.0; 6], p).1 - m.energy(&qm, &[0.0; 6], p).1) / (2.0 * h);
+                    assert!(
+                        (g[i] - dv).abs() < 1e-6,
+                        "{name} joint {i}: rnea {} vs dV/dq {}",
+                        g[i],
+                        dv
+                    );
                 }
             }
         }
@@ -67,7 +76,9 @@ fn inverse_and_forward_dynamics_are_consistent() {
 
 fn rk4_step(m: &RobotModel, q: &[f64; 6], qd: &[f64; 6], dt: f64) -> ([f64; 6], [f64; 6]) {
     let f = |q: &[f64; 6], qd: &[f64; 6]| m.forward_dynamics(q, qd, &[0.0; 6], None).unwrap();
-    let add = |a: &[f64; 6], b: &[f64; 6], s: f64| -> [f64; 6] { std::array::from_fn(|i| a[i] + s * b[i]) };
+    let add = |a: &[f64; 6], b: &[f64; 6], s: f64| -> [f64; 6] {
+        std::array::from_fn(|i| a[i] + s * b[i])
+    };
     let k1v = f(q, qd);
     let k1q = *qd;
     let q2 = add(q, &k1q, dt / 2.0);
@@ -82,8 +93,10 @@ fn rk4_step(m: &RobotModel, q: &[f64; 6], qd: &[f64; 6], dt: f64) -> ([f64; 6], 
     let v4 = add(qd, &k3v, dt);
     let k4v = f(&q4, &v4);
     let k4q = v4;
-    let qn = std::array::from_fn(|i| q[i] + dt / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]));
-    let vn = std::array::from_fn(|i| qd[i] + dt / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]));
+    let qn =
+        std::array::from_fn(|i| q[i] + dt / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]));
+    let vn =
+        std::array::from_fn(|i| qd[i] + dt / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]));
     (qn, vn)
 }
 
@@ -109,7 +122,10 @@ fn frictionless_forward_simulation_conserves_energy() {
 fn payload_adds_gravity_torque_of_a_point_mass() {
     let m = RobotModel::builtin(ModelName::Ur7e);
     let q = [0.0, -1.57, 0.0, -1.57, 0.0, 0.0];
-    let p = Payload { mass: 5.0, com: Vector3::zeros() };
+    let p = Payload {
+        mass: 5.0,
+        com: Vector3::zeros(),
+    };
     let g0 = m.gravity_torque(&q, None);
     let g1 = m.gravity_torque(&q, Some(&p));
     // Extra torque = Jᵀ·(m g) at the flange point.

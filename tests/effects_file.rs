@@ -18,23 +18,56 @@ fn shipped_effects_files_parse_and_single_effect_files_hold_one_kind() {
         }
     }
     kinds.sort();
-    assert_eq!(kinds, { let mut a = EffectKind::ALL.to_vec(); a.sort(); a }, "one file per effect kind");
-    assert!(Effects::load(std::path::Path::new(&format!("{dir}/none.toml"))).unwrap().effects.is_empty());
+    assert_eq!(
+        kinds,
+        {
+            let mut a = EffectKind::ALL.to_vec();
+            a.sort();
+            a
+        },
+        "one file per effect kind"
+    );
+    assert!(
+        Effects::load(std::path::Path::new(&format!("{dir}/none.toml")))
+            .unwrap()
+            .effects
+            .is_empty()
+    );
     let d = Effects::load(std::path::Path::new(&format!("{dir}/ur7e-default.toml"))).unwrap();
-    for k in [EffectKind::Coulomb, EffectKind::Viscous, EffectKind::LoadFriction, EffectKind::Backlash, EffectKind::Delay, EffectKind::CurrentLag, EffectKind::TorqueConstant, EffectKind::CurrentNoise] {
+    for k in [
+        EffectKind::Coulomb,
+        EffectKind::Viscous,
+        EffectKind::LoadFriction,
+        EffectKind::Backlash,
+        EffectKind::Delay,
+        EffectKind::CurrentLag,
+        EffectKind::TorqueConstant,
+        EffectKind::CurrentNoise,
+    ] {
         assert!(d.has(k), "default mix lacks {}", k.name());
     }
 }
 
 #[test]
 fn joints_select_the_values() {
-    let fx = Effects::parse("[[effect]]\nkind = \"coulomb\"\njoints = [1, 2]\ntorque = [4.0, 2.5]\n", "x.toml").unwrap();
-    assert_eq!(fx.per_joint(EffectKind::Coulomb, "torque", 0.0), [0.0, 4.0, 2.5, 0.0, 0.0, 0.0]);
+    let fx = Effects::parse(
+        "[[effect]]\nkind = \"coulomb\"\njoints = [1, 2]\ntorque = [4.0, 2.5]\n",
+        "x.toml",
+    )
+    .unwrap();
+    assert_eq!(
+        fx.per_joint(EffectKind::Coulomb, "torque", 0.0),
+        [0.0, 4.0, 2.5, 0.0, 0.0, 0.0]
+    );
 }
 
 #[test]
 fn round_trip_through_toml() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/effects/ur7e-default.toml")).unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/effects/ur7e-default.toml"
+    ))
+    .unwrap();
     let a = Effects::parse(&text, "a").unwrap();
     let b = Effects::parse(&a.to_toml(), "b").unwrap();
     assert_eq!(a.effects, b.effects);
@@ -55,7 +88,13 @@ fn bad_files_name_file_table_and_field() {
     ];
     for (text, table, field) in cases {
         let e = Effects::parse(text, "bad.toml").unwrap_err().to_string();
-        assert!(e.contains("bad.toml") && e.contains(table) && e.contains(&format!("'{field}'")), "{text}\n→ {e}");
+        assert!(
+            e.contains("bad.toml") && e.contains(table) && e.contains(&format!("'{field}'")),
+            "{text}\n→ {e}"
+        );
     }
-    assert!(Effects::parse("[[effect\n", "broken.toml").unwrap_err().to_string().contains("broken.toml"));
+    assert!(Effects::parse("[[effect\n", "broken.toml")
+        .unwrap_err()
+        .to_string()
+        .contains("broken.toml"));
 }

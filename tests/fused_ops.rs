@@ -6,7 +6,10 @@ use calm::nn::{causal_softmax, cpu, cpu_autodiff, elu, gelu, to_vec};
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 fn reference_causal_softmax(x: Tensor<4>) -> Tensor<4> {
@@ -25,7 +28,8 @@ fn reference_causal_softmax(x: Tensor<4>) -> Tensor<4> {
 fn causal_softmax_matches_masked_softmax_in_value_and_gradient() {
     let dev = cpu_autodiff();
     dev.seed(1);
-    let x: Tensor<4> = Tensor::random([3, 2, 17, 17], Distribution::Normal(0.0, 2.0), &dev).require_grad();
+    let x: Tensor<4> =
+        Tensor::random([3, 2, 17, 17], Distribution::Normal(0.0, 2.0), &dev).require_grad();
     let w: Tensor<4> = Tensor::random([3, 2, 17, 17], Distribution::Normal(0.0, 1.0), &dev);
     let a = causal_softmax(x.clone());
     let b = reference_causal_softmax(x.clone());
@@ -77,11 +81,16 @@ fn rectangular_causal_softmax_equals_the_last_rows_of_the_square_one() {
 fn fused_gelu_matches_the_tanh_form_and_its_gradient() {
     let dev = cpu_autodiff();
     dev.seed(2);
-    let x: Tensor<2> = Tensor::random([64, 33], Distribution::Normal(0.0, 3.0), &dev).require_grad();
+    let x: Tensor<2> =
+        Tensor::random([64, 33], Distribution::Normal(0.0, 3.0), &dev).require_grad();
     let w: Tensor<2> = Tensor::random([64, 33], Distribution::Normal(0.0, 1.0), &dev);
     // Composite reference: 0.5·x·(1 + tanh(√(2/π)(x + 0.044715x³))).
     let k = (2.0f32 / std::f32::consts::PI).sqrt();
-    let r = x.clone().mul_scalar(0.5) * (x.clone() + x.clone().powi_scalar(3).mul_scalar(0.044715)).mul_scalar(k).tanh().add_scalar(1.0);
+    let r = x.clone().mul_scalar(0.5)
+        * (x.clone() + x.clone().powi_scalar(3).mul_scalar(0.044715))
+            .mul_scalar(k)
+            .tanh()
+            .add_scalar(1.0);
     let a = gelu(x.clone());
     assert!(max_diff(&to_vec(a.clone()), &to_vec(r.clone())) < 1e-5);
     let ga = x.grad(&(a * w.clone()).sum().backward()).unwrap();
@@ -114,7 +123,11 @@ fn data_parallel_gradients_equal_the_whole_batch_gradient() {
     dev.seed(5);
     let lin: Linear = LinearConfig::new(7, 3).init(&dev);
     let x: Tensor<2> = Tensor::random([16, 7], Distribution::Normal(0.0, 1.0), &dev);
-    let loss = |m: &Linear, rows: std::ops::Range<usize>| gelu(m.forward(x.clone().narrow(0, rows.start, rows.len()))).powi_scalar(2).mean();
+    let loss = |m: &Linear, rows: std::ops::Range<usize>| {
+        gelu(m.forward(x.clone().narrow(0, rows.start, rows.len())))
+            .powi_scalar(2)
+            .mean()
+    };
     let (g1, l1) = calm::nn::mean_grads(&lin, &dev, 1, |m, _| loss(m, 0..16));
     let (g2, l2) = calm::nn::mean_grads(&lin, &dev, 2, |m, i| loss(m, i * 8..(i + 1) * 8));
     assert!((l1 - l2).abs() < 1e-6, "{l1} vs {l2}");
@@ -140,7 +153,8 @@ fn data_parallel_gradients_equal_the_whole_batch_gradient() {
 fn fused_elu_matches_burn_elu_in_value_and_gradient() {
     let dev = cpu_autodiff();
     dev.seed(8);
-    let x: Tensor<2> = Tensor::random([40, 17], Distribution::Normal(0.0, 2.0), &dev).require_grad();
+    let x: Tensor<2> =
+        Tensor::random([40, 17], Distribution::Normal(0.0, 2.0), &dev).require_grad();
     let w: Tensor<2> = Tensor::random([40, 17], Distribution::Normal(0.0, 1.0), &dev);
     let a = elu(x.clone());
     let r = burn::tensor::activation::elu(x.clone(), 1.0);

@@ -18,7 +18,15 @@ fn record(dir: &Path, name: &str, effects_toml: &str, seconds: f64, seed: u64) -
     let fx = Effects::parse(effects_toml, name).unwrap();
     let path = dir.join(format!("{name}.mcap"));
     // The effects are withheld from the recording: the diagnosis sees only signals.
-    let info = PairedInfo { model: "ur7e".into(), hardware: "twin".into(), rate_hz: 120.0, k_drive: drive_gains(ModelName::Ur7e), effects_toml: String::new(), seed, source: "test".into() };
+    let info = PairedInfo {
+        model: "ur7e".into(),
+        hardware: "twin".into(),
+        rate_hz: 120.0,
+        k_drive: drive_gains(ModelName::Ur7e),
+        effects_toml: String::new(),
+        seed,
+        source: "test".into(),
+    };
     let mut w = PairedWriter::create(&path, &info).unwrap();
     let mut twin = Twin::new(&free_space(&cfg), fx, seed).unwrap();
     collect(&cfg, &mut twin, seconds, seed, &mut w, |_| {}).unwrap();
@@ -46,32 +54,88 @@ fn clean_and_noise_only_recordings_yield_no_effect() {
 fn coulomb_on_two_joints_is_found_there_with_its_torque() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = Config::profile("quick").unwrap();
-    let rec = PairedRecording::load(&record(dir.path(), "coulomb", "[[effect]]\nkind = \"coulomb\"\njoints = [0, 2]\ntorque = [4.0, 2.5]\n", 120.0, 12)).unwrap();
+    let rec = PairedRecording::load(&record(
+        dir.path(),
+        "coulomb",
+        "[[effect]]\nkind = \"coulomb\"\njoints = [0, 2]\ntorque = [4.0, 2.5]\n",
+        120.0,
+        12,
+    ))
+    .unwrap();
     let d = diagnose(&rec, &cfg).unwrap();
-    let c = d.effects.iter().find(|e| e.kind == "coulomb").expect("coulomb identified");
-    assert_eq!(c.joints, vec![0, 2], "{:?}", d.effects.iter().map(|e| (&e.kind, &e.joints)).collect::<Vec<_>>());
-    let t: Vec<f64> = c.params["torque"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
-    assert!((t[0] - 4.0).abs() < 0.4 && (t[1] - 2.5).abs() < 0.25, "torques {t:?}");
+    let c = d
+        .effects
+        .iter()
+        .find(|e| e.kind == "coulomb")
+        .expect("coulomb identified");
+    assert_eq!(
+        c.joints,
+        vec![0, 2],
+        "{:?}",
+        d.effects
+            .iter()
+            .map(|e| (&e.kind, &e.joints))
+            .collect::<Vec<_>>()
+    );
+    let t: Vec<f64> = c.params["torque"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(
+        (t[0] - 4.0).abs() < 0.4 && (t[1] - 2.5).abs() < 0.25,
+        "torques {t:?}"
+    );
     assert!(c.heldout_mae_after < 0.5 * c.heldout_mae_before);
     assert!(d.shrink.shrink > 0.7, "shrink {}", d.shrink.shrink);
-    assert!(d.shrink.resim_shrink > 0.5, "re-simulation shrink {}", d.shrink.resim_shrink);
+    assert!(
+        d.shrink.resim_shrink > 0.5,
+        "re-simulation shrink {}",
+        d.shrink.resim_shrink
+    );
     // Where: the base joint carries a large share of the gap, and reversals are a cell.
     assert!(d.where_.per_joint[0].share > 0.2);
-    assert!(d.where_.per_joint[0].regimes["reversal"]["samples"].as_u64().unwrap() > 0);
+    assert!(
+        d.where_.per_joint[0].regimes["reversal"]["samples"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
 }
 
 #[test]
 fn a_command_delay_is_found_with_its_length() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = Config::profile("quick").unwrap();
-    let rec = PairedRecording::load(&record(dir.path(), "delay", "[[effect]]\nkind = \"delay\"\nseconds = [0.025, 0.025, 0.025, 0.025, 0.025, 0.025]\n", 90.0, 13)).unwrap();
+    let rec = PairedRecording::load(&record(
+        dir.path(),
+        "delay",
+        "[[effect]]\nkind = \"delay\"\nseconds = [0.025, 0.025, 0.025, 0.025, 0.025, 0.025]\n",
+        90.0,
+        13,
+    ))
+    .unwrap();
     let d = diagnose(&rec, &cfg).unwrap();
-    let e = d.effects.iter().find(|e| e.kind == "delay").expect("delay identified");
+    let e = d
+        .effects
+        .iter()
+        .find(|e| e.kind == "delay")
+        .expect("delay identified");
     assert!(e.joints.len() >= 5, "{:?}", e.joints);
     for s in e.params["seconds"].as_array().unwrap() {
         assert!((s.as_f64().unwrap() - 0.025).abs() <= 0.002, "{s}");
     }
-    assert!(d.where_.lag_s.iter().filter(|l| (**l - 0.025).abs() < 0.005).count() >= 4, "lags {:?}", d.where_.lag_s);
+    assert!(
+        d.where_
+            .lag_s
+            .iter()
+            .filter(|l| (**l - 0.025).abs() < 0.005)
+            .count()
+            >= 4,
+        "lags {:?}",
+        d.where_.lag_s
+    );
 }
 
 #[test]
@@ -80,7 +144,10 @@ fn too_short_recordings_are_refused() {
     let rec = PairedRecording::load(&record(dir.path(), "short", "", 10.0, 1)).unwrap();
     match diagnose(&rec, &Config::profile("quick").unwrap()) {
         Err(GapError::TooShort { seconds, .. }) => assert!((seconds - 10.0).abs() < 0.1),
-        other => panic!("expected TooShort, got {:?}", other.map(|d| d.effects.len())),
+        other => panic!(
+            "expected TooShort, got {:?}",
+            other.map(|d| d.effects.len())
+        ),
     }
 }
 
@@ -95,34 +162,79 @@ fn noise_is_not_scored_as_an_effect() {
 #[test]
 fn cli_prints_the_contract_json_and_writes_a_report() {
     let dir = tempfile::tempdir().unwrap();
-    let data = record(dir.path(), "visc", "[[effect]]\nkind = \"viscous\"\njoints = [1]\ncoeff = [3.0]\n", 60.0, 14);
+    let data = record(
+        dir.path(),
+        "visc",
+        "[[effect]]\nkind = \"viscous\"\njoints = [1]\ncoeff = [3.0]\n",
+        60.0,
+        14,
+    );
     let report = dir.path().join("report");
     let out = Command::new(env!("CARGO_BIN_EXE_calm"))
-        .args(["gap", "diagnose", "--data", data.to_str().unwrap(), "--report", report.to_str().unwrap(), "--json"])
+        .args([
+            "gap",
+            "diagnose",
+            "--data",
+            data.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+            "--json",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for k in ["where", "effects", "shrink", "effects_toml"] {
         assert!(v.get(k).is_some(), "missing {k}");
     }
     assert_eq!(v["where"]["per_joint"].as_array().unwrap().len(), 6);
     assert_eq!(v["where"]["lag_s"].as_array().unwrap().len(), 6);
-    for k in ["current_mae_before", "current_mae_after", "resim_current_mae_after", "q_mae_before", "q_mae_after"] {
+    for k in [
+        "current_mae_before",
+        "current_mae_after",
+        "resim_current_mae_after",
+        "q_mae_before",
+        "q_mae_after",
+    ] {
         assert!(v["shrink"][k].is_number(), "shrink.{k}");
     }
     let e = &v["effects"][0];
-    for k in ["kind", "joints", "params", "uncertainty", "heldout_mae_before", "heldout_mae_after"] {
+    for k in [
+        "kind",
+        "joints",
+        "params",
+        "uncertainty",
+        "heldout_mae_before",
+        "heldout_mae_after",
+    ] {
         assert!(e.get(k).is_some(), "effects[0].{k}");
     }
-    assert!(v["effects"].as_array().unwrap().iter().any(|e| e["kind"] == "viscous" && e["joints"] == serde_json::json!([1])));
-    for f in ["summary.md", "effects.toml", "where.png", "shrink.png", "traces.png"] {
+    assert!(v["effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|e| e["kind"] == "viscous" && e["joints"] == serde_json::json!([1])));
+    for f in [
+        "summary.md",
+        "effects.toml",
+        "where.png",
+        "shrink.png",
+        "traces.png",
+    ] {
         let p = report.join(f);
-        assert!(p.exists() && std::fs::metadata(&p).unwrap().len() > 100, "{f}");
+        assert!(
+            p.exists() && std::fs::metadata(&p).unwrap().len() > 100,
+            "{f}"
+        );
     }
     let md = std::fs::read_to_string(report.join("summary.md")).unwrap();
     assert!(md.contains("## Where the gap lies") && md.contains("viscous"));
-    Effects::load(&report.join("effects.toml")).expect("the identified effects file is a valid effects file");
+    Effects::load(&report.join("effects.toml"))
+        .expect("the identified effects file is a valid effects file");
 }
 
 #[test]
@@ -130,12 +242,39 @@ fn policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("delay.mcap");
     let fx = dir.path().join("delay.toml");
-    std::fs::write(&fx, "[[effect]]\nkind = \"delay\"\nseconds = [0.025, 0.025, 0.025, 0.025, 0.025, 0.025]\n").unwrap();
-    let calm = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_calm")).args(args).output().unwrap();
-    let o = calm(&["collect-current", "--effects", fx.to_str().unwrap(), "--minutes", "1", "--seed", "3", "--out", data.to_str().unwrap()]);
+    std::fs::write(
+        &fx,
+        "[[effect]]\nkind = \"delay\"\nseconds = [0.025, 0.025, 0.025, 0.025, 0.025, 0.025]\n",
+    )
+    .unwrap();
+    let calm = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_calm"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = calm(&[
+        "collect-current",
+        "--effects",
+        fx.to_str().unwrap(),
+        "--minutes",
+        "1",
+        "--seed",
+        "3",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let policy = concat!(env!("CARGO_MANIFEST_DIR"), "/models/scripted-squeeze-lift");
-    let o = calm(&["gap", "diagnose", "--data", data.to_str().unwrap(), "--policy", policy, "--json"]);
+    let o = calm(&[
+        "gap",
+        "diagnose",
+        "--data",
+        data.to_str().unwrap(),
+        "--policy",
+        policy,
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let p = &v["policy"];
@@ -145,14 +284,30 @@ fn policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
     }
     // The identified delay reproduces what the twin does to the policy.
     let sq = |s: &str| p[s]["squeeze_n"].as_f64().unwrap();
-    assert_eq!(p["identified_effects"]["success"], p["hardware"]["success"], "{p}");
-    assert!((sq("identified_effects") - sq("hardware")).abs() < 0.05 * sq("hardware"), "{p}");
+    assert_eq!(
+        p["identified_effects"]["success"], p["hardware"]["success"],
+        "{p}"
+    );
+    assert!(
+        (sq("identified_effects") - sq("hardware")).abs() < 0.05 * sq("hardware"),
+        "{p}"
+    );
     let mc = |s: &str| p[s]["max_clearance"].as_f64().unwrap();
-    assert!((mc("identified_effects") - mc("hardware")).abs() < 0.01, "{p}");
+    assert!(
+        (mc("identified_effects") - mc("hardware")).abs() < 0.01,
+        "{p}"
+    );
 
     let bad = dir.path().join("nopolicy");
     std::fs::create_dir_all(&bad).unwrap();
-    let o = calm(&["gap", "diagnose", "--data", data.to_str().unwrap(), "--policy", bad.to_str().unwrap()]);
+    let o = calm(&[
+        "gap",
+        "diagnose",
+        "--data",
+        data.to_str().unwrap(),
+        "--policy",
+        bad.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("policy.toml"));
 }

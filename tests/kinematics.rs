@@ -6,7 +6,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn random_q(rng: &mut ChaCha8Rng) -> [f64; 6] {
-    std::array::from_fn(|i| if i == 2 { rng.random_range(-3.1..3.1) } else { rng.random_range(-6.2..6.2) })
+    std::array::from_fn(|i| {
+        if i == 2 {
+            rng.random_range(-3.1..3.1)
+        } else {
+            rng.random_range(-6.2..6.2)
+        }
+    })
 }
 
 #[test]
@@ -32,7 +38,11 @@ fn dh_lengths_are_read_back_from_the_urdf() {
         let m = RobotModel::builtin(name);
         let got = DhParams::from_model(&m).expect("UR layout recognised");
         let want = DhParams::of(name);
-        assert!((got.d1 - want.d1).abs() < 1e-12 && (got.a3 - want.a3).abs() < 1e-12 && (got.d6 - want.d6).abs() < 1e-12);
+        assert!(
+            (got.d1 - want.d1).abs() < 1e-12
+                && (got.a3 - want.a3).abs() < 1e-12
+                && (got.d6 - want.d6).abs() < 1e-12
+        );
     }
 }
 
@@ -56,8 +66,16 @@ fn jacobian_equals_finite_differences_of_fk() {
                 let lin = (fp.translation.vector - fm.translation.vector) / (2.0 * h);
                 let ang = (fp.rotation * fm.rotation.inverse()).scaled_axis() / (2.0 * h);
                 for r in 0..3 {
-                    assert!((jac[(r, c)] - lin[r]).abs() < 1e-6, "{name} lin r{r} c{c}: {} vs {}", jac[(r, c)], lin[r]);
-                    assert!((jac[(r + 3, c)] - ang[r]).abs() < 1e-6, "{name} ang r{r} c{c}");
+                    assert!(
+                        (jac[(r, c)] - lin[r]).abs() < 1e-6,
+                        "{name} lin r{r} c{c}: {} vs {}",
+                        jac[(r, c)],
+                        lin[r]
+                    );
+                    assert!(
+                        (jac[(r + 3, c)] - ang[r]).abs() < 1e-6,
+                        "{name} ang r{r} c{c}"
+                    );
                 }
             }
             let _ = f0;
@@ -74,7 +92,9 @@ fn ik_solutions_reproduce_random_reachable_poses() {
         for _ in 0..100 {
             let q = random_q(&mut rng);
             let target = m.flange_pose(&q);
-            let sols = m.inverse_kinematics(&target, &q).expect("pose from FK is reachable");
+            let sols = m
+                .inverse_kinematics(&target, &q)
+                .expect("pose from FK is reachable");
             assert!(!sols.is_empty());
             for s in &sols {
                 let f = m.flange_pose(s);
@@ -83,11 +103,23 @@ fn ik_solutions_reproduce_random_reachable_poses() {
                 assert!(m.within_limits(s));
             }
             // The generating configuration is among the solutions and, seeded with it, comes first.
-            let d0: f64 = sols[0].iter().zip(&q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            assert!(d0 < 1e-6, "{name}: closest solution {:?} is not the seed {:?}", sols[0], q);
+            let d0: f64 = sols[0]
+                .iter()
+                .zip(&q)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                d0 < 1e-6,
+                "{name}: closest solution {:?} is not the seed {:?}",
+                sols[0],
+                q
+            );
             total += sols.len();
         }
-        assert!(total >= 100 * 4, "{name}: expected several branches per pose, got {total} over 100");
+        assert!(
+            total >= 100 * 4,
+            "{name}: expected several branches per pose, got {total} over 100"
+        );
     }
 }
 
@@ -96,7 +128,9 @@ fn ik_reports_unreachable_poses() {
     let m = RobotModel::builtin(ModelName::Ur7e);
     let far = Isometry3::from_parts(Translation3::new(2.0, 0.0, 0.3), UnitQuaternion::identity());
     match m.inverse_kinematics(&far, &[0.0; 6]) {
-        Err(RobotError::Unreachable(msg)) => assert!(msg.contains("workspace") || msg.contains("no IK")),
+        Err(RobotError::Unreachable(msg)) => {
+            assert!(msg.contains("workspace") || msg.contains("no IK"))
+        }
         other => panic!("expected unreachable, got {other:?}"),
     }
 }

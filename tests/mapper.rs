@@ -19,7 +19,15 @@ fn twin_data(dir: &std::path::Path, fx: &str, seconds: f64) -> MapperData {
 fn recording(dir: &std::path::Path, fx: &str, seconds: f64) -> std::path::PathBuf {
     let cfg = Config::profile("quick").unwrap();
     let path = dir.join("p.mcap");
-    let info = PairedInfo { model: "ur7e".into(), hardware: "twin".into(), rate_hz: 120.0, k_drive: drive_gains(ModelName::Ur7e), effects_toml: String::new(), seed: 2, source: "test".into() };
+    let info = PairedInfo {
+        model: "ur7e".into(),
+        hardware: "twin".into(),
+        rate_hz: 120.0,
+        k_drive: drive_gains(ModelName::Ur7e),
+        effects_toml: String::new(),
+        seed: 2,
+        source: "test".into(),
+    };
     let mut w = PairedWriter::create(&path, &info).unwrap();
     let mut tw = Twin::new(&free_space(&cfg), Effects::parse(fx, "t").unwrap(), 2).unwrap();
     collect(&cfg, &mut tw, seconds, 2, &mut w, |_| {}).unwrap();
@@ -37,7 +45,9 @@ fn windows_never_cross_the_chronological_split() {
     let he = d.held_windows(h, f, 1);
     assert!(!tr.is_empty() && !he.is_empty());
     assert!(tr.iter().all(|&t| t + 1 >= h && t + f <= d.train_end));
-    assert!(he.iter().all(|&t| t + 1 - h >= d.train_end && t + f <= d.len()));
+    assert!(he
+        .iter()
+        .all(|&t| t + 1 - h >= d.train_end && t + f <= d.len()));
 }
 
 #[test]
@@ -61,13 +71,21 @@ fn linear_baseline_recovers_the_drive_gain_on_an_effect_free_twin() {
     let m = LinearMapper::fit(&d);
     let k = drive_gains(ModelName::Ur7e);
     for j in 0..3 {
-        assert!((m.slope[j] - 1.0 / k[j]).abs() < 1e-6, "joint {j}: slope {} vs 1/k {}", m.slope[j], 1.0 / k[j]);
+        assert!(
+            (m.slope[j] - 1.0 / k[j]).abs() < 1e-6,
+            "joint {j}: slope {} vs 1/k {}",
+            m.slope[j],
+            1.0 / k[j]
+        );
     }
 }
 
 #[test]
 fn streaming_returns_every_fourth_update_without_history_mixups() {
-    let m = LinearMapper { slope: [2.0; 6], offset: [0.5; 6] };
+    let m = LinearMapper {
+        slope: [2.0; 6],
+        offset: [0.5; 6],
+    };
     let mut s = StreamingLinear::new(m, 4);
     let mut outs = Vec::new();
     for i in 0..12 {
@@ -77,7 +95,10 @@ fn streaming_returns_every_fourth_update_without_history_mixups() {
             outs.push(c[0]);
         }
     }
-    assert_eq!(outs, vec![2.0 * 3.0 + 0.5, 2.0 * 7.0 + 0.5, 2.0 * 11.0 + 0.5]);
+    assert_eq!(
+        outs,
+        vec![2.0 * 3.0 + 0.5, 2.0 * 7.0 + 0.5, 2.0 * 11.0 + 0.5]
+    );
     s.reset();
     assert!(s.push(&[0.0; X_DIM]).is_none());
 }
@@ -85,16 +106,43 @@ fn streaming_returns_every_fourth_update_without_history_mixups() {
 #[test]
 fn train_and_eval_cli_and_corrupt_folders() {
     let dir = tempfile::tempdir().unwrap();
-    let data = recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
+    let data = recording(
+        dir.path(),
+        "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
+        40.0,
+    );
     let out = dir.path().join("linear");
-    let calm = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_calm")).args(args).output().unwrap();
-    let o = calm(&["train-mapper", "--data", data.to_str().unwrap(), "--model", "linear", "--out", out.to_str().unwrap(), "--json"]);
+    let calm = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_calm"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = calm(&[
+        "train-mapper",
+        "--data",
+        data.to_str().unwrap(),
+        "--model",
+        "linear",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for f in ["model.json", "normalization.json", "metrics.json"] {
         assert!(out.join(f).exists(), "{f}");
     }
     let plot = dir.path().join("plots");
-    let o = calm(&["eval-mapper", "--data", data.to_str().unwrap(), "--models", out.to_str().unwrap(), "--plot", plot.to_str().unwrap(), "--json"]);
+    let o = calm(&[
+        "eval-mapper",
+        "--data",
+        data.to_str().unwrap(),
+        "--models",
+        out.to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let m = &v["models"]["linear"];
@@ -111,13 +159,23 @@ fn train_and_eval_cli_and_corrupt_folders() {
     std::fs::copy(out.join("model.json"), bad.join("model.json")).unwrap();
     let e = load_model(&bad).unwrap_err().to_string();
     assert!(e.contains("normalization.json"), "{e}");
-    std::fs::write(bad.join("normalization.json"), r#"{"x_mean":[0.0],"x_std":[1.0],"y_mean":[0,0,0,0,0,0],"y_std":[1,1,1,1,1,1]}"#).unwrap();
+    std::fs::write(
+        bad.join("normalization.json"),
+        r#"{"x_mean":[0.0],"x_std":[1.0],"y_mean":[0,0,0,0,0,0],"y_std":[1,1,1,1,1,1]}"#,
+    )
+    .unwrap();
     let e = load_model(&bad).unwrap_err().to_string();
     assert!(e.contains("x_mean") && e.contains("expected 30"), "{e}");
     std::fs::write(bad.join("model.json"), r#"{"kind":"linear","history":120,"horizon":60,"weights":{"slope":[1,1,1],"offset":[0,0,0,0,0,0]}}"#).unwrap();
     let e = load_model(&bad).unwrap_err().to_string();
     assert!(e.contains("model.json"), "{e}");
-    let o = calm(&["eval-mapper", "--data", data.to_str().unwrap(), "--models", bad.to_str().unwrap()]);
+    let o = calm(&[
+        "eval-mapper",
+        "--data",
+        data.to_str().unwrap(),
+        "--models",
+        bad.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
 }
 
@@ -147,24 +205,70 @@ fn tiny_cfg() -> calm::config::MapperSection {
 }
 
 fn tiny_transformer() -> Arch {
-    Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.1, pos_init_std: 1.0 }
+    Arch::Transformer {
+        d_model: 16,
+        layers: 2,
+        heads: 2,
+        d_ff: 32,
+        dropout: 0.1,
+        pos_init_std: 1.0,
+    }
 }
 
-fn train_tiny(data: &MapperData, cfg: &calm::config::MapperSection, ck: &std::path::Path, seed: u64, resume: bool) -> Result<(calm::mapper::MapperModel, calm::mapper::TrainOutcome), calm::mapper::TrainError> {
+fn train_tiny(
+    data: &MapperData,
+    cfg: &calm::config::MapperSection,
+    ck: &std::path::Path,
+    seed: u64,
+    resume: bool,
+) -> Result<(calm::mapper::MapperModel, calm::mapper::TrainOutcome), calm::mapper::TrainError> {
     let arch = match tiny_transformer() {
-        Arch::Transformer { d_model, layers, heads, d_ff, pos_init_std, .. } => Arch::Transformer { d_model, layers, heads, d_ff, dropout: cfg.transformer.dropout, pos_init_std },
+        Arch::Transformer {
+            d_model,
+            layers,
+            heads,
+            d_ff,
+            pos_init_std,
+            ..
+        } => Arch::Transformer {
+            d_model,
+            layers,
+            heads,
+            d_ff,
+            dropout: cfg.transformer.dropout,
+            pos_init_std,
+        },
         other => other,
     };
-    let job = TrainJob { data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg, seed, checkpoint: ck.to_path_buf(), resume };
+    let job = TrainJob {
+        data,
+        arch,
+        lr: 1e-3,
+        dense: 1,
+        schedule: cfg.lr_schedule,
+        cfg,
+        seed,
+        checkpoint: ck.to_path_buf(),
+        resume,
+    };
     calm::mapper::train::train(job, &mut |_, _, _, _| {})
 }
 
 /// A resumed run's epochs equal the uninterrupted run's: learning rate and held-out loss.
-fn assert_same_trajectory(resumed: &[calm::mapper::train::EpochRecord], full: &[calm::mapper::train::EpochRecord]) {
+fn assert_same_trajectory(
+    resumed: &[calm::mapper::train::EpochRecord],
+    full: &[calm::mapper::train::EpochRecord],
+) {
     assert_eq!(resumed.len(), full.len());
     for (a, b) in resumed.iter().zip(full) {
         assert_eq!(a.lr, b.lr, "epoch {}: the learning rate departs", a.epoch);
-        assert!((a.heldout_loss - b.heldout_loss).abs() <= 1e-6 * b.heldout_loss.abs().max(1e-3), "epoch {}: resumed run departs from the uninterrupted one: {} vs {}", a.epoch, a.heldout_loss, b.heldout_loss);
+        assert!(
+            (a.heldout_loss - b.heldout_loss).abs() <= 1e-6 * b.heldout_loss.abs().max(1e-3),
+            "epoch {}: resumed run departs from the uninterrupted one: {} vs {}",
+            a.epoch,
+            a.heldout_loss,
+            b.heldout_loss
+        );
     }
 }
 
@@ -172,7 +276,11 @@ fn assert_same_trajectory(resumed: &[calm::mapper::train::EpochRecord], full: &[
 /// killed-run tests.
 fn killed_run_case() -> (tempfile::TempDir, MapperData, calm::config::MapperSection) {
     let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
+    let data = twin_data(
+        dir.path(),
+        "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
+        30.0,
+    );
     let mut cfg = tiny_cfg();
     cfg.transformer.dropout = 0.0;
     cfg.max_epochs = 4;
@@ -183,9 +291,28 @@ fn killed_run_case() -> (tempfile::TempDir, MapperData, calm::config::MapperSect
 /// epochs' checkpoints.
 fn kill_in_epoch_3(data: &MapperData, cfg: &calm::config::MapperSection, part: &std::path::Path) {
     let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let arch = Arch::Transformer { d_model: 16, layers: 2, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0 };
-        let job = TrainJob { data, arch, lr: 1e-3, dense: 1, schedule: cfg.lr_schedule, cfg, seed: 5, checkpoint: part.to_path_buf(), resume: false };
-        calm::mapper::train::train(job, &mut |epoch, _, _, _| assert!(epoch < 3, "killed in epoch 3"))
+        let arch = Arch::Transformer {
+            d_model: 16,
+            layers: 2,
+            heads: 2,
+            d_ff: 32,
+            dropout: 0.0,
+            pos_init_std: 1.0,
+        };
+        let job = TrainJob {
+            data,
+            arch,
+            lr: 1e-3,
+            dense: 1,
+            schedule: cfg.lr_schedule,
+            cfg,
+            seed: 5,
+            checkpoint: part.to_path_buf(),
+            resume: false,
+        };
+        calm::mapper::train::train(job, &mut |epoch, _, _, _| {
+            assert!(epoch < 3, "killed in epoch 3")
+        })
     }));
     assert!(killed.is_err());
 }
@@ -199,7 +326,10 @@ fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
     cfg.lr_schedule = calm::config::LrSchedule::Budget;
     let (_, full) = train_tiny(&data, &cfg, &dir.path().join("full"), 5, false).unwrap();
     let lrs: Vec<f64> = full.curve.iter().map(|c| c.lr).collect();
-    assert!(lrs.windows(2).all(|w| w[1] < w[0]), "the budget schedule decays every epoch: {lrs:?}");
+    assert!(
+        lrs.windows(2).all(|w| w[1] < w[0]),
+        "the budget schedule decays every epoch: {lrs:?}"
+    );
     let part = dir.path().join("part");
     kill_in_epoch_3(&data, &cfg, &part);
     let (_, resumed) = train_tiny(&data, &cfg, &part, 5, true).unwrap();
@@ -222,8 +352,14 @@ fn a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
     let mut raw = cfg.clone();
     raw.ema_decay = 0.0;
     let (_, plain) = train_tiny(&data, &raw, &dir.path().join("raw"), 5, false).unwrap();
-    assert_ne!(full.curve[0].heldout_loss, plain.curve[0].heldout_loss, "averaging changes the model judged");
-    assert_eq!(full.curve[0].train_loss, plain.curve[0].train_loss, "but not the raw weights' training");
+    assert_ne!(
+        full.curve[0].heldout_loss, plain.curve[0].heldout_loss,
+        "averaging changes the model judged"
+    );
+    assert_eq!(
+        full.curve[0].train_loss, plain.curve[0].train_loss,
+        "but not the raw weights' training"
+    );
     let part = dir.path().join("part");
     kill_in_epoch_3(&data, &cfg, &part);
     assert!(part.join("ema.bpk").is_file());
@@ -240,11 +376,18 @@ fn a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
 #[test]
 fn budget_schedule_decays_linearly_over_the_epochs_the_budget_holds() {
     use calm::mapper::train::budget_lr;
-    assert_eq!(budget_lr(2e-3, 1, 60, 1200.0, 0.0), 2e-3, "epoch 1 runs at the full rate");
+    assert_eq!(
+        budget_lr(2e-3, 1, 60, 1200.0, 0.0),
+        2e-3,
+        "epoch 1 runs at the full rate"
+    );
     // 1,200 s at 40 s per epoch: 30 epochs.
     assert!((budget_lr(1.0, 16, 60, 1200.0, 40.0) - 0.5).abs() < 1e-12);
     assert!((budget_lr(1.0, 30, 60, 1200.0, 40.0) - 1.0 / 30.0).abs() < 1e-12);
-    assert!((budget_lr(1.0, 45, 60, 1200.0, 40.0) - 0.5 / 30.0).abs() < 1e-12, "past the estimate: the floor");
+    assert!(
+        (budget_lr(1.0, 45, 60, 1200.0, 40.0) - 0.5 / 30.0).abs() < 1e-12,
+        "past the estimate: the floor"
+    );
     // max_epochs binds first.
     assert!((budget_lr(1.0, 6, 10, 1200.0, 40.0) - 0.5).abs() < 1e-12);
     for e in 1..40 {
@@ -259,19 +402,56 @@ fn budget_schedule_decays_linearly_over_the_epochs_the_budget_holds() {
 fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
+    let data = twin_data(
+        dir.path(),
+        "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
+        30.0,
+    );
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 1;
     let ck = dir.path().join("ck");
-    let job = |dense: usize, arch: Arch, resume: bool| TrainJob { data: &data, arch, lr: 1e-3, dense, schedule: cfg.lr_schedule, cfg: &cfg, seed: 2, checkpoint: ck.clone(), resume };
-    let (model, out) = calm::mapper::train::train(job(4, tiny_transformer(), false), &mut |_, _, _, _| {}).unwrap();
+    let job = |dense: usize, arch: Arch, resume: bool| TrainJob {
+        data: &data,
+        arch,
+        lr: 1e-3,
+        dense,
+        schedule: cfg.lr_schedule,
+        cfg: &cfg,
+        seed: 2,
+        checkpoint: ck.clone(),
+        resume,
+    };
+    let (model, out) =
+        calm::mapper::train::train(job(4, tiny_transformer(), false), &mut |_, _, _, _| {})
+            .unwrap();
     assert!(out.best_heldout_loss.is_finite() && out.curve[0].train_loss.is_finite());
-    assert_eq!(model.norm.anchor_lag, 3, "positions relative to the first of the 4 supervised tokens");
-    let e = calm::mapper::train::train(job(2, tiny_transformer(), true), &mut |_, _, _, _| {}).unwrap_err().to_string();
+    assert_eq!(
+        model.norm.anchor_lag, 3,
+        "positions relative to the first of the 4 supervised tokens"
+    );
+    let e = calm::mapper::train::train(job(2, tiny_transformer(), true), &mut |_, _, _, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("other settings"), "{e}");
-    let e = calm::mapper::train::train(job(4, Arch::Mlp { hidden: vec![8] }, false), &mut |_, _, _, _| {}).unwrap_err().to_string();
+    let e = calm::mapper::train::train(
+        job(4, Arch::Mlp { hidden: vec![8] }, false),
+        &mut |_, _, _, _| {},
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("MLP"), "{e}");
-    let (gru, _) = calm::mapper::train::train(job(3, Arch::Gru { hidden: 8, layers: 1 }, false), &mut |_, _, _, _| {}).unwrap();
+    let (gru, _) = calm::mapper::train::train(
+        job(
+            3,
+            Arch::Gru {
+                hidden: 8,
+                layers: 1,
+            },
+            false,
+        ),
+        &mut |_, _, _, _| {},
+    )
+    .unwrap();
     assert_eq!(gru.norm.anchor_lag, 2);
 }
 
@@ -279,7 +459,11 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
 fn training_resumes_after_an_interruption_and_continues_the_same_run() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
+    let data = twin_data(
+        dir.path(),
+        "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
+        40.0,
+    );
     let mut cfg = tiny_cfg();
     // Dropout draws from burn's shared RNG, whose order across the data-parallel threads is not
     // fixed: bit-exact continuation is checked without it.
@@ -301,9 +485,14 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
     assert_eq!(three.epochs, 3);
     assert_eq!(three.curve.len(), 3);
     assert_same_trajectory(&three.curve, &full.curve);
-    assert!(full.curve.iter().all(|c| c.heldout_loss.is_finite() && c.train_loss.is_finite()));
+    assert!(full
+        .curve
+        .iter()
+        .all(|c| c.heldout_loss.is_finite() && c.train_loss.is_finite()));
     // Another seed (or architecture, or data) refuses to resume into the same checkpoint.
-    let e = train_tiny(&data, &cfg, &part, 4, true).unwrap_err().to_string();
+    let e = train_tiny(&data, &cfg, &part, 4, true)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("other settings"), "{e}");
 }
 
@@ -311,7 +500,11 @@ fn training_resumes_after_an_interruption_and_continues_the_same_run() {
 fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [4, 4, 3, 1, 1, 1]\n", 30.0);
+    let data = twin_data(
+        dir.path(),
+        "[[effect]]\nkind = \"viscous\"\ncoeff = [4, 4, 3, 1, 1, 1]\n",
+        30.0,
+    );
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 1;
     let (model, _) = train_tiny(&data, &cfg, &dir.path().join("ck"), 1, false).unwrap();
@@ -321,20 +514,39 @@ fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() 
     let ts: Vec<usize> = data.held_windows(cfg.history, cfg.horizon, 17);
     let a = model.forecast_batch(&data.x, &ts);
     let b = loaded.forecast_batch(&data.x, &ts);
-    let worst = a.iter().flatten().flatten().zip(b.iter().flatten().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-    assert!(worst < 1e-9, "a saved and reloaded mapper must forecast identically (max diff {worst})");
+    let worst = a
+        .iter()
+        .flatten()
+        .flatten()
+        .zip(b.iter().flatten().flatten())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-9,
+        "a saved and reloaded mapper must forecast identically (max diff {worst})"
+    );
     assert!(a.iter().flatten().flatten().all(|v| v.is_finite()));
 
     // Streaming from the episode start: every 4th push equals the batch forecast's first step
     // of the window ending there (once a full history has arrived).
-    let mut s = StreamingNet::new(loaded.net.clone().unwrap(), loaded.norm.clone(), cfg.history, 4);
+    let mut s = StreamingNet::new(
+        loaded.net.clone().unwrap(),
+        loaded.norm.clone(),
+        cfg.history,
+        4,
+    );
     let mut checked = 0;
     for t in 0..200 {
         if let Some(c) = s.push(&data.x[t]) {
             if t + 1 >= cfg.history {
                 let want = loaded.forecast(&data.x, t)[0];
                 for j in 0..6 {
-                    assert!((c[j] - want[j]).abs() < 1e-5, "t {t} joint {j}: stream {} vs batch {}", c[j], want[j]);
+                    assert!(
+                        (c[j] - want[j]).abs() < 1e-5,
+                        "t {t} joint {j}: stream {} vs batch {}",
+                        c[j],
+                        want[j]
+                    );
                 }
                 checked += 1;
             }
@@ -355,12 +567,16 @@ fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() 
     let e = load_model(&bad).unwrap_err().to_string();
     assert!(e.contains("weights.bpk"), "{e}");
     std::fs::copy(out.join("weights.bpk"), bad.join("weights.bpk")).unwrap();
-    let spec = std::fs::read_to_string(out.join("model.json")).unwrap().replace("\"d_model\": 16", "\"d_model\": 32");
+    let spec = std::fs::read_to_string(out.join("model.json"))
+        .unwrap()
+        .replace("\"d_model\": 16", "\"d_model\": 32");
     std::fs::write(bad.join("model.json"), spec).unwrap();
     let e = load_model(&bad).unwrap_err().to_string();
     assert!(e.contains("does not match"), "{e}");
     std::fs::copy(out.join("model.json"), bad.join("model.json")).unwrap();
-    let norm = std::fs::read_to_string(out.join("normalization.json")).unwrap().replace("\"velocity_scale\": 0.0005", "\"velocity_scale\": -1.0");
+    let norm = std::fs::read_to_string(out.join("normalization.json"))
+        .unwrap()
+        .replace("\"velocity_scale\": 0.0005", "\"velocity_scale\": -1.0");
     std::fs::write(bad.join("normalization.json"), norm).unwrap();
     let e = load_model(&bad).unwrap_err().to_string();
     assert!(e.contains("velocity_scale"), "{e}");
@@ -369,20 +585,56 @@ fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() 
 #[test]
 fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     let dir = tempfile::tempdir().unwrap();
-    let data = recording(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 40.0);
+    let data = recording(
+        dir.path(),
+        "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
+        40.0,
+    );
     let mut cfg = Config::profile("quick").unwrap();
     cfg.mapper = tiny_cfg();
-    cfg.mapper.transformer = calm::config::TransformerSection { d_model: 16, layers: 1, heads: 2, d_ff: 32, dropout: 0.0, pos_init_std: 1.0, lr: 1e-3, dense_positions: 1, lr_schedule: None };
+    cfg.mapper.transformer = calm::config::TransformerSection {
+        d_model: 16,
+        layers: 1,
+        heads: 2,
+        d_ff: 32,
+        dropout: 0.0,
+        pos_init_std: 1.0,
+        lr: 1e-3,
+        dense_positions: 1,
+        lr_schedule: None,
+    };
     let cfg_path = dir.path().join("tiny.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
     let out = dir.path().join("tf");
-    let calm = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_calm")).args(args).output().unwrap();
-    let base = ["train-mapper", "--data", data.to_str().unwrap(), "--model", "transformer", "--config", cfg_path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"];
+    let calm = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_calm"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let base = [
+        "train-mapper",
+        "--data",
+        data.to_str().unwrap(),
+        "--model",
+        "transformer",
+        "--config",
+        cfg_path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ];
     let o = calm(&[&base[..], &["--max-epochs", "1"]].concat());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["heldout"]["training"]["epochs"], 1);
-    for f in ["model.json", "normalization.json", "metrics.json", "weights.bpk", "checkpoint/state.json"] {
+    for f in [
+        "model.json",
+        "normalization.json",
+        "metrics.json",
+        "weights.bpk",
+        "checkpoint/state.json",
+    ] {
         assert!(out.join(f).exists(), "{f}");
     }
     let o = calm(&[&base[..], &["--max-epochs", "2", "--resume"]].concat());
@@ -391,7 +643,14 @@ fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     assert_eq!(v["heldout"]["training"]["epochs"], 2);
     assert_eq!(v["heldout"]["training"]["resumed"], true);
     assert!(out.join("learning_curve.png").exists());
-    let o = calm(&["eval-mapper", "--data", data.to_str().unwrap(), "--models", out.to_str().unwrap(), "--json"]);
+    let o = calm(&[
+        "eval-mapper",
+        "--data",
+        data.to_str().unwrap(),
+        "--models",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["models"]["tf"]["mae"].as_f64().unwrap().is_finite());
@@ -410,11 +669,19 @@ fn shipped_mapper_models_load_and_forecast() {
             let dir = root.join(set).join(kind);
             let m = load_model(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
             let (h, f) = m.windows();
-            let x: Vec<[f64; X_DIM]> = (0..h + 3).map(|k| std::array::from_fn(|c| ((k * 3 + c) as f64 * 0.01).sin())).collect();
+            let x: Vec<[f64; X_DIM]> = (0..h + 3)
+                .map(|k| std::array::from_fn(|c| ((k * 3 + c) as f64 * 0.01).sin()))
+                .collect();
             let fc = m.forecast(&x, h + 2);
             assert_eq!(fc.len(), f);
-            assert!(fc.iter().flatten().all(|v| v.is_finite()), "{}", dir.display());
-            let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+            assert!(
+                fc.iter().flatten().all(|v| v.is_finite()),
+                "{}",
+                dir.display()
+            );
+            let metrics: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap())
+                    .unwrap();
             assert!(metrics["mae"].as_f64().unwrap() > 0.0);
             loaded += 1;
         }
@@ -453,27 +720,55 @@ fn relative_encoding_ignores_where_on_the_trajectory_the_motion_happened() {
     };
     let (a, b) = (enc(&rel, window), enc(&rel, &moved));
     assert_eq!(a.len(), h * X_DIM);
-    let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-    assert!(worst < 1e-4, "relative encoding must not see the offset (max diff {worst})");
-    let worst_abs = enc(&abs, window).iter().zip(&enc(&abs, &moved)).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-    assert!(worst_abs > 0.1, "absolute encoding should see it ({worst_abs})");
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-4,
+        "relative encoding must not see the offset (max diff {worst})"
+    );
+    let worst_abs = enc(&abs, window)
+        .iter()
+        .zip(&enc(&abs, &moved))
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst_abs > 0.1,
+        "absolute encoding should see it ({worst_abs})"
+    );
     // The latest q^sim is the reference: it encodes as exactly its z-scored zero.
     let last = &a[(h - 1) * X_DIM..];
     for j in 0..6 {
-        assert!((last[12 + j] as f64 - (0.0 - rel.x_mean[12 + j]) / rel.x_std[12 + j]).abs() < 1e-5);
+        assert!(
+            (last[12 + j] as f64 - (0.0 - rel.x_mean[12 + j]) / rel.x_std[12 + j]).abs() < 1e-5
+        );
     }
     // Mirroring encodes the negated window.
     let neg: Vec<[f64; X_DIM]> = window.iter().map(|r| r.map(|v| -v)).collect();
     let mut m = Vec::new();
     rel.encode_window_signed(window, &[-1.0; 6], &mut m);
-    let worst = m.iter().zip(&enc(&rel, &neg)).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-    assert!(worst < 1e-4, "mirrored window must equal the negated one (max diff {worst})");
+    let worst = m
+        .iter()
+        .zip(&enc(&rel, &neg))
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-4,
+        "mirrored window must equal the negated one (max diff {worst})"
+    );
     // One joint mirrored: only its five channels change.
     let mut one = Vec::new();
     rel.encode_window_signed(window, &[1.0, 1.0, -1.0, 1.0, 1.0, 1.0], &mut one);
     for (i, (x, y)) in one.iter().zip(&a).enumerate() {
         if (i % X_DIM) % 6 != 2 {
-            assert_eq!(x, y, "channel {} of a joint not mirrored changed", i % X_DIM);
+            assert_eq!(
+                x,
+                y,
+                "channel {} of a joint not mirrored changed",
+                i % X_DIM
+            );
         }
     }
     assert!(one.iter().zip(&a).any(|(x, y)| x != y));
@@ -494,29 +789,53 @@ fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
     let loss = |w: f64| {
         let mut c = cfg.clone();
         c.first_step_weight = w;
-        calm::nn::to_vec(calm::mapper::train::alignment_loss(pred.clone(), target.clone(), &c))[0] as f64
+        calm::nn::to_vec(calm::mapper::train::alignment_loss(
+            pred.clone(),
+            target.clone(),
+            &c,
+        ))[0] as f64
     };
     let h = 0.5 * (e0 as f64).powi(2);
     assert!((loss(0.0) - h / f as f64).abs() < 1e-7, "{}", loss(0.0));
-    assert!((loss(3.0) - (h / f as f64 + 3.0 * h)).abs() < 1e-6, "{}", loss(3.0));
+    assert!(
+        (loss(3.0) - (h / f as f64 + 3.0 * h)).abs() < 1e-6,
+        "{}",
+        loss(3.0)
+    );
 }
 
 #[test]
 fn time_budget_starts_no_epoch_that_would_end_past_it() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"viscous\"\ncoeff = [1, 1, 1, 1, 1, 1]\n", 30.0);
+    let data = twin_data(
+        dir.path(),
+        "[[effect]]\nkind = \"viscous\"\ncoeff = [1, 1, 1, 1, 1, 1]\n",
+        30.0,
+    );
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 5;
     // Far less than one epoch: a fresh run still trains one, then stops for the budget.
     cfg.max_minutes = 1e-6;
     let ck = dir.path().join("ck");
     let (_, out) = train_tiny(&data, &cfg, &ck, 3, false).unwrap();
-    assert_eq!((out.epochs, out.stopped.as_str()), (1, "time_budget"), "{out:?}");
+    assert_eq!(
+        (out.epochs, out.stopped.as_str()),
+        (1, "time_budget"),
+        "{out:?}"
+    );
     // Resuming with the budget spent adds nothing and still returns the best weights.
     let (model, out) = train_tiny(&data, &cfg, &ck, 3, true).unwrap();
-    assert_eq!((out.epochs, out.stopped.as_str(), out.resumed), (1, "time_budget", true));
-    assert!(model.forecast_batch(&data.x, &data.held_windows(24, 8, 50)).iter().flatten().flatten().all(|v| v.is_finite()));
+    assert_eq!(
+        (out.epochs, out.stopped.as_str(), out.resumed),
+        (1, "time_budget", true)
+    );
+    assert!(model
+        .forecast_batch(&data.x, &data.held_windows(24, 8, 50))
+        .iter()
+        .flatten()
+        .flatten()
+        .all(|v| v.is_finite()));
     // A budget that fits the epochs lets them all run.
     cfg.max_minutes = 60.0;
     let (_, out) = train_tiny(&data, &cfg, &ck, 3, true).unwrap();
@@ -527,7 +846,11 @@ fn time_budget_starts_no_epoch_that_would_end_past_it() {
 fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
-    let data = twin_data(dir.path(), "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n", 30.0);
+    let data = twin_data(
+        dir.path(),
+        "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
+        30.0,
+    );
     let mut cfg = tiny_cfg();
     cfg.max_epochs = 1;
     cfg.mirror_augmentation = calm::config::Mirror::Joint;
@@ -535,5 +858,10 @@ fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
     let (model, out) = train_tiny(&data, &cfg, &dir.path().join("ck"), 5, false).unwrap();
     assert!(out.curve[0].train_loss.is_finite() && out.curve[0].heldout_loss.is_finite());
     let ts = data.held_windows(cfg.history, cfg.horizon, 31);
-    assert!(model.forecast_batch(&data.x, &ts).iter().flatten().flatten().all(|v| v.is_finite()));
+    assert!(model
+        .forecast_batch(&data.x, &ts)
+        .iter()
+        .flatten()
+        .flatten()
+        .all(|v| v.is_finite()));
 }

@@ -18,13 +18,26 @@ fn settings() -> calm::config::PpoSection {
 }
 
 fn arch() -> PolicyArch {
-    PolicyArch { obs_dim: 6, act_dim: 2, hidden: vec![64, 64], activation: "elu".into(), init_log_std: -0.5 }
+    PolicyArch {
+        obs_dim: 6,
+        act_dim: 2,
+        hidden: vec![64, 64],
+        activation: "elu".into(),
+        init_log_std: -0.5,
+    }
 }
 
 #[test]
 fn gae_matches_hand_computation_and_stops_at_episode_ends() {
     // One env, 3 steps, done after step 1: advantages do not leak across the boundary.
-    let r = Rollout { n: 1, t: 3, values: vec![1.0, 2.0, 3.0], rewards: vec![1.0, 1.0, 1.0], dones: vec![false, true, false], ..Default::default() };
+    let r = Rollout {
+        n: 1,
+        t: 3,
+        values: vec![1.0, 2.0, 3.0],
+        rewards: vec![1.0, 1.0, 1.0],
+        dones: vec![false, true, false],
+        ..Default::default()
+    };
     let (g, l) = (0.9f32, 0.8f32);
     let (adv, ret) = gae(&r, &[4.0], g, l);
     let d2 = 1.0 + g * 4.0 - 3.0;
@@ -66,7 +79,10 @@ fn ppo_learns_point_mass_reach_within_bounded_iterations() {
     let mut det = 0;
     for _ in 0..249 {
         last = ppo.iterate(&mut env).unwrap();
-        assert!(last.kl.is_finite() && last.value_loss.is_finite(), "{last:?}");
+        assert!(
+            last.kl.is_finite() && last.value_loss.is_finite(),
+            "{last:?}"
+        );
         if last.success_rate >= 0.8 && last.mean_return > -16.0 {
             det = deterministic_successes(&ppo);
             if det >= 48 {
@@ -75,9 +91,18 @@ fn ppo_learns_point_mass_reach_within_bounded_iterations() {
         }
     }
     // The still policy returns about −48 over 60 steps; reaching and holding about −12.
-    assert!(first.mean_return.is_nan() || first.mean_return < -30.0, "first iteration already good: {first:?}");
-    eprintln!("point mass: {} iterations, return {:.1}, success {:.2}, deterministic {det}/64", last.iteration, last.mean_return, last.success_rate);
-    assert!(last.mean_return > -16.0 && last.success_rate >= 0.8, "did not learn in 250 iterations: {last:?}");
+    assert!(
+        first.mean_return.is_nan() || first.mean_return < -30.0,
+        "first iteration already good: {first:?}"
+    );
+    eprintln!(
+        "point mass: {} iterations, return {:.1}, success {:.2}, deterministic {det}/64",
+        last.iteration, last.mean_return, last.success_rate
+    );
+    assert!(
+        last.mean_return > -16.0 && last.success_rate >= 0.8,
+        "did not learn in 250 iterations: {last:?}"
+    );
     assert!(det >= 48, "deterministic policy reached {det}/64");
 }
 
@@ -98,7 +123,10 @@ fn checkpoint_resumes_policy_normaliser_and_schedule() {
     assert_eq!(back.lr, ppo.lr);
     assert_eq!(back.norm, ppo.norm);
     let obs = PointMass::new(8, 5).reset().unwrap();
-    assert_eq!(Ppo::act_mean(&back.policy(), &back.norm, &obs, 6), Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 6));
+    assert_eq!(
+        Ppo::act_mean(&back.policy(), &back.norm, &obs, 6),
+        Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 6)
+    );
     // Another architecture is refused, with the reason.
     let mut other = arch();
     other.hidden = vec![32];
@@ -113,11 +141,24 @@ fn behaviour_cloning_fits_the_actor_mean_and_refuses_bad_data() {
     // Targets a = tanh(W·o) of a fixed W: the cloned mean must fit them well.
     let mut ppo = Ppo::new(arch(), settings(), 5);
     let n = 2048;
-    let obs: Vec<f32> = (0..n * 6).map(|i| (((i * 7919) % 2000) as f32 / 1000.0) - 1.0).collect();
-    let targets: Vec<f32> = obs.chunks(6).flat_map(|o| [(o[0] - 0.5 * o[3]).tanh(), (0.8 * o[1] + o[4] * o[5]).tanh()]).collect();
+    let obs: Vec<f32> = (0..n * 6)
+        .map(|i| (((i * 7919) % 2000) as f32 / 1000.0) - 1.0)
+        .collect();
+    let targets: Vec<f32> = obs
+        .chunks(6)
+        .flat_map(|o| {
+            [
+                (o[0] - 0.5 * o[3]).tanh(),
+                (0.8 * o[1] + o[4] * o[5]).tanh(),
+            ]
+        })
+        .collect();
     let var: f32 = targets.iter().map(|t| t * t).sum::<f32>() / targets.len() as f32;
     let mse = ppo.behaviour_clone(&obs, &targets, 40, 256, 3e-3).unwrap();
-    assert!(mse < 0.05 * var as f64, "mse {mse} vs target variance {var}");
+    assert!(
+        mse < 0.05 * var as f64,
+        "mse {mse} vs target variance {var}"
+    );
     let pred = Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs[..6 * 8], 6);
     for (p, t) in pred.iter().zip(&targets[..16]) {
         assert!((p - t).abs() < 0.15, "{p} vs {t}");
@@ -125,7 +166,9 @@ fn behaviour_cloning_fits_the_actor_mean_and_refuses_bad_data() {
     let mut bad = obs.clone();
     bad[3] = f32::NAN;
     assert!(ppo.behaviour_clone(&bad, &targets, 1, 256, 1e-3).is_err());
-    assert!(ppo.behaviour_clone(&obs, &targets[1..], 1, 256, 1e-3).is_err());
+    assert!(ppo
+        .behaviour_clone(&obs, &targets[1..], 1, 256, 1e-3)
+        .is_err());
 }
 
 /// An environment that fails part-way through a rollout (as a simulator can).
@@ -158,14 +201,28 @@ impl VecEnv for FailingEnv {
 
 #[test]
 fn regression_env_failure_is_an_error_not_a_panic() {
-    let mut env = FailingEnv { inner: PointMass::new(4, 1), steps_left: 5 };
+    let mut env = FailingEnv {
+        inner: PointMass::new(4, 1),
+        steps_left: 5,
+    };
     let mut ppo = Ppo::new(arch(), settings(), 1);
-    let e = ppo.iterate(&mut env).err().expect("a failing environment must fail the iteration").to_string();
-    assert!(e.contains("iteration 1") && e.contains("simulated contact blow-up"), "{e}");
+    let e = ppo
+        .iterate(&mut env)
+        .err()
+        .expect("a failing environment must fail the iteration")
+        .to_string();
+    assert!(
+        e.contains("iteration 1") && e.contains("simulated contact blow-up"),
+        "{e}"
+    );
     assert_eq!(ppo.iteration, 0, "a failed iteration is not counted");
     // The point mass refuses non-finite actions instead of integrating them.
     let mut pm = PointMass::new(2, 1);
     pm.reset().unwrap();
-    let e = pm.step(&[0.0, f32::NAN, 0.0, 0.0]).err().unwrap().to_string();
+    let e = pm
+        .step(&[0.0, f32::NAN, 0.0, 0.0])
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("not finite"), "{e}");
 }

@@ -29,7 +29,13 @@ fn static_hold_effort_equals_rnea_gravity_torque() {
     let model = RobotModel::builtin(ModelName::Ur7e);
     for pose in 0..5 {
         let mut cfg = free_space_config();
-        cfg.sim.home_q = std::array::from_fn(|i| if i == 0 { 0.0 } else { rng.random_range(-2.5..2.5) });
+        cfg.sim.home_q = std::array::from_fn(|i| {
+            if i == 0 {
+                0.0
+            } else {
+                rng.random_range(-2.5..2.5)
+            }
+        });
         let mut w = world(&cfg);
         let q0 = cfg.sim.home_q;
         w.set_joint_targets(&q0, &[0.0; 6]);
@@ -40,9 +46,19 @@ fn static_hold_effort_equals_rnea_gravity_torque() {
         let tau = w.tau();
         for j in 0..6 {
             let tol = 0.02 * g[j].abs() + 0.02;
-            assert!((tau[j] - g[j]).abs() <= tol, "pose {pose} joint {j}: tau_sim {:.4} vs rnea {:.4} (q={:?})", tau[j], g[j], w.q());
+            assert!(
+                (tau[j] - g[j]).abs() <= tol,
+                "pose {pose} joint {j}: tau_sim {:.4} vs rnea {:.4} (q={:?})",
+                tau[j],
+                g[j],
+                w.q()
+            );
         }
-        assert!(w.qd().iter().all(|v| v.abs() < 1e-3), "arm still moving: {:?}", w.qd());
+        assert!(
+            w.qd().iter().all(|v| v.abs() < 1e-3),
+            "arm still moving: {:?}",
+            w.qd()
+        );
     }
 }
 
@@ -99,7 +115,10 @@ fn resting_box_normal_force_equals_its_weight() {
     }
     let mean = sum / 60.0;
     let weight = cfg.scene.box_mass * 9.81;
-    assert!((mean - weight).abs() <= 0.01 * weight, "normal {mean:.4} N vs m·g {weight:.4} N");
+    assert!(
+        (mean - weight).abs() <= 0.01 * weight,
+        "normal {mean:.4} N vs m·g {weight:.4} N"
+    );
     assert!(!w.contacts().wrist3.in_contact() && !w.contacts().upper_arm.in_contact());
 }
 
@@ -121,11 +140,20 @@ fn slide_after(tilt: f64) -> (f64, f64) {
 fn tilted_table_box_sticks_below_and_slides_above_the_friction_angle() {
     // μ = 0.4: friction angle atan(0.4) = 21.8°.
     let (stick, f) = slide_after(0.30); // 17.2°
-    assert!(stick < 0.003, "box moved {stick} m below the friction angle");
+    assert!(
+        stick < 0.003,
+        "box moved {stick} m below the friction angle"
+    );
     let weight = 0.5 * 9.81;
-    assert!((f - weight).abs() < 0.02 * weight, "contact force {f} N must carry the weight {weight} N");
+    assert!(
+        (f - weight).abs() < 0.02 * weight,
+        "contact force {f} N must carry the weight {weight} N"
+    );
     let (slide, _) = slide_after(0.50); // 28.6°
-    assert!(slide > 0.10, "box moved only {slide} m above the friction angle");
+    assert!(
+        slide > 0.10,
+        "box moved only {slide} m above the friction angle"
+    );
 }
 
 #[test]
@@ -137,9 +165,16 @@ fn same_seed_gives_bit_identical_trajectories_on_1_and_2_threads() {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let mut trace = Vec::new();
         for _ in 0..40 {
-            let actions: Vec<[f64; 6]> = (0..seeds.len()).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
+            let actions: Vec<[f64; 6]> = (0..seeds.len())
+                .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+                .collect();
             for o in b.step(&actions).unwrap() {
-                trace.extend(o.q.iter().chain(o.qd.iter()).chain(o.tau.iter()).map(|v| v.to_bits()));
+                trace.extend(
+                    o.q.iter()
+                        .chain(o.qd.iter())
+                        .chain(o.tau.iter())
+                        .map(|v| v.to_bits()),
+                );
                 trace.extend(o.box_pose.translation.vector.iter().map(|v| v.to_bits()));
             }
         }

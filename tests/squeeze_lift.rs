@@ -20,7 +20,10 @@ fn scripted_squeeze_lifts_the_large_box_for_five_seconds() {
             assert!(o.success, "{profile} {mass} kg: {o:?}");
             assert!(o.max_clearance >= 0.2 && o.longest_hold_s >= 5.0);
             assert_eq!(o.robot_table_contact_steps, 0, "{profile} {mass} kg");
-            assert!(o.squeeze_n > 5.0, "the box is held by the squeeze, not resting on something");
+            assert!(
+                o.squeeze_n > 5.0,
+                "the box is held by the squeeze, not resting on something"
+            );
         }
     }
 }

@@ -47,10 +47,29 @@ const F: usize = 5;
 
 fn archs() -> Vec<Arch> {
     vec![
-        Arch::Mlp { hidden: vec![32, 17] },
-        Arch::Gru { hidden: 12, layers: 2 },
-        Arch::Transformer { d_model: 16, layers: 1, heads: 4, d_ff: 24, dropout: 0.0, pos_init_std: 1.0 },
-        Arch::Transformer { d_model: 16, layers: 3, heads: 2, d_ff: 20, dropout: 0.0, pos_init_std: 1.0 },
+        Arch::Mlp {
+            hidden: vec![32, 17],
+        },
+        Arch::Gru {
+            hidden: 12,
+            layers: 2,
+        },
+        Arch::Transformer {
+            d_model: 16,
+            layers: 1,
+            heads: 4,
+            d_ff: 24,
+            dropout: 0.0,
+            pos_init_std: 1.0,
+        },
+        Arch::Transformer {
+            d_model: 16,
+            layers: 3,
+            heads: 2,
+            d_ff: 20,
+            dropout: 0.0,
+            pos_init_std: 1.0,
+        },
     ]
 }
 
@@ -59,21 +78,39 @@ fn sample(k: usize) -> [f64; X_DIM] {
 }
 
 fn norm() -> Normalization {
-    Normalization { velocity_scale: Some(0.5), relative_positions: true, anchor_lag: 3, x_mean: vec![0.1; X_DIM], x_std: vec![1.3; X_DIM], y_mean: vec![0.2; 6], y_std: vec![0.7; 6] }
+    Normalization {
+        velocity_scale: Some(0.5),
+        relative_positions: true,
+        anchor_lag: 3,
+        x_mean: vec![0.1; X_DIM],
+        x_std: vec![1.3; X_DIM],
+        y_mean: vec![0.2; 6],
+        y_std: vec![0.7; 6],
+    }
 }
 
 #[test]
 fn frozen_forward_equals_burn_for_every_learned_mapper() {
     let dev = calm::nn::cpu();
     for (i, arch) in archs().iter().enumerate() {
-        let net = init_net(arch, H, F, 11 + i as u64, &dev).with_skip([0.5, -0.3, 0.2, 1.0, 0.0, 0.7], [0.1, 0.0, -0.2, 0.3, 0.05, -0.1]);
+        let net = init_net(arch, H, F, 11 + i as u64, &dev).with_skip(
+            [0.5, -0.3, 0.2, 1.0, 0.0, 0.7],
+            [0.1, 0.0, -0.2, 0.3, 0.05, -0.1],
+        );
         let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
         let mut window = Vec::new();
         norm().encode_window(&rows, &mut window);
-        let want = calm::nn::to_vec(net.forward(calm::nn::tensor3(window.clone(), [1, H, X_DIM], &dev)));
+        let want =
+            calm::nn::to_vec(net.forward(calm::nn::tensor3(window.clone(), [1, H, X_DIM], &dev)));
         let got = net.freeze(H).forward_first(&window);
         for j in 0..6 {
-            assert!((got[j] - want[j]).abs() < 1e-4 * (1.0 + want[j].abs()), "{} joint {j}: frozen {} vs burn {}", arch.name(), got[j], want[j]);
+            assert!(
+                (got[j] - want[j]).abs() < 1e-4 * (1.0 + want[j].abs()),
+                "{} joint {j}: frozen {} vs burn {}",
+                arch.name(),
+                got[j],
+                want[j]
+            );
         }
     }
 }
@@ -102,7 +139,12 @@ fn streaming_pushes_allocate_nothing_once_running() {
         let x = calm::nn::tensor3(vec![0.1; H * X_DIM], [1, H, X_DIM], &dev);
         let (n_burn, _) = allocations(|| calm::nn::to_vec(net.forward(x)));
         assert!(n_burn > 0, "the counting allocator counts nothing");
-        assert_eq!(n, 0, "{}: {n} allocations in 64 streaming pushes", arch.name());
+        assert_eq!(
+            n,
+            0,
+            "{}: {n} allocations in 64 streaming pushes",
+            arch.name()
+        );
     }
 }
 
@@ -119,26 +161,57 @@ fn dense_forward_is_causal_and_ends_in_the_plain_forward() {
         for v in &mut b[(H - 1) * X_DIM..] {
             *v += 0.5; // change only the final input row
         }
-        let fa = |w: &Vec<f32>| calm::nn::to_vec(net.forward_tail(calm::nn::tensor3(w.clone(), [1, H, X_DIM], &dev), k));
+        let fa = |w: &Vec<f32>| {
+            calm::nn::to_vec(net.forward_tail(calm::nn::tensor3(w.clone(), [1, H, X_DIM], &dev), k))
+        };
         let (ta, tb) = (fa(&a), fa(&b));
         let per = F * 6;
         assert_eq!(ta.len(), k * per);
         // Tokens before the last see none of the change; the last does.
-        let diff = |r: usize| (0..per).map(|i| (ta[r * per + i] - tb[r * per + i]).abs()).fold(0.0, f32::max);
+        let diff = |r: usize| {
+            (0..per)
+                .map(|i| (ta[r * per + i] - tb[r * per + i]).abs())
+                .fold(0.0, f32::max)
+        };
         for r in 0..k - 1 {
-            assert!(diff(r) < 1e-6, "{}: token {} changed by {} with a later input", arch.name(), H - k + r, diff(r));
+            assert!(
+                diff(r) < 1e-6,
+                "{}: token {} changed by {} with a later input",
+                arch.name(),
+                H - k + r,
+                diff(r)
+            );
         }
-        assert!(diff(k - 1) > 1e-4, "{}: the final token ignores its own input", arch.name());
-        let plain: Vec<f32> = calm::nn::to_vec(net.forward(Tensor::from_data(burn::tensor::TensorData::new(a.clone(), [1, H, X_DIM]), &dev)));
+        assert!(
+            diff(k - 1) > 1e-4,
+            "{}: the final token ignores its own input",
+            arch.name()
+        );
+        let plain: Vec<f32> = calm::nn::to_vec(net.forward(Tensor::from_data(
+            burn::tensor::TensorData::new(a.clone(), [1, H, X_DIM]),
+            &dev,
+        )));
         let last = &ta[(k - 1) * per..];
-        assert!(plain.iter().zip(last).all(|(x, y)| (x - y).abs() < 1e-5), "{}: forward_tail's last row is forward", arch.name());
+        assert!(
+            plain.iter().zip(last).all(|(x, y)| (x - y).abs() < 1e-5),
+            "{}: forward_tail's last row is forward",
+            arch.name()
+        );
     }
 }
 
 #[test]
 fn anchor_lag_takes_positions_relative_to_an_earlier_row() {
     let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
-    let n = Normalization { velocity_scale: None, relative_positions: true, anchor_lag: 4, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    let n = Normalization {
+        velocity_scale: None,
+        relative_positions: true,
+        anchor_lag: 4,
+        x_mean: vec![0.0; X_DIM],
+        x_std: vec![1.0; X_DIM],
+        y_mean: vec![0.0; 6],
+        y_std: vec![1.0; 6],
+    };
     let mut out = Vec::new();
     n.encode_window(&rows, &mut out);
     let anchor = &rows[H - 1 - 4];

@@ -6,15 +6,25 @@ use std::process::Command;
 
 use calm::config::Config;
 use calm::ppo::VecEnv;
-use calm::task::{evaluate, Episode, Handoff, Outcome, ScriptedTeacher, Stage, StageEnv, TaskState, HANDOFF_FORMAT, TARGET_SCALE};
+use calm::task::{
+    evaluate, Episode, Handoff, Outcome, ScriptedTeacher, Stage, StageEnv, TaskState,
+    HANDOFF_FORMAT, TARGET_SCALE,
+};
 
 fn cfg() -> Config {
     Config::profile("quick").unwrap()
 }
 
-fn scripted_states(stage: Stage, episodes: usize, resets: Vec<calm::sim::SimSnapshot>) -> (calm::task::EvalReport, Vec<calm::sim::SimSnapshot>) {
+fn scripted_states(
+    stage: Stage,
+    episodes: usize,
+    resets: Vec<calm::sim::SimSnapshot>,
+) -> (calm::task::EvalReport, Vec<calm::sim::SimSnapshot>) {
     let c = cfg();
-    let mut p = ScriptedTeacher { stage, cfg: c.clone() };
+    let mut p = ScriptedTeacher {
+        stage,
+        cfg: c.clone(),
+    };
     evaluate(&c, stage, &mut p, episodes, 8, 3, 0, resets, true, |_| {}).unwrap()
 }
 
@@ -23,7 +33,11 @@ fn teacher_observations_have_the_contract_layout() {
     let c = cfg();
     let (_, rep) = scripted_states(Stage::Reposition, 4, vec![]);
     let (_, grasp) = scripted_states(Stage::Grasp, 4, rep.clone());
-    for (stage, resets) in [(Stage::Reposition, vec![]), (Stage::Grasp, rep), (Stage::Lift, grasp)] {
+    for (stage, resets) in [
+        (Stage::Reposition, vec![]),
+        (Stage::Grasp, rep),
+        (Stage::Lift, grasp),
+    ] {
         let env = StageEnv::new(&c, stage, 2, 1, 1, resets).unwrap();
         let o = env.observations();
         let d = stage.teacher_obs_dim();
@@ -34,12 +48,21 @@ fn teacher_observations_have_the_contract_layout() {
             assert!((o[i] - s.q[i] as f32).abs() < 1e-6, "q at 0..6");
             assert_eq!(o[12 + i], 0.0, "previous action is zero at the start");
         }
-        assert!((o[39] - (s.clearance / c.task.lift_height) as f32).abs() < 1e-6, "clearance at 39");
-        assert!((o[40] - (s.eps_xy[0] / TARGET_SCALE) as f32).abs() < 1e-6, "target error at 40..42");
+        assert!(
+            (o[39] - (s.clearance / c.task.lift_height) as f32).abs() < 1e-6,
+            "clearance at 39"
+        );
+        assert!(
+            (o[40] - (s.eps_xy[0] / TARGET_SCALE) as f32).abs() < 1e-6,
+            "target error at 40..42"
+        );
         let hot = &o[48..51];
         assert_eq!(hot, &stage.one_hot(), "stage one-hot at 48..51");
         if stage == Stage::Reposition {
-            assert!((o[51] - (4.0 * s.yaw_err).sin() as f32).abs() < 1e-5 && (o[52] - (4.0 * s.yaw_err).cos() as f32).abs() < 1e-5);
+            assert!(
+                (o[51] - (4.0 * s.yaw_err).sin() as f32).abs() < 1e-5
+                    && (o[52] - (4.0 * s.yaw_err).cos() as f32).abs() < 1e-5
+            );
         }
         // Wrist 3 starts beside the box's far (+x) face in every stage of this layout.
         assert!(o[27] > 0.0, "p^B_w.x = {}", o[27]);
@@ -99,7 +122,10 @@ fn stage_episode_ends_unsafe_states_and_timeouts() {
     let mut away = s0;
     away.eps_xy[0] += 0.02;
     let (r_out, _) = e.step(&c.task, &[0.0; 6], &away);
-    assert!(r_in.progress > 0.0 && r_out.progress < 0.0, "{r_in:?} {r_out:?}");
+    assert!(
+        r_in.progress > 0.0 && r_out.progress < 0.0,
+        "{r_in:?} {r_out:?}"
+    );
     // Nothing happens: the episode times out at its length.
     let mut e = Episode::new(Stage::Reposition);
     e.start(&s0);
@@ -118,7 +144,11 @@ fn stage_env_rejects_non_finite_actions_and_needs_resets_for_grasp() {
     let c = cfg();
     assert!(StageEnv::new(&c, Stage::Grasp, 1, 0, 1, vec![]).is_err());
     let mut env = StageEnv::new(&c, Stage::Reposition, 1, 0, 1, vec![]).unwrap();
-    let e = env.step_checked(&[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0]).err().expect("NaN action must be refused").to_string();
+    let e = env
+        .step_checked(&[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0])
+        .err()
+        .expect("NaN action must be refused")
+        .to_string();
     assert!(e.contains("not finite"), "{e}");
     assert_eq!(env.reset().unwrap().len(), 53);
 }
@@ -128,18 +158,42 @@ fn handoff_file_round_trip_and_wrong_stage_or_corruption_are_errors() {
     let dir = tempfile::tempdir().unwrap();
     let (_, rep) = scripted_states(Stage::Reposition, 3, vec![]);
     let path = dir.path().join("rep.json");
-    Handoff { format: HANDOFF_FORMAT.into(), stage: Stage::Reposition, policy: "scripted".into(), states: rep.clone() }.save(&path).unwrap();
+    Handoff {
+        format: HANDOFF_FORMAT.into(),
+        stage: Stage::Reposition,
+        policy: "scripted".into(),
+        states: rep.clone(),
+    }
+    .save(&path)
+    .unwrap();
     let back = Handoff::load(&path, Stage::Grasp).unwrap();
     assert_eq!(back.states, rep);
     let e = Handoff::load(&path, Stage::Lift).err().unwrap().to_string();
     assert!(e.contains("rep.json") && e.contains("Grasp"), "{e}");
-    std::fs::write(&path, "{\"format\": \"calm-handoff-1\", \"stage\": \"reposition\"").unwrap();
-    let e = Handoff::load(&path, Stage::Grasp).err().unwrap().to_string();
+    std::fs::write(
+        &path,
+        "{\"format\": \"calm-handoff-1\", \"stage\": \"reposition\"",
+    )
+    .unwrap();
+    let e = Handoff::load(&path, Stage::Grasp)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("not a handoff buffer"), "{e}");
     let mut bad = rep[0].clone();
     bad.box_quaternion = [0.0; 4];
-    Handoff { format: HANDOFF_FORMAT.into(), stage: Stage::Reposition, policy: "x".into(), states: vec![bad] }.save(&path).unwrap();
-    let e = Handoff::load(&path, Stage::Grasp).err().unwrap().to_string();
+    Handoff {
+        format: HANDOFF_FORMAT.into(),
+        stage: Stage::Reposition,
+        policy: "x".into(),
+        states: vec![bad],
+    }
+    .save(&path)
+    .unwrap();
+    let e = Handoff::load(&path, Stage::Grasp)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("state 0") && e.contains("quaternion"), "{e}");
 }
 
@@ -170,17 +224,56 @@ fn tiny_config(dir: &std::path::Path) -> std::path::PathBuf {
 
 #[test]
 fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
-    let out = calm().args(["eval-teacher", "--stage", "reposition", "--policy", "scripted", "--episodes", "6", "--envs", "3", "--json"]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = calm()
+        .args([
+            "eval-teacher",
+            "--stage",
+            "reposition",
+            "--policy",
+            "scripted",
+            "--episodes",
+            "6",
+            "--envs",
+            "3",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["stage"], "reposition");
     assert_eq!(v["episodes"], 6);
     let s = v["successes"].as_u64().unwrap();
-    let fails: u64 = v["failures"].as_object().unwrap().values().map(|x| x.as_u64().unwrap()).sum();
+    let fails: u64 = v["failures"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|x| x.as_u64().unwrap())
+        .sum();
     assert_eq!(s + fails, 6);
     assert!((v["success_rate"].as_f64().unwrap() - s as f64 / 6.0).abs() < 1e-12);
-    let out = calm().args(["eval-teacher", "--stage", "grasp", "--policy", "scripted", "--episodes", "2", "--json"]).output().unwrap();
-    assert_eq!(out.status.code(), Some(2), "missing resets must be a usage error");
+    let out = calm()
+        .args([
+            "eval-teacher",
+            "--stage",
+            "grasp",
+            "--policy",
+            "scripted",
+            "--episodes",
+            "2",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "missing resets must be a usage error"
+    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resets"));
 }
 
@@ -191,7 +284,11 @@ fn train_teacher_checkpoints_and_resumes_where_it_stopped() {
     let out = dir.path().join("teacher");
     let run = |iters: &str, resume: bool| {
         let mut c = calm();
-        c.args(["train-teacher", "--stage", "reposition", "--config"]).arg(&config).arg("--out").arg(&out).args(["--iterations", iters, "--seed", "3", "--json"]);
+        c.args(["train-teacher", "--stage", "reposition", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(&out)
+            .args(["--iterations", iters, "--seed", "3", "--json"]);
         if resume {
             c.arg("--resume");
         }
@@ -204,16 +301,36 @@ fn train_teacher_checkpoints_and_resumes_where_it_stopped() {
     assert!(first["bc"]["mse"].as_array().unwrap().len() == 2);
     let second = run("4", true);
     assert_eq!(second["iterations"], 4);
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let iters: Vec<u64> = lines.iter().map(|l| l["iteration"].as_u64().unwrap()).collect();
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let iters: Vec<u64> = lines
+        .iter()
+        .map(|l| l["iteration"].as_u64().unwrap())
+        .collect();
     assert_eq!(iters, vec![1, 2, 3, 4], "the resumed run continues the log");
-    for f in ["policy.bpk", "state.json", "metrics.json", "learning_curve.png", "bc.json", "config.toml", "checkpoint/state.json"] {
+    for f in [
+        "policy.bpk",
+        "state.json",
+        "metrics.json",
+        "learning_curve.png",
+        "bc.json",
+        "config.toml",
+        "checkpoint/state.json",
+    ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
     let e = second["eval"]["episodes"].as_u64().unwrap();
     assert_eq!(e, 6);
     // The shipped folder loads for evaluation.
-    let o = calm().args(["eval-teacher", "--stage", "reposition", "--policy"]).arg(&out).args(["--episodes", "3", "--envs", "3", "--json"]).output().unwrap();
+    let o = calm()
+        .args(["eval-teacher", "--stage", "reposition", "--policy"])
+        .arg(&out)
+        .args(["--episodes", "3", "--envs", "3", "--json"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
@@ -222,8 +339,26 @@ fn shipped_teachers_load_and_solve_their_stage() {
     // models/teacher-*/ as trained by tools/train_teachers.sh (README): each evaluated on a few
     // episodes from its own stage's reset states (grasp/lift: the resets.json stored with it).
     for (stage, episodes, need) in [("reposition", 8, 7), ("grasp", 8, 7), ("lift", 6, 3)] {
-        let out = calm().args(["eval-teacher", "--stage", stage, "--episodes", &episodes.to_string(), "--envs", "4", "--seed", "11", "--json"]).output().unwrap();
-        assert!(out.status.success(), "{stage}: {}", String::from_utf8_lossy(&out.stderr));
+        let out = calm()
+            .args([
+                "eval-teacher",
+                "--stage",
+                stage,
+                "--episodes",
+                &episodes.to_string(),
+                "--envs",
+                "4",
+                "--seed",
+                "11",
+                "--json",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{stage}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert!(v["successes"].as_u64().unwrap() >= need, "{stage}: {v}");
         assert_eq!(v["policy"], format!("models/teacher-{stage}"));
@@ -249,7 +384,10 @@ fn killed_teacher_training_resumes_from_its_last_checkpoint() {
     let state = out.join("checkpoint/state.json");
     let t0 = std::time::Instant::now();
     loop {
-        let it = std::fs::read_to_string(&state).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()).and_then(|v| v["iteration"].as_u64());
+        let it = std::fs::read_to_string(&state)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["iteration"].as_u64());
         if it.is_some_and(|i| i >= 2) {
             break;
         }
@@ -259,14 +397,48 @@ fn killed_teacher_training_resumes_from_its_last_checkpoint() {
     child.kill().unwrap();
     let _ = child.wait();
     // A kill between the checkpoint's two renames leaves the previous one as checkpoint.old.
-    let kept = if state.exists() { state.clone() } else { out.join("checkpoint.old/state.json") };
-    let at: u64 = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&kept).unwrap()).unwrap()["iteration"].as_u64().unwrap();
+    let kept = if state.exists() {
+        state.clone()
+    } else {
+        out.join("checkpoint.old/state.json")
+    };
+    let at: u64 =
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&kept).unwrap())
+            .unwrap()["iteration"]
+            .as_u64()
+            .unwrap();
     assert!(at < 400, "the run finished before it was killed");
     let target = at + 2;
-    let o = calm().args(["train-teacher", "--stage", "reposition", "--config"]).arg(&config).arg("--out").arg(&out).args(["--iterations", &target.to_string(), "--seed", "4", "--resume", "--json"]).output().unwrap();
+    let o = calm()
+        .args(["train-teacher", "--stage", "reposition", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--iterations",
+            &target.to_string(),
+            "--seed",
+            "4",
+            "--resume",
+            "--json",
+        ])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["iterations"].as_u64(), Some(target));
-    let iters: Vec<u64> = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"].as_u64().unwrap()).collect();
-    assert_eq!(iters, (1..=target).collect::<Vec<_>>(), "one log line per iteration, none lost or doubled");
+    let iters: Vec<u64> = std::fs::read_to_string(out.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(
+        iters,
+        (1..=target).collect::<Vec<_>>(),
+        "one log line per iteration, none lost or doubled"
+    );
 }

@@ -18,7 +18,10 @@ fn obs(k: f64, rot: UnitQuaternion<f64>) -> DeployableObs {
 
 #[test]
 fn teacher_observation_sizes_follow_the_contract() {
-    assert_eq!([Stage::Reposition, Stage::Grasp, Stage::Lift].map(|s| s.teacher_obs_dim()), [53, 54, 57]);
+    assert_eq!(
+        [Stage::Reposition, Stage::Grasp, Stage::Lift].map(|s| s.teacher_obs_dim()),
+        [53, 54, 57]
+    );
     assert_eq!(Stage::Grasp.one_hot(), [0.0, 1.0, 0.0]);
     assert_eq!(OBS_D, 34);
 }
@@ -31,7 +34,10 @@ fn deployable_observation_order_and_quaternion_sign() {
     let b = obs(1.0, neg).to_array();
     assert_eq!(a, b, "q and -q must give one observation");
     assert!(a[21] > 0.0);
-    assert!((a[21] - (0.2f64).cos() as f32).abs() < 1e-6 && (a[24] - (0.2f64).sin() as f32).abs() < 1e-6);
+    assert!(
+        (a[21] - (0.2f64).cos() as f32).abs() < 1e-6
+            && (a[24] - (0.2f64).sin() as f32).abs() < 1e-6
+    );
     assert_eq!(&a[0..6], &[1.0; 6]);
     assert_eq!(a[6], 1.1);
     assert_eq!(a[12], 1.2);
@@ -48,7 +54,10 @@ fn history_starts_with_copies_and_slides_oldest_first() {
     h.push(obs(0.0, id).to_array());
     let f = h.flatten().unwrap();
     assert_eq!(f.len(), HISTORY_K * OBS_D);
-    assert!(f.chunks(OBS_D).all(|r| r[0] == 0.0), "filled with copies of the first observation");
+    assert!(
+        f.chunks(OBS_D).all(|r| r[0] == 0.0),
+        "filled with copies of the first observation"
+    );
     for k in 1..=40 {
         h.push(obs(k as f64, id).to_array());
     }

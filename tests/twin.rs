@@ -13,7 +13,11 @@ use calm::twin::Twin;
 const DT: f64 = 1.0 / 120.0;
 
 fn effects(name: &str) -> Effects {
-    Effects::load(std::path::Path::new(&format!("{}/configs/effects/{name}.toml", env!("CARGO_MANIFEST_DIR")))).unwrap()
+    Effects::load(std::path::Path::new(&format!(
+        "{}/configs/effects/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    )))
+    .unwrap()
 }
 
 #[derive(Default)]
@@ -64,7 +68,9 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 /// above (`dir` = 1) or below (`dir` = −1) `frac` of its peak.
 fn moving(tr: &Trace, j: usize, dir: f64, frac: f64) -> Vec<usize> {
     let peak = tr.cmd_qd.iter().map(|v| v[j].abs()).fold(0.0, f64::max);
-    (120..tr.cmd_qd.len()).filter(|&k| dir * tr.cmd_qd[k][j] > frac * peak).collect()
+    (120..tr.cmd_qd.len())
+        .filter(|&k| dir * tr.cmd_qd[k][j] > frac * peak)
+        .collect()
 }
 
 #[test]
@@ -72,7 +78,15 @@ fn with_no_effects_twin_current_is_exactly_tau_sim_over_k_drive() {
     let cfg = Config::profile("quick").unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("none.mcap");
-    let info = PairedInfo { model: "ur7e".into(), hardware: "twin".into(), rate_hz: 120.0, k_drive: drive_gains(ModelName::Ur7e), effects_toml: String::new(), seed: 5, source: "none".into() };
+    let info = PairedInfo {
+        model: "ur7e".into(),
+        hardware: "twin".into(),
+        rate_hz: 120.0,
+        k_drive: drive_gains(ModelName::Ur7e),
+        effects_toml: String::new(),
+        seed: 5,
+        source: "none".into(),
+    };
     let mut w = PairedWriter::create(&path, &info).unwrap();
     let mut tw = Twin::new(&free_space(&cfg), effects("none"), 5).unwrap();
     let s = collect(&cfg, &mut tw, 20.0, 5, &mut w, |_| {}).unwrap();
@@ -84,7 +98,11 @@ fn with_no_effects_twin_current_is_exactly_tau_sim_over_k_drive() {
     let mut moved = 0.0f64;
     for p in &rec.samples {
         for j in 0..6 {
-            assert!((p.hw_current[j] - p.sim_tau[j] / k[j]).abs() < 1e-12, "joint {j} at t={}", p.t);
+            assert!(
+                (p.hw_current[j] - p.sim_tau[j] / k[j]).abs() < 1e-12,
+                "joint {j} at t={}",
+                p.t
+            );
             assert_eq!(p.hw_q[j], p.sim_q[j]);
         }
         moved = moved.max((p.cmd_q[0] - rec.samples[0].cmd_q[0]).abs());
@@ -102,7 +120,10 @@ fn coulomb_gives_a_current_jump_of_two_tau_c_over_k_at_reversals() {
         let d = |idx: Vec<usize>| mean(idx.into_iter().map(|i| tr.tw_i[i][j] - tr.sim_i[i][j]));
         let jump = d(moving(&tr, j, 1.0, 0.3)) - d(moving(&tr, j, -1.0, 0.3));
         let want = 2.0 * tc[j] / k[j];
-        assert!((jump - want).abs() < 0.1 * want, "joint {j}: jump {jump:.4} A, expected {want:.4} A");
+        assert!(
+            (jump - want).abs() < 0.1 * want,
+            "joint {j}: jump {jump:.4} A, expected {want:.4} A"
+        );
     }
 }
 
@@ -123,7 +144,10 @@ fn viscous_gives_a_current_offset_proportional_to_velocity() {
         }
         let slope = sxy / sxx;
         let want = b[j] / k[j];
-        assert!((slope - want).abs() < 0.1 * want, "joint {j}: slope {slope:.4} A·s/rad, expected {want:.4}");
+        assert!(
+            (slope - want).abs() < 0.1 * want,
+            "joint {j}: slope {slope:.4} A·s/rad, expected {want:.4}"
+        );
     }
 }
 
@@ -134,9 +158,18 @@ fn backlash_leaves_a_dead_band_of_its_width_in_link_motion() {
     for j in [0, 1] {
         let tr = run(fx.clone(), j, 0.4, 0.25, 9.0);
         // Link lag behind the command, beyond the nominal tracking error, by direction.
-        let lag = |idx: Vec<usize>| mean(idx.into_iter().map(|i| (tr.cmd_q[i][j] - tr.tw_q[i][j]) - (tr.cmd_q[i][j] - tr.sim_q[i][j])));
+        let lag = |idx: Vec<usize>| {
+            mean(
+                idx.into_iter()
+                    .map(|i| (tr.cmd_q[i][j] - tr.tw_q[i][j]) - (tr.cmd_q[i][j] - tr.sim_q[i][j])),
+            )
+        };
         let band = lag(moving(&tr, j, 1.0, 0.3)) - lag(moving(&tr, j, -1.0, 0.3));
-        assert!((band - width[j]).abs() < 0.15 * width[j], "joint {j}: dead band {band:.5} rad, expected {:.5}", width[j]);
+        assert!(
+            (band - width[j]).abs() < 0.15 * width[j],
+            "joint {j}: dead band {band:.5} rad, expected {:.5}",
+            width[j]
+        );
     }
 }
 
@@ -162,7 +195,10 @@ fn delay_moves_the_cross_correlation_peak_by_the_configured_time() {
     let b = center(tr.tw_i.iter().map(|v| v[1]).skip(120).collect());
     let lag = best_lag(&a, &b, 12);
     let want = (secs / DT).round() as usize;
-    assert_eq!(lag, want, "current peak at {lag} samples, expected {want} ({secs} s)");
+    assert_eq!(
+        lag, want,
+        "current peak at {lag} samples, expected {want} ({secs} s)"
+    );
     let qa = center(tr.sim_q.iter().map(|v| v[1]).skip(120).collect());
     let qb = center(tr.tw_q.iter().map(|v| v[1]).skip(120).collect());
     assert_eq!(best_lag(&qa, &qb, 12), want, "motion lag");
@@ -182,7 +218,10 @@ fn current_lag_is_a_first_order_lowpass_with_the_configured_time_constant() {
     }
     let alpha = num / den;
     let fitted = -DT / (1.0 - alpha).ln();
-    assert!((fitted - tau).abs() < 0.05 * tau, "fitted {fitted:.5} s, configured {tau} s");
+    assert!(
+        (fitted - tau).abs() < 0.05 * tau,
+        "fitted {fitted:.5} s, configured {tau} s"
+    );
 }
 
 #[test]
@@ -197,7 +236,11 @@ fn torque_constant_scales_the_current_by_its_inverse() {
             sxx += tr.sim_i[i][j] * tr.sim_i[i][j];
         }
         let ratio = sxy / sxx;
-        assert!((ratio - 1.0 / scale[j]).abs() < 1e-9, "joint {j}: ratio {ratio}, expected {}", 1.0 / scale[j]);
+        assert!(
+            (ratio - 1.0 / scale[j]).abs() < 1e-9,
+            "joint {j}: ratio {ratio}, expected {}",
+            1.0 / scale[j]
+        );
     }
 }
 
@@ -205,16 +248,28 @@ fn torque_constant_scales_the_current_by_its_inverse() {
 fn payload_changes_gravity_current_as_rnea_predicts() {
     let fx = effects("payload");
     let p = fx.get(EffectKind::Payload).next().unwrap().clone();
-    let payload = Payload { mass: p.param("mass")[0], com: nalgebra::Vector3::new(p.param("com")[0], p.param("com")[1], p.param("com")[2]) };
+    let payload = Payload {
+        mass: p.param("mass")[0],
+        com: nalgebra::Vector3::new(p.param("com")[0], p.param("com")[1], p.param("com")[2]),
+    };
     let tr = run(fx, 0, 0.0, 0.1, 3.0); // static hold at the home pose
     let model = RobotModel::builtin(ModelName::Ur7e);
     let k = drive_gains(ModelName::Ur7e);
     let last = tr.tw_q.len() - 1;
     let q = tr.tw_q[last];
-    let extra: Vec<f64> = model.gravity_torque(&q, Some(&payload)).iter().zip(model.gravity_torque(&q, None)).map(|(a, b)| a - b).collect();
+    let extra: Vec<f64> = model
+        .gravity_torque(&q, Some(&payload))
+        .iter()
+        .zip(model.gravity_torque(&q, None))
+        .map(|(a, b)| a - b)
+        .collect();
     for j in 1..4 {
         let got = (tr.tw_i[last][j] - tr.sim_i[last][j]) * k[j];
-        assert!((got - extra[j]).abs() < 0.03 * extra[j].abs() + 0.02, "joint {j}: {got:.4} N·m vs RNEA {:.4}", extra[j]);
+        assert!(
+            (got - extra[j]).abs() < 0.03 * extra[j].abs() + 0.02,
+            "joint {j}: {got:.4} N·m vs RNEA {:.4}",
+            extra[j]
+        );
     }
     assert!(extra[1].abs() > 1.0, "the pose must load the shoulder");
 }
@@ -226,10 +281,21 @@ fn current_noise_has_the_configured_std_and_quantum() {
     let quantum = fx.per_joint(EffectKind::CurrentNoise, "quantum", 0.0);
     let tr = run(fx, 0, 0.3, 0.25, 20.0);
     for j in [0, 2, 5] {
-        let d: Vec<f64> = (0..tr.tw_i.len()).map(|i| tr.tw_i[i][j] - tr.sim_i[i][j]).collect();
+        let d: Vec<f64> = (0..tr.tw_i.len())
+            .map(|i| tr.tw_i[i][j] - tr.sim_i[i][j])
+            .collect();
         let m = mean(d.iter().copied());
         let s = mean(d.iter().map(|x| (x - m).powi(2))).sqrt();
-        assert!((s - std[j]).abs() < 0.05 * std[j], "joint {j}: std {s:.4} vs {}", std[j]);
-        assert!(tr.tw_i.iter().all(|v| ((v[j] / quantum[j]) - (v[j] / quantum[j]).round()).abs() < 1e-6), "joint {j}: not quantised");
+        assert!(
+            (s - std[j]).abs() < 0.05 * std[j],
+            "joint {j}: std {s:.4} vs {}",
+            std[j]
+        );
+        assert!(
+            tr.tw_i
+                .iter()
+                .all(|v| ((v[j] / quantum[j]) - (v[j] / quantum[j]).round()).abs() < 1e-6),
+            "joint {j}: not quantised"
+        );
     }
 }

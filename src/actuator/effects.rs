@@ -75,7 +75,11 @@ impl EffectKind {
         match self {
             EffectKind::Coulomb => &[("torque", NonNeg)],
             EffectKind::Viscous => &[("coeff", NonNeg)],
-            EffectKind::Stribeck => &[("static_torque", NonNeg), ("coulomb_torque", NonNeg), ("velocity", Pos)],
+            EffectKind::Stribeck => &[
+                ("static_torque", NonNeg),
+                ("coulomb_torque", NonNeg),
+                ("velocity", Pos),
+            ],
             EffectKind::LoadFriction => &[("coeff", NonNeg)],
             EffectKind::Backlash => &[("width", NonNeg)],
             EffectKind::Delay => &[("seconds", NonNeg)],
@@ -110,7 +114,11 @@ pub struct Effect {
 
 impl Effect {
     pub fn param(&self, name: &str) -> &[f64] {
-        self.params.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_slice()).unwrap_or(&[])
+        self.params
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v.as_slice())
+            .unwrap_or(&[])
     }
 }
 
@@ -133,41 +141,86 @@ pub enum EffectsError {
     #[error("effects file '{file}' is not valid TOML: {message}")]
     Parse { file: String, message: String },
     #[error("effects file '{file}', {table}, field '{field}': {message}")]
-    Field { file: String, table: String, field: String, message: String },
+    Field {
+        file: String,
+        table: String,
+        field: String,
+        message: String,
+    },
 }
 
 impl Effects {
     pub fn none() -> Self {
-        Effects { effects: vec![], source: "<none>".into() }
+        Effects {
+            effects: vec![],
+            source: "<none>".into(),
+        }
     }
 
     pub fn load(path: &Path) -> Result<Self, EffectsError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| EffectsError::Io { file: file.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| EffectsError::Io {
+            file: file.clone(),
+            source,
+        })?;
         Self::parse(&text, &file)
     }
 
     pub fn parse(text: &str, file: &str) -> Result<Self, EffectsError> {
-        let root: toml::Table = text.parse().map_err(|e: toml::de::Error| EffectsError::Parse { file: file.into(), message: e.to_string() })?;
-        let ferr = |table: &str, field: &str, message: String| EffectsError::Field { file: file.into(), table: table.into(), field: field.into(), message };
+        let root: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| EffectsError::Parse {
+                file: file.into(),
+                message: e.to_string(),
+            })?;
+        let ferr = |table: &str, field: &str, message: String| EffectsError::Field {
+            file: file.into(),
+            table: table.into(),
+            field: field.into(),
+            message,
+        };
         for key in root.keys() {
             if key != "effect" {
-                return Err(ferr("top level", key, "unknown key (an effects file holds only [[effect]] tables)".into()));
+                return Err(ferr(
+                    "top level",
+                    key,
+                    "unknown key (an effects file holds only [[effect]] tables)".into(),
+                ));
             }
         }
         let list = match root.get("effect") {
-            None => return Ok(Effects { effects: vec![], source: file.into() }),
+            None => {
+                return Ok(Effects {
+                    effects: vec![],
+                    source: file.into(),
+                })
+            }
             Some(Value::Array(a)) => a,
-            Some(_) => return Err(ferr("top level", "effect", "must be an array of tables ([[effect]])".into())),
+            Some(_) => {
+                return Err(ferr(
+                    "top level",
+                    "effect",
+                    "must be an array of tables ([[effect]])".into(),
+                ))
+            }
         };
         let mut effects: Vec<Effect> = Vec::new();
         for (idx, item) in list.iter().enumerate() {
             let table = format!("effect[{idx}]");
-            let t = item.as_table().ok_or_else(|| ferr(&table, "", "must be a table".into()))?;
-            let kind_name = t.get("kind").and_then(Value::as_str).ok_or_else(|| ferr(&table, "kind", "missing or not a string".into()))?;
+            let t = item
+                .as_table()
+                .ok_or_else(|| ferr(&table, "", "must be a table".into()))?;
+            let kind_name = t
+                .get("kind")
+                .and_then(Value::as_str)
+                .ok_or_else(|| ferr(&table, "kind", "missing or not a string".into()))?;
             let kind = EffectKind::from_name(kind_name).ok_or_else(|| {
                 let known: Vec<&str> = EffectKind::ALL.iter().map(|k| k.name()).collect();
-                ferr(&table, "kind", format!("unknown kind '{kind_name}' (known: {})", known.join(", ")))
+                ferr(
+                    &table,
+                    "kind",
+                    format!("unknown kind '{kind_name}' (known: {})", known.join(", ")),
+                )
             })?;
             let table = format!("effect[{idx}] ({kind_name})");
             let joints: Vec<usize> = if kind == EffectKind::Payload {
@@ -176,12 +229,23 @@ impl Effects {
                 match t.get("joints") {
                     None => (0..DOF).collect(),
                     Some(v) => {
-                        let arr = v.as_array().ok_or_else(|| ferr(&table, "joints", "must be an array of joint indices".into()))?;
+                        let arr = v.as_array().ok_or_else(|| {
+                            ferr(&table, "joints", "must be an array of joint indices".into())
+                        })?;
                         let mut js = Vec::new();
                         for x in arr {
-                            let j = x.as_integer().filter(|j| (0..DOF as i64).contains(j)).ok_or_else(|| ferr(&table, "joints", format!("{x} is not a joint index 0..5")))?;
+                            let j = x
+                                .as_integer()
+                                .filter(|j| (0..DOF as i64).contains(j))
+                                .ok_or_else(|| {
+                                    ferr(&table, "joints", format!("{x} is not a joint index 0..5"))
+                                })?;
                             if js.contains(&(j as usize)) {
-                                return Err(ferr(&table, "joints", format!("joint {j} listed twice")));
+                                return Err(ferr(
+                                    &table,
+                                    "joints",
+                                    format!("joint {j} listed twice"),
+                                ));
                             }
                             js.push(j as usize);
                         }
@@ -195,15 +259,34 @@ impl Effects {
             let allowed: Vec<&str> = kind.params().iter().map(|(n, _)| *n).collect();
             for key in t.keys() {
                 if key != "kind" && key != "joints" && !allowed.contains(&key.as_str()) {
-                    return Err(ferr(&table, key, format!("unknown field for {kind_name} (expected: {})", allowed.join(", "))));
+                    return Err(ferr(
+                        &table,
+                        key,
+                        format!(
+                            "unknown field for {kind_name} (expected: {})",
+                            allowed.join(", ")
+                        ),
+                    ));
                 }
             }
             let mut params = Vec::new();
             for (name, sign) in kind.params() {
-                let v = t.get(*name).ok_or_else(|| ferr(&table, name, "missing".into()))?;
+                let v = t
+                    .get(*name)
+                    .ok_or_else(|| ferr(&table, name, "missing".into()))?;
                 let values: Vec<f64> = match v {
-                    Value::Array(a) => a.iter().map(num).collect::<Option<Vec<f64>>>().ok_or_else(|| ferr(&table, name, "must hold numbers".into()))?,
-                    other => vec![num(other).ok_or_else(|| ferr(&table, name, "must be a number or an array of numbers".into()))?],
+                    Value::Array(a) => a
+                        .iter()
+                        .map(num)
+                        .collect::<Option<Vec<f64>>>()
+                        .ok_or_else(|| ferr(&table, name, "must hold numbers".into()))?,
+                    other => vec![num(other).ok_or_else(|| {
+                        ferr(
+                            &table,
+                            name,
+                            "must be a number or an array of numbers".into(),
+                        )
+                    })?],
                 };
                 let expected = match (kind, *name) {
                     (EffectKind::Payload, "mass") => 1,
@@ -211,27 +294,51 @@ impl Effects {
                     _ => joints.len(),
                 };
                 if values.len() != expected {
-                    return Err(ferr(&table, name, format!("expected {expected} values (one per listed joint), got {}", values.len())));
+                    return Err(ferr(
+                        &table,
+                        name,
+                        format!(
+                            "expected {expected} values (one per listed joint), got {}",
+                            values.len()
+                        ),
+                    ));
                 }
                 if let Some(i) = values.iter().position(|x| !x.is_finite()) {
                     return Err(ferr(&table, name, format!("value {i} is not finite")));
                 }
                 match sign {
-                    Sign::Pos if values.iter().any(|x| *x <= 0.0) => return Err(ferr(&table, name, "must be > 0".into())),
-                    Sign::NonNeg if values.iter().any(|x| *x < 0.0) => return Err(ferr(&table, name, "must not be negative".into())),
+                    Sign::Pos if values.iter().any(|x| *x <= 0.0) => {
+                        return Err(ferr(&table, name, "must be > 0".into()))
+                    }
+                    Sign::NonNeg if values.iter().any(|x| *x < 0.0) => {
+                        return Err(ferr(&table, name, "must not be negative".into()))
+                    }
                     _ => {}
                 }
                 params.push((name.to_string(), values));
             }
             // One (kind, joint) once per file.
             for e in &effects {
-                if e.kind == kind && (kind == EffectKind::Payload || e.joints.iter().any(|j| joints.contains(j))) {
-                    return Err(ferr(&table, "joints", format!("{kind_name} is already given for one of these joints")));
+                if e.kind == kind
+                    && (kind == EffectKind::Payload || e.joints.iter().any(|j| joints.contains(j)))
+                {
+                    return Err(ferr(
+                        &table,
+                        "joints",
+                        format!("{kind_name} is already given for one of these joints"),
+                    ));
                 }
             }
-            effects.push(Effect { kind, joints, params });
+            effects.push(Effect {
+                kind,
+                joints,
+                params,
+            });
         }
-        Ok(Effects { effects, source: file.into() })
+        Ok(Effects {
+            effects,
+            source: file.into(),
+        })
     }
 
     pub fn get(&self, kind: EffectKind) -> impl Iterator<Item = &Effect> {
@@ -266,7 +373,10 @@ impl Effects {
                 if scalar {
                     s += &format!("{n} = {}\n", fmt(v[0]));
                 } else {
-                    s += &format!("{n} = [{}]\n", v.iter().map(|x| fmt(*x)).collect::<Vec<_>>().join(", "));
+                    s += &format!(
+                        "{n} = [{}]\n",
+                        v.iter().map(|x| fmt(*x)).collect::<Vec<_>>().join(", ")
+                    );
                 }
             }
             s += "\n";
@@ -279,8 +389,16 @@ fn fmt(x: f64) -> String {
     let s = format!("{x:.6e}");
     // Keep it readable: plain decimals when they are exact enough.
     let plain = format!("{}", (x * 1e9).round() / 1e9);
-    if plain.parse::<f64>().map(|p| (p - x).abs() <= 1e-12 * x.abs().max(1.0)).unwrap_or(false) {
-        if plain.contains('.') || plain.contains('e') { plain } else { format!("{plain}.0") }
+    if plain
+        .parse::<f64>()
+        .map(|p| (p - x).abs() <= 1e-12 * x.abs().max(1.0))
+        .unwrap_or(false)
+    {
+        if plain.contains('.') || plain.contains('e') {
+            plain
+        } else {
+            format!("{plain}.0")
+        }
     } else {
         s
     }

@@ -26,7 +26,10 @@ pub struct Backlash {
 
 impl Backlash {
     pub fn new(width: f64, initial: f64) -> Self {
-        Backlash { width, output: initial }
+        Backlash {
+            width,
+            output: initial,
+        }
     }
     /// Advance with motor-side input `x`; returns (link-side output, engaged).
     pub fn update(&mut self, x: f64) -> (f64, bool) {
@@ -82,8 +85,16 @@ pub struct FirstOrderLag {
 
 impl FirstOrderLag {
     pub fn new(tau: f64, dt: f64) -> Self {
-        let alpha = if tau <= 0.0 { 1.0 } else { 1.0 - (-dt / tau).exp() };
-        FirstOrderLag { alpha, state: 0.0, initialised: false }
+        let alpha = if tau <= 0.0 {
+            1.0
+        } else {
+            1.0 - (-dt / tau).exp()
+        };
+        FirstOrderLag {
+            alpha,
+            state: 0.0,
+            initialised: false,
+        }
     }
     pub fn alpha(&self) -> f64 {
         self.alpha

@@ -91,10 +91,14 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         }
         BenchCmd::Ppo(a) => {
             if a.obs_dim == 0 || !(a.sim_seconds > 0.0) {
-                return Err(CalmError::arg("--obs-dim/--sim-seconds", "must be positive"));
+                return Err(CalmError::arg(
+                    "--obs-dim/--sim-seconds",
+                    "must be positive",
+                ));
             }
             let cfg = a.profile.load()?;
-            let r = crate::ppo::bench::bench_ppo(&cfg, a.obs_dim, a.iterations, a.sim_seconds, a.seed)?;
+            let r =
+                crate::ppo::bench::bench_ppo(&cfg, a.obs_dim, a.iterations, a.sim_seconds, a.seed)?;
             if a.json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
@@ -112,7 +116,14 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 if !a.models.is_empty() && !a.models.iter().any(|m| m == name) {
                     continue;
                 }
-                let r = crate::mapper::bench::bench_model(name, &arch, lr, &cfg.mapper, a.batches, a.seed);
+                let r = crate::mapper::bench::bench_model(
+                    name,
+                    &arch,
+                    lr,
+                    &cfg.mapper,
+                    a.batches,
+                    a.seed,
+                );
                 eprintln!(
                     "{name:12} {:>9} params  train {:8.1} samples/s ({:.0} ms/batch of {})  stream {:.0} µs/step, {:.0} µs/inference",
                     r.params, r.train_samples_per_s, r.train_ms_per_batch, r.batch, r.stream_us_per_step, r.stream_us_per_inference_p50

@@ -58,7 +58,6 @@ pub struct ImportArgs {
     pub json: bool,
 }
 
-
 pub fn run_collect(a: CollectArgs) -> Result<()> {
     if !(a.minutes > 0.0) || !a.minutes.is_finite() {
         return Err(CalmError::arg("--minutes", "must be a positive number"));
@@ -69,7 +68,9 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
         None => Effects::none(),
     };
     let effects_toml = match &a.effects {
-        Some(p) => std::fs::read_to_string(p).map_err(|e| CalmError::io(p.display().to_string(), e))?,
+        Some(p) => {
+            std::fs::read_to_string(p).map_err(|e| CalmError::io(p.display().to_string(), e))?
+        }
         None => String::new(),
     };
     let HardwareKind::Twin = a.hardware;
@@ -81,12 +82,18 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
         k_drive: drive_gains(cfg.robot.model),
         effects_toml,
         seed: a.seed,
-        source: a.effects.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<none>".into()),
+        source: a
+            .effects
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "<none>".into()),
     };
     let mut w = PairedWriter::create(&a.out, &info)?;
     let seconds = a.minutes * 60.0;
     let bar = progress(seconds.round() as u64, "collect-current (s of data)");
-    let summary = collect(&cfg, &mut twin, seconds, a.seed, &mut w, |n| bar.inc(n / 120))?;
+    let summary = collect(&cfg, &mut twin, seconds, a.seed, &mut w, |n| {
+        bar.inc(n / 120)
+    })?;
     bar.finish_and_clear();
     let path = w.finish()?;
     let mut v = serde_json::to_value(&summary)?;

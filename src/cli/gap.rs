@@ -57,7 +57,6 @@ pub struct BenchArgs {
     pub json: bool,
 }
 
-
 pub fn run(cmd: GapCmd) -> Result<()> {
     match cmd {
         GapCmd::Diagnose(a) => {
@@ -73,12 +72,13 @@ pub fn run(cmd: GapCmd) -> Result<()> {
                 let identified = Effects::parse(&d.effects_toml, "<identified>")?;
                 let nominal = run_policy(&spec, &cfg, Effects::none(), 12.0)?;
                 let with_effects = run_policy(&spec, &cfg, identified, 12.0)?;
-                let hardware = if rec.info.hardware == "twin" && !rec.info.effects_toml.trim().is_empty() {
-                    let fx = Effects::parse(&rec.info.effects_toml, "<recording's twin>")?;
-                    Some(run_policy(&spec, &cfg, fx, 12.0)?)
-                } else {
-                    None
-                };
+                let hardware =
+                    if rec.info.hardware == "twin" && !rec.info.effects_toml.trim().is_empty() {
+                        let fx = Effects::parse(&rec.info.effects_toml, "<recording's twin>")?;
+                        Some(run_policy(&spec, &cfg, fx, 12.0)?)
+                    } else {
+                        None
+                    };
                 v["policy"] = serde_json::json!({"folder": pdir.display().to_string(), "nominal": nominal, "identified_effects": with_effects,
                     "hardware": hardware, "hardware_note": if hardware.is_none() { "the hardware side is a real robot or a twin whose effects the recording withholds: not simulable here" } else { "the recording's twin" }});
             }
@@ -86,7 +86,10 @@ pub fn run(cmd: GapCmd) -> Result<()> {
                 println!("{v}");
             } else {
                 if let Some(p) = v.get("policy") {
-                    eprintln!("policy: {}", serde_json::to_string_pretty(p).unwrap_or_default());
+                    eprintln!(
+                        "policy: {}",
+                        serde_json::to_string_pretty(p).unwrap_or_default()
+                    );
                 }
                 eprintln!("{} effects identified; held-out current MAE {:.4} → {:.4} A ({:.0} % shrink); re-simulated {:.4} A", d.effects.len(), d.shrink.current_mae_before, d.shrink.current_mae_after, 100.0 * d.shrink.shrink, d.shrink.resim_current_mae_after);
                 for e in &d.effects {
@@ -100,13 +103,14 @@ pub fn run(cmd: GapCmd) -> Result<()> {
                 return Err(CalmError::arg("--minutes", "must be positive"));
             }
             let cfg = a.profile.load()?;
-            let n = std::fs::read_dir(&a.scenarios).map(|d| d.count()).unwrap_or(0) as u64;
+            let n = std::fs::read_dir(&a.scenarios)
+                .map(|d| d.count())
+                .unwrap_or(0) as u64;
             let bar = super::common::progress(n, "gap bench");
             let r = run_bench(&cfg, &a.scenarios, a.minutes, a.seed, &a.work, |name| {
                 bar.set_message(format!("gap bench ({name} done)"));
                 bar.inc(1);
-            })
-            ?;
+            })?;
             bar.finish_and_clear();
             if a.json {
                 println!("{}", serde_json::to_string(&r)?);

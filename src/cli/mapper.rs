@@ -7,7 +7,9 @@ use serde_json::{json, Map, Value};
 
 use super::common::{progress, ProfileArgs};
 use crate::mapper::nets::Arch;
-use crate::mapper::{self, eval, load_model, save_model, LinearMapper, MapperData, MapperModel, TrainJob};
+use crate::mapper::{
+    self, eval, load_model, save_model, LinearMapper, MapperData, MapperModel, TrainJob,
+};
 use crate::record::paired::PairedRecording;
 use crate::{CalmError, Result};
 
@@ -68,7 +70,6 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-
 pub fn train(a: TrainArgs) -> Result<()> {
     let mut cfg = a.profile.load()?;
     if let Some(m) = a.max_minutes {
@@ -84,11 +85,27 @@ pub fn train(a: TrainArgs) -> Result<()> {
     let rec = PairedRecording::load(&a.data)?;
     let data = MapperData::from_recording(&rec);
     if data.len() < 10 * (mc.history + mc.horizon) {
-        return Err(CalmError::arg("--data", format!("{} samples is too short for windows of {}+{}", data.len(), mc.history, mc.horizon)));
+        return Err(CalmError::arg(
+            "--data",
+            format!(
+                "{} samples is too short for windows of {}+{}",
+                data.len(),
+                mc.history,
+                mc.horizon
+            ),
+        ));
     }
     let started = std::time::Instant::now();
     let (model, training) = if a.model == MapperKind::Linear {
-        (MapperModel::linear(mc.history, mc.horizon, LinearMapper::fit(&data), data.normalization(None, None)), Value::Null)
+        (
+            MapperModel::linear(
+                mc.history,
+                mc.horizon,
+                LinearMapper::fit(&data),
+                data.normalization(None, None),
+            ),
+            Value::Null,
+        )
     } else {
         let kind = match a.model {
             MapperKind::Mlp => "mlp",
@@ -96,7 +113,17 @@ pub fn train(a: TrainArgs) -> Result<()> {
             _ => "transformer",
         };
         let r = Arch::from_config(kind, mc).expect("a learned mapper kind");
-        let job = TrainJob { data: &data, arch: r.arch, lr: r.lr, dense: r.dense, schedule: r.schedule, cfg: mc, seed: a.seed, checkpoint: a.out.join("checkpoint"), resume: a.resume };
+        let job = TrainJob {
+            data: &data,
+            arch: r.arch,
+            lr: r.lr,
+            dense: r.dense,
+            schedule: r.schedule,
+            cfg: mc,
+            seed: a.seed,
+            checkpoint: a.out.join("checkpoint"),
+            resume: a.resume,
+        };
         let bar = progress(0, &format!("{:?} epoch 1", a.model).to_lowercase());
         let mut last_epoch = 0;
         let mut on_batch = |epoch: usize, done: usize, total: usize, loss: f64| {
@@ -124,9 +151,17 @@ pub fn train(a: TrainArgs) -> Result<()> {
     metrics["wall_seconds"] = json!(started.elapsed().as_secs_f64());
     save_model(&a.out, &model, &metrics)?;
     if a.json {
-        println!("{}", json!({"model": model.name(), "out": a.out.display().to_string(), "heldout": metrics}));
+        println!(
+            "{}",
+            json!({"model": model.name(), "out": a.out.display().to_string(), "heldout": metrics})
+        );
     } else {
-        eprintln!("{} mapper → {} (held-out MAE {:.4} A)", model.name(), a.out.display(), metrics["mae"].as_f64().unwrap_or(f64::NAN));
+        eprintln!(
+            "{} mapper → {} (held-out MAE {:.4} A)",
+            model.name(),
+            a.out.display(),
+            metrics["mae"].as_f64().unwrap_or(f64::NAN)
+        );
     }
     Ok(())
 }
@@ -140,11 +175,30 @@ fn plot_curve(out: &std::path::Path, o: &mapper::TrainOutcome) -> Result<()> {
     let panels = vec![
         (
             "loss (normalised units)".to_string(),
-            vec![("train".to_string(), o.curve.iter().map(|c| c.train_loss).collect()), ("held-out".to_string(), o.curve.iter().map(|c| c.heldout_loss).collect())],
+            vec![
+                (
+                    "train".to_string(),
+                    o.curve.iter().map(|c| c.train_loss).collect(),
+                ),
+                (
+                    "held-out".to_string(),
+                    o.curve.iter().map(|c| c.heldout_loss).collect(),
+                ),
+            ],
         ),
-        ("learning rate".to_string(), vec![("lr".to_string(), o.curve.iter().map(|c| c.lr).collect())]),
+        (
+            "learning rate".to_string(),
+            vec![("lr".to_string(), o.curve.iter().map(|c| c.lr).collect())],
+        ),
     ];
-    crate::report::line_panels_x(&out.join("learning_curve.png"), "Mapper training", "epoch", &t, &panels, "loss / lr")?;
+    crate::report::line_panels_x(
+        &out.join("learning_curve.png"),
+        "Mapper training",
+        "epoch",
+        &t,
+        &panels,
+        "loss / lr",
+    )?;
     Ok(())
 }
 
@@ -154,7 +208,10 @@ pub fn evaluate(a: EvalArgs) -> Result<()> {
     let mut models = Vec::new();
     for dir in &a.models {
         let m = load_model(dir)?;
-        let name = dir.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| m.name().to_string());
+        let name = dir
+            .file_name()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_else(|| m.name().to_string());
         models.push((name, m));
     }
     let mut out = Map::new();
@@ -168,7 +225,13 @@ pub fn evaluate(a: EvalArgs) -> Result<()> {
     }
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| CalmError::io(dir.display().to_string(), e))?;
-        eval::plot(&models, &metrics, &data, &dir.join("fig5a.png"), &dir.join("fig5b.png"))?;
+        eval::plot(
+            &models,
+            &metrics,
+            &data,
+            &dir.join("fig5a.png"),
+            &dir.join("fig5b.png"),
+        )?;
     }
     let v = json!({"samples": samples, "models": Value::Object(out)});
     if a.json {

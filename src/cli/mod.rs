@@ -82,7 +82,10 @@ pub fn run(cli: Cli) -> crate::Result<()> {
             if a.json {
                 println!("{}", serde_json::to_string(&cfg)?);
             } else {
-                println!("{}", toml::to_string(&cfg).map_err(|e| crate::CalmError::Other(e.to_string()))?);
+                println!(
+                    "{}",
+                    toml::to_string(&cfg).map_err(|e| crate::CalmError::Other(e.to_string()))?
+                );
             }
             Ok(())
         }

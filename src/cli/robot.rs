@@ -134,11 +134,19 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
                 "colliders": m.colliders.len(),
             });
             print(j, &v, || {
-                let mut s = format!("{name} ({}), {DOF} joints, moving mass {total:.3} kg, {} collision shapes\n", m.name, m.colliders.len());
+                let mut s = format!(
+                    "{name} ({}), {DOF} joints, moving mass {total:.3} kg, {} collision shapes\n",
+                    m.name,
+                    m.colliders.len()
+                );
                 for jt in &m.joints {
                     s += &format!(
                         "  {:<20} [{:+.3}, {:+.3}] rad  {:.3} rad/s  {:.0} N·m\n",
-                        jt.name, jt.limits.lower, jt.limits.upper, jt.limits.velocity, jt.limits.effort
+                        jt.name,
+                        jt.limits.lower,
+                        jt.limits.upper,
+                        jt.limits.velocity,
+                        jt.limits.effort
                     );
                 }
                 s
@@ -159,7 +167,13 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
                 format!("flange position [{:.6}, {:.6}, {:.6}] m, quaternion [{:.6}, {:.6}, {:.6}, {:.6}]", t.x, t.y, t.z, qw[0], qw[1], qw[2], qw[3])
             });
         }
-        RobotCmd::Ik { model, position, quaternion, seed, json: j } => {
+        RobotCmd::Ik {
+            model,
+            position,
+            quaternion,
+            seed,
+            json: j,
+        } => {
             let (_, m) = model.load()?;
             let p = parse_vec("--position", &position, 3)?;
             let qv = parse_vec("--quaternion", &quaternion, 4)?;
@@ -167,7 +181,9 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
             if norm < 1e-9 {
                 return Err(CalmError::arg("--quaternion", "has zero length"));
             }
-            let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qv[0], qv[1], qv[2], qv[3]));
+            let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                qv[0], qv[1], qv[2], qv[3],
+            ));
             let seed = match seed {
                 Some(s) => joints("--seed", &s)?,
                 None => [0.0; DOF],
@@ -175,27 +191,59 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
             let target = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rot);
             let sols = m.inverse_kinematics(&target, &seed)?;
             let v = json!({"solutions": sols});
-            print(j, &v, || sols.iter().map(|s| format!("{:?}", s.map(|x| (x * 1e6).round() / 1e6))).collect::<Vec<_>>().join("\n"));
+            print(j, &v, || {
+                sols.iter()
+                    .map(|s| format!("{:?}", s.map(|x| (x * 1e6).round() / 1e6)))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            });
         }
-        RobotCmd::Dynamics { model, q, qd, qdd, payload_mass, payload_com, json: j } => {
+        RobotCmd::Dynamics {
+            model,
+            q,
+            qd,
+            qdd,
+            payload_mass,
+            payload_com,
+            json: j,
+        } => {
             let (_, m) = model.load()?;
             let q = joints("--q", &q)?;
-            let qd = qd.map(|s| joints("--qd", &s)).transpose()?.unwrap_or([0.0; DOF]);
-            let qdd = qdd.map(|s| joints("--qdd", &s)).transpose()?.unwrap_or([0.0; DOF]);
+            let qd = qd
+                .map(|s| joints("--qd", &s))
+                .transpose()?
+                .unwrap_or([0.0; DOF]);
+            let qdd = qdd
+                .map(|s| joints("--qdd", &s))
+                .transpose()?
+                .unwrap_or([0.0; DOF]);
             let payload = match (payload_mass, payload_com) {
                 (None, None) => None,
-                (None, Some(_)) => return Err(CalmError::arg("--payload-com", "needs --payload-mass")),
+                (None, Some(_)) => {
+                    return Err(CalmError::arg("--payload-com", "needs --payload-mass"))
+                }
                 (Some(mass), com) => {
                     if !mass.is_finite() || mass < 0.0 {
-                        return Err(CalmError::arg("--payload-mass", format!("must be a non-negative number, got {mass}")));
+                        return Err(CalmError::arg(
+                            "--payload-mass",
+                            format!("must be a non-negative number, got {mass}"),
+                        ));
                     }
-                    let c = com.map(|s| parse_vec("--payload-com", &s, 3)).transpose()?.unwrap_or(vec![0.0; 3]);
-                    Some(Payload { mass, com: Vector3::new(c[0], c[1], c[2]) })
+                    let c = com
+                        .map(|s| parse_vec("--payload-com", &s, 3))
+                        .transpose()?
+                        .unwrap_or(vec![0.0; 3]);
+                    Some(Payload {
+                        mass,
+                        com: Vector3::new(c[0], c[1], c[2]),
+                    })
                 }
             };
             let tau = m.inverse_dynamics(&q, &qd, &qdd, payload.as_ref());
             let v = json!({"tau": tau});
-            print(j, &v, || format!("tau [N·m] = {:?}", tau.map(|x| (x * 1e4).round() / 1e4)));
+            print(j, &v, || {
+                format!("tau [N·m] = {:?}", tau.map(|x| (x * 1e4).round() / 1e4))
+            });
         }
     }
     Ok(())

@@ -114,15 +114,20 @@ fn rollout(a: RolloutArgs) -> Result<()> {
     if a.json {
         println!("{summary}");
     } else {
-        eprintln!("{}", serde_json::to_string_pretty(&summary).unwrap_or_default());
+        eprintln!(
+            "{}",
+            serde_json::to_string_pretty(&summary).unwrap_or_default()
+        );
     }
     Ok(())
 }
 
-
 fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
     if !(a.box_mass > 0.0) || !(a.friction >= 0.0) || !(a.seconds > 0.0) {
-        return Err(CalmError::arg("--box-mass/--friction/--seconds", "must be positive numbers"));
+        return Err(CalmError::arg(
+            "--box-mass/--friction/--seconds",
+            "must be positive numbers",
+        ));
     }
     let base = a.profile.load()?;
     let cfg = crate::sim::feasibility::squeeze_lift_config(&base, a.box_mass, a.friction);
@@ -136,8 +141,7 @@ fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
             r.record_step(e, act)?;
         }
         Ok(())
-    })
-    ?;
+    })?;
     if let Some(r) = rec {
         r.finish()?;
     }

@@ -26,7 +26,6 @@ impl From<StageArg> for Stage {
     }
 }
 
-
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     #[arg(long, value_enum)]
@@ -59,10 +58,17 @@ pub struct EvalArgs {
 }
 
 /// The reset buffer for `stage`: `--resets`, else the teacher folder's resets.json.
-pub fn load_resets(stage: Stage, explicit: Option<&Path>, folder: Option<&Path>) -> Result<Vec<crate::sim::SimSnapshot>> {
+pub fn load_resets(
+    stage: Stage,
+    explicit: Option<&Path>,
+    folder: Option<&Path>,
+) -> Result<Vec<crate::sim::SimSnapshot>> {
     if stage == Stage::Reposition {
         if explicit.is_some() {
-            return Err(CalmError::arg("--resets", "the reposition stage starts from drawn scenes; --resets is for grasp and lift"));
+            return Err(CalmError::arg(
+                "--resets",
+                "the reposition stage starts from drawn scenes; --resets is for grasp and lift",
+            ));
         }
         return Ok(vec![]);
     }
@@ -80,26 +86,63 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     if a.episodes == 0 || a.envs == 0 {
         return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
     }
-    let spec = a.policy.clone().unwrap_or_else(|| format!("models/teacher-{}", stage_name(stage)));
+    let spec = a
+        .policy
+        .clone()
+        .unwrap_or_else(|| format!("models/teacher-{}", stage_name(stage)));
     let (mut policy, folder): (Box<dyn TeacherPolicy>, Option<PathBuf>) = if spec == "scripted" {
-        (Box::new(ScriptedTeacher { stage, cfg: cfg.clone() }), None)
+        (
+            Box::new(ScriptedTeacher {
+                stage,
+                cfg: cfg.clone(),
+            }),
+            None,
+        )
     } else {
         let dir = PathBuf::from(&spec);
-        (Box::new(crate::task::teacher::load_teacher(&dir, stage)?), Some(dir))
+        (
+            Box::new(crate::task::teacher::load_teacher(&dir, stage)?),
+            Some(dir),
+        )
     };
     let resets = load_resets(stage, a.resets.as_deref(), folder.as_deref())?;
     let bar = progress(a.episodes as u64, &format!("eval {}", stage_name(stage)));
-    let (report, terminal) = evaluate(&cfg, stage, policy.as_mut(), a.episodes, a.envs, a.seed, a.threads, resets, a.save_handoff.is_some(), |k| bar.set_position(k as u64))?;
+    let (report, terminal) = evaluate(
+        &cfg,
+        stage,
+        policy.as_mut(),
+        a.episodes,
+        a.envs,
+        a.seed,
+        a.threads,
+        resets,
+        a.save_handoff.is_some(),
+        |k| bar.set_position(k as u64),
+    )?;
     bar.finish_and_clear();
     if let Some(p) = &a.save_handoff {
         let n = terminal.len();
-        Handoff { format: crate::task::HANDOFF_FORMAT.into(), stage, policy: report.policy.clone(), states: terminal }.save(p)?;
+        Handoff {
+            format: crate::task::HANDOFF_FORMAT.into(),
+            stage,
+            policy: report.policy.clone(),
+            states: terminal,
+        }
+        .save(p)?;
         eprintln!("stored {n} successful terminal states in {}", p.display());
     }
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        println!("{} {}: {}/{} successes ({:.1} %), failures {:?}", stage_name(stage), report.policy, report.successes, report.episodes, 100.0 * report.success_rate, report.failures);
+        println!(
+            "{} {}: {}/{} successes ({:.1} %), failures {:?}",
+            stage_name(stage),
+            report.policy,
+            report.successes,
+            report.episodes,
+            100.0 * report.success_rate,
+            report.failures
+        );
     }
     Ok(())
 }
@@ -164,29 +207,69 @@ pub fn train(a: TrainArgs) -> Result<()> {
             return Err(CalmError::arg("--max-minutes", "must be a positive number"));
         }
     }
-    let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/teacher-{}", stage_name(stage))));
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/teacher-{}", stage_name(stage))));
     // A resumed grasp/lift run reuses the resets it was started with.
     let folder = (a.resume && a.resets.is_none()).then_some(out.as_path());
     let resets = load_resets(stage, a.resets.as_deref(), folder)?;
-    let job = crate::task::teacher::TeacherJob { cfg: cfg.clone(), stage, out: out.clone(), seed: a.seed, resets, resume: a.resume, threads: a.threads, max_minutes: a.max_minutes };
-    let bar = progress(cfg.teacher.iterations as u64, &format!("train {}", stage_name(stage)));
+    let job = crate::task::teacher::TeacherJob {
+        cfg: cfg.clone(),
+        stage,
+        out: out.clone(),
+        seed: a.seed,
+        resets,
+        resume: a.resume,
+        threads: a.threads,
+        max_minutes: a.max_minutes,
+    };
+    let bar = progress(
+        cfg.teacher.iterations as u64,
+        &format!("train {}", stage_name(stage)),
+    );
     let outcome = crate::task::teacher::train_teacher(
         &job,
         |st| {
             bar.set_position(st.iteration as u64);
             if st.success_rate.is_finite() {
-                bar.set_message(format!("train {} success {:.2} return {:.1}", stage_name(stage), st.success_rate, st.mean_return));
+                bar.set_message(format!(
+                    "train {} success {:.2} return {:.1}",
+                    stage_name(stage),
+                    st.success_rate,
+                    st.mean_return
+                ));
             }
         },
-        |m| if bar.is_hidden() { eprintln!("{m}") } else { bar.println(m) },
+        |m| {
+            if bar.is_hidden() {
+                eprintln!("{m}")
+            } else {
+                bar.println(m)
+            }
+        },
     )?;
     bar.finish_and_clear();
     if a.json {
         println!("{}", serde_json::to_string(&outcome)?);
     } else {
         match &outcome.eval {
-            Some(e) => println!("{}: {} iterations, evaluation {}/{} ({:.1} %) → {}", stage_name(stage), outcome.iterations, e.successes, e.episodes, 100.0 * e.success_rate, out.display()),
-            None => println!("{}: stopped at iteration {} of {} (resume with --resume) → {}", stage_name(stage), outcome.iterations, cfg.teacher.iterations, out.display()),
+            Some(e) => println!(
+                "{}: {} iterations, evaluation {}/{} ({:.1} %) → {}",
+                stage_name(stage),
+                outcome.iterations,
+                e.successes,
+                e.episodes,
+                100.0 * e.success_rate,
+                out.display()
+            ),
+            None => println!(
+                "{}: stopped at iteration {} of {} (resume with --resume) → {}",
+                stage_name(stage),
+                outcome.iterations,
+                cfg.teacher.iterations,
+                out.display()
+            ),
         }
     }
     Ok(())

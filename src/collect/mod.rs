@@ -44,7 +44,11 @@ pub fn free_space(cfg: &Config) -> Config {
 
 /// The free-space scene of `model` starting at `home`, with that arm's own torque limits
 /// (a UR3e's wrists have 12 N·m, not the UR7e's 28): how recorded commands are replayed.
-pub fn replay_config(cfg: &Config, model: crate::robot::ModelName, home: crate::robot::Joints) -> Config {
+pub fn replay_config(
+    cfg: &Config,
+    model: crate::robot::ModelName,
+    home: crate::robot::Joints,
+) -> Config {
     let mut c = free_space(cfg);
     c.robot.model = model;
     let rm = RobotModel::builtin(model);
@@ -56,8 +60,26 @@ pub fn replay_config(cfg: &Config, model: crate::robot::ModelName, home: crate::
 }
 
 /// One paired sample: the command, the nominal simulator's state after it, the hardware's.
-pub(crate) fn paired_sample(t: f64, q: Joints, qd: Joints, sim: &SimWorld, hw_q: Joints, hw_qd: Joints, hw_current: Joints) -> PairedSample {
-    PairedSample { t, cmd_q: q, cmd_qd: qd, sim_q: *sim.q(), sim_qd: *sim.qd(), sim_tau: *sim.tau(), hw_q, hw_qd, hw_current }
+pub(crate) fn paired_sample(
+    t: f64,
+    q: Joints,
+    qd: Joints,
+    sim: &SimWorld,
+    hw_q: Joints,
+    hw_qd: Joints,
+    hw_current: Joints,
+) -> PairedSample {
+    PairedSample {
+        t,
+        cmd_q: q,
+        cmd_qd: qd,
+        sim_q: *sim.q(),
+        sim_qd: *sim.qd(),
+        sim_tau: *sim.tau(),
+        hw_q,
+        hw_qd,
+        hw_current,
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]

@@ -27,7 +27,10 @@ impl Segment {
         let s = (t / self.duration).clamp(0.0, 1.0);
         let p = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
         let dp = (30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4)) / self.duration;
-        (std::array::from_fn(|j| self.q0[j] + p * (self.q1[j] - self.q0[j])), std::array::from_fn(|j| dp * (self.q1[j] - self.q0[j])))
+        (
+            std::array::from_fn(|j| self.q0[j] + p * (self.q1[j] - self.q0[j])),
+            std::array::from_fn(|j| dp * (self.q1[j] - self.q0[j])),
+        )
     }
     pub fn total(&self) -> f64 {
         self.duration + self.dwell
@@ -39,7 +42,9 @@ pub fn min_duration(dq: &Joints, vmax: &Joints, amax: f64) -> f64 {
     let mut t: f64 = 0.3;
     for j in 0..DOF {
         let d = dq[j].abs();
-        t = t.max(15.0 / 8.0 * d / vmax[j]).max((10.0 / 3f64.sqrt() * d / amax).sqrt());
+        t = t
+            .max(15.0 / 8.0 * d / vmax[j])
+            .max((10.0 / 3f64.sqrt() * d / amax).sqrt());
     }
     t
 }
@@ -68,7 +73,14 @@ pub fn lowest_point(model: &RobotModel, mount: &Isometry3<f64>, q: &Joints) -> f
                 for sx in [-0.5, 0.5] {
                     for sy in [-0.5, 0.5] {
                         for sz in [-0.5, 0.5] {
-                            m = m.min(pose.transform_point(&nalgebra::Point3::new(sx * size[0], sy * size[1], sz * size[2])).z);
+                            m = m.min(
+                                pose.transform_point(&nalgebra::Point3::new(
+                                    sx * size[0],
+                                    sy * size[1],
+                                    sz * size[2],
+                                ))
+                                .z,
+                            );
                         }
                     }
                 }
@@ -90,16 +102,36 @@ pub struct WaypointGenerator<'a> {
 }
 
 impl<'a> WaypointGenerator<'a> {
-    pub fn new(model: &'a RobotModel, cfg: &'a CollectSection, mount: Isometry3<f64>, start: Joints, seed: u64) -> Self {
-        WaypointGenerator { model, cfg, mount, rng: ChaCha8Rng::seed_from_u64(seed), current: start, rejected: 0 }
+    pub fn new(
+        model: &'a RobotModel,
+        cfg: &'a CollectSection,
+        mount: Isometry3<f64>,
+        start: Joints,
+        seed: u64,
+    ) -> Self {
+        WaypointGenerator {
+            model,
+            cfg,
+            mount,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            current: start,
+            rejected: 0,
+        }
     }
 
     fn random_pose(&mut self) -> Isometry3<f64> {
         let c = self.cfg;
-        let p: [f64; 3] = std::array::from_fn(|i| self.rng.random_range(c.workspace_min[i]..c.workspace_max[i]));
+        let p: [f64; 3] = std::array::from_fn(|i| {
+            self.rng
+                .random_range(c.workspace_min[i]..c.workspace_max[i])
+        });
         // Tool z down, tilted about a random horizontal axis, random roll about the tool axis.
         let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-        let roll = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
+        let roll = UnitQuaternion::from_axis_angle(
+            &Vector3::z_axis(),
+            self.rng
+                .random_range(-std::f64::consts::PI..std::f64::consts::PI),
+        );
         let phi = self.rng.random_range(0.0..std::f64::consts::TAU);
         let tilt = self.rng.random_range(0.0..=c.tilt_max);
         let axis = nalgebra::Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0));
@@ -124,11 +156,22 @@ impl<'a> WaypointGenerator<'a> {
             };
             let q1 = sols[0];
             let dq: Joints = std::array::from_fn(|j| q1[j] - self.current[j]);
-            let frac = self.rng.random_range(self.cfg.speed_fraction[0]..=self.cfg.speed_fraction[1]);
+            let frac = self
+                .rng
+                .random_range(self.cfg.speed_fraction[0]..=self.cfg.speed_fraction[1]);
             let vmax: Joints = std::array::from_fn(|j| self.model.joints[j].limits.velocity * frac);
             let duration = min_duration(&dq, &vmax, self.cfg.accel_max);
-            let dwell = if self.cfg.dwell[1] > self.cfg.dwell[0] { self.rng.random_range(self.cfg.dwell[0]..self.cfg.dwell[1]) } else { self.cfg.dwell[0] };
-            let seg = Segment { q0: self.current, q1, duration, dwell };
+            let dwell = if self.cfg.dwell[1] > self.cfg.dwell[0] {
+                self.rng.random_range(self.cfg.dwell[0]..self.cfg.dwell[1])
+            } else {
+                self.cfg.dwell[0]
+            };
+            let seg = Segment {
+                q0: self.current,
+                q1,
+                duration,
+                dwell,
+            };
             if !self.clear_of_table(&seg) {
                 self.rejected += 1;
                 continue;

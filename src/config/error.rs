@@ -11,7 +11,15 @@ pub enum ConfigError {
     #[error("config '{file}' is not valid TOML: {message}")]
     Parse { file: String, message: String },
     #[error("config '{file}', key '{key}': {message}")]
-    Field { file: String, key: String, message: String },
+    Field {
+        file: String,
+        key: String,
+        message: String,
+    },
     #[error("config '{file}', key '{key}': {message}")]
-    Invalid { file: String, key: String, message: String },
+    Invalid {
+        file: String,
+        key: String,
+        message: String,
+    },
 }

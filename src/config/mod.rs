@@ -29,7 +29,10 @@ impl Config {
 
     /// Load a config file from disk.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { file: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.display().to_string(),
+            source,
+        })?;
         Config::from_toml(&text, &path.display().to_string())
     }
 
@@ -43,13 +46,26 @@ impl Config {
 
     /// Parse and validate TOML text; `file` names the source in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<Config, ConfigError> {
-        let value: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse { file: file.to_string(), message: e.to_string() })?;
-        let cfg: Config = serde_path_to_error::deserialize(toml::Value::Table(value)).map_err(|e| ConfigError::Field {
-            file: file.to_string(),
-            key: e.path().to_string(),
-            message: e.inner().to_string(),
-        })?;
-        cfg.validate().map_err(|(key, message)| ConfigError::Invalid { file: file.to_string(), key, message })?;
+        let value: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Parse {
+                file: file.to_string(),
+                message: e.to_string(),
+            })?;
+        let cfg: Config =
+            serde_path_to_error::deserialize(toml::Value::Table(value)).map_err(|e| {
+                ConfigError::Field {
+                    file: file.to_string(),
+                    key: e.path().to_string(),
+                    message: e.inner().to_string(),
+                }
+            })?;
+        cfg.validate()
+            .map_err(|(key, message)| ConfigError::Invalid {
+                file: file.to_string(),
+                key,
+                message,
+            })?;
         Ok(cfg)
     }
 }
@@ -85,7 +101,13 @@ pub(crate) mod check {
     pub fn range(key: &str, r: &[f64; 2]) -> V {
         finite(key, r)?;
         if r[0] > r[1] {
-            return err(key, format!("range [{}, {}] has lower bound above upper bound", r[0], r[1]));
+            return err(
+                key,
+                format!(
+                    "range [{}, {}] has lower bound above upper bound",
+                    r[0], r[1]
+                ),
+            );
         }
         Ok(())
     }

@@ -161,13 +161,22 @@ impl SimSection {
         check::positive("sim.policy_hz", &[self.policy_hz])?;
         let ratio = self.physics_hz / self.policy_hz;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
-            return check::err("sim.policy_hz", format!("physics_hz / policy_hz = {ratio} must be a whole number ≥ 1"));
+            return check::err(
+                "sim.policy_hz",
+                format!("physics_hz / policy_hz = {ratio} must be a whole number ≥ 1"),
+            );
         }
         if self.pd_substeps == 0 || self.pd_substeps > 32 {
-            return check::err("sim.pd_substeps", format!("must be 1..=32, got {}", self.pd_substeps));
+            return check::err(
+                "sim.pd_substeps",
+                format!("must be 1..=32, got {}", self.pd_substeps),
+            );
         }
         if self.substeps == 0 || self.substeps > 64 {
-            return check::err("sim.substeps", format!("must be 1..=64, got {}", self.substeps));
+            return check::err(
+                "sim.substeps",
+                format!("must be 1..=64, got {}", self.substeps),
+            );
         }
         check::positive("sim.kp", &self.kp)?;
         check::non_negative("sim.kd", &self.kd)?;
@@ -178,7 +187,13 @@ impl SimSection {
         check::positive("sim.action_clip", &[self.action_clip])?;
         check::finite("sim.home_q", &self.home_q)?;
         if !matches!(self.friction_model.as_str(), "coulomb" | "simplified") {
-            return check::err("sim.friction_model", format!("must be \"coulomb\" or \"simplified\", got \"{}\"", self.friction_model));
+            return check::err(
+                "sim.friction_model",
+                format!(
+                    "must be \"coulomb\" or \"simplified\", got \"{}\"",
+                    self.friction_model
+                ),
+            );
         }
         Ok(())
     }
@@ -233,7 +248,10 @@ impl RandomizationSection {
         check::range("randomization.box_dy", &self.box_dy)?;
         check::range("randomization.box_dyaw", &self.box_dyaw)?;
         if self.action_delay_max > 30 {
-            return check::err("randomization.action_delay_max", format!("at most 30 policy steps, got {}", self.action_delay_max));
+            return check::err(
+                "randomization.action_delay_max",
+                format!("at most 30 policy steps, got {}", self.action_delay_max),
+            );
         }
         for (key, v) in [
             ("randomization.noise_q", self.noise_q),
@@ -254,14 +272,23 @@ impl CollectSection {
         check::finite("collect.workspace_max", &self.workspace_max)?;
         for i in 0..3 {
             if self.workspace_min[i] >= self.workspace_max[i] {
-                return check::err("collect.workspace_max", format!("axis {i}: max {} must exceed min {}", self.workspace_max[i], self.workspace_min[i]));
+                return check::err(
+                    "collect.workspace_max",
+                    format!(
+                        "axis {i}: max {} must exceed min {}",
+                        self.workspace_max[i], self.workspace_min[i]
+                    ),
+                );
             }
         }
         check::non_negative("collect.tilt_max", &[self.tilt_max])?;
         check::range("collect.speed_fraction", &self.speed_fraction)?;
         check::positive("collect.speed_fraction", &self.speed_fraction)?;
         if self.speed_fraction[1] > 1.0 {
-            return check::err("collect.speed_fraction", "must not exceed 1 (the joint velocity limits)");
+            return check::err(
+                "collect.speed_fraction",
+                "must not exceed 1 (the joint velocity limits)",
+            );
         }
         check::positive("collect.accel_max", &[self.accel_max])?;
         check::range("collect.dwell", &self.dwell)?;
@@ -414,13 +441,25 @@ impl MapperSection {
                 return check::err(key, "must be ≥ 1");
             }
         }
-        for (key, k) in [("mapper.gru.dense_positions", self.gru.dense_positions), ("mapper.transformer.dense_positions", self.transformer.dense_positions)] {
+        for (key, k) in [
+            ("mapper.gru.dense_positions", self.gru.dense_positions),
+            (
+                "mapper.transformer.dense_positions",
+                self.transformer.dense_positions,
+            ),
+        ] {
             if k == 0 || k > self.history {
-                return check::err(key, format!("must be in 1..={} (the history)", self.history));
+                return check::err(
+                    key,
+                    format!("must be in 1..={} (the history)", self.history),
+                );
             }
         }
         if self.transformer.d_model % self.transformer.heads != 0 {
-            return check::err("mapper.transformer.heads", format!("must divide d_model = {}", self.transformer.d_model));
+            return check::err(
+                "mapper.transformer.heads",
+                format!("must divide d_model = {}", self.transformer.d_model),
+            );
         }
         if self.mlp.hidden.is_empty() || self.mlp.hidden.contains(&0) {
             return check::err("mapper.mlp.hidden", "must list one or more positive widths");
@@ -429,7 +468,10 @@ impl MapperSection {
         if !(0.0..0.9).contains(&self.transformer.dropout) {
             return check::err("mapper.transformer.dropout", "must be in [0, 0.9)");
         }
-        check::positive("mapper.transformer.pos_init_std", &[self.transformer.pos_init_std])?;
+        check::positive(
+            "mapper.transformer.pos_init_std",
+            &[self.transformer.pos_init_std],
+        )?;
         check::positive("mapper.huber_delta", &[self.huber_delta])?;
         check::positive("mapper.velocity_scale", &[self.velocity_scale])?;
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;
@@ -440,7 +482,11 @@ impl MapperSection {
             return check::err("mapper.ema_decay", "must be in [0, 1) (0 = off)");
         }
         check::non_negative("mapper.weight_decay", &[self.weight_decay])?;
-        for (key, lr) in [("mapper.mlp.lr", self.mlp.lr), ("mapper.gru.lr", self.gru.lr), ("mapper.transformer.lr", self.transformer.lr)] {
+        for (key, lr) in [
+            ("mapper.mlp.lr", self.mlp.lr),
+            ("mapper.gru.lr", self.gru.lr),
+            ("mapper.transformer.lr", self.transformer.lr),
+        ] {
             check::positive(key, &[lr])?;
         }
         Ok(())
@@ -481,13 +527,22 @@ pub struct PpoSection {
 
 impl PpoSection {
     fn validate(&self) -> V {
-        for (key, v) in [("ppo.num_envs", self.num_envs), ("ppo.steps_per_env", self.steps_per_env), ("ppo.epochs", self.epochs), ("ppo.minibatches", self.minibatches), ("ppo.save_every", self.save_every)] {
+        for (key, v) in [
+            ("ppo.num_envs", self.num_envs),
+            ("ppo.steps_per_env", self.steps_per_env),
+            ("ppo.epochs", self.epochs),
+            ("ppo.minibatches", self.minibatches),
+            ("ppo.save_every", self.save_every),
+        ] {
             if v == 0 {
                 return check::err(key, "must be ≥ 1");
             }
         }
         if self.num_envs * self.steps_per_env < self.minibatches {
-            return check::err("ppo.minibatches", "more minibatches than samples per iteration");
+            return check::err(
+                "ppo.minibatches",
+                "more minibatches than samples per iteration",
+            );
         }
         for (key, v) in [("ppo.gamma", self.gamma), ("ppo.lambda", self.lambda)] {
             if !(0.0..=1.0).contains(&v) {
@@ -509,7 +564,10 @@ impl PpoSection {
             return check::err("ppo.hidden", "must list one or more positive widths");
         }
         if !matches!(self.activation.as_str(), "elu" | "tanh") {
-            return check::err("ppo.activation", format!("must be \"elu\" or \"tanh\", got \"{}\"", self.activation));
+            return check::err(
+                "ppo.activation",
+                format!("must be \"elu\" or \"tanh\", got \"{}\"", self.activation),
+            );
         }
         Ok(())
     }
@@ -560,16 +618,38 @@ impl TaskSection {
         }
         check::range("task.box_mass", &self.box_mass)?;
         check::positive("task.box_mass", &self.box_mass)?;
-        for (k, r) in [("task.start_dx", &self.start_dx), ("task.start_dy", &self.start_dy), ("task.start_dyaw", &self.start_dyaw), ("task.start_open", &self.start_open), ("task.start_pan", &self.start_pan)] {
+        for (k, r) in [
+            ("task.start_dx", &self.start_dx),
+            ("task.start_dy", &self.start_dy),
+            ("task.start_dyaw", &self.start_dyaw),
+            ("task.start_open", &self.start_open),
+            ("task.start_pan", &self.start_pan),
+        ] {
             check::range(k, r)?;
         }
         check::positive("task.region_tol_xy", &self.region_tol_xy)?;
-        check::positive("task.yaw_tol", &[self.yaw_tol, self.settle_speed, self.grasp_force, self.max_force, self.lift_height])?;
-        if self.settle_steps == 0 || self.latch_steps == 0 || self.lift_hold_steps == 0 || self.max_steps.contains(&0) {
+        check::positive(
+            "task.yaw_tol",
+            &[
+                self.yaw_tol,
+                self.settle_speed,
+                self.grasp_force,
+                self.max_force,
+                self.lift_height,
+            ],
+        )?;
+        if self.settle_steps == 0
+            || self.latch_steps == 0
+            || self.lift_hold_steps == 0
+            || self.max_steps.contains(&0)
+        {
             return check::err("task", "step counts must be ≥ 1");
         }
         if self.max_steps[2] <= self.lift_hold_steps {
-            return check::err("task.max_steps", "the lift episode must be longer than lift_hold_steps");
+            return check::err(
+                "task.max_steps",
+                "the lift episode must be longer than lift_hold_steps",
+            );
         }
         Ok(())
     }
@@ -614,13 +694,19 @@ pub struct TeacherSection {
 impl TeacherSection {
     fn validate(&self) -> V {
         if self.bc_rounds > 0 && (self.bc_steps == 0 || self.bc_epochs == 0 || self.bc_batch == 0) {
-            return check::err("teacher.bc_steps", "bc_steps, bc_epochs and bc_batch must be ≥ 1 when bc_rounds > 0");
+            return check::err(
+                "teacher.bc_steps",
+                "bc_steps, bc_epochs and bc_batch must be ≥ 1 when bc_rounds > 0",
+            );
         }
         check::positive("teacher.bc_lr", &[self.bc_lr])?;
         check::non_negative("teacher.bc_noise", &[self.bc_noise])?;
         check::finite("teacher.init_log_std", &[self.init_log_std])?;
         if self.eval_episodes == 0 || self.select_every == 0 || self.select_episodes == 0 {
-            return check::err("teacher.eval_episodes", "eval_episodes, select_every and select_episodes must be ≥ 1");
+            return check::err(
+                "teacher.eval_episodes",
+                "eval_episodes, select_every and select_episodes must be ≥ 1",
+            );
         }
         check::positive("teacher.ppo_lr", &[self.ppo_lr])?;
         check::non_negative("teacher.ppo_kl_target", &[self.ppo_kl_target])?;

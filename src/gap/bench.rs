@@ -63,7 +63,9 @@ pub struct BenchResult {
 fn param_errors(truth: &Effects, d: &Diagnosis) -> Vec<Value> {
     let mut out = Vec::new();
     for e in &d.effects {
-        let Some(kind) = EffectKind::from_name(&e.kind) else { continue };
+        let Some(kind) = EffectKind::from_name(&e.kind) else {
+            continue;
+        };
         for t in truth.get(kind) {
             for (name, vals) in &e.params {
                 let tv = t.param(name);
@@ -80,8 +82,14 @@ fn param_errors(truth: &Effects, d: &Diagnosis) -> Vec<Value> {
                 }
                 for (pos, j) in e.joints.iter().enumerate() {
                     if let Some(tpos) = t.joints.iter().position(|tj| tj == j) {
-                        if let (Some(x), Some(tr)) = (arr.get(pos).and_then(|x| x.as_f64()), tv.get(tpos)) {
-                            let rel = if tr.abs() > 1e-12 { (x - tr).abs() / tr.abs() } else { f64::NAN };
+                        if let (Some(x), Some(tr)) =
+                            (arr.get(pos).and_then(|x| x.as_f64()), tv.get(tpos))
+                        {
+                            let rel = if tr.abs() > 1e-12 {
+                                (x - tr).abs() / tr.abs()
+                            } else {
+                                f64::NAN
+                            };
                             out.push(json!({"kind": e.kind, "param": name, "joint": j, "true": tr, "identified": x, "rel_error": rel}));
                         }
                     }
@@ -92,7 +100,14 @@ fn param_errors(truth: &Effects, d: &Diagnosis) -> Vec<Value> {
     out
 }
 
-pub fn run_bench(cfg: &Config, dir: &Path, minutes: f64, seed: u64, work: &Path, mut on_done: impl FnMut(&str)) -> Result<BenchResult, GapError> {
+pub fn run_bench(
+    cfg: &Config,
+    dir: &Path,
+    minutes: f64,
+    seed: u64,
+    work: &Path,
+    mut on_done: impl FnMut(&str),
+) -> Result<BenchResult, GapError> {
     let start = std::time::Instant::now();
     let mut files: Vec<_> = std::fs::read_dir(dir)
         .map_err(|e| GapError::Io(format!("{}: {e}", dir.display())))?
@@ -101,7 +116,10 @@ pub fn run_bench(cfg: &Config, dir: &Path, minutes: f64, seed: u64, work: &Path,
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(GapError::Io(format!("no .toml scenarios in {}", dir.display())));
+        return Err(GapError::Io(format!(
+            "no .toml scenarios in {}",
+            dir.display()
+        )));
     }
     std::fs::create_dir_all(work).map_err(|e| GapError::Io(e.to_string()))?;
     let (mut tp, mut fp, mut fneg) = (0usize, 0usize, 0usize);
@@ -125,8 +143,10 @@ pub fn run_bench(cfg: &Config, dir: &Path, minutes: f64, seed: u64, work: &Path,
             source: "gap bench (scenario withheld)".into(),
         };
         let mut w = PairedWriter::create(&out, &info)?;
-        let mut twin = Twin::new(&free_space(cfg), truth.clone(), s).map_err(|e| GapError::Resim(e.to_string()))?;
-        collect(cfg, &mut twin, minutes * 60.0, s, &mut w, |_| {}).map_err(|e| GapError::Resim(e.to_string()))?;
+        let mut twin = Twin::new(&free_space(cfg), truth.clone(), s)
+            .map_err(|e| GapError::Resim(e.to_string()))?;
+        collect(cfg, &mut twin, minutes * 60.0, s, &mut w, |_| {})
+            .map_err(|e| GapError::Resim(e.to_string()))?;
         w.finish()?;
         let rec = PairedRecording::load(&out)?;
         let d = diagnose(&rec, cfg)?;
@@ -145,7 +165,17 @@ pub fn run_bench(cfg: &Config, dir: &Path, minutes: f64, seed: u64, work: &Path,
             shrinks.push(d.shrink.shrink);
             resims.push(d.shrink.resim_shrink);
         }
-        let fmt = |s: &BTreeSet<(String, usize)>| s.iter().map(|(k, j)| if *j == usize::MAX { k.clone() } else { format!("{k}:{j}") }).collect::<Vec<_>>();
+        let fmt = |s: &BTreeSet<(String, usize)>| {
+            s.iter()
+                .map(|(k, j)| {
+                    if *j == usize::MAX {
+                        k.clone()
+                    } else {
+                        format!("{k}:{j}")
+                    }
+                })
+                .collect::<Vec<_>>()
+        };
         per.push(json!({
             "scenario": name, "true": fmt(&t), "identified": fmt(&g),
             "true_positives": stp, "false_positives": sfp, "false_negatives": sfn,
@@ -161,12 +191,24 @@ pub fn run_bench(cfg: &Config, dir: &Path, minutes: f64, seed: u64, work: &Path,
     }
     let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
-        if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v[v.len() / 2]
+        }
     };
     Ok(BenchResult {
         scenarios: files.len(),
-        precision: if tp + fp > 0 { tp as f64 / (tp + fp) as f64 } else { 1.0 },
-        recall: if tp + fneg > 0 { tp as f64 / (tp + fneg) as f64 } else { 1.0 },
+        precision: if tp + fp > 0 {
+            tp as f64 / (tp + fp) as f64
+        } else {
+            1.0
+        },
+        recall: if tp + fneg > 0 {
+            tp as f64 / (tp + fneg) as f64
+        } else {
+            1.0
+        },
         median_shrink: median(&mut shrinks),
         median_resim_shrink: median(&mut resims),
         none_clean,

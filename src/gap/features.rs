@@ -59,7 +59,9 @@ pub struct ModelFeatures {
 impl ModelFeatures {
     pub fn new(sig: &Signals, model: &RobotModel) -> Self {
         let n = sig.n;
-        let mut link: Vec<[Vec<f64>; DOF]> = (0..DOF).map(|_| std::array::from_fn(|_| vec![0.0; n])).collect();
+        let mut link: Vec<[Vec<f64>; DOF]> = (0..DOF)
+            .map(|_| std::array::from_fn(|_| vec![0.0; n]))
+            .collect();
         let singles: Vec<RobotModel> = (0..DOF)
             .map(|b| {
                 let mut m = model.clone();
@@ -72,7 +74,8 @@ impl ModelFeatures {
                 m
             })
             .collect();
-        let mut payload: [[Vec<f64>; 4]; DOF] = std::array::from_fn(|_| std::array::from_fn(|_| vec![0.0; n]));
+        let mut payload: [[Vec<f64>; 4]; DOF] =
+            std::array::from_fn(|_| std::array::from_fn(|_| vec![0.0; n]));
         let w = -model.gravity; // force that holds a unit mass up
         for k in 0..n {
             let q = sig.hw_q_rows[k];
@@ -106,7 +109,11 @@ impl ModelFeatures {
 /// current lag.
 pub fn design(sig: &Signals, mf: &ModelFeatures, j: usize, m: &JointModel) -> Vec<Vec<f64>> {
     let n = sig.n;
-    let tau_d = if m.delay > 0.0 { shift(&sig.tau[j], m.delay) } else { sig.tau[j].clone() };
+    let tau_d = if m.delay > 0.0 {
+        shift(&sig.tau[j], m.delay)
+    } else {
+        sig.tau[j].clone()
+    };
     let v = &sig.v[j];
     let sgn: Vec<f64> = v.iter().map(|x| (x / SIGN_V).tanh()).collect();
     // While the joint rests, dry friction holds whatever it last opposed: the sign of the last
@@ -124,11 +131,19 @@ pub fn design(sig: &Signals, mf: &ModelFeatures, j: usize, m: &JointModel) -> Ve
     for t in &m.terms {
         match *t {
             Term::Coulomb => {
-                cols.push((0..n).map(|k| if v[k].abs() > REST_V { sgn[k] } else { 0.0 }).collect());
+                cols.push(
+                    (0..n)
+                        .map(|k| if v[k].abs() > REST_V { sgn[k] } else { 0.0 })
+                        .collect(),
+                );
                 cols.push(latched.clone());
             }
             Term::Viscous => cols.push(v.clone()),
-            Term::Stribeck(vs) => cols.push((0..n).map(|k| (-(v[k] / vs).powi(2)).exp() * sgn[k]).collect()),
+            Term::Stribeck(vs) => cols.push(
+                (0..n)
+                    .map(|k| (-(v[k] / vs).powi(2)).exp() * sgn[k])
+                    .collect(),
+            ),
             Term::Load => cols.push((0..n).map(|k| tau_d[k].abs() * sgn[k]).collect()),
             Term::Ripple(c) => {
                 cols.push(sig.q[j].iter().map(|q| (c * q).sin()).collect());

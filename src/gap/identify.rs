@@ -21,8 +21,14 @@ pub const MIN_GAIN_OF_GAP: f64 = 0.01;
 /// And at least 0.1 mA: a tenth of a UR drive's current resolution (1 mA).
 pub const MIN_GAIN_ABS: f64 = 1e-4;
 
-const DELAY_GRID_MS: [f64; 25] = [1., 2., 3., 4., 5., 6., 7., 8., 9., 10., 12., 14., 16., 18., 20., 22., 25., 28., 31., 35., 40., 45., 50., 60., 70.];
-const LAG_GRID_MS: [f64; 22] = [1., 2., 3., 4., 5., 6., 7., 8., 9., 10., 12., 14., 16., 18., 20., 22., 25., 28., 32., 36., 40., 50.];
+const DELAY_GRID_MS: [f64; 25] = [
+    1., 2., 3., 4., 5., 6., 7., 8., 9., 10., 12., 14., 16., 18., 20., 22., 25., 28., 31., 35., 40.,
+    45., 50., 60., 70.,
+];
+const LAG_GRID_MS: [f64; 22] = [
+    1., 2., 3., 4., 5., 6., 7., 8., 9., 10., 12., 14., 16., 18., 20., 22., 25., 28., 32., 36., 40.,
+    50.,
+];
 const STRIBECK_VS: [f64; 5] = [0.02, 0.05, 0.1, 0.2, 0.4];
 
 /// One accepted step of a joint's selection.
@@ -57,16 +63,29 @@ pub struct JointFit {
 
 /// Validation MAE of `m` fitted on the fit block: over the whole validation block and over each
 /// of its halves (a term must help on both to be admitted).
-fn eval(sig: &Signals, mf: &ModelFeatures, j: usize, m: &JointModel, sp: &Splits) -> Option<(f64, [f64; 2])> {
+fn eval(
+    sig: &Signals,
+    mf: &ModelFeatures,
+    j: usize,
+    m: &JointModel,
+    sp: &Splits,
+) -> Option<(f64, [f64; 2])> {
     let cols = design(sig, mf, j, m);
     let th = lstsq(&cols, &sig.y[j], sp.fit())?;
     let v = sp.val();
     let mid = v.start + v.len() / 2;
-    Some((mae(&cols, &th, &sig.y[j], v.clone()), [mae(&cols, &th, &sig.y[j], v.start..mid), mae(&cols, &th, &sig.y[j], mid..v.end)]))
+    Some((
+        mae(&cols, &th, &sig.y[j], v.clone()),
+        [
+            mae(&cols, &th, &sig.y[j], v.start..mid),
+            mae(&cols, &th, &sig.y[j], mid..v.end),
+        ],
+    ))
 }
 
 fn admits(cur: &(f64, [f64; 2]), new: &(f64, [f64; 2]), gain: f64, gap: f64) -> bool {
-    (0..2).all(|h| new.1[h] < cur.1[h] * (1.0 - gain)) && cur.0 - new.0 > (MIN_GAIN_OF_GAP * gap).max(MIN_GAIN_ABS)
+    (0..2).all(|h| new.1[h] < cur.1[h] * (1.0 - gain))
+        && cur.0 - new.0 > (MIN_GAIN_OF_GAP * gap).max(MIN_GAIN_ABS)
 }
 
 fn with(m: &JointModel, c: Candidate) -> JointModel {
@@ -102,28 +121,49 @@ fn ripple_cycles(sig: &Signals, j: usize, resid: &[f64], sp: &Splits) -> f64 {
 /// `None` unless it explains at least 20 % of the motion gap on both validation halves.
 pub fn motion_delay(sig: &Signals, j: usize, slope: f64, kp: f64, sp: &Splits) -> Option<f64> {
     let n = sig.n;
-    let dtau: Vec<f64> = (0..n).map(|k| (sig.y[j][k] / slope - sig.tau[j][k]) / kp).collect();
+    let dtau: Vec<f64> = (0..n)
+        .map(|k| (sig.y[j][k] / slope - sig.tau[j][k]) / kp)
+        .collect();
     let v = sp.val();
     let mid = v.start + v.len() / 2;
     let score = |d: f64| -> Option<[f64; 2]> {
-        let sim = if d > 0.0 { super::linalg::shift(&sig.sim_q[j], d) } else { sig.sim_q[j].clone() };
+        let sim = if d > 0.0 {
+            super::linalg::shift(&sig.sim_q[j], d)
+        } else {
+            sig.sim_q[j].clone()
+        };
         let y: Vec<f64> = (0..n).map(|k| sig.q[j][k] - sim[k]).collect();
         let cols = vec![dtau.clone(), vec![1.0; n]];
         let th = lstsq(&cols, &y, sp.fit())?;
-        Some([mae(&cols, &th, &y, v.start..mid), mae(&cols, &th, &y, mid..v.end)])
+        Some([
+            mae(&cols, &th, &y, v.start..mid),
+            mae(&cols, &th, &y, mid..v.end),
+        ])
     };
     let base = score(0.0)?;
-    let best = DELAY_GRID_MS.iter().filter_map(|ms| {
-        let d = ms * 1e-3 / sig.dt;
-        score(d).map(|s| (d, s))
-    }).min_by(|a, b| (a.1[0] + a.1[1]).total_cmp(&(b.1[0] + b.1[1])))?;
+    let best = DELAY_GRID_MS
+        .iter()
+        .filter_map(|ms| {
+            let d = ms * 1e-3 / sig.dt;
+            score(d).map(|s| (d, s))
+        })
+        .min_by(|a, b| (a.1[0] + a.1[1]).total_cmp(&(b.1[0] + b.1[1])))?;
     ((0..2).all(|h| best.1[h] < 0.8 * base[h])).then_some(best.0)
 }
 
-pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fixed_delay: Option<f64>) -> JointFit {
+pub fn select_joint(
+    sig: &Signals,
+    mf: &ModelFeatures,
+    j: usize,
+    sp: &Splits,
+    fixed_delay: Option<f64>,
+) -> JointFit {
     let vmax = sp.train().map(|k| sig.v[j][k].abs()).fold(0.0, f64::max);
     let moving = vmax > 0.05;
-    let mut m = JointModel { delay: fixed_delay.unwrap_or(0.0), ..JointModel::default() };
+    let mut m = JointModel {
+        delay: fixed_delay.unwrap_or(0.0),
+        ..JointModel::default()
+    };
     let mut cur = eval(sig, mf, j, &m, sp).unwrap_or((f64::INFINITY, [f64::INFINITY; 2]));
     let gap = cur.0;
     let mut accepted: Vec<(Candidate, f64, f64)> = Vec::new();
@@ -134,7 +174,11 @@ pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fi
             if !has(&|t| *t == Term::Coulomb) {
                 cands.push(Candidate::Term(Term::Coulomb));
             } else if !has(&|t| matches!(t, Term::Stribeck(_))) {
-                cands.extend(STRIBECK_VS.iter().map(|v| Candidate::Term(Term::Stribeck(*v))));
+                cands.extend(
+                    STRIBECK_VS
+                        .iter()
+                        .map(|v| Candidate::Term(Term::Stribeck(*v))),
+                );
             }
             if !has(&|t| *t == Term::Viscous) {
                 cands.push(Candidate::Term(Term::Viscous));
@@ -150,8 +194,12 @@ pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fi
             if !has(&|t| matches!(t, Term::Ripple(_))) {
                 let cols = design(sig, mf, j, &m);
                 if let Some(th) = lstsq(&cols, &sig.y[j], sp.fit()) {
-                    let resid: Vec<f64> = (0..sig.n).map(|k| sig.y[j][k] - predict(&cols, &th, k)).collect();
-                    cands.push(Candidate::Term(Term::Ripple(ripple_cycles(sig, j, &resid, sp))));
+                    let resid: Vec<f64> = (0..sig.n)
+                        .map(|k| sig.y[j][k] - predict(&cols, &th, k))
+                        .collect();
+                    cands.push(Candidate::Term(Term::Ripple(ripple_cycles(
+                        sig, j, &resid, sp,
+                    ))));
                 }
             }
         }
@@ -175,13 +223,26 @@ pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fi
         let best = cands
             .iter()
             .filter_map(|c| eval(sig, mf, j, &with(&m, *c), sp).map(|e| (*c, e)))
-            .filter(|(c, e)| admits(&cur, e, if matches!(c, Candidate::Term(Term::Stribeck(_))) { MIN_GAIN_STRIBECK } else { MIN_GAIN }, gap))
+            .filter(|(c, e)| {
+                admits(
+                    &cur,
+                    e,
+                    if matches!(c, Candidate::Term(Term::Stribeck(_))) {
+                        MIN_GAIN_STRIBECK
+                    } else {
+                        MIN_GAIN
+                    },
+                    gap,
+                )
+            })
             // A Stribeck curve is a breakaway hump: static friction above the Coulomb level.
             .filter(|(c, _)| match c {
                 Candidate::Term(Term::Stribeck(_)) => {
                     let mm = with(&m, *c);
                     let cols = design(sig, mf, j, &mm);
-                    lstsq(&cols, &sig.y[j], sp.fit()).map(|th| th[th.len() - 1] * th[0] > 0.0).unwrap_or(false)
+                    lstsq(&cols, &sig.y[j], sp.fit())
+                        .map(|th| th[th.len() - 1] * th[0] > 0.0)
+                        .unwrap_or(false)
                 }
                 _ => true,
             })
@@ -221,22 +282,44 @@ pub fn select_joint(sig: &Signals, mf: &ModelFeatures, j: usize, sp: &Splits, fi
     if let Some(d) = fixed_delay {
         prefix.delay = d;
         let (h, _, _) = held(&prefix);
-        steps.push(Step { what: Candidate::Delay(d), held_before: prev, held_after: h });
+        steps.push(Step {
+            what: Candidate::Delay(d),
+            held_before: prev,
+            held_after: h,
+        });
         prev = h;
     }
     for (c, vb, va) in &accepted {
         prefix = with(&prefix, *c);
         let (h, _, _) = held(&prefix);
         let _ = (vb, va);
-        steps.push(Step { what: *c, held_before: prev, held_after: h });
+        steps.push(Step {
+            what: *c,
+            held_before: prev,
+            held_after: h,
+        });
         prev = h;
     }
     let (held_final, theta, cols) = held(&m);
-    let resid: Vec<f64> = sp.held().map(|k| sig.y[j][k] - predict(&cols, &theta, k)).collect();
+    let resid: Vec<f64> = sp
+        .held()
+        .map(|k| sig.y[j][k] - predict(&cols, &theta, k))
+        .collect();
     let mean = resid.iter().sum::<f64>() / resid.len().max(1) as f64;
-    let residual_std = (resid.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / resid.len().max(1) as f64).sqrt();
+    let residual_std =
+        (resid.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / resid.len().max(1) as f64).sqrt();
     let theta_std = bootstrap(&cols, &sig.y[j], sp, 30, 1000 + j as u64);
-    JointFit { joint: j, model: m, theta, theta_std, steps, held_mae_calibrated: held_cal, held_mae_final: held_final, residual_std, moving }
+    JointFit {
+        joint: j,
+        model: m,
+        theta,
+        theta_std,
+        steps,
+        held_mae_calibrated: held_cal,
+        held_mae_final: held_final,
+        residual_std,
+        moving,
+    }
 }
 
 /// Moving-block bootstrap (2 s blocks) of the least-squares coefficients on the training split.
@@ -256,7 +339,10 @@ pub fn bootstrap(cols: &[Vec<f64>], y: &[f64], sp: &Splits, reps: usize, seed: u
             idx.extend(s..s + block);
         }
         idx.truncate(len);
-        let bc: Vec<Vec<f64>> = cols.iter().map(|c| idx.iter().map(|&k| c[k]).collect()).collect();
+        let bc: Vec<Vec<f64>> = cols
+            .iter()
+            .map(|c| idx.iter().map(|&k| c[k]).collect())
+            .collect();
         let by: Vec<f64> = idx.iter().map(|&k| y[k]).collect();
         if let Some(th) = lstsq(&bc, &by, 0..len) {
             draws.push(th);
@@ -265,7 +351,9 @@ pub fn bootstrap(cols: &[Vec<f64>], y: &[f64], sp: &Splits, reps: usize, seed: u
     (0..cols.len())
         .map(|c| {
             let m = draws.iter().map(|d| d[c]).sum::<f64>() / draws.len().max(1) as f64;
-            (draws.iter().map(|d| (d[c] - m).powi(2)).sum::<f64>() / (draws.len().max(2) - 1) as f64).sqrt()
+            (draws.iter().map(|d| (d[c] - m).powi(2)).sum::<f64>()
+                / (draws.len().max(2) - 1) as f64)
+                .sqrt()
         })
         .collect()
 }
@@ -284,28 +372,52 @@ pub struct MotionFit {
     pub held_after: f64,
 }
 
-pub fn select_motion(sig: &Signals, j: usize, slope: f64, kp: f64, delay: f64, sp: &Splits) -> MotionFit {
+pub fn select_motion(
+    sig: &Signals,
+    j: usize,
+    slope: f64,
+    kp: f64,
+    delay: f64,
+    sp: &Splits,
+) -> MotionFit {
     let n = sig.n;
     // The command delay found in the current channel moves the whole motion: compare with the
     // delayed simulation.
-    let sim_d = if delay > 0.0 { super::linalg::shift(&sig.sim_q[j], delay) } else { sig.sim_q[j].clone() };
+    let sim_d = if delay > 0.0 {
+        super::linalg::shift(&sig.sim_q[j], delay)
+    } else {
+        sig.sim_q[j].clone()
+    };
     let y: Vec<f64> = (0..n).map(|k| sig.q[j][k] - sim_d[k]).collect();
-    let dtau: Vec<Vec<f64>> = vec![(0..n).map(|k| (sig.y[j][k] / slope - sig.tau[j][k]) / kp).collect()];
+    let dtau: Vec<Vec<f64>> = vec![(0..n)
+        .map(|k| (sig.y[j][k] / slope - sig.tau[j][k]) / kp)
+        .collect()];
     let base = vec![dtau[0].clone(), sig.v[j].clone(), vec![1.0; n]];
     let sgn: Vec<f64> = sig.cmd_qd[j].iter().map(|v| (v / SIGN_V).tanh()).collect();
     let err: Vec<f64> = (0..n).map(|k| sig.cmd_q[j][k] - sig.sim_q[j][k]).collect();
-    let fit = |cols: &[Vec<f64>], r: std::ops::Range<usize>, e: std::ops::Range<usize>| lstsq(cols, &y, r).map(|th| (mae(cols, &th, &y, e), th));
+    let fit = |cols: &[Vec<f64>], r: std::ops::Range<usize>, e: std::ops::Range<usize>| {
+        lstsq(cols, &y, r).map(|th| (mae(cols, &th, &y, e), th))
+    };
     let v = sp.val();
     let mid = v.start + v.len() / 2;
     let halves = |cols: &[Vec<f64>]| -> Option<[f64; 2]> {
         let th = lstsq(cols, &y, sp.fit())?;
-        Some([mae(cols, &th, &y, v.start..mid), mae(cols, &th, &y, mid..v.end)])
+        Some([
+            mae(cols, &th, &y, v.start..mid),
+            mae(cols, &th, &y, mid..v.end),
+        ])
     };
-    let moving = sp.train().map(|k| sig.cmd_qd[j][k].abs()).fold(0.0, f64::max) > 0.05;
+    let moving = sp
+        .train()
+        .map(|k| sig.cmd_qd[j][k].abs())
+        .fold(0.0, f64::max)
+        > 0.05;
     let mut cols = base;
     let mut cur = halves(&cols).unwrap_or([f64::INFINITY; 2]);
     let gap0 = cur[0] + cur[1];
-    let held_before = fit(&cols, sp.train(), sp.held()).map(|x| x.0).unwrap_or(f64::NAN);
+    let held_before = fit(&cols, sp.train(), sp.held())
+        .map(|x| x.0)
+        .unwrap_or(f64::NAN);
     let mut chosen: Vec<usize> = Vec::new(); // 0 backlash, 1 gains
     if moving {
         loop {
@@ -320,11 +432,18 @@ pub fn select_motion(sig: &Signals, j: usize, slope: f64, kp: f64, delay: f64, s
                     let coef = th[th.len() - 1];
                     // Backlash makes the link lag the command (negative coefficient); softer or
                     // stiffer gains must differ from the simulator's by more than 10 %.
-                    if (id == 0 && coef >= 0.0) || (id == 1 && (1.0 / (1.0 - coef) - 1.0).abs() < 0.2) {
+                    if (id == 0 && coef >= 0.0)
+                        || (id == 1 && (1.0 / (1.0 - coef) - 1.0).abs() < 0.2)
+                    {
                         continue;
                     }
-                    let ok = (0..2).all(|i| h[i] < cur[i] * (1.0 - MOTION_GAIN)) && cur[0] + cur[1] - h[0] - h[1] > 0.05 * gap0;
-                    if ok && best.map(|b: (usize, [f64; 2])| h[0] + h[1] < b.1[0] + b.1[1]).unwrap_or(true) {
+                    let ok = (0..2).all(|i| h[i] < cur[i] * (1.0 - MOTION_GAIN))
+                        && cur[0] + cur[1] - h[0] - h[1] > 0.05 * gap0;
+                    if ok
+                        && best
+                            .map(|b: (usize, [f64; 2])| h[0] + h[1] < b.1[0] + b.1[1])
+                            .unwrap_or(true)
+                    {
                         best = Some((id, h));
                     }
                 }
@@ -339,16 +458,27 @@ pub fn select_motion(sig: &Signals, j: usize, slope: f64, kp: f64, delay: f64, s
             }
         }
     }
-    let (held_after, th) = fit(&cols, sp.train(), sp.held()).unwrap_or((f64::NAN, vec![0.0; cols.len()]));
+    let (held_after, th) =
+        fit(&cols, sp.train(), sp.held()).unwrap_or((f64::NAN, vec![0.0; cols.len()]));
     let sd = bootstrap(&cols, &y, sp, 20, 77 + j as u64);
-    let mut out = MotionFit { joint: j, backlash: None, kp_scale: None, held_before, held_after };
+    let mut out = MotionFit {
+        joint: j,
+        backlash: None,
+        kp_scale: None,
+        held_before,
+        held_after,
+    };
     for (pos, id) in chosen.iter().enumerate() {
         let c = 3 + pos;
         if *id == 0 {
             // The linear fit sees the dead band only while it is taken up; refine the width with
             // the play operator on the command: q_hw ≈ q_sim_d + (play(q_cmd, w) − q_cmd).
             let w0 = -2.0 * th[c];
-            let cmd_d = if delay > 0.0 { super::linalg::shift(&sig.cmd_q[j], delay) } else { sig.cmd_q[j].clone() };
+            let cmd_d = if delay > 0.0 {
+                super::linalg::shift(&sig.cmd_q[j], delay)
+            } else {
+                sig.cmd_q[j].clone()
+            };
             let score = |w: f64| -> f64 {
                 let mut play = crate::actuator::models::Backlash::new(w, cmd_d[0]);
                 let mut e = 0.0;
@@ -361,7 +491,10 @@ pub fn select_motion(sig: &Signals, j: usize, slope: f64, kp: f64, delay: f64, s
                 e
             };
             // Log-spaced over [0.2, 5]·w0 (the linear estimate can be off by several times).
-            let w = (0..=160).map(|i| w0 * 0.2 * 25f64.powf(i as f64 / 160.0)).min_by(|a, b| score(*a).total_cmp(&score(*b))).unwrap_or(w0);
+            let w = (0..=160)
+                .map(|i| w0 * 0.2 * 25f64.powf(i as f64 / 160.0))
+                .min_by(|a, b| score(*a).total_cmp(&score(*b)))
+                .unwrap_or(w0);
             out.backlash = Some((w, 2.0 * sd[c]));
         } else {
             let s = 1.0 / (1.0 - th[c]);

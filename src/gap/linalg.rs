@@ -37,7 +37,10 @@ pub fn predict(cols: &[Vec<f64>], theta: &[f64], k: usize) -> f64 {
 
 pub fn mae(cols: &[Vec<f64>], theta: &[f64], y: &[f64], range: std::ops::Range<usize>) -> f64 {
     let n = range.len().max(1) as f64;
-    range.map(|k| (y[k] - predict(cols, theta, k)).abs()).sum::<f64>() / n
+    range
+        .map(|k| (y[k] - predict(cols, theta, k)).abs())
+        .sum::<f64>()
+        / n
 }
 
 /// x delayed by `d` samples (fractional, linear interpolation; the start is held).
@@ -97,14 +100,15 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     s[((s.len() - 1) as f64 * q).round() as usize]
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn xcorr_finds_a_known_lag() {
-        let a: Vec<f64> = (0..2000).map(|k| (k as f64 * 0.05).sin() + (k as f64 * 0.013).cos()).collect();
+        let a: Vec<f64> = (0..2000)
+            .map(|k| (k as f64 * 0.05).sin() + (k as f64 * 0.013).cos())
+            .collect();
         let b = shift(&a, 3.0);
         assert_eq!(xcorr_lag(&a, &b, 12), 3);
         assert_eq!(xcorr_lag(&a, &a, 12), 0);

@@ -8,7 +8,15 @@ use super::linalg::{lstsq, quantile, xcorr_lag};
 use super::signals::{Signals, Splits};
 use crate::robot::DOF;
 
-pub const REGIMES: [&str; 7] = ["standstill", "slow", "fast", "reversal", "high_acceleration", "high_gravity", "contact"];
+pub const REGIMES: [&str; 7] = [
+    "standstill",
+    "slow",
+    "fast",
+    "reversal",
+    "high_acceleration",
+    "high_gravity",
+    "contact",
+];
 
 #[derive(Debug, Clone, Serialize)]
 pub struct JointWhere {
@@ -47,11 +55,22 @@ pub fn locate(sig: &Signals, sp: &Splits, _k: &[f64; DOF]) -> Where {
         resid.push((0..n).map(|k| sig.y[j][k] - pred[k]).collect());
         // Lag of the changes (first differences): the levels are dominated by slow content whose
         // correlation is flat over a few samples.
-        let a: Vec<f64> = range.clone().skip(1).map(|k| pred[k] - pred[k - 1]).collect();
-        let b: Vec<f64> = range.clone().skip(1).map(|k| sig.y[j][k] - sig.y[j][k - 1]).collect();
+        let a: Vec<f64> = range
+            .clone()
+            .skip(1)
+            .map(|k| pred[k] - pred[k - 1])
+            .collect();
+        let b: Vec<f64> = range
+            .clone()
+            .skip(1)
+            .map(|k| sig.y[j][k] - sig.y[j][k - 1])
+            .collect();
         lag_s[j] = xcorr_lag(&a, &b, 12) as f64 * sig.dt;
     }
-    let total: f64 = (0..DOF).map(|j| range.clone().map(|k| resid[j][k].abs()).sum::<f64>()).sum::<f64>().max(1e-300);
+    let total: f64 = (0..DOF)
+        .map(|j| range.clone().map(|k| resid[j][k].abs()).sum::<f64>())
+        .sum::<f64>()
+        .max(1e-300);
     let mut per_joint = Vec::new();
     for j in 0..DOF {
         let v = &sig.v[j];
@@ -101,8 +120,24 @@ pub fn locate(sig: &Signals, sp: &Splits, _k: &[f64; DOF]) -> Where {
             );
         }
         let sum: f64 = range.clone().map(|k| resid[j][k].abs()).sum();
-        per_joint.push(JointWhere { joint: j, mae: sum / range.len().max(1) as f64, share: sum / total, regimes });
+        per_joint.push(JointWhere {
+            joint: j,
+            mae: sum / range.len().max(1) as f64,
+            share: sum / total,
+            regimes,
+        });
     }
-    let q_mae = std::array::from_fn(|j| range.clone().map(|k| (sig.q[j][k] - sig.sim_q[j][k]).abs()).sum::<f64>() / range.len().max(1) as f64);
-    Where { per_joint, lag_s, q_mae, calibration: calib }
+    let q_mae = std::array::from_fn(|j| {
+        range
+            .clone()
+            .map(|k| (sig.q[j][k] - sig.sim_q[j][k]).abs())
+            .sum::<f64>()
+            / range.len().max(1) as f64
+    });
+    Where {
+        per_joint,
+        lag_s,
+        q_mae,
+        calibration: calib,
+    }
 }

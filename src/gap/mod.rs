@@ -115,9 +115,16 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     let start = std::time::Instant::now();
     let seconds = rec.duration();
     if seconds < MIN_SECONDS {
-        return Err(GapError::TooShort { seconds, min: MIN_SECONDS });
+        return Err(GapError::TooShort {
+            seconds,
+            min: MIN_SECONDS,
+        });
     }
-    let model_name: ModelName = rec.info.model.parse().map_err(|_| GapError::Model(rec.info.model.clone()))?;
+    let model_name: ModelName = rec
+        .info
+        .model
+        .parse()
+        .map_err(|_| GapError::Model(rec.info.model.clone()))?;
     let model = RobotModel::builtin(model_name);
     let sig = Signals::from(rec, &model);
     let sp = Splits::new(sig.n, (rec.info.rate_hz as usize).min(sig.n / 10));
@@ -127,22 +134,55 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     let where_ = locate::locate(&sig, &sp, &k);
     // The command delay is read off the motion first (it moves the joints; a current lag does not).
     let calib: Vec<f64> = (0..DOF).map(|j| where_.calibration[j][0]).collect();
-    let delays: Vec<Option<f64>> = (0..DOF).into_par_iter().map(|j| if calib[j] > 0.0 { identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp) } else { None }).collect();
+    let delays: Vec<Option<f64>> = (0..DOF)
+        .into_par_iter()
+        .map(|j| {
+            if calib[j] > 0.0 {
+                identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp)
+            } else {
+                None
+            }
+        })
+        .collect();
     let delays = common_delay(delays);
-    let fits: Vec<JointFit> = (0..DOF).into_par_iter().map(|j| select_joint(&sig, &mf, j, &sp, delays[j])).collect();
-    let motions: Vec<MotionFit> = (0..DOF).into_par_iter().map(|j| select_motion(&sig, j, fits[j].theta[0], cfg.sim.kp[j], fits[j].model.delay, &sp)).collect();
+    let fits: Vec<JointFit> = (0..DOF)
+        .into_par_iter()
+        .map(|j| select_joint(&sig, &mf, j, &sp, delays[j]))
+        .collect();
+    let motions: Vec<MotionFit> = (0..DOF)
+        .into_par_iter()
+        .map(|j| {
+            select_motion(
+                &sig,
+                j,
+                fits[j].theta[0],
+                cfg.sim.kp[j],
+                fits[j].model.delay,
+                &sp,
+            )
+        })
+        .collect();
     // Motion effects (backlash, softer gains) also shape the drive torque. Re-simulate the
     // commands with them and explain the current against that torque, so the current channel
     // does not invent terms for what the motion effects already account for.
     let mut sig = sig;
-    let fits = if motions.iter().any(|m| m.backlash.is_some() || m.kp_scale.is_some()) {
+    let fits = if motions
+        .iter()
+        .any(|m| m.backlash.is_some() || m.kp_scale.is_some())
+    {
         let mut noop = Vec::new();
         let (_, motion_tomls) = assemble(&fits, &motions, &k, cfg, &mut noop, true);
-        let fx = Effects::parse(&motion_tomls.join("\n"), "<motion effects>").map_err(|e| GapError::Resim(e.to_string()))?;
+        let fx = Effects::parse(&motion_tomls.join("\n"), "<motion effects>")
+            .map_err(|e| GapError::Resim(e.to_string()))?;
         let rcfg = replay_config(cfg, model_name, rec.samples[0].cmd_q);
         let mut tw = Twin::new(&rcfg, fx, 0).map_err(|e| GapError::Resim(e.to_string()))?;
         for (n, s) in rec.samples.iter().enumerate() {
-            let st = tw.exchange(&JointCommand { q: s.cmd_q, qd: s.cmd_qd }).map_err(|e| GapError::Resim(e.to_string()))?;
+            let st = tw
+                .exchange(&JointCommand {
+                    q: s.cmd_q,
+                    qd: s.cmd_qd,
+                })
+                .map_err(|e| GapError::Resim(e.to_string()))?;
             let tau = tw.world().tau();
             for j in 0..DOF {
                 sig.tau[j][n] = tau[j];
@@ -150,9 +190,21 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             }
         }
         // Against the simulation with the motion effects, a dead band no longer looks like a delay.
-        let delays: Vec<Option<f64>> = (0..DOF).into_par_iter().map(|j| if calib[j] > 0.0 { identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp) } else { None }).collect();
+        let delays: Vec<Option<f64>> = (0..DOF)
+            .into_par_iter()
+            .map(|j| {
+                if calib[j] > 0.0 {
+                    identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp)
+                } else {
+                    None
+                }
+            })
+            .collect();
         let delays = common_delay(delays);
-        (0..DOF).into_par_iter().map(|j| select_joint(&sig, &mf, j, &sp, delays[j])).collect()
+        (0..DOF)
+            .into_par_iter()
+            .map(|j| select_joint(&sig, &mf, j, &sp, delays[j]))
+            .collect()
     } else {
         fits
     };
@@ -171,8 +223,16 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         all.push(format!(
             "[[effect]]\nkind = \"current_noise\"\njoints = {:?}\nstd = [{}]\nquantum = [{}]\n",
             noisy,
-            noisy.iter().map(|&j| format!("{:.6}", noise_floor[j])).collect::<Vec<_>>().join(", "),
-            noisy.iter().map(|&j| format!("{:.6}", quantum(&sig.y[j]))).collect::<Vec<_>>().join(", ")
+            noisy
+                .iter()
+                .map(|&j| format!("{:.6}", noise_floor[j]))
+                .collect::<Vec<_>>()
+                .join(", "),
+            noisy
+                .iter()
+                .map(|&j| format!("{:.6}", quantum(&sig.y[j])))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
     }
     let effects_toml = all.join("\n");
@@ -180,13 +240,19 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     // Re-simulate the recorded commands through the nominal simulator plus the identified
     // effects (without the noise, which only adds to any MAE).
     let resim_text = toml_effects.join("\n");
-    let identified = Effects::parse(&resim_text, "<identified>").map_err(|e| GapError::Resim(e.to_string()))?;
+    let identified =
+        Effects::parse(&resim_text, "<identified>").map_err(|e| GapError::Resim(e.to_string()))?;
     let rcfg = replay_config(cfg, model_name, rec.samples[0].cmd_q);
     let mut twin = Twin::new(&rcfg, identified, 0).map_err(|e| GapError::Resim(e.to_string()))?;
     let mut resim_i = vec![[0.0; DOF]; sig.n];
     let mut resim_q = vec![[0.0; DOF]; sig.n];
     for (n, s) in rec.samples.iter().enumerate() {
-        let st = twin.exchange(&JointCommand { q: s.cmd_q, qd: s.cmd_qd }).map_err(|e| GapError::Resim(e.to_string()))?;
+        let st = twin
+            .exchange(&JointCommand {
+                q: s.cmd_q,
+                qd: s.cmd_qd,
+            })
+            .map_err(|e| GapError::Resim(e.to_string()))?;
         resim_i[n] = st.current;
         resim_q[n] = st.q;
     }
@@ -195,10 +261,26 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     let mut per_joint = Vec::new();
     let (mut nom, mut before, mut after, mut rs, mut qb, mut qa) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for j in 0..DOF {
-        let nom_j = held.clone().map(|t| (sig.y[j][t] - sig.tau[j][t] / k[j]).abs()).sum::<f64>() / hn;
-        let rs_j = held.clone().map(|t| (sig.y[j][t] - resim_i[t][j]).abs()).sum::<f64>() / hn;
-        let qb_j = held.clone().map(|t| (sig.q[j][t] - rec.samples[t].sim_q[j]).abs()).sum::<f64>() / hn;
-        let qa_j = held.clone().map(|t| (sig.q[j][t] - resim_q[t][j]).abs()).sum::<f64>() / hn;
+        let nom_j = held
+            .clone()
+            .map(|t| (sig.y[j][t] - sig.tau[j][t] / k[j]).abs())
+            .sum::<f64>()
+            / hn;
+        let rs_j = held
+            .clone()
+            .map(|t| (sig.y[j][t] - resim_i[t][j]).abs())
+            .sum::<f64>()
+            / hn;
+        let qb_j = held
+            .clone()
+            .map(|t| (sig.q[j][t] - rec.samples[t].sim_q[j]).abs())
+            .sum::<f64>()
+            / hn;
+        let qa_j = held
+            .clone()
+            .map(|t| (sig.q[j][t] - resim_q[t][j]).abs())
+            .sum::<f64>()
+            / hn;
         per_joint.push(json!({"joint": j, "current_mae_nominal": nom_j, "current_mae_before": fits[j].held_mae_calibrated,
             "current_mae_after": fits[j].held_mae_final, "resim_current_mae_after": rs_j, "q_mae_before": qb_j, "q_mae_after": qa_j}));
         nom += nom_j / DOF as f64;
@@ -212,7 +294,11 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         current_mae_nominal: nom,
         current_mae_before: before,
         current_mae_after: after,
-        shrink: if before > 0.0 { 1.0 - after / before } else { 0.0 },
+        shrink: if before > 0.0 {
+            1.0 - after / before
+        } else {
+            0.0
+        },
         resim_current_mae_after: rs,
         resim_shrink: if before > 0.0 { 1.0 - rs / before } else { 0.0 },
         q_mae_before: qb,
@@ -222,9 +308,20 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     let tr_range = sp.train_end..(sp.train_end + (15.0 / sig.dt) as usize).min(sig.n);
     let traces = Traces {
         t: tr_range.clone().map(|k| k as f64 * sig.dt).collect(),
-        hardware: (0..DOF).map(|j| tr_range.clone().map(|k| sig.y[j][k]).collect()).collect(),
-        calibrated: (0..DOF).map(|j| tr_range.clone().map(|k| where_.calibration[j][0] * sig.tau[j][k] + where_.calibration[j][1]).collect()).collect(),
-        resim: (0..DOF).map(|j| tr_range.clone().map(|k| resim_i[k][j]).collect()).collect(),
+        hardware: (0..DOF)
+            .map(|j| tr_range.clone().map(|k| sig.y[j][k]).collect())
+            .collect(),
+        calibrated: (0..DOF)
+            .map(|j| {
+                tr_range
+                    .clone()
+                    .map(|k| where_.calibration[j][0] * sig.tau[j][k] + where_.calibration[j][1])
+                    .collect()
+            })
+            .collect(),
+        resim: (0..DOF)
+            .map(|j| tr_range.clone().map(|k| resim_i[k][j]).collect())
+            .collect(),
     };
     Ok(Diagnosis {
         traces,
@@ -269,7 +366,10 @@ fn quantum(y: &[f64]) -> f64 {
     }
     if q.is_finite() && q > 1e-5 {
         // Only a real grid if values are multiples of it.
-        let on_grid = y.iter().take(2000).all(|x| ((x / q) - (x / q).round()).abs() < 1e-3);
+        let on_grid = y
+            .iter()
+            .take(2000)
+            .all(|x| ((x / q) - (x / q).round()).abs() < 1e-3);
         if on_grid {
             return q;
         }
@@ -287,7 +387,13 @@ struct Acc {
 
 impl Acc {
     fn new() -> Self {
-        Acc { joints: vec![], params: vec![], sd: vec![], before: vec![], after: vec![] }
+        Acc {
+            joints: vec![],
+            params: vec![],
+            sd: vec![],
+            before: vec![],
+            after: vec![],
+        }
     }
     fn push(&mut self, j: usize, vals: &[(&str, f64, f64)], before: f64, after: f64) {
         self.joints.push(j);
@@ -308,7 +414,14 @@ impl Acc {
 
 /// Turn per-joint fits into effects (JSON entries and TOML tables).
 /// `motion_only`: just the backlash and controller-gain tables (for the intermediate re-simulation).
-fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Config, notes: &mut Vec<String>, motion_only: bool) -> (Vec<IdentifiedEffect>, Vec<String>) {
+fn assemble(
+    fits: &[JointFit],
+    motions: &[MotionFit],
+    k: &[f64; DOF],
+    cfg: &Config,
+    notes: &mut Vec<String>,
+    motion_only: bool,
+) -> (Vec<IdentifiedEffect>, Vec<String>) {
     use std::collections::BTreeMap;
     let mut acc: BTreeMap<EffectKind, Acc> = BTreeMap::new();
     let mut payloads: Vec<(Vec<f64>, Vec<f64>, f64, f64)> = Vec::new();
@@ -330,37 +443,69 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
             offsets.push(col);
             col += t.columns();
         }
-        let step_of = |c: Candidate| f.steps.iter().find(|s| s.what == c).map(|s| (s.held_before, s.held_after)).unwrap_or((f64::NAN, f64::NAN));
+        let step_of = |c: Candidate| {
+            f.steps
+                .iter()
+                .find(|s| s.what == c)
+                .map(|s| (s.held_before, s.held_after))
+                .unwrap_or((f64::NAN, f64::NAN))
+        };
         let coulomb_idx = f.model.terms.iter().position(|t| *t == Term::Coulomb);
-        let stribeck = f.model.terms.iter().position(|t| matches!(t, Term::Stribeck(_)));
+        let stribeck = f
+            .model
+            .terms
+            .iter()
+            .position(|t| matches!(t, Term::Stribeck(_)));
         for (ti, t) in f.model.terms.iter().enumerate() {
             let o = offsets[ti];
             let (hb, ha) = step_of(Candidate::Term(*t));
             let th = f.theta[o] / a;
             let sd = f.theta_std[o] / a.abs();
             match *t {
-                Term::Coulomb if stribeck.is_none() => acc.entry(EffectKind::Coulomb).or_insert_with(Acc::new).push(j, &[("torque", th.abs(), sd)], hb, ha),
+                Term::Coulomb if stribeck.is_none() => acc
+                    .entry(EffectKind::Coulomb)
+                    .or_insert_with(Acc::new)
+                    .push(j, &[("torque", th.abs(), sd)], hb, ha),
                 Term::Coulomb => {}
                 Term::Stribeck(vs) => {
                     let oc = offsets[coulomb_idx.unwrap_or(ti)];
                     let tc = f.theta[oc] / a;
                     let (hb0, _) = step_of(Candidate::Term(Term::Coulomb));
-                    acc.entry(EffectKind::Stribeck).or_insert_with(Acc::new).push(
-                        j,
-                        &[("static_torque", (tc + th).max(0.0), sd), ("coulomb_torque", tc.max(0.0), f.theta_std[oc] / a.abs()), ("velocity", vs, 0.0)],
-                        hb0,
-                        ha,
-                    );
+                    acc.entry(EffectKind::Stribeck)
+                        .or_insert_with(Acc::new)
+                        .push(
+                            j,
+                            &[
+                                ("static_torque", (tc + th).max(0.0), sd),
+                                ("coulomb_torque", tc.max(0.0), f.theta_std[oc] / a.abs()),
+                                ("velocity", vs, 0.0),
+                            ],
+                            hb0,
+                            ha,
+                        );
                 }
-                Term::Viscous => acc.entry(EffectKind::Viscous).or_insert_with(Acc::new).push(j, &[("coeff", th.max(0.0), sd)], hb, ha),
-                Term::Load => acc.entry(EffectKind::LoadFriction).or_insert_with(Acc::new).push(j, &[("coeff", th.max(0.0), sd)], hb, ha),
+                Term::Viscous => acc
+                    .entry(EffectKind::Viscous)
+                    .or_insert_with(Acc::new)
+                    .push(j, &[("coeff", th.max(0.0), sd)], hb, ha),
+                Term::Load => acc
+                    .entry(EffectKind::LoadFriction)
+                    .or_insert_with(Acc::new)
+                    .push(j, &[("coeff", th.max(0.0), sd)], hb, ha),
                 Term::Ripple(c) => {
                     let amp = (f.theta[o].hypot(f.theta[o + 1])) / a;
-                    acc.entry(EffectKind::Ripple).or_insert_with(Acc::new).push(j, &[("amplitude", amp, sd), ("cycles_per_rev", c, 0.0)], hb, ha)
+                    acc.entry(EffectKind::Ripple).or_insert_with(Acc::new).push(
+                        j,
+                        &[("amplitude", amp, sd), ("cycles_per_rev", c, 0.0)],
+                        hb,
+                        ha,
+                    )
                 }
                 Term::Armature => {
                     let inertia = (cfg.sim.armature[j] + th).max(0.0);
-                    acc.entry(EffectKind::Armature).or_insert_with(Acc::new).push(j, &[("inertia", inertia, sd)], hb, ha)
+                    acc.entry(EffectKind::Armature)
+                        .or_insert_with(Acc::new)
+                        .push(j, &[("inertia", inertia, sd)], hb, ha)
                 }
                 Term::LinkMass(i) => {
                     let e = link.entry(i).or_insert((0.0, 0.0, hb, ha));
@@ -377,18 +522,32 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
         }
         if f.model.delay > 0.0 {
             let (hb, ha) = step_of(Candidate::Delay(f.model.delay));
-            acc.entry(EffectKind::Delay).or_insert_with(Acc::new).push(j, &[("seconds", f.model.delay * cfg.sim.dt(), 0.5e-3)], hb, ha);
+            acc.entry(EffectKind::Delay).or_insert_with(Acc::new).push(
+                j,
+                &[("seconds", f.model.delay * cfg.sim.dt(), 0.5e-3)],
+                hb,
+                ha,
+            );
         }
         if f.model.lag > 0.0 {
             let (hb, ha) = step_of(Candidate::Lag(f.model.lag));
-            acc.entry(EffectKind::CurrentLag).or_insert_with(Acc::new).push(j, &[("time_constant", f.model.lag, 0.0005)], hb, ha);
+            acc.entry(EffectKind::CurrentLag)
+                .or_insert_with(Acc::new)
+                .push(j, &[("time_constant", f.model.lag, 0.0005)], hb, ha);
         }
         // Torque constant: the fitted slope against the documented drive gain.
         let scale = 1.0 / (a * k[j]);
         let sd_scale = sa / (a * a * k[j]);
         if slope_ok {
             if (scale - 1.0).abs() > (3.0 * sd_scale).max(TORQUE_CONSTANT_MIN) {
-                acc.entry(EffectKind::TorqueConstant).or_insert_with(Acc::new).push(j, &[("scale", scale, sd_scale)], f.held_mae_calibrated, f.held_mae_calibrated);
+                acc.entry(EffectKind::TorqueConstant)
+                    .or_insert_with(Acc::new)
+                    .push(
+                        j,
+                        &[("scale", scale, sd_scale)],
+                        f.held_mae_calibrated,
+                        f.held_mae_calibrated,
+                    );
             }
         }
     }
@@ -398,11 +557,20 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
         link.clear();
     }
     for (i, (ws, w, hb, ha)) in &link {
-        acc.entry(EffectKind::LinkMass).or_insert_with(Acc::new).push(*i, &[("scale", ws / w, (1.0 / w).sqrt())], *hb, *ha);
+        acc.entry(EffectKind::LinkMass)
+            .or_insert_with(Acc::new)
+            .push(*i, &[("scale", ws / w, (1.0 / w).sqrt())], *hb, *ha);
     }
     // Like the delay, the low-level position loop is the controller's: softer gains seen on fewer
     // than MIN_DELAY_JOINTS joints are another effect's trace (stick-slip also makes a joint trail).
-    let gain_joints = motions.iter().filter(|m| m.kp_scale.map(|(s, _)| (0.2..=3.0).contains(&s)).unwrap_or(false)).count();
+    let gain_joints = motions
+        .iter()
+        .filter(|m| {
+            m.kp_scale
+                .map(|(s, _)| (0.2..=3.0).contains(&s))
+                .unwrap_or(false)
+        })
+        .count();
     let gains_common = gain_joints >= MIN_DELAY_JOINTS;
     if gain_joints > 0 && !gains_common {
         notes.push(format!("softer/stiffer position loop seen on only {gain_joints} joint(s): not reported as controller_gains"));
@@ -410,14 +578,23 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
     for m in motions {
         if let Some((w, s)) = m.backlash {
             if w > 0.0 {
-                acc.entry(EffectKind::Backlash).or_insert_with(Acc::new).push(m.joint, &[("width", w, s)], m.held_before, m.held_after);
+                acc.entry(EffectKind::Backlash)
+                    .or_insert_with(Acc::new)
+                    .push(m.joint, &[("width", w, s)], m.held_before, m.held_after);
             }
         }
         if let Some((s, sd)) = m.kp_scale {
             if s > 3.0 || s < 0.2 {
                 notes.push(format!("joint {}: the hardware's position loop tracks like kp × {s:.1} of the simulator PD — outside what the twin's gains model (0.2–3) and not re-simulated", m.joint));
             } else if gains_common && s > 0.0 && s.is_finite() {
-                acc.entry(EffectKind::ControllerGains).or_insert_with(Acc::new).push(m.joint, &[("kp_scale", s, sd), ("kd_scale", 1.0, 0.0)], m.held_before, m.held_after);
+                acc.entry(EffectKind::ControllerGains)
+                    .or_insert_with(Acc::new)
+                    .push(
+                        m.joint,
+                        &[("kp_scale", s, sd), ("kd_scale", 1.0, 0.0)],
+                        m.held_before,
+                        m.held_after,
+                    );
             }
         }
     }
@@ -435,9 +612,19 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
         for (n, v) in &a.sd {
             unc.insert(n.clone(), vals(v));
         }
-        let mut t = format!("[[effect]]\nkind = \"{}\"\njoints = {:?}\n", kind.name(), a.joints);
+        let mut t = format!(
+            "[[effect]]\nkind = \"{}\"\njoints = {:?}\n",
+            kind.name(),
+            a.joints
+        );
         for (n, v) in &a.params {
-            t += &format!("{n} = [{}]\n", v.iter().map(|x| format!("{x:.6}")).collect::<Vec<_>>().join(", "));
+            t += &format!(
+                "{n} = [{}]\n",
+                v.iter()
+                    .map(|x| format!("{x:.6}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
         }
         tomls.push(t);
         out.push(IdentifiedEffect {
@@ -474,10 +661,23 @@ fn assemble(fits: &[JointFit], motions: &[MotionFit], k: &[f64; DOF], cfg: &Conf
         unc.insert("com".into(), json!([f64::NAN, f64::NAN, f64::NAN]));
         let _ = &sd[1..];
         if est[0] > 0.0 {
-            tomls.push(format!("[[effect]]\nkind = \"payload\"\nmass = {:.6}\ncom = [{:.6}, {:.6}, {:.6}]\n", est[0], com[0], com[1], com[2]));
-            out.push(IdentifiedEffect { kind: "payload".into(), joints: vec![], params, uncertainty: unc, heldout_mae_before: hb, heldout_mae_after: ha });
+            tomls.push(format!(
+                "[[effect]]\nkind = \"payload\"\nmass = {:.6}\ncom = [{:.6}, {:.6}, {:.6}]\n",
+                est[0], com[0], com[1], com[2]
+            ));
+            out.push(IdentifiedEffect {
+                kind: "payload".into(),
+                joints: vec![],
+                params,
+                uncertainty: unc,
+                heldout_mae_before: hb,
+                heldout_mae_after: ha,
+            });
         } else {
-            notes.push(format!("payload term selected but its mass came out negative ({:.3} kg): not reported", est[0]));
+            notes.push(format!(
+                "payload term selected but its mass came out negative ({:.3} kg): not reported",
+                est[0]
+            ));
         }
     }
     (out, tomls)

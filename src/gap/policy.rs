@@ -24,18 +24,32 @@ pub enum PolicySpec {
 impl PolicySpec {
     pub fn load(dir: &Path) -> Result<Self, super::GapError> {
         let f = dir.join("policy.toml");
-        let text = std::fs::read_to_string(&f).map_err(|e| super::GapError::Io(format!("policy folder '{}': cannot read policy.toml: {e}", dir.display())))?;
-        let spec: PolicySpec = toml::from_str(&text).map_err(|e| super::GapError::Io(format!("{}: {e}", f.display())))?;
+        let text = std::fs::read_to_string(&f).map_err(|e| {
+            super::GapError::Io(format!(
+                "policy folder '{}': cannot read policy.toml: {e}",
+                dir.display()
+            ))
+        })?;
+        let spec: PolicySpec = toml::from_str(&text)
+            .map_err(|e| super::GapError::Io(format!("{}: {e}", f.display())))?;
         let PolicySpec::ScriptedSqueezeLift { box_mass, friction } = &spec;
         if !(*box_mass > 0.0) || !(*friction >= 0.0) {
-            return Err(super::GapError::Io(format!("{}: box_mass must be > 0 and friction ≥ 0", f.display())));
+            return Err(super::GapError::Io(format!(
+                "{}: box_mass must be > 0 and friction ≥ 0",
+                f.display()
+            )));
         }
         Ok(spec)
     }
 }
 
 /// Run the policy on a twin with `effects` (none: the nominal simulator) at the control rate.
-pub fn run_policy(spec: &PolicySpec, cfg: &Config, effects: Effects, seconds: f64) -> Result<LiftOutcome, super::GapError> {
+pub fn run_policy(
+    spec: &PolicySpec,
+    cfg: &Config,
+    effects: Effects,
+    seconds: f64,
+) -> Result<LiftOutcome, super::GapError> {
     let PolicySpec::ScriptedSqueezeLift { box_mass, friction } = spec;
     let c = squeeze_lift_config(cfg, *box_mass, *friction);
     let mut twin = Twin::new(&c, effects, 0).map_err(|e| super::GapError::Resim(e.to_string()))?;
@@ -47,7 +61,8 @@ pub fn run_policy(spec: &PolicySpec, cfg: &Config, effects: Effects, seconds: f6
         let q = target_at(k as f64 * dt);
         let qd: [f64; 6] = std::array::from_fn(|i| (q[i] - prev[i]) / dt);
         prev = q;
-        twin.exchange(&JointCommand { q, qd }).map_err(|e| super::GapError::Resim(e.to_string()))?;
+        twin.exchange(&JointCommand { q, qd })
+            .map_err(|e| super::GapError::Resim(e.to_string()))?;
         tr.step(twin.world(), dt);
     }
     Ok(tr.outcome())

@@ -7,39 +7,86 @@ use super::Diagnosis;
 use crate::report::{grouped_bars, line_panels, write_atomic};
 
 pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super::GapError> {
-    std::fs::create_dir_all(dir).map_err(|e| super::GapError::Io(format!("{}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| super::GapError::Io(format!("{}: {e}", dir.display())))?;
     let io = |e: crate::report::PlotError| super::GapError::Io(e.to_string());
     let joints: Vec<String> = (0..6).map(crate::robot::joint_label).collect();
     // Where: MAE per regime per joint.
     let series: Vec<(String, Vec<f64>)> = REGIMES
         .iter()
         .filter(|r| **r != "contact")
-        .map(|r| (r.to_string(), d.where_.per_joint.iter().map(|pj| pj.regimes[*r]["mae"].as_f64().unwrap_or(f64::NAN)).collect()))
+        .map(|r| {
+            (
+                r.to_string(),
+                d.where_
+                    .per_joint
+                    .iter()
+                    .map(|pj| pj.regimes[*r]["mae"].as_f64().unwrap_or(f64::NAN))
+                    .collect(),
+            )
+        })
         .collect();
-    grouped_bars(&dir.join("where.png"), "Residual of the calibrated baseline by regime", "current MAE [A]", &joints, &series).map_err(io)?;
+    grouped_bars(
+        &dir.join("where.png"),
+        "Residual of the calibrated baseline by regime",
+        "current MAE [A]",
+        &joints,
+        &series,
+    )
+    .map_err(io)?;
     // Shrink per joint.
     let pj = &d.shrink.per_joint;
-    let get = |k: &str| pj.iter().map(|v| v[k].as_f64().unwrap_or(f64::NAN)).collect::<Vec<f64>>();
+    let get = |k: &str| {
+        pj.iter()
+            .map(|v| v[k].as_f64().unwrap_or(f64::NAN))
+            .collect::<Vec<f64>>()
+    };
     let shrink_series = vec![
         ("nominal τ/k".to_string(), get("current_mae_nominal")),
         ("calibrated (before)".to_string(), get("current_mae_before")),
-        ("identified effects (after)".to_string(), get("current_mae_after")),
-        ("re-simulated with effects".to_string(), get("resim_current_mae_after")),
+        (
+            "identified effects (after)".to_string(),
+            get("current_mae_after"),
+        ),
+        (
+            "re-simulated with effects".to_string(),
+            get("resim_current_mae_after"),
+        ),
     ];
-    grouped_bars(&dir.join("shrink.png"), "Held-out current MAE per joint", "current MAE [A]", &joints, &shrink_series).map_err(io)?;
+    grouped_bars(
+        &dir.join("shrink.png"),
+        "Held-out current MAE per joint",
+        "current MAE [A]",
+        &joints,
+        &shrink_series,
+    )
+    .map_err(io)?;
     let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
         .map(|j| {
             (
                 crate::robot::joint_label(j),
                 vec![
                     ("hardware current".to_string(), d.traces.hardware[j].clone()),
-                    ("calibrated baseline".to_string(), d.traces.calibrated[j].clone()),
-                    ("re-simulated with identified effects".to_string(), d.traces.resim[j].clone()),
+                    (
+                        "calibrated baseline".to_string(),
+                        d.traces.calibrated[j].clone(),
+                    ),
+                    (
+                        "re-simulated with identified effects".to_string(),
+                        d.traces.resim[j].clone(),
+                    ),
                 ],
             )
         })
         .collect();
-    line_panels(&dir.join("traces.png"), "Held-out current: hardware vs calibrated baseline vs re-simulation", &d.traces.t, &panels, "current [A]").map_err(io)?;
+    line_panels(
+        &dir.join("traces.png"),
+        "Held-out current: hardware vs calibrated baseline vs re-simulation",
+        &d.traces.t,
+        &panels,
+        "current [A]",
+    )
+    .map_err(io)?;
 
     let mut md = String::new();
     md += &format!("# Sim-to-real gap diagnosis\n\nRecording: `{source}` ({} model, {} hardware), {} samples, {:.1} s. Chronological split: first 80 % for fitting (its last quarter for selection), last 20 % held out. Diagnosis took {:.1} s.\n\n", d.model, d.hardware, d.samples, d.seconds, d.wall_s);
@@ -51,7 +98,15 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(r, m)| format!("{r} ({m:.4} A)"))
             .unwrap_or_default();
-        md += &format!("| {} | {:.4} | {:.1} % | {:.1} | {:.3} | {} |\n", p.joint, p.mae, 100.0 * p.share, 1e3 * d.where_.lag_s[p.joint], 1e3 * d.where_.q_mae[p.joint], worst);
+        md += &format!(
+            "| {} | {:.4} | {:.1} % | {:.1} | {:.3} | {} |\n",
+            p.joint,
+            p.mae,
+            100.0 * p.share,
+            1e3 * d.where_.lag_s[p.joint],
+            1e3 * d.where_.q_mae[p.joint],
+            worst
+        );
     }
     md += "\n![where](where.png)\n\n## Which effects\n\nSelected by forward selection on the validation block; MAE on the held-out 20 % before and after each effect (mean over its joints).\n\n| effect | joints | parameters (± 1 σ) | held-out MAE before → after [A] |\n|---|---|---|---|\n";
     if d.effects.is_empty() {
@@ -62,14 +117,42 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
             .params
             .iter()
             .map(|(n, v)| {
-                let sd = e.uncertainty.get(n).and_then(|u| u.as_array().cloned()).unwrap_or_default();
-                let vals: Vec<String> = v.as_array().map(|a| a.iter().enumerate().map(|(i, x)| format!("{:.4}±{:.4}", x.as_f64().unwrap_or(0.0), sd.get(i).and_then(|s| s.as_f64()).unwrap_or(0.0))).collect()).unwrap_or_default();
+                let sd = e
+                    .uncertainty
+                    .get(n)
+                    .and_then(|u| u.as_array().cloned())
+                    .unwrap_or_default();
+                let vals: Vec<String> = v
+                    .as_array()
+                    .map(|a| {
+                        a.iter()
+                            .enumerate()
+                            .map(|(i, x)| {
+                                format!(
+                                    "{:.4}±{:.4}",
+                                    x.as_f64().unwrap_or(0.0),
+                                    sd.get(i).and_then(|s| s.as_f64()).unwrap_or(0.0)
+                                )
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default();
                 format!("{n} = [{}]", vals.join(", "))
             })
             .collect();
-        md += &format!("| {} | {:?} | {} | {:.4} → {:.4} |\n", e.kind, e.joints, params.join("; "), e.heldout_mae_before, e.heldout_mae_after);
+        md += &format!(
+            "| {} | {:?} | {} | {:.4} → {:.4} |\n",
+            e.kind,
+            e.joints,
+            params.join("; "),
+            e.heldout_mae_before,
+            e.heldout_mae_after
+        );
     }
-    md += &format!("\nNoise floor (held-out residual std after the effects) [A]: {:?}\n\n", d.noise_floor.map(|x| (x * 1e4).round() / 1e4));
+    md += &format!(
+        "\nNoise floor (held-out residual std after the effects) [A]: {:?}\n\n",
+        d.noise_floor.map(|x| (x * 1e4).round() / 1e4)
+    );
     let s = &d.shrink;
     md += &format!("## How far it shrinks\n\n| measure | before | after |\n|---|---|---|\n| held-out current MAE, nominal τ/k | {:.4} A | |\n| held-out current MAE, calibrated → identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| re-simulation with the identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| q tracking gap (sim vs hardware → re-simulation vs hardware) | {:.3} mrad | {:.3} mrad |\n\n![shrink](shrink.png)\n\n![traces](traces.png)\n\n",
         s.current_mae_nominal, s.current_mae_before, s.current_mae_after, 100.0 * s.shrink, s.current_mae_before, s.resim_current_mae_after, 100.0 * s.resim_shrink, 1e3 * s.q_mae_before, 1e3 * s.q_mae_after);
@@ -84,6 +167,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
     md += &d.effects_toml;
     md += "```\n";
     write_atomic(&dir.join("summary.md"), &md).map_err(|e| super::GapError::Io(e.to_string()))?;
-    write_atomic(&dir.join("effects.toml"), &d.effects_toml).map_err(|e| super::GapError::Io(e.to_string()))?;
+    write_atomic(&dir.join("effects.toml"), &d.effects_toml)
+        .map_err(|e| super::GapError::Io(e.to_string()))?;
     Ok(())
 }

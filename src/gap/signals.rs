@@ -18,7 +18,12 @@ impl Splits {
         let train_end = (n as f64 * 0.8) as usize;
         let start = skip.min(train_end / 4);
         let fit_end = start + ((train_end - start) as f64 * 0.75) as usize;
-        Splits { start, fit_end, train_end, n }
+        Splits {
+            start,
+            fit_end,
+            train_end,
+            n,
+        }
     }
     pub fn fit(&self) -> std::ops::Range<usize> {
         self.start..self.fit_end
@@ -74,8 +79,24 @@ impl Signals {
                 .collect()
         });
         let hw_q_rows: Vec<Joints> = rec.samples.iter().map(|s| s.hw_q).collect();
-        let g: Vec<Joints> = hw_q_rows.iter().map(|q| model.gravity_torque(q, None)).collect();
+        let g: Vec<Joints> = hw_q_rows
+            .iter()
+            .map(|q| model.gravity_torque(q, None))
+            .collect();
         let gravity = std::array::from_fn(|j| g.iter().map(|r| r[j]).collect());
-        Signals { dt, n, y, tau, v, q, acc, cmd_q, cmd_qd, sim_q, gravity, hw_q_rows }
+        Signals {
+            dt,
+            n,
+            y,
+            tau,
+            v,
+            q,
+            acc,
+            cmd_q,
+            cmd_qd,
+            sim_q,
+            gravity,
+            hw_q_rows,
+        }
     }
 }

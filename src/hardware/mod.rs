@@ -25,7 +25,11 @@ pub struct HardwareState {
 #[derive(Debug, thiserror::Error)]
 pub enum HardwareError {
     #[error("command {what} {index} is not finite ({value})")]
-    BadCommand { what: &'static str, index: usize, value: f64 },
+    BadCommand {
+        what: &'static str,
+        index: usize,
+        value: f64,
+    },
     #[error("hardware: {0}")]
     Failure(String),
 }
@@ -43,7 +47,11 @@ pub trait Hardware {
 pub fn validate_command(cmd: &JointCommand) -> Result<(), HardwareError> {
     for (what, v) in [("q", &cmd.q), ("qd", &cmd.qd)] {
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            return Err(HardwareError::BadCommand { what, index: i, value: v[i] });
+            return Err(HardwareError::BadCommand {
+                what,
+                index: i,
+                value: v[i],
+            });
         }
     }
     Ok(())

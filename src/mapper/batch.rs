@@ -13,12 +13,25 @@ fn signs(mirror: Option<&[u8]>, i: usize) -> [f64; 6] {
 }
 
 /// Normalised input windows ending at each `t`.
-pub fn windows_tensor(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm: &Normalization, dev: &Device) -> Tensor<3> {
+pub fn windows_tensor(
+    x: &[[f64; X_DIM]],
+    ts: &[usize],
+    h: usize,
+    norm: &Normalization,
+    dev: &Device,
+) -> Tensor<3> {
     windows_tensor_mirrored(x, ts, h, norm, None, dev)
 }
 
 /// Normalised input windows ending at each `t`, mirrored by the joint masks `mirror[i]`.
-pub fn windows_tensor_mirrored(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm: &Normalization, mirror: Option<&[u8]>, dev: &Device) -> Tensor<3> {
+pub fn windows_tensor_mirrored(
+    x: &[[f64; X_DIM]],
+    ts: &[usize],
+    h: usize,
+    norm: &Normalization,
+    mirror: Option<&[u8]>,
+    dev: &Device,
+) -> Tensor<3> {
     let mut v = Vec::with_capacity(ts.len() * h * X_DIM);
     for (i, &t) in ts.iter().enumerate() {
         norm.encode_window_signed(&x[t + 1 - h..=t], &signs(mirror, i), &mut v);
@@ -27,13 +40,28 @@ pub fn windows_tensor_mirrored(x: &[[f64; X_DIM]], ts: &[usize], h: usize, norm:
 }
 
 /// Normalised targets I[t .. t+F) for each `t`, mirrored by the joint masks `mirror[i]`.
-pub fn targets_tensor(y: &[[f64; 6]], ts: &[usize], f: usize, norm: &Normalization, mirror: Option<&[u8]>, dev: &Device) -> Tensor<3> {
+pub fn targets_tensor(
+    y: &[[f64; 6]],
+    ts: &[usize],
+    f: usize,
+    norm: &Normalization,
+    mirror: Option<&[u8]>,
+    dev: &Device,
+) -> Tensor<3> {
     targets_tensor_dense(y, ts, f, 1, norm, mirror, dev)
 }
 
 /// The targets of dense supervision, `[B·k, F, 6]` window-major: for window `t`, the
 /// forecasts I[s .. s+F) of its last `k` tokens s = t − k + 1 ..= t (k = 1: [`targets_tensor`]).
-pub fn targets_tensor_dense(y: &[[f64; 6]], ts: &[usize], f: usize, k: usize, norm: &Normalization, mirror: Option<&[u8]>, dev: &Device) -> Tensor<3> {
+pub fn targets_tensor_dense(
+    y: &[[f64; 6]],
+    ts: &[usize],
+    f: usize,
+    k: usize,
+    norm: &Normalization,
+    mirror: Option<&[u8]>,
+    dev: &Device,
+) -> Tensor<3> {
     let mut v = Vec::with_capacity(ts.len() * k * f * 6);
     for (i, &t) in ts.iter().enumerate() {
         let sg = signs(mirror, i);

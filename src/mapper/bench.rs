@@ -36,24 +36,46 @@ pub struct ModelBench {
     pub stream_isa: String,
 }
 
-pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batches: usize, seed: u64) -> ModelBench {
+pub fn bench_model(
+    name: &str,
+    arch: &Arch,
+    lr: f64,
+    cfg: &MapperSection,
+    batches: usize,
+    seed: u64,
+) -> ModelBench {
     let (h, f, b) = (cfg.history, cfg.horizon, cfg.batch);
     let dev = crate::nn::cpu_autodiff();
     let mut net = init_net(arch, h, f, seed, &dev);
     let params = net.num_params();
-    let mut optim = AdamWConfig::new().with_epsilon(1e-8).with_weight_decay(0.0).init();
+    let mut optim = AdamWConfig::new()
+        .with_epsilon(1e-8)
+        .with_weight_decay(0.0)
+        .init();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut batch = || {
-        let x: Vec<f32> = (0..b * h * X_DIM).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let y: Vec<f32> = (0..b * f * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let x: Vec<f32> = (0..b * h * X_DIM)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let y: Vec<f32> = (0..b * f * 6)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
         (x, y)
     };
     let parts = crate::nn::parallel_parts(b);
     let mut step = |x: Vec<f32>, y: Vec<f32>| {
         let bp = b / parts;
         let (grads, _) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {
-            let xs = crate::nn::tensor3(x[i * bp * h * X_DIM..(i + 1) * bp * h * X_DIM].to_vec(), [bp, h, X_DIM], &dev);
-            let ys = crate::nn::tensor3(y[i * bp * f * 6..(i + 1) * bp * f * 6].to_vec(), [bp, f, 6], &dev);
+            let xs = crate::nn::tensor3(
+                x[i * bp * h * X_DIM..(i + 1) * bp * h * X_DIM].to_vec(),
+                [bp, h, X_DIM],
+                &dev,
+            );
+            let ys = crate::nn::tensor3(
+                y[i * bp * f * 6..(i + 1) * bp * f * 6].to_vec(),
+                [bp, f, 6],
+                &dev,
+            );
             alignment_loss(m.forward(xs), ys, cfg)
         });
         net = optim.step(lr, net.clone(), grads);
@@ -69,9 +91,20 @@ pub fn bench_model(name: &str, arch: &Arch, lr: f64, cfg: &MapperSection, batche
         total += t0.elapsed().as_secs_f64();
     }
     let n = batches.max(1) as f64;
-    let norm = Normalization { velocity_scale: None, relative_positions: false, anchor_lag: 0, x_mean: vec![0.0; X_DIM], x_std: vec![1.0; X_DIM], y_mean: vec![0.0; 6], y_std: vec![1.0; 6] };
+    let norm = Normalization {
+        velocity_scale: None,
+        relative_positions: false,
+        anchor_lag: 0,
+        x_mean: vec![0.0; X_DIM],
+        x_std: vec![1.0; X_DIM],
+        y_mean: vec![0.0; 6],
+        y_std: vec![1.0; 6],
+    };
     // Streaming runs on one core (a rayon pool of one thread), as it would beside the student.
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("one-thread pool");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("one-thread pool");
     let (per_step, p50) = pool.install(|| stream_timing(arch, h, f, seed, norm));
     ModelBench {
         model: name.into(),
@@ -108,7 +141,10 @@ fn stream_timing(arch: &Arch, h: usize, f: usize, seed: u64, norm: Normalization
     }
     let per_step = t_all.elapsed().as_secs_f64() * 1e6 / pushes as f64;
     infer.sort_by(|a, b| a.total_cmp(b));
-    (per_step, infer.get(infer.len() / 2).copied().unwrap_or(f64::NAN))
+    (
+        per_step,
+        infer.get(infer.len() / 2).copied().unwrap_or(f64::NAN),
+    )
 }
 
 /// The three learned mappers of a profile.

@@ -14,7 +14,6 @@ pub fn is_velocity(c: usize) -> bool {
     (6..12).contains(&c) || (18..24).contains(&c)
 }
 
-
 /// Per-channel mean and standard deviation (from the training split only).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Normalization {
@@ -66,7 +65,9 @@ impl Normalization {
     /// The anchor row of a window (oldest first): `anchor_lag` rows before the latest, or the
     /// oldest in a shorter window.
     fn anchor<'a>(&self, rows: &'a [[f64; X_DIM]]) -> Option<&'a [f64; X_DIM]> {
-        rows.len().checked_sub(1).map(|last| &rows[last.saturating_sub(self.anchor_lag)])
+        rows.len()
+            .checked_sub(1)
+            .map(|last| &rows[last.saturating_sub(self.anchor_lag)])
     }
 
     /// One window (oldest first) encoded and z-scored into `out` (appended, rows × X_DIM):
@@ -78,11 +79,21 @@ impl Normalization {
     /// [`Self::encode_window`] with joint j's five channels negated before the z-score where
     /// `signs[j]` = −1 (the mirror augmentation; the encodings are odd). Channel c belongs to
     /// joint c mod 6.
-    pub fn encode_window_signed(&self, rows: &[[f64; X_DIM]], signs: &[f64; 6], out: &mut Vec<f32>) {
-        let Some(anchor) = self.anchor(rows) else { return };
+    pub fn encode_window_signed(
+        &self,
+        rows: &[[f64; X_DIM]],
+        signs: &[f64; 6],
+        out: &mut Vec<f32>,
+    ) {
+        let Some(anchor) = self.anchor(rows) else {
+            return;
+        };
         let refs: [f64; X_DIM] = std::array::from_fn(|c| self.reference(c, anchor));
         for r in rows {
-            out.extend((0..X_DIM).map(|c| ((signs[c % 6] * self.encode(c, r[c] - refs[c]) - self.x_mean[c]) / self.x_std[c]) as f32));
+            out.extend((0..X_DIM).map(|c| {
+                ((signs[c % 6] * self.encode(c, r[c] - refs[c]) - self.x_mean[c]) / self.x_std[c])
+                    as f32
+            }));
         }
     }
 
@@ -92,9 +103,17 @@ impl Normalization {
                 return Err(format!("velocity_scale must be > 0, got {s}"));
             }
         }
-        for (name, v, n) in [("x_mean", &self.x_mean, X_DIM), ("x_std", &self.x_std, X_DIM), ("y_mean", &self.y_mean, 6), ("y_std", &self.y_std, 6)] {
+        for (name, v, n) in [
+            ("x_mean", &self.x_mean, X_DIM),
+            ("x_std", &self.x_std, X_DIM),
+            ("y_mean", &self.y_mean, 6),
+            ("y_std", &self.y_std, 6),
+        ] {
             if v.len() != n {
-                return Err(format!("normalization '{name}' has {} values, expected {n}", v.len()));
+                return Err(format!(
+                    "normalization '{name}' has {} values, expected {n}",
+                    v.len()
+                ));
             }
             if v.iter().any(|x| !x.is_finite()) {
                 return Err(format!("normalization '{name}' holds a non-finite value"));
@@ -133,7 +152,12 @@ impl MapperData {
             .collect::<Vec<_>>();
         let y = rec.samples.iter().map(|s| s.hw_current).collect();
         let n = rec.samples.len();
-        MapperData { x, y, train_end: (n as f64 * 0.8) as usize, rate_hz: rec.info.rate_hz }
+        MapperData {
+            x,
+            y,
+            train_end: (n as f64 * 0.8) as usize,
+            rate_hz: rec.info.rate_hz,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -145,26 +169,48 @@ impl MapperData {
 
     /// Window end indices t (inputs t−H+1..=t, targets t..t+F) inside the training part.
     pub fn train_windows(&self, h: usize, f: usize, stride: usize) -> Vec<usize> {
-        (h.saturating_sub(1)..self.train_end.saturating_sub(f.saturating_sub(1))).step_by(stride.max(1)).filter(|t| t + f <= self.train_end).collect()
+        (h.saturating_sub(1)..self.train_end.saturating_sub(f.saturating_sub(1)))
+            .step_by(stride.max(1))
+            .filter(|t| t + f <= self.train_end)
+            .collect()
     }
 
     /// Window end indices entirely inside the held-out part.
     pub fn held_windows(&self, h: usize, f: usize, stride: usize) -> Vec<usize> {
         let start = self.train_end + h - 1;
-        (start..self.len().saturating_sub(f - 1)).step_by(stride.max(1)).collect()
+        (start..self.len().saturating_sub(f - 1))
+            .step_by(stride.max(1))
+            .collect()
     }
 
     /// Statistics of the training part; velocity channels asinh-encoded with `velocity_scale`
     /// (rad/s) when given; with `relative_window = Some(H)` the position channels are taken
     /// relative to each window's latest q^sim, their statistics over the training windows of H.
-    pub fn normalization(&self, velocity_scale: Option<f64>, relative_window: Option<usize>) -> Normalization {
+    pub fn normalization(
+        &self,
+        velocity_scale: Option<f64>,
+        relative_window: Option<usize>,
+    ) -> Normalization {
         self.normalization_anchored(velocity_scale, relative_window, 0)
     }
 
     /// [`Self::normalization`] with positions relative to the row `anchor_lag` samples before
     /// each window's latest (see [`Normalization::anchor_lag`]).
-    pub fn normalization_anchored(&self, velocity_scale: Option<f64>, relative_window: Option<usize>, anchor_lag: usize) -> Normalization {
-        let enc = Normalization { velocity_scale, relative_positions: false, anchor_lag, x_mean: vec![], x_std: vec![], y_mean: vec![], y_std: vec![] };
+    pub fn normalization_anchored(
+        &self,
+        velocity_scale: Option<f64>,
+        relative_window: Option<usize>,
+        anchor_lag: usize,
+    ) -> Normalization {
+        let enc = Normalization {
+            velocity_scale,
+            relative_positions: false,
+            anchor_lag,
+            x_mean: vec![],
+            x_std: vec![],
+            y_mean: vec![],
+            y_std: vec![],
+        };
         let n = self.train_end.max(1) as f64;
         let mut xm = vec![0.0; X_DIM];
         let mut ym = vec![0.0; 6];
@@ -190,7 +236,10 @@ impl MapperData {
             // Every 8th training window; each row relative to its window's latest q^sim.
             let wins = self.train_windows(h, 1, 8);
             let rows = (wins.len() * h).max(1) as f64;
-            let rel = Normalization { relative_positions: true, ..enc.clone() };
+            let rel = Normalization {
+                relative_positions: true,
+                ..enc.clone()
+            };
             let pos: Vec<usize> = (0..6).chain(12..18).collect();
             let (mut m, mut m2) = ([0.0; X_DIM], [0.0; X_DIM]);
             for &t in &wins {
@@ -210,6 +259,14 @@ impl MapperData {
             }
         }
         let fix = |v: Vec<f64>| v.into_iter().map(|s| s.sqrt().max(1e-6)).collect();
-        Normalization { velocity_scale: enc.velocity_scale, relative_positions: relative_window.is_some(), anchor_lag, x_mean: xm, x_std: fix(xs), y_mean: ym, y_std: fix(ys) }
+        Normalization {
+            velocity_scale: enc.velocity_scale,
+            relative_positions: relative_window.is_some(),
+            anchor_lag,
+            x_mean: xm,
+            x_std: fix(xs),
+            y_mean: ym,
+            y_std: fix(ys),
+        }
     }
 }

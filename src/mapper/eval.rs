@@ -40,7 +40,13 @@ pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Value 
 
 /// (a) 15 s of simulated effort, measured current and each model's prediction per joint;
 /// (b) MAE per joint per model.
-pub fn plot(models: &[(String, MapperModel)], metrics: &[(String, Value)], data: &MapperData, path_a: &Path, path_b: &Path) -> Result<(), crate::report::PlotError> {
+pub fn plot(
+    models: &[(String, MapperModel)],
+    metrics: &[(String, Value)],
+    data: &MapperData,
+    path_a: &Path,
+    path_b: &Path,
+) -> Result<(), crate::report::PlotError> {
     let start = data.train_end + 240;
     let end = (start + (15.0 * data.rate_hz) as usize).min(data.len());
     let t: Vec<f64> = (start..end).map(|k| k as f64 / data.rate_hz).collect();
@@ -56,21 +62,58 @@ pub fn plot(models: &[(String, MapperModel)], metrics: &[(String, Value)], data:
         })
         .collect();
     let ks: Vec<usize> = (start..end).collect();
-    let preds: Vec<Vec<Vec<[f64; 6]>>> = models.iter().map(|(_, m)| m.forecast_batch(&data.x, &ks)).collect();
+    let preds: Vec<Vec<Vec<[f64; 6]>>> = models
+        .iter()
+        .map(|(_, m)| m.forecast_batch(&data.x, &ks))
+        .collect();
     let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
         .map(|j| {
             let mut series = vec![
-                ("measured current".to_string(), (start..end).map(|k| data.y[k][j]).collect()),
-                ("simulated effort × slope".to_string(), (start..end).map(|k| data.x[k][24 + j] * k_scale[j]).collect()),
+                (
+                    "measured current".to_string(),
+                    (start..end).map(|k| data.y[k][j]).collect(),
+                ),
+                (
+                    "simulated effort × slope".to_string(),
+                    (start..end)
+                        .map(|k| data.x[k][24 + j] * k_scale[j])
+                        .collect(),
+                ),
             ];
             for ((name, _), p) in models.iter().zip(&preds) {
-                series.push((format!("{name} prediction"), p.iter().map(|fc| fc[0][j]).collect()));
+                series.push((
+                    format!("{name} prediction"),
+                    p.iter().map(|fc| fc[0][j]).collect(),
+                ));
             }
             (crate::robot::joint_label(j), series)
         })
         .collect();
-    crate::report::line_panels(path_a, "Held-out current: measured vs mapper predictions", &t, &panels, "current [A]")?;
+    crate::report::line_panels(
+        path_a,
+        "Held-out current: measured vs mapper predictions",
+        &t,
+        &panels,
+        "current [A]",
+    )?;
     let joints: Vec<String> = (0..6).map(crate::robot::joint_label).collect();
-    let series: Vec<(String, Vec<f64>)> = metrics.iter().map(|(n, v)| (n.clone(), v["mae_per_joint"].as_array().map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()).unwrap_or_default())).collect();
-    crate::report::grouped_bars(path_b, "Held-out current MAE per joint", "MAE [A]", &joints, &series)
+    let series: Vec<(String, Vec<f64>)> = metrics
+        .iter()
+        .map(|(n, v)| {
+            (
+                n.clone(),
+                v["mae_per_joint"]
+                    .as_array()
+                    .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+                    .unwrap_or_default(),
+            )
+        })
+        .collect();
+    crate::report::grouped_bars(
+        path_b,
+        "Held-out current MAE per joint",
+        "MAE [A]",
+        &joints,
+        &series,
+    )
 }

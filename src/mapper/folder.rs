@@ -27,7 +27,10 @@ pub enum ModelFolderError {
 
 impl ModelFolderError {
     pub(crate) fn bad(dir: &Path, message: impl Into<String>) -> Self {
-        ModelFolderError::Bad { dir: dir.display().to_string(), message: message.into() }
+        ModelFolderError::Bad {
+            dir: dir.display().to_string(),
+            message: message.into(),
+        }
     }
 }
 
@@ -35,14 +38,27 @@ impl ModelFolderError {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum ModelSpec {
-    Linear { history: usize, horizon: usize, weights: LinearMapper },
-    Learned { history: usize, horizon: usize, arch: Arch },
+    Linear {
+        history: usize,
+        horizon: usize,
+        weights: LinearMapper,
+    },
+    Learned {
+        history: usize,
+        horizon: usize,
+        arch: Arch,
+    },
 }
 
 impl ModelSpec {
     pub fn windows(&self) -> (usize, usize) {
         match self {
-            ModelSpec::Linear { history, horizon, .. } | ModelSpec::Learned { history, horizon, .. } => (*history, *horizon),
+            ModelSpec::Linear {
+                history, horizon, ..
+            }
+            | ModelSpec::Learned {
+                history, horizon, ..
+            } => (*history, *horizon),
         }
     }
     pub fn name(&self) -> &'static str {
@@ -63,8 +79,21 @@ pub struct MapperModel {
 }
 
 impl MapperModel {
-    pub fn linear(history: usize, horizon: usize, weights: LinearMapper, norm: Normalization) -> Self {
-        MapperModel { spec: ModelSpec::Linear { history, horizon, weights }, norm, net: None }
+    pub fn linear(
+        history: usize,
+        horizon: usize,
+        weights: LinearMapper,
+        norm: Normalization,
+    ) -> Self {
+        MapperModel {
+            spec: ModelSpec::Linear {
+                history,
+                horizon,
+                weights,
+            },
+            norm,
+            net: None,
+        }
     }
     pub fn name(&self) -> &'static str {
         self.spec.name()
@@ -76,20 +105,44 @@ impl MapperModel {
     /// F-step forecasts (A) for the windows ending at each `t` (inputs `x[t−H+1 ..= t]`).
     pub fn forecast_batch(&self, x: &[[f64; X_DIM]], ts: &[usize]) -> Vec<Vec<[f64; 6]>> {
         match (&self.spec, &self.net) {
-            (ModelSpec::Linear { horizon, weights, .. }, _) => ts.iter().map(|&t| vec![weights.predict(&x[t]); *horizon]).collect(),
-            (ModelSpec::Learned { history, horizon, .. }, Some(net)) => {
+            (
+                ModelSpec::Linear {
+                    horizon, weights, ..
+                },
+                _,
+            ) => ts
+                .iter()
+                .map(|&t| vec![weights.predict(&x[t]); *horizon])
+                .collect(),
+            (
+                ModelSpec::Learned {
+                    history, horizon, ..
+                },
+                Some(net),
+            ) => {
                 let dev = crate::nn::cpu();
                 let mut out = Vec::with_capacity(ts.len());
                 for chunk in ts.chunks(256) {
                     let xb = super::batch::windows_tensor(x, chunk, *history, &self.norm, &dev);
                     let y = crate::nn::to_vec(net.forward(xb));
                     for b in 0..chunk.len() {
-                        out.push((0..*horizon).map(|k| std::array::from_fn(|j| y[(b * horizon + k) * 6 + j] as f64 * self.norm.y_std[j] + self.norm.y_mean[j])).collect());
+                        out.push(
+                            (0..*horizon)
+                                .map(|k| {
+                                    std::array::from_fn(|j| {
+                                        y[(b * horizon + k) * 6 + j] as f64 * self.norm.y_std[j]
+                                            + self.norm.y_mean[j]
+                                    })
+                                })
+                                .collect(),
+                        );
                     }
                 }
                 out
             }
-            (ModelSpec::Learned { .. }, None) => unreachable!("learned model loaded without its network"),
+            (ModelSpec::Learned { .. }, None) => {
+                unreachable!("learned model loaded without its network")
+            }
         }
     }
 
@@ -100,19 +153,33 @@ impl MapperModel {
 }
 
 fn io_err(dir: &Path, file: &str, source: std::io::Error) -> ModelFolderError {
-    ModelFolderError::Io { dir: dir.display().to_string(), file: file.into(), source }
+    ModelFolderError::Io {
+        dir: dir.display().to_string(),
+        file: file.into(),
+        source,
+    }
 }
 
-pub(crate) fn write_json(dir: &Path, file: &str, v: &impl Serialize) -> Result<(), ModelFolderError> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| ModelFolderError::bad(dir, e.to_string()))?;
+pub(crate) fn write_json(
+    dir: &Path,
+    file: &str,
+    v: &impl Serialize,
+) -> Result<(), ModelFolderError> {
+    let text =
+        serde_json::to_string_pretty(v).map_err(|e| ModelFolderError::bad(dir, e.to_string()))?;
     crate::report::write_atomic(&dir.join(file), &text).map_err(|source| io_err(dir, file, source))
 }
 
 /// Write a complete model folder (weights first, `model.json` last, each atomically).
-pub fn save_model(dir: &Path, model: &MapperModel, metrics: &serde_json::Value) -> Result<(), ModelFolderError> {
+pub fn save_model(
+    dir: &Path,
+    model: &MapperModel,
+    metrics: &serde_json::Value,
+) -> Result<(), ModelFolderError> {
     std::fs::create_dir_all(dir).map_err(|source| io_err(dir, ".", source))?;
     if let Some(net) = &model.net {
-        crate::nn::write_module_atomic(net.clone(), &dir.join("weights.bpk")).map_err(|m| ModelFolderError::bad(dir, m))?;
+        crate::nn::write_module_atomic(net.clone(), &dir.join("weights.bpk"))
+            .map_err(|m| ModelFolderError::bad(dir, m))?;
     }
     write_json(dir, "normalization.json", &model.norm)?;
     write_json(dir, "metrics.json", metrics)?;
@@ -120,30 +187,62 @@ pub fn save_model(dir: &Path, model: &MapperModel, metrics: &serde_json::Value) 
 }
 
 pub fn load_model(dir: &Path) -> Result<MapperModel, ModelFolderError> {
-    let read = |file: &str| std::fs::read_to_string(dir.join(file)).map_err(|source| io_err(dir, file, source));
-    let spec: ModelSpec = serde_json::from_str(&read("model.json")?).map_err(|e| ModelFolderError::bad(dir, format!("model.json: {e}")))?;
-    let norm: Normalization = serde_json::from_str(&read("normalization.json")?).map_err(|e| ModelFolderError::bad(dir, format!("normalization.json: {e}")))?;
-    norm.validate().map_err(|m| ModelFolderError::bad(dir, format!("normalization.json: {m}")))?;
+    let read = |file: &str| {
+        std::fs::read_to_string(dir.join(file)).map_err(|source| io_err(dir, file, source))
+    };
+    let spec: ModelSpec = serde_json::from_str(&read("model.json")?)
+        .map_err(|e| ModelFolderError::bad(dir, format!("model.json: {e}")))?;
+    let norm: Normalization = serde_json::from_str(&read("normalization.json")?)
+        .map_err(|e| ModelFolderError::bad(dir, format!("normalization.json: {e}")))?;
+    norm.validate()
+        .map_err(|m| ModelFolderError::bad(dir, format!("normalization.json: {m}")))?;
     let (h, f) = spec.windows();
     if h == 0 || f == 0 || h > 100_000 || f > 100_000 {
-        return Err(ModelFolderError::bad(dir, format!("model.json: window sizes must be positive (history {h}, horizon {f})")));
+        return Err(ModelFolderError::bad(
+            dir,
+            format!("model.json: window sizes must be positive (history {h}, horizon {f})"),
+        ));
     }
     if norm.anchor_lag >= h {
-        return Err(ModelFolderError::bad(dir, format!("normalization.json: anchor_lag {} does not fit a history of {h}", norm.anchor_lag)));
+        return Err(ModelFolderError::bad(
+            dir,
+            format!(
+                "normalization.json: anchor_lag {} does not fit a history of {h}",
+                norm.anchor_lag
+            ),
+        ));
     }
     let net = match &spec {
         ModelSpec::Linear { weights, .. } => {
-            if weights.slope.iter().chain(&weights.offset).any(|v| !v.is_finite()) {
-                return Err(ModelFolderError::bad(dir, "model.json: linear weights hold a non-finite value"));
+            if weights
+                .slope
+                .iter()
+                .chain(&weights.offset)
+                .any(|v| !v.is_finite())
+            {
+                return Err(ModelFolderError::bad(
+                    dir,
+                    "model.json: linear weights hold a non-finite value",
+                ));
             }
             None
         }
         ModelSpec::Learned { arch, .. } => {
-            arch.validate().map_err(|m| ModelFolderError::bad(dir, format!("model.json: {m}")))?;
+            arch.validate()
+                .map_err(|m| ModelFolderError::bad(dir, format!("model.json: {m}")))?;
             let dev: Device = crate::nn::cpu();
-            let net = crate::nn::read_module(arch.init(h, f, &dev), &dir.join("weights.bpk")).map_err(|m| ModelFolderError::bad(dir, format!("weights.bpk does not match model.json: {m}")))?;
+            let net = crate::nn::read_module(arch.init(h, f, &dev), &dir.join("weights.bpk"))
+                .map_err(|m| {
+                    ModelFolderError::bad(
+                        dir,
+                        format!("weights.bpk does not match model.json: {m}"),
+                    )
+                })?;
             if !crate::nn::module_finite(&net) {
-                return Err(ModelFolderError::bad(dir, "weights.bpk holds a non-finite weight"));
+                return Err(ModelFolderError::bad(
+                    dir,
+                    "weights.bpk holds a non-finite weight",
+                ));
             }
             Some(net)
         }

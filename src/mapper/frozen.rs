@@ -30,14 +30,29 @@ impl Dense {
 
     /// The layer restricted to its first `n` outputs.
     fn first_outputs(&self, n: usize) -> Dense {
-        let w = (0..self.d_in).flat_map(|k| self.w[k * self.d_out..k * self.d_out + n].iter().copied()).collect();
-        Dense { w, b: self.b[..n].to_vec(), d_in: self.d_in, d_out: n }
+        let w = (0..self.d_in)
+            .flat_map(|k| self.w[k * self.d_out..k * self.d_out + n].iter().copied())
+            .collect();
+        Dense {
+            w,
+            b: self.b[..n].to_vec(),
+            d_in: self.d_in,
+            d_out: n,
+        }
     }
 
     /// `out[rows, d_out] = x[rows, d_in]·W + b` (tiles of up to RB rows × TC columns).
     #[inline(always)]
     fn forward<const TC: usize, const RB: usize>(&self, x: &[f32], rows: usize, out: &mut [f32]) {
-        matmul_bias::<TC, RB>(&x[..rows * self.d_in], rows, self.d_in, &self.w, &self.b, self.d_out, &mut out[..rows * self.d_out]);
+        matmul_bias::<TC, RB>(
+            &x[..rows * self.d_in],
+            rows,
+            self.d_in,
+            &self.w,
+            &self.b,
+            self.d_out,
+            &mut out[..rows * self.d_out],
+        );
     }
 }
 
@@ -59,7 +74,10 @@ impl Norm {
     #[inline(always)]
     fn forward(&self, x: &[f32], rows: usize, out: &mut [f32]) {
         let d = self.gamma.len();
-        for (xr, or) in x[..rows * d].chunks_exact(d).zip(out[..rows * d].chunks_exact_mut(d)) {
+        for (xr, or) in x[..rows * d]
+            .chunks_exact(d)
+            .zip(out[..rows * d].chunks_exact_mut(d))
+        {
             let mean = lanes_sum(xr) / d as f32;
             let mut sq = [0.0f32; 8];
             let mut chunks = xr.chunks_exact(8);
@@ -68,7 +86,13 @@ impl Norm {
                     sq[l] += (c[l] - mean) * (c[l] - mean);
                 }
             }
-            let var = (chunks.remainder().iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() + lanes_sum(&sq)) / d as f32;
+            let var = (chunks
+                .remainder()
+                .iter()
+                .map(|v| (v - mean) * (v - mean))
+                .sum::<f32>()
+                + lanes_sum(&sq))
+                / d as f32;
             let inv = 1.0 / (var + LN_EPS).sqrt();
             for (((o, v), g), b) in or.iter_mut().zip(xr).zip(&self.gamma).zip(&self.beta) {
                 *o = (v - mean) * inv * g + b;
@@ -90,7 +114,10 @@ pub fn fast_exp(x: f32) -> f32 {
     let t = x * LOG2E + ROUND;
     let n = t - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
     // t's mantissa holds n (|n| ≤ 127 < 2^22): integer arithmetic only, no float → int cast.
     let ni = t.to_bits().wrapping_sub(ROUND.to_bits());
     f32::from_bits(ni.wrapping_add(127) << 23) * p
@@ -135,9 +162,24 @@ pub struct FrozenBlock {
 
 #[derive(Debug, Clone)]
 pub enum FrozenCore {
-    Mlp { layers: Vec<Dense>, head: Dense },
-    Gru { ih: Vec<Dense>, hh: Vec<Dense>, head: Dense },
-    Transformer { embed: Dense, embed_ln: Norm, pos: Vec<f32>, pos_rows: usize, blocks: Vec<FrozenBlock>, ln_f: Norm, head: Dense },
+    Mlp {
+        layers: Vec<Dense>,
+        head: Dense,
+    },
+    Gru {
+        ih: Vec<Dense>,
+        hh: Vec<Dense>,
+        head: Dense,
+    },
+    Transformer {
+        embed: Dense,
+        embed_ln: Norm,
+        pos: Vec<f32>,
+        pos_rows: usize,
+        blocks: Vec<FrozenBlock>,
+        ln_f: Norm,
+        head: Dense,
+    },
 }
 
 /// Scratch of one forward, sized once for the history.
@@ -168,22 +210,73 @@ impl FrozenNet {
     pub fn new(core: FrozenCore, skip_gain: [f32; 6], skip_bias: [f32; 6], history: usize) -> Self {
         let cut = |h: &Dense| h.first_outputs(6);
         let core = match core {
-            FrozenCore::Mlp { layers, head } => FrozenCore::Mlp { layers, head: cut(&head) },
-            FrozenCore::Gru { ih, hh, head } => FrozenCore::Gru { ih, hh, head: cut(&head) },
-            FrozenCore::Transformer { embed, embed_ln, pos, pos_rows, blocks, ln_f, head } => FrozenCore::Transformer { embed, embed_ln, pos, pos_rows, blocks, ln_f, head: cut(&head) },
+            FrozenCore::Mlp { layers, head } => FrozenCore::Mlp {
+                layers,
+                head: cut(&head),
+            },
+            FrozenCore::Gru { ih, hh, head } => FrozenCore::Gru {
+                ih,
+                hh,
+                head: cut(&head),
+            },
+            FrozenCore::Transformer {
+                embed,
+                embed_ln,
+                pos,
+                pos_rows,
+                blocks,
+                ln_f,
+                head,
+            } => FrozenCore::Transformer {
+                embed,
+                embed_ln,
+                pos,
+                pos_rows,
+                blocks,
+                ln_f,
+                head: cut(&head),
+            },
         };
         let t = history;
         let mut widest = 6usize;
         match &core {
-            FrozenCore::Mlp { layers, .. } => widest = layers.iter().map(|l| l.d_out).chain([t * X_DIM]).max().unwrap_or(widest),
-            FrozenCore::Gru { ih, .. } => widest = widest.max(t * ih.iter().map(|l| l.d_out).max().unwrap_or(0)),
+            FrozenCore::Mlp { layers, .. } => {
+                widest = layers
+                    .iter()
+                    .map(|l| l.d_out)
+                    .chain([t * X_DIM])
+                    .max()
+                    .unwrap_or(widest)
+            }
+            FrozenCore::Gru { ih, .. } => {
+                widest = widest.max(t * ih.iter().map(|l| l.d_out).max().unwrap_or(0))
+            }
             FrozenCore::Transformer { embed, blocks, .. } => {
                 let d = embed.d_out;
-                widest = blocks.iter().map(|b| t * b.qkv.d_out.max(b.ff1.d_out)).chain([t * d]).max().unwrap_or(widest);
+                widest = blocks
+                    .iter()
+                    .map(|b| t * b.qkv.d_out.max(b.ff1.d_out))
+                    .chain([t * d])
+                    .max()
+                    .unwrap_or(widest);
             }
         }
-        let scratch = Scratch { a: vec![0.0; widest], b: vec![0.0; widest], c: vec![0.0; widest], d: vec![0.0; widest], e: vec![0.0; widest], scores: vec![0.0; t], kt: vec![0.0; widest] };
-        FrozenNet { core, skip_gain, skip_bias, history, scratch }
+        let scratch = Scratch {
+            a: vec![0.0; widest],
+            b: vec![0.0; widest],
+            c: vec![0.0; widest],
+            d: vec![0.0; widest],
+            e: vec![0.0; widest],
+            scores: vec![0.0; t],
+            kt: vec![0.0; widest],
+        };
+        FrozenNet {
+            core,
+            skip_gain,
+            skip_bias,
+            history,
+            scratch,
+        }
     }
 
     pub fn history(&self) -> usize {
@@ -228,7 +321,12 @@ impl FrozenNet {
     #[inline(always)]
     fn forward_impl<const TC: usize, const RB: usize>(&mut self, window: &[f32]) -> [f32; 6] {
         let t = self.history;
-        assert_eq!(window.len(), t * X_DIM, "window of {} values, expected {t}×{X_DIM}", window.len());
+        assert_eq!(
+            window.len(),
+            t * X_DIM,
+            "window of {} values, expected {t}×{X_DIM}",
+            window.len()
+        );
         let s = &mut self.scratch;
         let mut y = [0.0f32; 6];
         match &self.core {
@@ -260,7 +358,14 @@ impl FrozenNet {
                         let (iz, inn) = rest.split_at(hd);
                         let (hr, rest) = s.e[..3 * hd].split_at(hd);
                         let (hz, hn) = rest.split_at(hd);
-                        for (((((hj, ir), iz), inn), hr), (hz, hn)) in s.d[..hd].iter_mut().zip(ir).zip(iz).zip(inn).zip(hr).zip(hz.iter().zip(hn)) {
+                        for (((((hj, ir), iz), inn), hr), (hz, hn)) in s.d[..hd]
+                            .iter_mut()
+                            .zip(ir)
+                            .zip(iz)
+                            .zip(inn)
+                            .zip(hr)
+                            .zip(hz.iter().zip(hn))
+                        {
                             let r = sigmoid(ir + hr);
                             let z = sigmoid(iz + hz);
                             let n = tanh(inn + r * hn);
@@ -273,7 +378,15 @@ impl FrozenNet {
                 }
                 head.forward::<TC, RB>(&s.a[(t - 1) * d_in..t * d_in], 1, &mut y);
             }
-            FrozenCore::Transformer { embed, embed_ln, pos, pos_rows, blocks, ln_f, head } => {
+            FrozenCore::Transformer {
+                embed,
+                embed_ln,
+                pos,
+                pos_rows,
+                blocks,
+                ln_f,
+                head,
+            } => {
                 let d = embed.d_out;
                 // z (in a) = GELU(LN(x·W_e + b_e)) + pos[rows − t ..].
                 embed.forward::<TC, RB>(window, t, &mut s.b);
@@ -301,7 +414,13 @@ impl FrozenNet {
 
 /// One encoder layer on `s.a` ([t, d] tokens) → `s.a` ([queries, d], the last `queries` tokens).
 #[inline(always)]
-fn block_forward<const TC: usize, const RB: usize>(blk: &FrozenBlock, s: &mut Scratch, t: usize, queries: usize, d: usize) {
+fn block_forward<const TC: usize, const RB: usize>(
+    blk: &FrozenBlock,
+    s: &mut Scratch,
+    t: usize,
+    queries: usize,
+    d: usize,
+) {
     let (hd, dk) = (blk.heads, d / blk.heads);
     let scale = 1.0 / (dk as f32).sqrt();
     // qkv (c) = LN1(z)·W + b: [t, 3d].
@@ -337,7 +456,10 @@ fn block_forward<const TC: usize, const RB: usize>(blk: &FrozenBlock, s: &mut Sc
             ctx.fill(0.0);
             for (j, p) in s.scores[..n].iter().enumerate() {
                 let p = p * inv;
-                for (cv, vv) in ctx.iter_mut().zip(&s.c[j * w3 + 2 * d + h * dk..j * w3 + 2 * d + (h + 1) * dk]) {
+                for (cv, vv) in ctx
+                    .iter_mut()
+                    .zip(&s.c[j * w3 + 2 * d + h * dk..j * w3 + 2 * d + (h + 1) * dk])
+                {
                     *cv = p.mul_add(*vv, *cv);
                 }
             }
@@ -371,7 +493,12 @@ fn lanes_max(v: &[f32]) -> f32 {
             m[l] = if c[l] > m[l] { c[l] } else { m[l] };
         }
     }
-    chunks.remainder().iter().chain(&m).copied().fold(f32::NEG_INFINITY, |a, b| if b > a { b } else { a })
+    chunks
+        .remainder()
+        .iter()
+        .chain(&m)
+        .copied()
+        .fold(f32::NEG_INFINITY, |a, b| if b > a { b } else { a })
 }
 
 #[inline(always)]
@@ -400,13 +527,18 @@ pub enum Isa {
 /// Transformer 1.46 vs 1.09 ms per inference, and 12.5 ms with 6 × 32 tiles; README "Speed").
 pub fn isa() -> Isa {
     static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
-    *ISA.get_or_init(|| match std::env::var("CALM_FROZEN_ISA").unwrap_or_default().as_str() {
-        "plain" => Isa::Plain,
-        "avx2" if has_avx2() => Isa::Avx2,
-        "avx2" => Isa::Plain,
-        "avx512" if has_avx512() => Isa::Avx512,
-        _ if has_avx2() => Isa::Avx2,
-        _ => Isa::Plain,
+    *ISA.get_or_init(|| {
+        match std::env::var("CALM_FROZEN_ISA")
+            .unwrap_or_default()
+            .as_str()
+        {
+            "plain" => Isa::Plain,
+            "avx2" if has_avx2() => Isa::Avx2,
+            "avx2" => Isa::Plain,
+            "avx512" if has_avx512() => Isa::Avx512,
+            _ if has_avx2() => Isa::Avx2,
+            _ => Isa::Plain,
+        }
     })
 }
 
@@ -424,7 +556,9 @@ fn has_avx2() -> bool {
 fn has_avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        has_avx2() && std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512vl")
+        has_avx2()
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -435,8 +569,19 @@ fn has_avx512() -> bool {
 /// `out[rows, n] = x[rows, k]·w[k, n] + b`: register tiles of up to RB (≤ 8) rows × TC columns
 /// accumulated over k (vectorised in the caller's target features).
 #[inline(always)]
-fn matmul_bias<const TC: usize, const RB: usize>(x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32], n: usize, out: &mut [f32]) {
-    assert!(x.len() >= rows * k && w.len() >= k * n && b.len() >= n && out.len() >= rows * n, "matmul shapes");
+fn matmul_bias<const TC: usize, const RB: usize>(
+    x: &[f32],
+    rows: usize,
+    k: usize,
+    w: &[f32],
+    b: &[f32],
+    n: usize,
+    out: &mut [f32],
+) {
+    assert!(
+        x.len() >= rows * k && w.len() >= k * n && b.len() >= n && out.len() >= rows * n,
+        "matmul shapes"
+    );
     if rows == 1 && k * n > 1 << 16 {
         // A matrix-vector product whose weights outgrow the L2 cache (the MLP's first layer):
         // stream them row by row, in memory order, into an output that stays in L1.
@@ -462,7 +607,14 @@ fn matmul_bias<const TC: usize, const RB: usize>(x: &[f32], rows: usize, k: usiz
                 4 => tile::<4, TC>(x, r0, k, w, b, n, c0, out),
                 3 => tile::<3, TC>(x, r0, k, w, b, n, c0, out),
                 2 => tile::<2, TC>(x, r0, k, w, b, n, c0, out),
-                _ => tile_row::<TC>(&x[r0 * k..(r0 + 1) * k], w, b, n, c0, &mut out[r0 * n..(r0 + 1) * n]),
+                _ => tile_row::<TC>(
+                    &x[r0 * k..(r0 + 1) * k],
+                    w,
+                    b,
+                    n,
+                    c0,
+                    &mut out[r0 * n..(r0 + 1) * n],
+                ),
             }
             c0 += TC;
         }
@@ -485,14 +637,23 @@ fn matmul_bias<const TC: usize, const RB: usize>(x: &[f32], rows: usize, k: usiz
 /// One row × columns c0..c0+TC (a matrix-vector product): k in four interleaved partial sums,
 /// so the multiply-adds do not wait on each other.
 #[inline(always)]
-fn tile_row<const TC: usize>(x: &[f32], w: &[f32], b: &[f32], n: usize, c0: usize, out: &mut [f32]) {
+fn tile_row<const TC: usize>(
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    n: usize,
+    c0: usize,
+    out: &mut [f32],
+) {
     let mut acc = [[0.0f32; TC]; 4];
     let k = x.len();
     let mut kk = 0;
     while kk + 4 <= k {
         for (u, a) in acc.iter_mut().enumerate() {
             let xv = x[kk + u];
-            let wk: &[f32; TC] = w[(kk + u) * n + c0..(kk + u) * n + c0 + TC].try_into().expect("tile");
+            let wk: &[f32; TC] = w[(kk + u) * n + c0..(kk + u) * n + c0 + TC]
+                .try_into()
+                .expect("tile");
             for j in 0..TC {
                 a[j] = xv.mul_add(wk[j], a[j]);
             }
@@ -514,7 +675,16 @@ fn tile_row<const TC: usize>(x: &[f32], w: &[f32], b: &[f32], n: usize, c0: usiz
 /// Rows r0..r0+R × columns c0..c0+TC of the product, accumulated in registers.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn tile<const R: usize, const TC: usize>(x: &[f32], r0: usize, k: usize, w: &[f32], b: &[f32], n: usize, c0: usize, out: &mut [f32]) {
+fn tile<const R: usize, const TC: usize>(
+    x: &[f32],
+    r0: usize,
+    k: usize,
+    w: &[f32],
+    b: &[f32],
+    n: usize,
+    c0: usize,
+    out: &mut [f32],
+) {
     let bias: &[f32; TC] = b[c0..c0 + TC].try_into().expect("tile");
     let mut acc = [*bias; R];
     let xs: [&[f32]; R] = std::array::from_fn(|i| &x[(r0 + i) * k..(r0 + i + 1) * k]);
@@ -563,17 +733,40 @@ mod tests {
                 .collect()
         };
         let (t, d, f) = (120, 64, 128);
-        let mut dense = |i: usize, o: usize| Dense::new(r(i * o, 2.0 / (i as f32).sqrt()), Some(r(o, 0.1)), i, o);
+        let mut dense = |i: usize, o: usize| {
+            Dense::new(r(i * o, 2.0 / (i as f32).sqrt()), Some(r(o, 0.1)), i, o)
+        };
         let norm = |d: usize| Norm::new(vec![1.0; d], None);
-        let blocks = (0..2).map(|_| FrozenBlock { ln1: norm(d), qkv: dense(d, 3 * d), out: dense(d, d), ln2: norm(d), ff1: dense(d, f), ff2: dense(f, d), heads: 4 }).collect();
-        let core = FrozenCore::Transformer { embed: dense(X_DIM, d), embed_ln: norm(d), pos: vec![0.1; t * d], pos_rows: t, blocks, ln_f: norm(d), head: dense(d, 60 * 6) };
+        let blocks = (0..2)
+            .map(|_| FrozenBlock {
+                ln1: norm(d),
+                qkv: dense(d, 3 * d),
+                out: dense(d, d),
+                ln2: norm(d),
+                ff1: dense(d, f),
+                ff2: dense(f, d),
+                heads: 4,
+            })
+            .collect();
+        let core = FrozenCore::Transformer {
+            embed: dense(X_DIM, d),
+            embed_ln: norm(d),
+            pos: vec![0.1; t * d],
+            pos_rows: t,
+            blocks,
+            ln_f: norm(d),
+            head: dense(d, 60 * 6),
+        };
         let mut net = FrozenNet::new(core, [0.5; 6], [0.0; 6], t);
         let window = r(t * X_DIM, 2.0);
         let plain = net.forward_first_on(Isa::Plain, &window);
         for isa in [Isa::Avx2, Isa::Avx512] {
             let got = net.forward_first_on(isa, &window);
             for (a, b) in got.iter().zip(&plain) {
-                assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{isa:?}: {got:?} vs plain {plain:?}");
+                assert!(
+                    (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+                    "{isa:?}: {got:?} vs plain {plain:?}"
+                );
             }
         }
         assert!(plain.iter().all(|v| v.is_finite()));
@@ -581,9 +774,23 @@ mod tests {
 
     #[test]
     fn matmul_bias_matches_the_naive_product_on_ragged_shapes() {
-        for &(rows, k, n) in &[(1, 30, 6), (5, 7, 33), (8, 16, 16), (120, 30, 128), (3, 1, 1), (1, 700, 100), (1, 301, 257), (13, 40, 96), (7, 9, 70)] {
-            let x: Vec<f32> = (0..rows * k).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1).collect();
-            let w: Vec<f32> = (0..k * n).map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2).collect();
+        for &(rows, k, n) in &[
+            (1, 30, 6),
+            (5, 7, 33),
+            (8, 16, 16),
+            (120, 30, 128),
+            (3, 1, 1),
+            (1, 700, 100),
+            (1, 301, 257),
+            (13, 40, 96),
+            (7, 9, 70),
+        ] {
+            let x: Vec<f32> = (0..rows * k)
+                .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1)
+                .collect();
+            let w: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2)
+                .collect();
             let b: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
             let mut out = vec![0.0; rows * n];
             matmul_bias::<16, 4>(&x, rows, k, &w, &b, n, &mut out);
@@ -592,9 +799,18 @@ mod tests {
             assert_eq!(out.len(), wide.len());
             for r in 0..rows {
                 for c in 0..n {
-                    let want: f32 = b[c] + (0..k).map(|kk| x[r * k + kk] * w[kk * n + c]).sum::<f32>();
-                    assert!((out[r * n + c] - want).abs() < 1e-4, "({rows},{k},{n}) at ({r},{c}): {} vs {want}", out[r * n + c]);
-                    assert!((wide[r * n + c] - want).abs() < 1e-4, "wide tiles ({rows},{k},{n}) at ({r},{c}): {} vs {want}", wide[r * n + c]);
+                    let want: f32 =
+                        b[c] + (0..k).map(|kk| x[r * k + kk] * w[kk * n + c]).sum::<f32>();
+                    assert!(
+                        (out[r * n + c] - want).abs() < 1e-4,
+                        "({rows},{k},{n}) at ({r},{c}): {} vs {want}",
+                        out[r * n + c]
+                    );
+                    assert!(
+                        (wide[r * n + c] - want).abs() < 1e-4,
+                        "wide tiles ({rows},{k},{n}) at ({r},{c}): {} vs {want}",
+                        wide[r * n + c]
+                    );
                 }
             }
         }

@@ -27,7 +27,11 @@ impl LinearMapper {
                 sxy += x * y;
             }
             let den = n * sxx - sx * sx;
-            let a = if den.abs() > 1e-12 { (n * sxy - sx * sy) / den } else { 0.0 };
+            let a = if den.abs() > 1e-12 {
+                (n * sxy - sx * sy) / den
+            } else {
+                0.0
+            };
             slope[j] = a;
             offset[j] = (sy - a * sx) / n;
         }

@@ -15,8 +15,8 @@ mod streaming;
 pub mod train;
 
 pub use dataset::{MapperData, Normalization, X_DIM};
-pub use frozen::FrozenNet;
 pub use folder::{load_model, save_model, MapperModel, ModelFolderError, ModelSpec};
+pub use frozen::FrozenNet;
 pub use linear::LinearMapper;
 pub use streaming::{streaming, StreamingLinear, StreamingMapper, StreamingNet};
 pub use train::{TrainError, TrainJob, TrainOutcome};

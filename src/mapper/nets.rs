@@ -3,7 +3,9 @@
 //! forecasts `[B, F, 6]` (F steps of the six currents).
 
 use burn::module::{Module, Param};
-use burn::nn::{Dropout, DropoutConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{
+    Dropout, DropoutConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig,
+};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -15,8 +17,13 @@ use crate::nn::{causal_softmax, elu, gelu, FusedGru, FusedGruConfig};
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(tag = "net", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Arch {
-    Mlp { hidden: Vec<usize> },
-    Gru { hidden: usize, layers: usize },
+    Mlp {
+        hidden: Vec<usize>,
+    },
+    Gru {
+        hidden: usize,
+        layers: usize,
+    },
     /// `dropout` (training only) on the embedding and on each residual branch; `pos_init_std`
     /// the initial spread of the learned positional table (training only; older folders: 0.02).
     Transformer {
@@ -51,10 +58,32 @@ impl Arch {
         let t = &cfg.transformer;
         let own = |s: Option<crate::config::LrSchedule>| s.unwrap_or(cfg.lr_schedule);
         match kind {
-            "mlp" => Some(Recipe { arch: Arch::Mlp { hidden: cfg.mlp.hidden.clone() }, lr: cfg.mlp.lr, dense: 1, schedule: own(cfg.mlp.lr_schedule) }),
-            "gru" => Some(Recipe { arch: Arch::Gru { hidden: cfg.gru.hidden, layers: cfg.gru.layers }, lr: cfg.gru.lr, dense: cfg.gru.dense_positions, schedule: own(cfg.gru.lr_schedule) }),
+            "mlp" => Some(Recipe {
+                arch: Arch::Mlp {
+                    hidden: cfg.mlp.hidden.clone(),
+                },
+                lr: cfg.mlp.lr,
+                dense: 1,
+                schedule: own(cfg.mlp.lr_schedule),
+            }),
+            "gru" => Some(Recipe {
+                arch: Arch::Gru {
+                    hidden: cfg.gru.hidden,
+                    layers: cfg.gru.layers,
+                },
+                lr: cfg.gru.lr,
+                dense: cfg.gru.dense_positions,
+                schedule: own(cfg.gru.lr_schedule),
+            }),
             "transformer" => Some(Recipe {
-                arch: Arch::Transformer { d_model: t.d_model, layers: t.layers, heads: t.heads, d_ff: t.d_ff, dropout: t.dropout, pos_init_std: t.pos_init_std },
+                arch: Arch::Transformer {
+                    d_model: t.d_model,
+                    layers: t.layers,
+                    heads: t.heads,
+                    d_ff: t.d_ff,
+                    dropout: t.dropout,
+                    pos_init_std: t.pos_init_std,
+                },
                 lr: t.lr,
                 dense: t.dense_positions,
                 schedule: own(t.lr_schedule),
@@ -86,9 +115,27 @@ impl Arch {
         let core = match self {
             Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(history, horizon, hidden, dev)),
             Arch::Gru { hidden, layers } => Core::Gru(GruNet::new(horizon, *hidden, *layers, dev)),
-            Arch::Transformer { d_model, layers, heads, d_ff, dropout, pos_init_std } => Core::Transformer(TransformerNet::new(history, horizon, [*d_model, *layers, *heads, *d_ff], *dropout, *pos_init_std, dev)),
+            Arch::Transformer {
+                d_model,
+                layers,
+                heads,
+                d_ff,
+                dropout,
+                pos_init_std,
+            } => Core::Transformer(TransformerNet::new(
+                history,
+                horizon,
+                [*d_model, *layers, *heads, *d_ff],
+                *dropout,
+                *pos_init_std,
+                dev,
+            )),
         };
-        Net { core, skip_gain: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)), skip_bias: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)) }
+        Net {
+            core,
+            skip_gain: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)),
+            skip_bias: Param::from_tensor(Tensor::zeros([1, 1, 6], dev)),
+        }
     }
 }
 
@@ -122,7 +169,11 @@ impl Net {
     pub fn forward_tail(&self, x: Tensor<3>, k: usize) -> Tensor<3> {
         let [b, t, _] = x.dims();
         assert!(k >= 1 && k <= t, "forward_tail: k = {k} outside 1..={t}");
-        let tau = x.clone().narrow(1, t - k, k).narrow(2, 24, 6).reshape([b * k, 1, 6]);
+        let tau = x
+            .clone()
+            .narrow(1, t - k, k)
+            .narrow(2, 24, 6)
+            .reshape([b * k, 1, 6]);
         let skip = tau * self.skip_gain.val() + self.skip_bias.val();
         let base = match &self.core {
             Core::Mlp(m) => {
@@ -143,10 +194,17 @@ impl Net {
             std::array::from_fn(|j| v[j])
         };
         let core = match &self.core {
-            Core::Mlp(m) => FrozenCore::Mlp { layers: m.layers.iter().map(dense).collect(), head: dense(&m.head) },
+            Core::Mlp(m) => FrozenCore::Mlp {
+                layers: m.layers.iter().map(dense).collect(),
+                head: dense(&m.head),
+            },
             Core::Gru(m) => {
                 let (ih, hh) = m.gru.linears();
-                FrozenCore::Gru { ih: ih.iter().map(dense).collect(), hh: hh.iter().map(dense).collect(), head: dense(&m.head) }
+                FrozenCore::Gru {
+                    ih: ih.iter().map(dense).collect(),
+                    hh: hh.iter().map(dense).collect(),
+                    head: dense(&m.head),
+                }
             }
             Core::Transformer(m) => {
                 let pos = m.pos.val();
@@ -156,7 +214,19 @@ impl Net {
                     embed_ln: norm(&m.embed_ln),
                     pos: crate::nn::to_vec(pos),
                     pos_rows,
-                    blocks: m.blocks.iter().map(|b| FrozenBlock { ln1: norm(&b.ln1), qkv: dense(&b.qkv), out: dense(&b.out), ln2: norm(&b.ln2), ff1: dense(&b.ff1), ff2: dense(&b.ff2), heads: b.heads }).collect(),
+                    blocks: m
+                        .blocks
+                        .iter()
+                        .map(|b| FrozenBlock {
+                            ln1: norm(&b.ln1),
+                            qkv: dense(&b.qkv),
+                            out: dense(&b.out),
+                            ln2: norm(&b.ln2),
+                            ff1: dense(&b.ff1),
+                            ff2: dense(&b.ff2),
+                            heads: b.heads,
+                        })
+                        .collect(),
                     ln_f: norm(&m.ln_f),
                     head: dense(&m.head),
                 }
@@ -177,11 +247,19 @@ impl Net {
 fn dense(l: &Linear) -> Dense {
     let w = l.weight.val();
     let [d_in, d_out] = w.dims();
-    Dense::new(crate::nn::to_vec(w), l.bias.as_ref().map(|b| crate::nn::to_vec(b.val())), d_in, d_out)
+    Dense::new(
+        crate::nn::to_vec(w),
+        l.bias.as_ref().map(|b| crate::nn::to_vec(b.val())),
+        d_in,
+        d_out,
+    )
 }
 
 fn norm(l: &LayerNorm) -> Norm {
-    Norm::new(crate::nn::to_vec(l.gamma.val()), l.beta.as_ref().map(|b| crate::nn::to_vec(b.val())))
+    Norm::new(
+        crate::nn::to_vec(l.gamma.val()),
+        l.beta.as_ref().map(|b| crate::nn::to_vec(b.val())),
+    )
 }
 
 #[derive(Module, Debug)]
@@ -194,7 +272,11 @@ pub struct MlpNet {
 impl MlpNet {
     fn new(history: usize, horizon: usize, hidden: &[usize], dev: &Device) -> Self {
         let (layers, d) = crate::nn::linear_stack(history * X_DIM, hidden, dev);
-        MlpNet { layers, head: LinearConfig::new(d, horizon * 6).init(dev), horizon }
+        MlpNet {
+            layers,
+            head: LinearConfig::new(d, horizon * 6).init(dev),
+            horizon,
+        }
     }
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [b, h, c] = x.dims();
@@ -215,15 +297,30 @@ pub struct GruNet {
 
 impl GruNet {
     fn new(horizon: usize, hidden: usize, layers: usize, dev: &Device) -> Self {
-        GruNet { gru: FusedGruConfig { input: X_DIM, hidden, layers }.init(dev), head: LinearConfig::new(hidden, horizon * 6).init(dev), horizon }
+        GruNet {
+            gru: FusedGruConfig {
+                input: X_DIM,
+                hidden,
+                layers,
+            }
+            .init(dev),
+            head: LinearConfig::new(hidden, horizon * 6).init(dev),
+            horizon,
+        }
     }
     /// The head on the top layer's state at each of the last `k` steps: `[B·k, F, 6]`.
     fn forward_tail(&self, x: Tensor<3>, k: usize) -> Tensor<3> {
         let [b, h, c] = x.dims();
         // The window is data (never tracked), so slicing it per step costs no backward work.
-        let steps = (0..h).map(|t| x.clone().narrow(1, t, 1).reshape([b, c])).collect();
+        let steps = (0..h)
+            .map(|t| x.clone().narrow(1, t, 1).reshape([b, c]))
+            .collect();
         let states = self.gru.forward_tail(steps, k);
-        let top = if k == 1 { states.into_iter().next().expect("one state") } else { Tensor::stack::<3>(states, 1).reshape([b * k, self.gru.hidden()]) };
+        let top = if k == 1 {
+            states.into_iter().next().expect("one state")
+        } else {
+            Tensor::stack::<3>(states, 1).reshape([b * k, self.gru.hidden()])
+        };
         self.head.forward(top).reshape([b * k, self.horizon, 6])
     }
 }
@@ -281,7 +378,9 @@ impl Block {
         let att = causal_softmax(q.matmul(k.swap_dims(2, 3)));
         let ctx = att.matmul(v).swap_dims(1, 2).reshape([b, queries, d]);
         let x = x_res + self.drop.forward(self.out.forward(ctx));
-        let y = self.ff2.forward(gelu(self.ff1.forward(self.ln2.forward(x.clone()))));
+        let y = self
+            .ff2
+            .forward(gelu(self.ff1.forward(self.ln2.forward(x.clone()))));
         x + self.drop.forward(y)
     }
 }
@@ -300,13 +399,26 @@ pub struct TransformerNet {
 
 impl TransformerNet {
     /// `size` = [d_model, layers, heads, d_ff].
-    fn new(history: usize, horizon: usize, size: [usize; 4], dropout: f64, pos_std: f64, dev: &Device) -> Self {
+    fn new(
+        history: usize,
+        horizon: usize,
+        size: [usize; 4],
+        dropout: f64,
+        pos_std: f64,
+        dev: &Device,
+    ) -> Self {
         let [d, layers, heads, d_ff] = size;
         TransformerNet {
             embed: LinearConfig::new(X_DIM, d).init(dev),
             embed_ln: LayerNormConfig::new(d).init(dev),
-            pos: Initializer::Normal { mean: 0.0, std: pos_std }.init([history, d], dev),
-            blocks: (0..layers).map(|_| Block::new(d, heads, d_ff, dropout, dev)).collect(),
+            pos: Initializer::Normal {
+                mean: 0.0,
+                std: pos_std,
+            }
+            .init([history, d], dev),
+            blocks: (0..layers)
+                .map(|_| Block::new(d, heads, d_ff, dropout, dev))
+                .collect(),
             ln_f: LayerNormConfig::new(d).init(dev),
             head: LinearConfig::new(d, horizon * 6).init(dev),
             drop: DropoutConfig::new(dropout).init(),
@@ -319,9 +431,14 @@ impl TransformerNet {
         let [b, t, _] = x.dims();
         let pos = self.pos.val();
         let [h, d] = pos.dims();
-        assert!(t <= h, "window of {t} steps exceeds the positional table ({h})");
+        assert!(
+            t <= h,
+            "window of {t} steps exceeds the positional table ({h})"
+        );
         let pos = pos.narrow(0, h - t, t).reshape([1, t, d]);
-        let mut z = self.drop.forward(gelu(self.embed_ln.forward(self.embed.forward(x))) + pos);
+        let mut z = self
+            .drop
+            .forward(gelu(self.embed_ln.forward(self.embed.forward(x))) + pos);
         let n = self.blocks.len();
         for (i, blk) in self.blocks.iter().enumerate() {
             z = blk.forward(z, if i + 1 == n { k } else { t });

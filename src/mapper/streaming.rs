@@ -6,8 +6,8 @@
 
 use super::dataset::{Normalization, X_DIM};
 use super::folder::{MapperModel, ModelSpec};
-use super::linear::LinearMapper;
 use super::frozen::FrozenNet;
+use super::linear::LinearMapper;
 use super::nets::Net;
 
 pub trait StreamingMapper {
@@ -25,7 +25,11 @@ pub struct StreamingLinear {
 
 impl StreamingLinear {
     pub fn new(model: LinearMapper, decimation: usize) -> Self {
-        StreamingLinear { model, decimation: decimation.max(1), count: 0 }
+        StreamingLinear {
+            model,
+            decimation: decimation.max(1),
+            count: 0,
+        }
     }
 }
 
@@ -73,7 +77,8 @@ impl StreamingNet {
     fn infer(&mut self) -> [f64; 6] {
         let h = self.history;
         self.ordered.clear();
-        self.ordered.extend((0..h).map(|r| self.ring[(self.head + r) % h]));
+        self.ordered
+            .extend((0..h).map(|r| self.ring[(self.head + r) % h]));
         self.window.clear();
         self.norm.encode_window(&self.ordered, &mut self.window);
         let y = self.net.forward_first(&self.window);
@@ -103,8 +108,12 @@ impl StreamingMapper for StreamingNet {
 /// The streaming form of a loaded model.
 pub fn streaming(model: MapperModel, decimation: usize) -> Box<dyn StreamingMapper + Send> {
     match (model.spec, model.net) {
-        (ModelSpec::Linear { weights, .. }, _) => Box::new(StreamingLinear::new(weights, decimation)),
-        (ModelSpec::Learned { history, .. }, Some(net)) => Box::new(StreamingNet::new(net, model.norm, history, decimation)),
+        (ModelSpec::Linear { weights, .. }, _) => {
+            Box::new(StreamingLinear::new(weights, decimation))
+        }
+        (ModelSpec::Learned { history, .. }, Some(net)) => {
+            Box::new(StreamingNet::new(net, model.norm, history, decimation))
+        }
         (ModelSpec::Learned { .. }, None) => unreachable!("learned model without its network"),
     }
 }

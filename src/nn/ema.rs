@@ -34,7 +34,11 @@ impl Ema {
     /// A shadow starting at `module`'s weights, `steps` updates into the warm-up (0 for a fresh
     /// run; a resumed run passes the count it had reached).
     pub fn new<M: Module>(module: &M, decay: f64, steps: u64) -> Ema {
-        Ema { decay, steps, shadow: values(module) }
+        Ema {
+            decay,
+            steps,
+            shadow: values(module),
+        }
     }
 
     /// Updates done so far.
@@ -52,7 +56,11 @@ impl Ema {
     pub fn update<M: Module>(&mut self, module: &M) {
         let d = self.next_decay() as f32;
         let now = values(module);
-        assert_eq!(now.len(), self.shadow.len(), "EMA: module with another parameter count");
+        assert_eq!(
+            now.len(),
+            self.shadow.len(),
+            "EMA: module with another parameter count"
+        );
         for (s, v) in self.shadow.iter_mut().zip(&now) {
             assert_eq!(s.len(), v.len(), "EMA: parameter of another size");
             for (a, &b) in s.iter_mut().zip(v) {
@@ -78,9 +86,16 @@ impl Ema {
                 })
             }
         }
-        let mut w = Write { shadow: &self.shadow, i: 0 };
+        let mut w = Write {
+            shadow: &self.shadow,
+            i: 0,
+        };
         let out = module.map(&mut w);
-        assert_eq!(w.i, self.shadow.len(), "EMA: module with another parameter count");
+        assert_eq!(
+            w.i,
+            self.shadow.len(),
+            "EMA: module with another parameter count"
+        );
         out
     }
 }
@@ -103,7 +118,11 @@ mod tests {
         // First decay: min(0.9, 1/10) = 0.1.
         ema.update(&b);
         let got = weights(&ema.apply(a.clone()));
-        let want: Vec<f32> = weights(&a).iter().zip(weights(&b)).map(|(x, y)| 0.1 * x + 0.9 * y).collect();
+        let want: Vec<f32> = weights(&a)
+            .iter()
+            .zip(weights(&b))
+            .map(|(x, y)| 0.1 * x + 0.9 * y)
+            .collect();
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() < 1e-6, "{g} vs {w}");
         }

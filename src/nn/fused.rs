@@ -27,7 +27,11 @@ pub(crate) const GELU_C: f32 = 1.595_769_1; // 2·√(2/π)
 pub(crate) const GELU_A: f32 = 0.044715;
 
 fn f32_tensor(v: Vec<f32>, like: &FlexTensor) -> FlexTensor {
-    FlexTensor::new(Bytes::from_elems(v), Layout::contiguous(like.layout().shape().clone()), DType::F32)
+    FlexTensor::new(
+        Bytes::from_elems(v),
+        Layout::contiguous(like.layout().shape().clone()),
+        DType::F32,
+    )
 }
 
 type Uninit = std::mem::MaybeUninit<f32>;
@@ -75,24 +79,26 @@ fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
     let input: &[f32] = x.storage();
     let mut out = out_buffer(input.len());
     let chunk = rows_per_task(q, t) * t;
-    out.par_chunks_mut(chunk).zip(input.par_chunks(chunk)).for_each(|(o, i)| {
-        for (r, (orow, irow)) in o.chunks_exact_mut(t).zip(i.chunks_exact(t)).enumerate() {
-            let n = visible(r, q, t);
-            let m = irow[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut s = 0.0f32;
-            for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
-                s += *ov.write((iv - m).exp());
+    out.par_chunks_mut(chunk)
+        .zip(input.par_chunks(chunk))
+        .for_each(|(o, i)| {
+            for (r, (orow, irow)) in o.chunks_exact_mut(t).zip(i.chunks_exact(t)).enumerate() {
+                let n = visible(r, q, t);
+                let m = irow[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut s = 0.0f32;
+                for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
+                    s += *ov.write((iv - m).exp());
+                }
+                let inv = 1.0 / s;
+                for ov in &mut orow[..n] {
+                    // SAFETY: written in the loop above.
+                    unsafe { *ov.assume_init_mut() *= inv };
+                }
+                orow[n..].iter_mut().for_each(|v| {
+                    v.write(0.0);
+                });
             }
-            let inv = 1.0 / s;
-            for ov in &mut orow[..n] {
-                // SAFETY: written in the loop above.
-                unsafe { *ov.assume_init_mut() *= inv };
-            }
-            orow[n..].iter_mut().for_each(|v| {
-                v.write(0.0);
-            });
-        }
-    });
+        });
     f32_tensor(assume_written(out), x)
 }
 
@@ -103,30 +109,39 @@ fn softmax_bwd(p: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     let (pv, gv): (&[f32], &[f32]) = (p.storage(), g.storage());
     let mut out = out_buffer(pv.len());
     let chunk = rows_per_task(q, t) * t;
-    out.par_chunks_mut(chunk).zip(pv.par_chunks(chunk).zip(gv.par_chunks(chunk))).for_each(|(o, (pc, gc))| {
-        for (r, ((orow, prow), grow)) in o.chunks_exact_mut(t).zip(pc.chunks_exact(t)).zip(gc.chunks_exact(t)).enumerate() {
-            let n = visible(r, q, t);
-            let dot: f32 = prow[..n].iter().zip(&grow[..n]).map(|(a, b)| a * b).sum();
-            for j in 0..n {
-                orow[j].write(prow[j] * (grow[j] - dot));
+    out.par_chunks_mut(chunk)
+        .zip(pv.par_chunks(chunk).zip(gv.par_chunks(chunk)))
+        .for_each(|(o, (pc, gc))| {
+            for (r, ((orow, prow), grow)) in o
+                .chunks_exact_mut(t)
+                .zip(pc.chunks_exact(t))
+                .zip(gc.chunks_exact(t))
+                .enumerate()
+            {
+                let n = visible(r, q, t);
+                let dot: f32 = prow[..n].iter().zip(&grow[..n]).map(|(a, b)| a * b).sum();
+                for j in 0..n {
+                    orow[j].write(prow[j] * (grow[j] - dot));
+                }
+                orow[n..].iter_mut().for_each(|v| {
+                    v.write(0.0);
+                });
             }
-            orow[n..].iter_mut().for_each(|v| {
-                v.write(0.0);
-            });
-        }
-    });
+        });
     f32_tensor(assume_written(out), p)
 }
 
 fn gelu_fwd(x: &FlexTensor) -> FlexTensor {
     let input: &[f32] = x.storage();
     let mut out = out_buffer(input.len());
-    out.par_chunks_mut(8192).zip(input.par_chunks(8192)).for_each(|(o, i)| {
-        for (ov, &v) in o.iter_mut().zip(i) {
-            let u = GELU_C * v * (1.0 + GELU_A * v * v);
-            ov.write(v / (1.0 + (-u).exp()));
-        }
-    });
+    out.par_chunks_mut(8192)
+        .zip(input.par_chunks(8192))
+        .for_each(|(o, i)| {
+            for (ov, &v) in o.iter_mut().zip(i) {
+                let u = GELU_C * v * (1.0 + GELU_A * v * v);
+                ov.write(v / (1.0 + (-u).exp()));
+            }
+        });
     f32_tensor(assume_written(out), x)
 }
 
@@ -134,25 +149,29 @@ fn gelu_bwd(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     let g = grad.to_contiguous();
     let (xv, gv): (&[f32], &[f32]) = (x.storage(), g.storage());
     let mut out = out_buffer(xv.len());
-    out.par_chunks_mut(8192).zip(xv.par_chunks(8192).zip(gv.par_chunks(8192))).for_each(|(o, (xc, gc))| {
-        for ((ov, &v), &gr) in o.iter_mut().zip(xc).zip(gc) {
-            let v2 = v * v;
-            let u = GELU_C * v * (1.0 + GELU_A * v2);
-            let s = 1.0 / (1.0 + (-u).exp());
-            ov.write(gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2)));
-        }
-    });
+    out.par_chunks_mut(8192)
+        .zip(xv.par_chunks(8192).zip(gv.par_chunks(8192)))
+        .for_each(|(o, (xc, gc))| {
+            for ((ov, &v), &gr) in o.iter_mut().zip(xc).zip(gc) {
+                let v2 = v * v;
+                let u = GELU_C * v * (1.0 + GELU_A * v2);
+                let s = 1.0 / (1.0 + (-u).exp());
+                ov.write(gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2)));
+            }
+        });
     f32_tensor(assume_written(out), x)
 }
 
 fn elu_fwd(x: &FlexTensor) -> FlexTensor {
     let input: &[f32] = x.storage();
     let mut out = out_buffer(input.len());
-    out.par_chunks_mut(8192).zip(input.par_chunks(8192)).for_each(|(o, i)| {
-        for (ov, &v) in o.iter_mut().zip(i) {
-            ov.write(if v > 0.0 { v } else { v.exp() - 1.0 });
-        }
-    });
+    out.par_chunks_mut(8192)
+        .zip(input.par_chunks(8192))
+        .for_each(|(o, i)| {
+            for (ov, &v) in o.iter_mut().zip(i) {
+                ov.write(if v > 0.0 { v } else { v.exp() - 1.0 });
+            }
+        });
     f32_tensor(assume_written(out), x)
 }
 
@@ -161,11 +180,13 @@ fn elu_bwd(y: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     let g = grad.to_contiguous();
     let (yv, gv): (&[f32], &[f32]) = (y.storage(), g.storage());
     let mut out = out_buffer(yv.len());
-    out.par_chunks_mut(8192).zip(yv.par_chunks(8192).zip(gv.par_chunks(8192))).for_each(|(o, (yc, gc))| {
-        for ((ov, &v), &gr) in o.iter_mut().zip(yc).zip(gc) {
-            ov.write(if v > 0.0 { gr } else { gr * (v + 1.0) });
-        }
-    });
+    out.par_chunks_mut(8192)
+        .zip(yv.par_chunks(8192).zip(gv.par_chunks(8192)))
+        .for_each(|(o, (yc, gc))| {
+            for ((ov, &v), &gr) in o.iter_mut().zip(yc).zip(gc) {
+                ov.write(if v > 0.0 { gr } else { gr * (v + 1.0) });
+            }
+        });
     f32_tensor(assume_written(out), y)
 }
 
@@ -203,11 +224,22 @@ impl Backward<Flex, 1> for GeluOp {
 }
 
 /// Apply a fused unary op with its backward; `None` when the tensor is not f32 on flex.
-fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(x: Tensor<D>, op: O, fwd: fn(&FlexTensor) -> FlexTensor, state_is_output: bool) -> Result<Tensor<D>, Tensor<D>> {
+fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(
+    x: Tensor<D>,
+    op: O,
+    fwd: fn(&FlexTensor) -> FlexTensor,
+    state_is_output: bool,
+) -> Result<Tensor<D>, Tensor<D>> {
     if let Ok(ad) = x.clone().try_into_primitive::<Autodiff<Flex>>() {
         let ad: AdTensor = ad;
-        let Some(inp) = contiguous_f32(ad.primitive()) else { return Err(x) };
-        let out = match op.prepare::<NoCheckpointing>([ad.node()]).compute_bound().stateful() {
+        let Some(inp) = contiguous_f32(ad.primitive()) else {
+            return Err(x);
+        };
+        let out = match op
+            .prepare::<NoCheckpointing>([ad.node()])
+            .compute_bound()
+            .stateful()
+        {
             OpsKind::Tracked(prep) => {
                 let y = fwd(&inp);
                 let state = if state_is_output { y.clone() } else { inp };
@@ -230,7 +262,10 @@ fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(x: Tensor<D>,
 /// square mask, Q = 1 the final token seeing everything).
 pub fn causal_softmax<const D: usize>(scores: Tensor<D>) -> Tensor<D> {
     let dims = scores.dims();
-    assert!(D >= 2 && dims[D - 2] >= 1 && dims[D - 2] <= dims[D - 1], "causal_softmax needs [.., Q, T] scores with 1 ≤ Q ≤ T, got {dims:?}");
+    assert!(
+        D >= 2 && dims[D - 2] >= 1 && dims[D - 2] <= dims[D - 1],
+        "causal_softmax needs [.., Q, T] scores with 1 ≤ Q ≤ T, got {dims:?}"
+    );
     apply(scores, CausalSoftmaxOp, softmax_fwd, true).unwrap_or_else(|x| {
         let (q, t) = (dims[D - 2], dims[D - 1]);
         let mut m = vec![0.0f32; q * t];
@@ -242,7 +277,8 @@ pub fn causal_softmax<const D: usize>(scores: Tensor<D>) -> Tensor<D> {
         let mut shape = [1usize; D];
         shape[D - 2] = q;
         shape[D - 1] = t;
-        let bias: Tensor<D> = Tensor::from_data(burn::tensor::TensorData::new(m, shape), &x.device());
+        let bias: Tensor<D> =
+            Tensor::from_data(burn::tensor::TensorData::new(m, shape), &x.device());
         burn::tensor::activation::softmax(x + bias, D - 1)
     })
 }

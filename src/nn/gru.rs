@@ -25,9 +25,23 @@ pub struct FusedGru {
 
 impl FusedGruConfig {
     pub fn init(&self, dev: &Device) -> FusedGru {
-        let ih = (0..self.layers).map(|l| LinearConfig::new(if l == 0 { self.input } else { self.hidden }, 3 * self.hidden).init(dev)).collect();
-        let hh = (0..self.layers).map(|_| LinearConfig::new(self.hidden, 3 * self.hidden).init(dev)).collect();
-        FusedGru { ih, hh, hidden: self.hidden }
+        let ih = (0..self.layers)
+            .map(|l| {
+                LinearConfig::new(
+                    if l == 0 { self.input } else { self.hidden },
+                    3 * self.hidden,
+                )
+                .init(dev)
+            })
+            .collect();
+        let hh = (0..self.layers)
+            .map(|_| LinearConfig::new(self.hidden, 3 * self.hidden).init(dev))
+            .collect();
+        FusedGru {
+            ih,
+            hh,
+            hidden: self.hidden,
+        }
     }
 }
 
@@ -61,7 +75,9 @@ impl FusedGru {
 
     /// Run over the steps from a zero state; returns the top layer's final hidden state.
     pub fn forward_last(&self, steps: Vec<Tensor<2>>) -> Tensor<2> {
-        self.forward_tail(steps, 1).pop().expect("at least one step")
+        self.forward_tail(steps, 1)
+            .pop()
+            .expect("at least one step")
     }
 
     /// Run over the steps from a zero state; returns the top layer's hidden state after each
@@ -69,7 +85,9 @@ impl FusedGru {
     pub fn forward_tail(&self, steps: Vec<Tensor<2>>, k: usize) -> Vec<Tensor<2>> {
         let (n, b) = (steps.len(), steps[0].dims()[0]);
         let dev = steps[0].device();
-        let mut h: Vec<Tensor<2>> = (0..self.layers()).map(|_| Tensor::zeros([b, self.hidden], &dev)).collect();
+        let mut h: Vec<Tensor<2>> = (0..self.layers())
+            .map(|_| Tensor::zeros([b, self.hidden], &dev))
+            .collect();
         let mut out = Vec::with_capacity(k);
         for (i, x) in steps.into_iter().enumerate() {
             let top = self.step(x, &mut h);

@@ -23,9 +23,13 @@ pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 /// Save a module's parameters (burnpack) to `path` through a temporary file and a rename, so a
 /// killed run never leaves a half-written file.
 pub fn write_module_atomic<M: Module>(module: M, path: &Path) -> Result<(), String> {
-    let bytes = module.into_record().into_bytes().map_err(|e| format!("cannot encode weights: {e:?}"))?;
+    let bytes = module
+        .into_record()
+        .into_bytes()
+        .map_err(|e| format!("cannot encode weights: {e:?}"))?;
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, &bytes[..]).map_err(|e| format!("cannot write '{}': {e}", tmp.display()))?;
+    std::fs::write(&tmp, &bytes[..])
+        .map_err(|e| format!("cannot write '{}': {e}", tmp.display()))?;
     std::fs::rename(&tmp, path).map_err(|e| format!("cannot rename to '{}': {e}", path.display()))
 }
 
@@ -35,7 +39,9 @@ pub fn read_module<M: Module>(module: M, path: &Path) -> Result<M, String> {
     if !path.is_file() {
         return Err(format!("'{}' does not exist", path.display()));
     }
-    module.try_load_file(path).map_err(|e| format!("'{}': {e:?}", path.display()))
+    module
+        .try_load_file(path)
+        .map_err(|e| format!("'{}': {e:?}", path.display()))
 }
 
 /// True when every float parameter of the module is finite.

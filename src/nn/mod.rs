@@ -14,8 +14,8 @@ pub use act::{sigmoid, tanh};
 pub use ema::Ema;
 pub use fused::{causal_softmax, elu, gelu};
 pub use gru::{FusedGru, FusedGruConfig};
-pub use parallel::{mean_grads, parallel_parts};
 pub use io::{module_finite, read_module, tensor1, tensor2, tensor3, to_vec, write_module_atomic};
+pub use parallel::{mean_grads, parallel_parts};
 
 /// The CPU device (burn's pure-Rust flex backend) and its autodiff twin.
 pub fn cpu() -> burn::tensor::Device {
@@ -27,7 +27,11 @@ pub fn cpu_autodiff() -> burn::tensor::Device {
 
 /// Linear layers of the given widths after an input of `input` features; returns them and the
 /// output width.
-pub fn linear_stack(input: usize, hidden: &[usize], dev: &burn::tensor::Device) -> (Vec<burn::nn::Linear>, usize) {
+pub fn linear_stack(
+    input: usize,
+    hidden: &[usize],
+    dev: &burn::tensor::Device,
+) -> (Vec<burn::nn::Linear>, usize) {
     let mut d = input;
     let layers = hidden
         .iter()

@@ -11,7 +11,10 @@ use burn::tensor::{Device, Tensor};
 /// as the batch divides evenly (the result does not depend on it beyond float rounding).
 pub fn parallel_parts(batch: usize) -> usize {
     let cores = rayon::current_num_threads().max(1);
-    (1..=cores).rev().find(|p| batch % p == 0 && batch / p >= 8).unwrap_or(1)
+    (1..=cores)
+        .rev()
+        .find(|p| batch % p == 0 && batch / p >= 8)
+        .unwrap_or(1)
 }
 
 /// Gradients of the mean of `loss(model, i)` over the `parts` parts, and the mean loss value.
@@ -26,9 +29,16 @@ where
         // Each part on its own fork of the parameters (same ids, new leaves): burn keeps one
         // locked autodiff graph per set of connected nodes, so parts sharing leaves would run
         // their backward passes one after the other.
-        let m = if parts == 1 { model.clone() } else { model.clone().fork(device) };
+        let m = if parts == 1 {
+            model.clone()
+        } else {
+            model.clone().fork(device)
+        };
         let l = loss(&m, i);
-        let v = super::to_vec(l.clone().detach()).first().copied().unwrap_or(f32::NAN) as f64;
+        let v = super::to_vec(l.clone().detach())
+            .first()
+            .copied()
+            .unwrap_or(f32::NAN) as f64;
         (GradientsParams::from_grads(l.backward(), &m), v)
     };
     // Plain scoped threads, not rayon tasks: burn's autodiff takes locks, and a rayon worker
@@ -39,7 +49,10 @@ where
     } else {
         std::thread::scope(|s| {
             let handles: Vec<_> = (0..parts).map(|i| s.spawn(move || run(i))).collect();
-            handles.into_iter().map(|h| h.join().expect("gradient worker panicked")).collect()
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("gradient worker panicked"))
+                .collect()
         })
     };
     let mean_loss = results.iter().map(|r| r.1).sum::<f64>() / parts as f64;
@@ -68,7 +81,10 @@ where
             }
         }
     }
-    let mut m = Merge { parts: &mut grads, out: GradientsParams::new() };
+    let mut m = Merge {
+        parts: &mut grads,
+        out: GradientsParams::new(),
+    };
     model.visit(&mut m);
     (m.out, mean_loss)
 }

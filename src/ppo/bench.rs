@@ -24,7 +24,9 @@ struct NoiseEnv {
 
 impl NoiseEnv {
     fn obs(&mut self) -> Vec<f32> {
-        (0..self.n * self.od).map(|_| self.rng.random_range(-1.0..1.0)).collect()
+        (0..self.n * self.od)
+            .map(|_| self.rng.random_range(-1.0..1.0))
+            .collect()
     }
 }
 
@@ -45,7 +47,14 @@ impl VecEnv for NoiseEnv {
         self.t += 1;
         let end = self.t % 100 == 0;
         let obs = self.obs();
-        Ok(StepResult { final_obs: obs.clone(), obs, reward: vec![0.0; self.n], done: vec![end; self.n], truncated: vec![end; self.n], success: vec![end.then_some(false); self.n] })
+        Ok(StepResult {
+            final_obs: obs.clone(),
+            obs,
+            reward: vec![0.0; self.n],
+            done: vec![end; self.n],
+            truncated: vec![end; self.n],
+            success: vec![end.then_some(false); self.n],
+        })
     }
 }
 
@@ -67,10 +76,28 @@ pub struct PpoBench {
     pub overall_steps_per_s: f64,
 }
 
-pub fn bench_ppo(cfg: &Config, obs_dim: usize, iterations: usize, sim_seconds: f64, seed: u64) -> Result<PpoBench, crate::CalmError> {
+pub fn bench_ppo(
+    cfg: &Config,
+    obs_dim: usize,
+    iterations: usize,
+    sim_seconds: f64,
+    seed: u64,
+) -> Result<PpoBench, crate::CalmError> {
     let s = cfg.ppo.clone();
-    let arch = PolicyArch { obs_dim, act_dim: 6, hidden: s.hidden.clone(), activation: s.activation.clone(), init_log_std: s.init_log_std };
-    let mut env = NoiseEnv { n: s.num_envs, od: obs_dim, ad: 6, t: 0, rng: ChaCha8Rng::seed_from_u64(seed) };
+    let arch = PolicyArch {
+        obs_dim,
+        act_dim: 6,
+        hidden: s.hidden.clone(),
+        activation: s.activation.clone(),
+        init_log_std: s.init_log_std,
+    };
+    let mut env = NoiseEnv {
+        n: s.num_envs,
+        od: obs_dim,
+        ad: 6,
+        t: 0,
+        rng: ChaCha8Rng::seed_from_u64(seed),
+    };
     let mut ppo = Ppo::new(arch, s.clone(), seed);
     ppo.iterate(&mut env)?; // warm-up
     let (mut up, mut pol) = (0.0, 0.0);

@@ -13,7 +13,12 @@ pub struct RunningNorm {
 
 impl RunningNorm {
     pub fn new(dim: usize, clip: f64) -> Self {
-        RunningNorm { mean: vec![0.0; dim], var: vec![1.0; dim], count: 1e-4, clip }
+        RunningNorm {
+            mean: vec![0.0; dim],
+            var: vec![1.0; dim],
+            count: 1e-4,
+            clip,
+        }
     }
     pub fn dim(&self) -> usize {
         self.mean.len()
@@ -53,7 +58,14 @@ impl RunningNorm {
         let d = self.dim();
         let inv: Vec<f64> = self.var.iter().map(|v| 1.0 / (v + 1e-8).sqrt()).collect();
         rows.chunks_exact(d)
-            .flat_map(|r| r.iter().enumerate().map(|(k, v)| ((*v as f64 - self.mean[k]) * inv[k]).clamp(-self.clip, self.clip) as f32).collect::<Vec<_>>())
+            .flat_map(|r| {
+                r.iter()
+                    .enumerate()
+                    .map(|(k, v)| {
+                        ((*v as f64 - self.mean[k]) * inv[k]).clamp(-self.clip, self.clip) as f32
+                    })
+                    .collect::<Vec<_>>()
+            })
             .collect()
     }
 
@@ -61,7 +73,10 @@ impl RunningNorm {
         if self.mean.len() != self.var.len() {
             return Err("normalizer mean and var differ in length".into());
         }
-        if self.mean.iter().chain(&self.var).any(|v| !v.is_finite()) || self.var.iter().any(|v| *v < 0.0) || !(self.count > 0.0) {
+        if self.mean.iter().chain(&self.var).any(|v| !v.is_finite())
+            || self.var.iter().any(|v| *v < 0.0)
+            || !(self.count > 0.0)
+        {
             return Err("normalizer holds non-finite or negative statistics".into());
         }
         Ok(())

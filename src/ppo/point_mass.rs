@@ -21,11 +21,23 @@ pub struct PointMass {
 
 impl PointMass {
     pub fn new(n: usize, seed: u64) -> Self {
-        PointMass { n, state: vec![[0.0; 6]; n], t: vec![0; n], rng: ChaCha8Rng::seed_from_u64(seed) }
+        PointMass {
+            n,
+            state: vec![[0.0; 6]; n],
+            t: vec![0; n],
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
     }
     fn reset_one(&mut self, e: usize) {
         let r = &mut self.rng;
-        self.state[e] = [r.random_range(-1.0..1.0), r.random_range(-1.0..1.0), 0.0, 0.0, r.random_range(-1.0..1.0), r.random_range(-1.0..1.0)];
+        self.state[e] = [
+            r.random_range(-1.0..1.0),
+            r.random_range(-1.0..1.0),
+            0.0,
+            0.0,
+            r.random_range(-1.0..1.0),
+            r.random_range(-1.0..1.0),
+        ];
         self.t[e] = 0;
     }
     fn obs(s: &[f32; 6]) -> [f32; 6] {
@@ -55,13 +67,21 @@ impl VecEnv for PointMass {
     fn step(&mut self, actions: &[f32]) -> Result<StepResult, EnvError> {
         let n = self.n;
         if actions.len() != n * 2 {
-            return Err(EnvError(format!("point mass: {n} envs need {} actions, got {}", n * 2, actions.len())));
+            return Err(EnvError(format!(
+                "point mass: {n} envs need {} actions, got {}",
+                n * 2,
+                actions.len()
+            )));
         }
         if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
-            return Err(EnvError(format!("point mass: action {i} is not finite ({})", actions[i])));
+            return Err(EnvError(format!(
+                "point mass: action {i} is not finite ({})",
+                actions[i]
+            )));
         }
         let (mut obs, mut final_obs) = (Vec::with_capacity(n * 6), Vec::with_capacity(n * 6));
-        let (mut reward, mut done, mut truncated, mut success) = (vec![0.0; n], vec![false; n], vec![false; n], vec![None; n]);
+        let (mut reward, mut done, mut truncated, mut success) =
+            (vec![0.0; n], vec![false; n], vec![false; n], vec![None; n]);
         for e in 0..n {
             let s = &mut self.state[e];
             for k in 0..2 {
@@ -80,6 +100,13 @@ impl VecEnv for PointMass {
             }
             obs.extend(Self::obs(&self.state[e]));
         }
-        Ok(StepResult { obs, reward, done, truncated, final_obs, success })
+        Ok(StepResult {
+            obs,
+            reward,
+            done,
+            truncated,
+            final_obs,
+            success,
+        })
     }
 }

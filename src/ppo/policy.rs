@@ -34,13 +34,22 @@ impl ActorCritic {
         let (actor, da) = crate::nn::linear_stack(arch.obs_dim, &arch.hidden, dev);
         let (critic, dc) = crate::nn::linear_stack(arch.obs_dim, &arch.hidden, dev);
         // A small output layer keeps the initial policy near its mean action (zero).
-        let actor_out = LinearConfig::new(da, arch.act_dim).with_initializer(burn::nn::Initializer::Uniform { min: -0.01, max: 0.01 }).init(dev);
+        let actor_out = LinearConfig::new(da, arch.act_dim)
+            .with_initializer(burn::nn::Initializer::Uniform {
+                min: -0.01,
+                max: 0.01,
+            })
+            .init(dev);
         ActorCritic {
             actor,
             actor_out,
             critic,
             critic_out: LinearConfig::new(dc, 1).init(dev),
-            log_std: Param::from_tensor(Tensor::full([arch.act_dim], arch.init_log_std as f32, dev)),
+            log_std: Param::from_tensor(Tensor::full(
+                [arch.act_dim],
+                arch.init_log_std as f32,
+                dev,
+            )),
             tanh: arch.activation == "tanh",
         }
     }

@@ -31,11 +31,17 @@ pub enum PpoError {
     #[error("PPO: {0}")]
     Invalid(String),
     #[error("PPO environment, iteration {iteration}: {source}")]
-    Env { iteration: usize, source: super::EnvError },
+    Env {
+        iteration: usize,
+        source: super::EnvError,
+    },
 }
 
 fn ck(path: &Path, m: impl Into<String>) -> PpoError {
-    PpoError::Checkpoint { path: path.display().to_string(), message: m.into() }
+    PpoError::Checkpoint {
+        path: path.display().to_string(),
+        message: m.into(),
+    }
 }
 
 /// Per-iteration metrics (one JSONL line each).
@@ -91,11 +97,16 @@ pub struct Ppo {
 
 /// The rows `rows` of a row-major `[n, w]` buffer.
 fn gather(src: &[f32], w: usize, rows: &[usize]) -> Vec<f32> {
-    rows.iter().flat_map(|&i| src[i * w..(i + 1) * w].iter().copied()).collect()
+    rows.iter()
+        .flat_map(|&i| src[i * w..(i + 1) * w].iter().copied())
+        .collect()
 }
 
 fn optimizer(s: &PpoSection) -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(1e-8).with_grad_clipping(Some(GradientClippingConfig::Norm(s.max_grad_norm as f32))).init()
+    AdamConfig::new()
+        .with_epsilon(1e-8)
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(s.max_grad_norm as f32)))
+        .init()
 }
 
 impl Ppo {
@@ -106,7 +117,22 @@ impl Ppo {
         let _ = model.value(Tensor::zeros([1, arch.obs_dim], &dev)); // materialise lazily-initialised weights now
         let _ = model.mean(Tensor::zeros([1, arch.obs_dim], &dev));
         let norm = RunningNorm::new(arch.obs_dim, settings.obs_clip);
-        Ppo { optim: optimizer(&settings), lr: settings.lr, norm, model, arch, settings, iteration: 0, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed), dev, obs: vec![], ep_return: vec![], ep_len: vec![], actor_frozen: false, norm_frozen: false }
+        Ppo {
+            optim: optimizer(&settings),
+            lr: settings.lr,
+            norm,
+            model,
+            arch,
+            settings,
+            iteration: 0,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
+            dev,
+            obs: vec![],
+            ep_return: vec![],
+            ep_len: vec![],
+            actor_frozen: false,
+            norm_frozen: false,
+        }
     }
 
     /// The frozen policy (plain device) for evaluation and deployment.
@@ -115,10 +141,18 @@ impl Ppo {
     }
 
     /// Deterministic actions (the mean, clipped to [-1, 1]) for raw observations.
-    pub fn act_mean(policy: &ActorCritic, norm: &RunningNorm, obs: &[f32], obs_dim: usize) -> Vec<f32> {
+    pub fn act_mean(
+        policy: &ActorCritic,
+        norm: &RunningNorm,
+        obs: &[f32],
+        obs_dim: usize,
+    ) -> Vec<f32> {
         let n = obs.len() / obs_dim;
         let x = tensor2(norm.apply(obs), [n, obs_dim], &crate::nn::cpu());
-        to_vec(policy.mean(x)).into_iter().map(|a| a.clamp(-1.0, 1.0)).collect()
+        to_vec(policy.mean(x))
+            .into_iter()
+            .map(|a| a.clamp(-1.0, 1.0))
+            .collect()
     }
 
     /// One PPO iteration: collect `steps` per environment, then update.
@@ -137,7 +171,11 @@ impl Ppo {
         let frozen = self.model.valid();
         let log_std: Vec<f32> = to_vec(frozen.log_std());
         let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
-        let mut ro = Rollout { n, t: t_steps, ..Default::default() };
+        let mut ro = Rollout {
+            n,
+            t: t_steps,
+            ..Default::default()
+        };
         let (mut finished_ret, mut finished_len, mut succ, mut ended) = (0.0, 0.0, 0usize, 0usize);
         let t0 = Instant::now();
         for _ in 0..t_steps {
@@ -163,10 +201,16 @@ impl Ppo {
             let out = env.step(&clipped).map_err(env_err)?;
             let mut rew = out.reward.clone();
             // Time-out bootstrapping: an episode cut by its time limit is not a terminal state.
-            let cut: Vec<usize> = (0..n).filter(|&e| out.done[e] && out.truncated[e]).collect();
+            let cut: Vec<usize> = (0..n)
+                .filter(|&e| out.done[e] && out.truncated[e])
+                .collect();
             if !cut.is_empty() {
-                let fo: Vec<f32> = cut.iter().flat_map(|&e| out.final_obs[e * od..(e + 1) * od].to_vec()).collect();
-                let v = to_vec(frozen.value(tensor2(self.norm.apply(&fo), [cut.len(), od], &plain)));
+                let fo: Vec<f32> = cut
+                    .iter()
+                    .flat_map(|&e| out.final_obs[e * od..(e + 1) * od].to_vec())
+                    .collect();
+                let v =
+                    to_vec(frozen.value(tensor2(self.norm.apply(&fo), [cut.len(), od], &plain)));
                 for (i, &e) in cut.iter().enumerate() {
                     rew[e] += s.gamma as f32 * v[i];
                 }
@@ -199,7 +243,9 @@ impl Ppo {
         let collect_s = t0.elapsed().as_secs_f64();
         let (mut adv, ret) = gae(&ro, &last_v, s.gamma as f32, s.lambda as f32);
         let am = adv.iter().sum::<f32>() / adv.len() as f32;
-        let asd = (adv.iter().map(|a| (a - am).powi(2)).sum::<f32>() / adv.len() as f32).sqrt().max(1e-8);
+        let asd = (adv.iter().map(|a| (a - am).powi(2)).sum::<f32>() / adv.len() as f32)
+            .sqrt()
+            .max(1e-8);
         adv.iter_mut().for_each(|a| *a = (*a - am) / asd);
 
         let t1 = Instant::now();
@@ -209,10 +255,22 @@ impl Ppo {
         let samples = (n * t_steps) as f64;
         Ok(IterationStats {
             iteration: self.iteration,
-            mean_return: if ended > 0 { finished_ret / ended as f64 } else { f64::NAN },
-            mean_length: if ended > 0 { finished_len / ended as f64 } else { f64::NAN },
+            mean_return: if ended > 0 {
+                finished_ret / ended as f64
+            } else {
+                f64::NAN
+            },
+            mean_length: if ended > 0 {
+                finished_len / ended as f64
+            } else {
+                f64::NAN
+            },
             episodes: ended,
-            success_rate: if ended > 0 { succ as f64 / ended as f64 } else { f64::NAN },
+            success_rate: if ended > 0 {
+                succ as f64 / ended as f64
+            } else {
+                f64::NAN
+            },
             kl,
             entropy: ent,
             lr: self.lr,
@@ -226,13 +284,20 @@ impl Ppo {
 
     /// Epochs of minibatch updates; returns mean (KL, entropy, value loss, surrogate) and the
     /// number of passes over the batch.
-    fn update(&mut self, ro: &Rollout, adv: &[f32], ret: &[f32], old_log_std: &[f32]) -> (f64, f64, f64, f64, usize) {
+    fn update(
+        &mut self,
+        ro: &Rollout,
+        adv: &[f32],
+        ret: &[f32],
+        old_log_std: &[f32],
+    ) -> (f64, f64, f64, f64, usize) {
         let s = self.settings.clone();
         let (od, ad) = (self.arch.obs_dim, self.arch.act_dim);
         let total = ro.n * ro.t;
         let mb = (total / s.minibatches.max(1)).max(1);
         let mut idx: Vec<usize> = (0..total).collect();
-        let (mut kl_sum, mut ent_sum, mut vl_sum, mut sl_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0usize);
+        let (mut kl_sum, mut ent_sum, mut vl_sum, mut sl_sum, mut count) =
+            (0.0, 0.0, 0.0, 0.0, 0usize);
         let dev = self.dev.clone();
         let frozen = self.actor_frozen;
         let old_ls = tensor1(old_log_std.to_vec(), &dev).reshape([1, ad]);
@@ -241,47 +306,67 @@ impl Ppo {
             for chunk in idx.chunks_exact(mb) {
                 let parts = crate::nn::parallel_parts(chunk.len());
                 let kl_cell = std::sync::Mutex::new((0.0f64, 0.0f64, 0.0f64, 0.0f64));
-                let (grads, _) = crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
-                    let bp = chunk.len() / parts;
-                    let rows = &chunk[p * bp..(p + 1) * bp];
-                    let obs = tensor2(gather(&ro.obs, od, rows), [bp, od], &dev);
-                    let act = tensor2(gather(&ro.actions, ad, rows), [bp, ad], &dev);
-                    let old_mu = tensor2(gather(&ro.mean, ad, rows), [bp, ad], &dev);
-                    let old_lp = tensor1(gather(&ro.logp, 1, rows), &dev);
-                    let a = tensor1(gather(adv, 1, rows), &dev);
-                    let r = tensor1(gather(ret, 1, rows), &dev);
-                    let old_v = tensor1(gather(&ro.values, 1, rows), &dev);
-                    let mu = m.mean(obs.clone());
-                    let ls = m.log_std().reshape([1, ad]);
-                    let inv_var = ls.clone().mul_scalar(-2.0).exp();
-                    let z = (act - mu.clone()).powi_scalar(2) * inv_var.clone();
-                    let logp = (z.sum_dim(1).reshape([bp]).mul_scalar(-0.5) - ls.clone().sum()).sub_scalar(0.5 * ad as f32 * LN_2PI);
-                    let ratio = (logp - old_lp).exp();
-                    let s1 = ratio.clone() * a.clone();
-                    let s2 = ratio.clamp(1.0 - s.clip as f32, 1.0 + s.clip as f32) * a;
-                    let surrogate = s1.min_pair(s2).mean().neg();
-                    let v = m.value(obs);
-                    let v_clip = old_v.clone() + (v.clone() - old_v).clamp(-s.clip as f32, s.clip as f32);
-                    let vloss = (v - r.clone()).powi_scalar(2).max_pair((v_clip - r).powi_scalar(2)).mean();
-                    let entropy = ls.clone().sum().add_scalar(0.5 * ad as f32 * (1.0 + LN_2PI));
-                    // Exact KL(old ‖ new) of the diagonal Gaussians.
-                    let kl = (ls.clone() - old_ls.clone() + ((old_ls.clone().mul_scalar(2.0).exp() + (old_mu - mu).powi_scalar(2)) * inv_var).mul_scalar(0.5)).sub_scalar(0.5).sum_dim(1).mean();
-                    // Every parameter takes part in the backward pass (with a zero weight when
-                    // frozen): burn's autodiff keeps unused leaves as orphan graphs and scans them
-                    // on every backward, which made long runs quadratic.
-                    let loss = if frozen {
-                        vloss.clone().mul_scalar(s.value_coef as f32) + (surrogate.clone() - entropy.clone()).mul_scalar(0.0)
-                    } else {
-                        surrogate.clone() + vloss.clone().mul_scalar(s.value_coef as f32) - entropy.clone().mul_scalar(s.entropy_coef as f32)
-                    };
-                    let sc = |t: Tensor<1>| to_vec(t.detach()).first().copied().unwrap_or(f32::NAN) as f64;
-                    let mut c = kl_cell.lock().unwrap_or_else(|e| e.into_inner());
-                    c.0 += sc(kl) / parts as f64;
-                    c.1 += sc(entropy) / parts as f64;
-                    c.2 += sc(vloss) / parts as f64;
-                    c.3 += sc(surrogate) / parts as f64;
-                    loss
-                });
+                let (grads, _) =
+                    crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
+                        let bp = chunk.len() / parts;
+                        let rows = &chunk[p * bp..(p + 1) * bp];
+                        let obs = tensor2(gather(&ro.obs, od, rows), [bp, od], &dev);
+                        let act = tensor2(gather(&ro.actions, ad, rows), [bp, ad], &dev);
+                        let old_mu = tensor2(gather(&ro.mean, ad, rows), [bp, ad], &dev);
+                        let old_lp = tensor1(gather(&ro.logp, 1, rows), &dev);
+                        let a = tensor1(gather(adv, 1, rows), &dev);
+                        let r = tensor1(gather(ret, 1, rows), &dev);
+                        let old_v = tensor1(gather(&ro.values, 1, rows), &dev);
+                        let mu = m.mean(obs.clone());
+                        let ls = m.log_std().reshape([1, ad]);
+                        let inv_var = ls.clone().mul_scalar(-2.0).exp();
+                        let z = (act - mu.clone()).powi_scalar(2) * inv_var.clone();
+                        let logp = (z.sum_dim(1).reshape([bp]).mul_scalar(-0.5) - ls.clone().sum())
+                            .sub_scalar(0.5 * ad as f32 * LN_2PI);
+                        let ratio = (logp - old_lp).exp();
+                        let s1 = ratio.clone() * a.clone();
+                        let s2 = ratio.clamp(1.0 - s.clip as f32, 1.0 + s.clip as f32) * a;
+                        let surrogate = s1.min_pair(s2).mean().neg();
+                        let v = m.value(obs);
+                        let v_clip = old_v.clone()
+                            + (v.clone() - old_v).clamp(-s.clip as f32, s.clip as f32);
+                        let vloss = (v - r.clone())
+                            .powi_scalar(2)
+                            .max_pair((v_clip - r).powi_scalar(2))
+                            .mean();
+                        let entropy = ls
+                            .clone()
+                            .sum()
+                            .add_scalar(0.5 * ad as f32 * (1.0 + LN_2PI));
+                        // Exact KL(old ‖ new) of the diagonal Gaussians.
+                        let kl = (ls.clone() - old_ls.clone()
+                            + ((old_ls.clone().mul_scalar(2.0).exp()
+                                + (old_mu - mu).powi_scalar(2))
+                                * inv_var)
+                                .mul_scalar(0.5))
+                        .sub_scalar(0.5)
+                        .sum_dim(1)
+                        .mean();
+                        // Every parameter takes part in the backward pass (with a zero weight when
+                        // frozen): burn's autodiff keeps unused leaves as orphan graphs and scans them
+                        // on every backward, which made long runs quadratic.
+                        let loss = if frozen {
+                            vloss.clone().mul_scalar(s.value_coef as f32)
+                                + (surrogate.clone() - entropy.clone()).mul_scalar(0.0)
+                        } else {
+                            surrogate.clone() + vloss.clone().mul_scalar(s.value_coef as f32)
+                                - entropy.clone().mul_scalar(s.entropy_coef as f32)
+                        };
+                        let sc = |t: Tensor<1>| {
+                            to_vec(t.detach()).first().copied().unwrap_or(f32::NAN) as f64
+                        };
+                        let mut c = kl_cell.lock().unwrap_or_else(|e| e.into_inner());
+                        c.0 += sc(kl) / parts as f64;
+                        c.1 += sc(entropy) / parts as f64;
+                        c.2 += sc(vloss) / parts as f64;
+                        c.3 += sc(surrogate) / parts as f64;
+                        loss
+                    });
                 let (kl, ent, vl, sl) = kl_cell.into_inner().unwrap_or_else(|e| e.into_inner());
                 // KL-adaptive learning rate (the rsl_rl schedule).
                 if s.kl_target > 0.0 && kl.is_finite() && !frozen {
@@ -307,14 +392,23 @@ impl Ppo {
     /// observations `obs` by minibatch MSE, after merging `obs` into the running normaliser.
     /// The critic and the log-std are untouched; the PPO optimiser state is reset afterwards.
     /// Returns the mean squared error of the last epoch.
-    pub fn behaviour_clone(&mut self, obs: &[f32], targets: &[f32], epochs: usize, batch: usize, lr: f64) -> Result<f64, PpoError> {
+    pub fn behaviour_clone(
+        &mut self,
+        obs: &[f32],
+        targets: &[f32],
+        epochs: usize,
+        batch: usize,
+        lr: f64,
+    ) -> Result<f64, PpoError> {
         let (od, ad) = (self.arch.obs_dim, self.arch.act_dim);
         let n = obs.len() / od;
         if n == 0 || obs.len() != n * od || targets.len() != n * ad {
             return Err(PpoError::Invalid(format!("behaviour cloning needs [n, {od}] observations and [n, {ad}] targets; got {} and {}", obs.len(), targets.len())));
         }
         if let Some(i) = obs.iter().chain(targets).position(|v| !v.is_finite()) {
-            return Err(PpoError::Invalid(format!("behaviour-cloning data value {i} is not finite")));
+            return Err(PpoError::Invalid(format!(
+                "behaviour-cloning data value {i} is not finite"
+            )));
         }
         self.norm.update(obs);
         let x = self.norm.apply(obs);
@@ -329,18 +423,21 @@ impl Ppo {
             for chunk in idx.chunks_exact(b) {
                 let parts = crate::nn::parallel_parts(chunk.len());
                 let cell = std::sync::Mutex::new(0.0f64);
-                let (grads, _) = crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
-                    let bp = chunk.len() / parts;
-                    let rows = &chunk[p * bp..(p + 1) * bp];
-                    let x = tensor2(gather(&x, od, rows), [bp, od], &dev);
-                    let t = gather(targets, ad, rows);
-                    let mu = m.mean(x.clone());
-                    // Critic and log-std take part with zero weight (see `update`: no orphan graphs).
-                    let anchor = (m.value(x.slice([0..1])).sum() + m.log_std().sum()).mul_scalar(0.0);
-                    let loss = (mu - tensor2(t, [bp, ad], &dev)).powi_scalar(2).mean() + anchor;
-                    *cell.lock().unwrap_or_else(|e| e.into_inner()) += to_vec(loss.clone().detach())[0] as f64 / parts as f64;
-                    loss
-                });
+                let (grads, _) =
+                    crate::nn::mean_grads(&self.model, &dev, parts, |m: &ActorCritic, p| {
+                        let bp = chunk.len() / parts;
+                        let rows = &chunk[p * bp..(p + 1) * bp];
+                        let x = tensor2(gather(&x, od, rows), [bp, od], &dev);
+                        let t = gather(targets, ad, rows);
+                        let mu = m.mean(x.clone());
+                        // Critic and log-std take part with zero weight (see `update`: no orphan graphs).
+                        let anchor =
+                            (m.value(x.slice([0..1])).sum() + m.log_std().sum()).mul_scalar(0.0);
+                        let loss = (mu - tensor2(t, [bp, ad], &dev)).powi_scalar(2).mean() + anchor;
+                        *cell.lock().unwrap_or_else(|e| e.into_inner()) +=
+                            to_vec(loss.clone().detach())[0] as f64 / parts as f64;
+                        loss
+                    });
                 self.model = optim.step(lr, self.model.clone(), grads);
                 sum += cell.into_inner().unwrap_or_else(|e| e.into_inner());
                 count += 1;
@@ -361,10 +458,13 @@ impl Ppo {
 
     pub fn save(&self, dir: &Path) -> Result<(), PpoError> {
         std::fs::create_dir_all(dir).map_err(|e| ck(dir, e.to_string()))?;
-        crate::nn::write_module_atomic(self.model.clone(), &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        crate::nn::write_module_atomic(self.model.clone(), &dir.join("policy.bpk"))
+            .map_err(|m| ck(dir, m))?;
         let op = dir.join("optim.bpk");
         let tmp = op.with_extension("tmp");
-        self.optim.save(&tmp).map_err(|e| ck(&op, format!("{e:?}")))?;
+        self.optim
+            .save(&tmp)
+            .map_err(|e| ck(&op, format!("{e:?}")))?;
         std::fs::rename(&tmp, &op).map_err(|e| ck(&op, e.to_string()))?;
         let st = State {
             arch: self.arch.clone(),
@@ -388,10 +488,18 @@ impl Ppo {
         let st: State = serde_json::from_str(&text).map_err(|e| ck(&p, e.to_string()))?;
         st.norm.validate().map_err(|m| ck(&p, m))?;
         if st.norm.dim() != st.arch.obs_dim {
-            return Err(ck(&p, format!("normaliser has {} values, the policy takes {}", st.norm.dim(), st.arch.obs_dim)));
+            return Err(ck(
+                &p,
+                format!(
+                    "normaliser has {} values, the policy takes {}",
+                    st.norm.dim(),
+                    st.arch.obs_dim
+                ),
+            ));
         }
         let fresh = Ppo::new(st.arch.clone(), st.settings.clone(), 0);
-        let model = crate::nn::read_module(fresh.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        let model =
+            crate::nn::read_module(fresh.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
         Ok((model.valid(), st.norm, st.arch))
     }
 
@@ -401,17 +509,27 @@ impl Ppo {
         let text = std::fs::read_to_string(&p).map_err(|e| ck(&p, e.to_string()))?;
         let st: State = serde_json::from_str(&text).map_err(|e| ck(&p, e.to_string()))?;
         if &st.arch != arch {
-            return Err(ck(&p, "made for another policy architecture or observation/action size"));
+            return Err(ck(
+                &p,
+                "made for another policy architecture or observation/action size",
+            ));
         }
         st.norm.validate().map_err(|m| ck(&p, m))?;
         let mut me = Ppo::new(st.arch.clone(), settings.clone(), 0);
-        me.model = crate::nn::read_module(me.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
-        me.optim = optimizer(settings).load(dir.join("optim.bpk")).map_err(|e| ck(&dir.join("optim.bpk"), format!("{e:?}")))?;
+        me.model =
+            crate::nn::read_module(me.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        me.optim = optimizer(settings)
+            .load(dir.join("optim.bpk"))
+            .map_err(|e| ck(&dir.join("optim.bpk"), format!("{e:?}")))?;
         me.iteration = st.iteration;
         me.lr = st.lr;
         me.norm = st.norm;
         me.rng = ChaCha8Rng::from_seed(st.rng_seed);
-        me.rng.set_word_pos(st.rng_word_pos.parse().map_err(|_| ck(&p, "rng_word_pos is not a number"))?);
+        me.rng.set_word_pos(
+            st.rng_word_pos
+                .parse()
+                .map_err(|_| ck(&p, "rng_word_pos is not a number"))?,
+        );
         Ok(me)
     }
 }

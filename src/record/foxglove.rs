@@ -85,7 +85,9 @@ impl Entity {
     }
     pub fn sphere(&mut self, pose: &Isometry3<f64>, radius: f64, c: Rgba) {
         let d = 2.0 * radius;
-        self.spheres.push(json!({"pose": pose_json(pose), "size": {"x": d, "y": d, "z": d}, "color": color(c)}));
+        self.spheres.push(
+            json!({"pose": pose_json(pose), "size": {"x": d, "y": d, "z": d}, "color": color(c)}),
+        );
     }
     /// A cylinder along the pose's z axis.
     pub fn cylinder(&mut self, pose: &Isometry3<f64>, radius: f64, length: f64, c: Rgba) {
@@ -96,7 +98,11 @@ impl Entity {
     pub fn capsule(&mut self, pose: &Isometry3<f64>, radius: f64, length: f64, c: Rgba) {
         self.cylinder(pose, radius, length, c);
         for s in [-0.5, 0.5] {
-            let end = pose * Isometry3::from_parts(nalgebra::Translation3::from(Vector3::new(0.0, 0.0, s * length)), UnitQuaternion::identity());
+            let end = pose
+                * Isometry3::from_parts(
+                    nalgebra::Translation3::from(Vector3::new(0.0, 0.0, s * length)),
+                    UnitQuaternion::identity(),
+                );
             self.sphere(&end, radius, c);
         }
     }

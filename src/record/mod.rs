@@ -20,7 +20,11 @@ pub enum RecordError {
     #[error("MCAP file '{path}': {message}")]
     Mcap { path: String, message: String },
     #[error("MCAP file '{path}', topic '{topic}': message is not valid JSON: {message}")]
-    BadMessage { path: String, topic: String, message: String },
+    BadMessage {
+        path: String,
+        topic: String,
+        message: String,
+    },
 }
 
 /// Seconds → MCAP nanoseconds.

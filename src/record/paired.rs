@@ -54,13 +54,25 @@ fn j6() -> serde_json::Value {
 impl PairedWriter {
     pub fn create(path: &Path, info: &PairedInfo) -> Result<Self, RecordError> {
         let mut log = McapLog::create(path)?;
-        let info_ch = log.channel("/paired/info", "calm.PairedInfo", &json!({"type": "object", "title": "calm.PairedInfo"}))?;
+        let info_ch = log.channel(
+            "/paired/info",
+            "calm.PairedInfo",
+            &json!({"type": "object", "title": "calm.PairedInfo"}),
+        )?;
         log.write(info_ch, 0.0, info)?;
-        let side = if info.hardware == "twin" { "twin" } else { "robot" };
+        let side = if info.hardware == "twin" {
+            "twin"
+        } else {
+            "robot"
+        };
         let c = log.channel("/cmd/joint_target", "calm.JointCommand", &json!({"type": "object", "title": "calm.JointCommand", "properties": {"t": {"type": "number"}, "q": j6(), "qd": j6()}}))?;
         let s = log.channel("/sim/joint_state", "calm.JointState", &json!({"type": "object", "title": "calm.JointState", "properties": {"t": {"type": "number"}, "q": j6(), "qd": j6(), "tau": j6()}}))?;
         let h = log.channel(&format!("/{side}/joint_state"), "calm.HardwareState", &json!({"type": "object", "title": "calm.HardwareState", "properties": {"t": {"type": "number"}, "q": j6(), "qd": j6(), "current": j6()}}))?;
-        Ok(PairedWriter { log, ch: [c, s, h], side: side.to_string() })
+        Ok(PairedWriter {
+            log,
+            ch: [c, s, h],
+            side: side.to_string(),
+        })
     }
 
     pub fn side(&self) -> &str {
@@ -68,9 +80,21 @@ impl PairedWriter {
     }
 
     pub fn write(&mut self, s: &PairedSample) -> Result<(), RecordError> {
-        self.log.write(self.ch[0], s.t, &json!({"t": s.t, "q": s.cmd_q, "qd": s.cmd_qd}))?;
-        self.log.write(self.ch[1], s.t, &json!({"t": s.t, "q": s.sim_q, "qd": s.sim_qd, "tau": s.sim_tau}))?;
-        self.log.write(self.ch[2], s.t, &json!({"t": s.t, "q": s.hw_q, "qd": s.hw_qd, "current": s.hw_current}))
+        self.log.write(
+            self.ch[0],
+            s.t,
+            &json!({"t": s.t, "q": s.cmd_q, "qd": s.cmd_qd}),
+        )?;
+        self.log.write(
+            self.ch[1],
+            s.t,
+            &json!({"t": s.t, "q": s.sim_q, "qd": s.sim_qd, "tau": s.sim_tau}),
+        )?;
+        self.log.write(
+            self.ch[2],
+            s.t,
+            &json!({"t": s.t, "q": s.hw_q, "qd": s.hw_qd, "current": s.hw_current}),
+        )
     }
 
     pub fn finish(self) -> Result<std::path::PathBuf, RecordError> {
@@ -85,15 +109,27 @@ pub struct PairedRecording {
     pub samples: Vec<PairedSample>,
 }
 
-fn arr6(v: &serde_json::Value, path: &str, topic: &str, field: &str) -> Result<[f64; 6], RecordError> {
-    let a = v[field].as_array().filter(|a| a.len() == 6).ok_or_else(|| RecordError::BadMessage {
-        path: path.into(),
-        topic: topic.into(),
-        message: format!("field '{field}' is not 6 numbers"),
-    })?;
+fn arr6(
+    v: &serde_json::Value,
+    path: &str,
+    topic: &str,
+    field: &str,
+) -> Result<[f64; 6], RecordError> {
+    let a = v[field]
+        .as_array()
+        .filter(|a| a.len() == 6)
+        .ok_or_else(|| RecordError::BadMessage {
+            path: path.into(),
+            topic: topic.into(),
+            message: format!("field '{field}' is not 6 numbers"),
+        })?;
     let mut out = [0.0; 6];
     for (i, x) in a.iter().enumerate() {
-        out[i] = x.as_f64().ok_or_else(|| RecordError::BadMessage { path: path.into(), topic: topic.into(), message: format!("{field}[{i}] is not a number") })?;
+        out[i] = x.as_f64().ok_or_else(|| RecordError::BadMessage {
+            path: path.into(),
+            topic: topic.into(),
+            message: format!("{field}[{i}] is not a number"),
+        })?;
     }
     Ok(out)
 }
@@ -102,15 +138,38 @@ impl PairedRecording {
     pub fn load(path: &Path) -> Result<Self, RecordError> {
         let p = path.display().to_string();
         let msgs = read_messages(path, None)?;
-        let info_msg = msgs.iter().find(|m| m.topic == "/paired/info").ok_or_else(|| RecordError::Mcap { path: p.clone(), message: "no /paired/info: not a paired recording".into() })?;
-        let info: PairedInfo = serde_json::from_value(info_msg.data.clone()).map_err(|e| RecordError::BadMessage { path: p.clone(), topic: "/paired/info".into(), message: e.to_string() })?;
-        let hw_topic = if info.hardware == "twin" { "/twin/joint_state" } else { "/robot/joint_state" };
+        let info_msg = msgs
+            .iter()
+            .find(|m| m.topic == "/paired/info")
+            .ok_or_else(|| RecordError::Mcap {
+                path: p.clone(),
+                message: "no /paired/info: not a paired recording".into(),
+            })?;
+        let info: PairedInfo =
+            serde_json::from_value(info_msg.data.clone()).map_err(|e| RecordError::BadMessage {
+                path: p.clone(),
+                topic: "/paired/info".into(),
+                message: e.to_string(),
+            })?;
+        let hw_topic = if info.hardware == "twin" {
+            "/twin/joint_state"
+        } else {
+            "/robot/joint_state"
+        };
         let pick = |topic: &str| msgs.iter().filter(|m| m.topic == topic).collect::<Vec<_>>();
         let cmd = pick("/cmd/joint_target");
         let sim = pick("/sim/joint_state");
         let hw = pick(hw_topic);
         if cmd.len() != sim.len() || cmd.len() != hw.len() {
-            return Err(RecordError::Mcap { path: p, message: format!("topic lengths differ: cmd {}, sim {}, hardware {}", cmd.len(), sim.len(), hw.len()) });
+            return Err(RecordError::Mcap {
+                path: p,
+                message: format!(
+                    "topic lengths differ: cmd {}, sim {}, hardware {}",
+                    cmd.len(),
+                    sim.len(),
+                    hw.len()
+                ),
+            });
         }
         let mut samples = Vec::with_capacity(cmd.len());
         for k in 0..cmd.len() {

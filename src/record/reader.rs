@@ -13,22 +13,48 @@ pub struct RecordedMessage {
 }
 
 /// All messages of the file in log order, optionally only those of `topics`.
-pub fn read_messages(path: &Path, topics: Option<&[&str]>) -> Result<Vec<RecordedMessage>, RecordError> {
+pub fn read_messages(
+    path: &Path,
+    topics: Option<&[&str]>,
+) -> Result<Vec<RecordedMessage>, RecordError> {
     let p = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| RecordError::Io { path: p.clone(), source })?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap { path: p.clone(), message: e.to_string() })?;
+    let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap {
+        path: p.clone(),
+        message: e.to_string(),
+    })?;
     let mut out = Vec::new();
     for m in stream {
-        let m = m.map_err(|e| RecordError::Mcap { path: p.clone(), message: e.to_string() })?;
+        let m = m.map_err(|e| RecordError::Mcap {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
         let topic = m.channel.topic.clone();
         if let Some(t) = topics {
             if !t.contains(&topic.as_str()) {
                 continue;
             }
         }
-        let data = serde_json::from_slice(&m.data).map_err(|e| RecordError::BadMessage { path: p.clone(), topic: topic.clone(), message: e.to_string() })?;
-        let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
-        out.push(RecordedMessage { topic, schema, log_time: m.log_time, data });
+        let data = serde_json::from_slice(&m.data).map_err(|e| RecordError::BadMessage {
+            path: p.clone(),
+            topic: topic.clone(),
+            message: e.to_string(),
+        })?;
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        out.push(RecordedMessage {
+            topic,
+            schema,
+            log_time: m.log_time,
+            data,
+        });
     }
     Ok(out)
 }

@@ -23,24 +23,48 @@ impl McapLog {
     pub fn create(path: &Path) -> Result<Self, RecordError> {
         let tmp = PathBuf::from(format!("{}.tmp", path.display()));
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| RecordError::Io { path: dir.display().to_string(), source })?;
+            std::fs::create_dir_all(dir).map_err(|source| RecordError::Io {
+                path: dir.display().to_string(),
+                source,
+            })?;
         }
-        let file = File::create(&tmp).map_err(|source| RecordError::Io { path: tmp.display().to_string(), source })?;
+        let file = File::create(&tmp).map_err(|source| RecordError::Io {
+            path: tmp.display().to_string(),
+            source,
+        })?;
         let writer = mcap::WriteOptions::new()
             .profile("")
             .library(concat!("calm ", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Zstd))
             .create(BufWriter::new(file))
-            .map_err(|e| RecordError::Mcap { path: tmp.display().to_string(), message: e.to_string() })?;
-        Ok(McapLog { writer: Some(writer), path: path.to_path_buf(), tmp, schemas: HashMap::new(), channels: HashMap::new(), sequence: 0 })
+            .map_err(|e| RecordError::Mcap {
+                path: tmp.display().to_string(),
+                message: e.to_string(),
+            })?;
+        Ok(McapLog {
+            writer: Some(writer),
+            path: path.to_path_buf(),
+            tmp,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            sequence: 0,
+        })
     }
 
     fn err(&self, e: impl std::fmt::Display) -> RecordError {
-        RecordError::Mcap { path: self.tmp.display().to_string(), message: e.to_string() }
+        RecordError::Mcap {
+            path: self.tmp.display().to_string(),
+            message: e.to_string(),
+        }
     }
 
     /// Register (once) a JSON channel with a JSON schema; returns its id.
-    pub fn channel(&mut self, topic: &str, schema_name: &str, schema: &serde_json::Value) -> Result<ChannelId, RecordError> {
+    pub fn channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema: &serde_json::Value,
+    ) -> Result<ChannelId, RecordError> {
         if let Some(id) = self.channels.get(topic) {
             return Ok(*id);
         }
@@ -49,23 +73,47 @@ impl McapLog {
             Some(s) => *s,
             None => {
                 let data = serde_json::to_vec(schema).expect("schema serialises");
-                let s = w.add_schema(schema_name, "jsonschema", &data).map_err(|e| RecordError::Mcap { path: self.tmp.display().to_string(), message: e.to_string() })?;
+                let s = w
+                    .add_schema(schema_name, "jsonschema", &data)
+                    .map_err(|e| RecordError::Mcap {
+                        path: self.tmp.display().to_string(),
+                        message: e.to_string(),
+                    })?;
                 self.schemas.insert(schema_name.to_string(), s);
                 s
             }
         };
         let w = self.writer.as_mut().expect("writer open");
-        let id = w.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| RecordError::Mcap { path: self.tmp.display().to_string(), message: e.to_string() })?;
+        let id = w
+            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .map_err(|e| RecordError::Mcap {
+                path: self.tmp.display().to_string(),
+                message: e.to_string(),
+            })?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
     }
 
     /// Write one message stamped with its sample time `t` (s).
-    pub fn write<T: serde::Serialize>(&mut self, channel: ChannelId, t: f64, msg: &T) -> Result<(), RecordError> {
+    pub fn write<T: serde::Serialize>(
+        &mut self,
+        channel: ChannelId,
+        t: f64,
+        msg: &T,
+    ) -> Result<(), RecordError> {
         let data = serde_json::to_vec(msg).map_err(|e| self.err(e))?;
         self.sequence = self.sequence.wrapping_add(1);
-        let header = mcap::records::MessageHeader { channel_id: channel, sequence: self.sequence, log_time: nanos(t), publish_time: nanos(t) };
-        let res = self.writer.as_mut().expect("writer open").write_to_known_channel(&header, &data);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: nanos(t),
+            publish_time: nanos(t),
+        };
+        let res = self
+            .writer
+            .as_mut()
+            .expect("writer open")
+            .write_to_known_channel(&header, &data);
         res.map_err(|e| self.err(e))
     }
 
@@ -74,7 +122,10 @@ impl McapLog {
         let mut w = self.writer.take().expect("writer open");
         w.finish().map_err(|e| self.err(e))?;
         drop(w);
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| RecordError::Io { path: self.path.display().to_string(), source })?;
+        std::fs::rename(&self.tmp, &self.path).map_err(|source| RecordError::Io {
+            path: self.path.display().to_string(),
+            source,
+        })?;
         Ok(self.path.clone())
     }
 }

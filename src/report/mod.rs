@@ -12,7 +12,10 @@ pub struct PlotError {
 }
 
 fn perr(path: &Path, e: impl std::fmt::Display) -> PlotError {
-    PlotError { path: path.display().to_string(), message: e.to_string() }
+    PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 const PALETTE: [RGBColor; 8] = [
@@ -27,10 +30,22 @@ const PALETTE: [RGBColor; 8] = [
 ];
 
 /// Grouped bar chart: one group per category, one bar per series.
-pub fn grouped_bars(path: &Path, title: &str, ylabel: &str, categories: &[String], series: &[(String, Vec<f64>)]) -> Result<(), PlotError> {
+pub fn grouped_bars(
+    path: &Path,
+    title: &str,
+    ylabel: &str,
+    categories: &[String],
+    series: &[(String, Vec<f64>)],
+) -> Result<(), PlotError> {
     let root = BitMapBackend::new(path, (1100, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(path, e))?;
-    let ymax = series.iter().flat_map(|(_, v)| v.iter().copied()).filter(|v| v.is_finite()).fold(0.0f64, f64::max).max(1e-9) * 1.15;
+    let ymax = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max)
+        .max(1e-9)
+        * 1.15;
     let ng = categories.len().max(1);
     let ns = series.len().max(1);
     let mut chart = ChartBuilder::on(&root)
@@ -47,7 +62,11 @@ pub fn grouped_bars(path: &Path, title: &str, ylabel: &str, categories: &[String
         .x_labels(2 * ng + 1)
         .x_label_formatter(&|x| {
             let i = x.floor() as usize;
-            if (x - i as f64 - 0.5).abs() < 0.26 { cats.get(i).cloned().unwrap_or_default() } else { String::new() }
+            if (x - i as f64 - 0.5).abs() < 0.26 {
+                cats.get(i).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
         })
         .y_desc(ylabel)
         .draw()
@@ -56,34 +75,66 @@ pub fn grouped_bars(path: &Path, title: &str, ylabel: &str, categories: &[String
     for (si, (name, vals)) in series.iter().enumerate() {
         let color = PALETTE[si % PALETTE.len()];
         chart
-            .draw_series(vals.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(g, v)| {
-                let x0 = g as f64 + 0.1 + si as f64 * w;
-                Rectangle::new([(x0, 0.0), (x0 + w * 0.95, *v)], color.filled())
-            }))
+            .draw_series(
+                vals.iter()
+                    .enumerate()
+                    .filter(|(_, v)| v.is_finite())
+                    .map(|(g, v)| {
+                        let x0 = g as f64 + 0.1 + si as f64 * w;
+                        Rectangle::new([(x0, 0.0), (x0 + w * 0.95, *v)], color.filled())
+                    }),
+            )
             .map_err(|e| perr(path, e))?
             .label(name.clone())
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| perr(path, e))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| perr(path, e))?;
     root.present().map_err(|e| perr(path, e))
 }
 
 /// A grid of line plots (one panel per entry), each with several named series over `t`.
-pub fn line_panels(path: &Path, title: &str, t: &[f64], panels: &[(String, Vec<(String, Vec<f64>)>)], ylabel: &str) -> Result<(), PlotError> {
+pub fn line_panels(
+    path: &Path,
+    title: &str,
+    t: &[f64],
+    panels: &[(String, Vec<(String, Vec<f64>)>)],
+    ylabel: &str,
+) -> Result<(), PlotError> {
     line_panels_x(path, title, "t [s]", t, panels, ylabel)
 }
 
 /// `line_panels` with another x-axis label.
-pub fn line_panels_x(path: &Path, title: &str, xlabel: &str, t: &[f64], panels: &[(String, Vec<(String, Vec<f64>)>)], ylabel: &str) -> Result<(), PlotError> {
+pub fn line_panels_x(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    t: &[f64],
+    panels: &[(String, Vec<(String, Vec<f64>)>)],
+    ylabel: &str,
+) -> Result<(), PlotError> {
     let rows = panels.len().div_ceil(2).max(1);
     let root = BitMapBackend::new(path, (1400, 300 * rows as u32 + 40)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(path, e))?;
-    let root = root.titled(title, ("sans-serif", 24)).map_err(|e| perr(path, e))?;
+    let root = root
+        .titled(title, ("sans-serif", 24))
+        .map_err(|e| perr(path, e))?;
     let areas = root.split_evenly((rows, 2));
-    let (t0, t1) = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0).max(t.first().copied().unwrap_or(0.0) + 1e-6));
+    let (t0, t1) = (
+        t.first().copied().unwrap_or(0.0),
+        t.last()
+            .copied()
+            .unwrap_or(1.0)
+            .max(t.first().copied().unwrap_or(0.0) + 1e-6),
+    );
     // Panels that repeat the first one's series share its legend, drawn once; a panel with a
     // legend gets headroom above its data so the legend covers none of it.
-    let names = |series: &[(String, Vec<f64>)]| series.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
+    let names =
+        |series: &[(String, Vec<f64>)]| series.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
     let first = panels.first().map(|(_, s)| names(s)).unwrap_or_default();
     for (pi, (area, (name, series))) in areas.iter().zip(panels).enumerate() {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -98,7 +149,11 @@ pub fn line_panels_x(path: &Path, title: &str, xlabel: &str, t: &[f64], panels: 
         }
         let legend = pi == 0 || names(series) != first;
         let pad = ((hi - lo) * 0.08).max(1e-6);
-        let top = if legend { pad + (hi - lo).max(1e-6) * 0.09 * series.len() as f64 } else { pad };
+        let top = if legend {
+            pad + (hi - lo).max(1e-6) * 0.09 * series.len() as f64
+        } else {
+            pad
+        };
         let mut chart = ChartBuilder::on(area)
             .caption(name, ("sans-serif", 18))
             .margin(8)
@@ -106,17 +161,33 @@ pub fn line_panels_x(path: &Path, title: &str, xlabel: &str, t: &[f64], panels: 
             .y_label_area_size(60)
             .build_cartesian_2d(t0..t1, (lo - pad)..(hi + top))
             .map_err(|e| perr(path, e))?;
-        chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).draw().map_err(|e| perr(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel)
+            .draw()
+            .map_err(|e| perr(path, e))?;
         for (si, (sname, v)) in series.iter().enumerate() {
             let color = PALETTE[si % PALETTE.len()];
             chart
-                .draw_series(LineSeries::new(t.iter().copied().zip(v.iter().copied()), color.stroke_width(if si == 0 { 2 } else { 1 })))
+                .draw_series(LineSeries::new(
+                    t.iter().copied().zip(v.iter().copied()),
+                    color.stroke_width(if si == 0 { 2 } else { 1 }),
+                ))
                 .map_err(|e| perr(path, e))?
                 .label(sname.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(3)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(3))
+                });
         }
         if legend {
-            chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.9)).border_style(BLACK).draw().map_err(|e| perr(path, e))?;
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.9))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| perr(path, e))?;
         }
     }
     root.present().map_err(|e| perr(path, e))

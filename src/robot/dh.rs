@@ -16,28 +16,68 @@ pub struct DhParams {
     pub d6: f64,
 }
 
-pub const ALPHA: [f64; 6] = [std::f64::consts::FRAC_PI_2, 0.0, 0.0, std::f64::consts::FRAC_PI_2, -std::f64::consts::FRAC_PI_2, 0.0];
+pub const ALPHA: [f64; 6] = [
+    std::f64::consts::FRAC_PI_2,
+    0.0,
+    0.0,
+    std::f64::consts::FRAC_PI_2,
+    -std::f64::consts::FRAC_PI_2,
+    0.0,
+];
 
 impl DhParams {
     /// The table of UR_FACTS.
     pub fn of(model: ModelName) -> Self {
         match model {
-            ModelName::Ur3e => DhParams { d1: 0.15185, a2: -0.24355, a3: -0.2132, d4: 0.13105, d5: 0.08535, d6: 0.0921 },
-            ModelName::Ur7e => DhParams { d1: 0.1625, a2: -0.425, a3: -0.3922, d4: 0.1333, d5: 0.0997, d6: 0.0996 },
-            ModelName::Ur10e => DhParams { d1: 0.1807, a2: -0.6127, a3: -0.57155, d4: 0.17415, d5: 0.11985, d6: 0.11655 },
+            ModelName::Ur3e => DhParams {
+                d1: 0.15185,
+                a2: -0.24355,
+                a3: -0.2132,
+                d4: 0.13105,
+                d5: 0.08535,
+                d6: 0.0921,
+            },
+            ModelName::Ur7e => DhParams {
+                d1: 0.1625,
+                a2: -0.425,
+                a3: -0.3922,
+                d4: 0.1333,
+                d5: 0.0997,
+                d6: 0.0996,
+            },
+            ModelName::Ur10e => DhParams {
+                d1: 0.1807,
+                a2: -0.6127,
+                a3: -0.57155,
+                d4: 0.17415,
+                d5: 0.11985,
+                d6: 0.11655,
+            },
         }
     }
 
     /// Read the DH lengths off a URDF chain in UR's ROS layout, if it has that layout.
     pub fn from_model(m: &RobotModel) -> Option<Self> {
         let t = |i: usize| m.joints[i].origin.translation.vector;
-        let p = DhParams { d1: t(0).z, a2: t(2).x, a3: t(3).x, d4: t(3).z, d5: -t(4).y, d6: t(5).y };
+        let p = DhParams {
+            d1: t(0).z,
+            a2: t(2).x,
+            a3: t(3).x,
+            d4: t(3).z,
+            d5: -t(4).y,
+            d6: t(5).y,
+        };
         // Accept only if the chain reproduces the DH model at a few configurations.
-        let probes: [Joints; 3] = [[0.0; 6], [0.3, -1.1, 0.7, -0.4, 1.2, 0.5], [-2.0, 0.4, -2.5, 1.9, -0.7, 3.0]];
+        let probes: [Joints; 3] = [
+            [0.0; 6],
+            [0.3, -1.1, 0.7, -0.4, 1.2, 0.5],
+            [-2.0, 0.4, -2.5, 1.9, -0.7, 3.0],
+        ];
         let ok = probes.iter().all(|q| {
             let a = p.fk(q);
             let b = m.flange_pose(q);
-            (a.translation.vector - b.translation.vector).norm() < 1e-9 && a.rotation.angle_to(&b.rotation) < 1e-9
+            (a.translation.vector - b.translation.vector).norm() < 1e-9
+                && a.rotation.angle_to(&b.rotation) < 1e-9
         });
         ok.then_some(p)
     }
@@ -56,10 +96,22 @@ impl DhParams {
         let a = self.a()[i];
         let d = self.d()[i];
         Matrix4::new(
-            ct, -st * ca, st * sa, a * ct, //
-            st, ct * ca, -ct * sa, a * st, //
-            0.0, sa, ca, d, //
-            0.0, 0.0, 0.0, 1.0,
+            ct,
+            -st * ca,
+            st * sa,
+            a * ct, //
+            st,
+            ct * ca,
+            -ct * sa,
+            a * st, //
+            0.0,
+            sa,
+            ca,
+            d, //
+            0.0,
+            0.0,
+            0.0,
+            1.0,
         )
     }
 
@@ -76,5 +128,8 @@ impl DhParams {
 
 pub fn matrix_to_iso(m: &Matrix4<f64>) -> Isometry3<f64> {
     let r = Rotation3::from_matrix_unchecked(m.fixed_view::<3, 3>(0, 0).into_owned());
-    Isometry3::from_parts(nalgebra::Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), nalgebra::UnitQuaternion::from_rotation_matrix(&r))
+    Isometry3::from_parts(
+        nalgebra::Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+    )
 }

@@ -7,7 +7,13 @@ use super::model::{Joints, Payload, RobotModel, DOF};
 
 impl RobotModel {
     /// Joint torques τ(q, q̇, q̈) in N·m, gravity included (recursive Newton–Euler, base frame).
-    pub fn inverse_dynamics(&self, q: &Joints, qd: &Joints, qdd: &Joints, payload: Option<&Payload>) -> Joints {
+    pub fn inverse_dynamics(
+        &self,
+        q: &Joints,
+        qd: &Joints,
+        qdd: &Joints,
+        payload: Option<&Payload>,
+    ) -> Joints {
         self.rnea(q, qd, qdd, payload, true)
     }
 
@@ -37,7 +43,13 @@ impl RobotModel {
     }
 
     /// Forward dynamics q̈ = M⁻¹(τ − h). Returns None if M is not positive definite.
-    pub fn forward_dynamics(&self, q: &Joints, qd: &Joints, tau: &Joints, payload: Option<&Payload>) -> Option<Joints> {
+    pub fn forward_dynamics(
+        &self,
+        q: &Joints,
+        qd: &Joints,
+        tau: &Joints,
+        payload: Option<&Payload>,
+    ) -> Option<Joints> {
         let m = self.mass_matrix(q, payload);
         let h = self.bias_torque(q, qd, payload);
         let rhs = Vector6::from_fn(|i, _| tau[i] - h[i]);
@@ -52,17 +64,35 @@ impl RobotModel {
         let kin = 0.5 * (v.transpose() * m * v)[(0, 0)];
         let bodies = self.body_poses(q);
         let inr = self.inertials_with(payload);
-        let pot: f64 = (0..DOF).map(|i| -inr[i].mass * self.gravity.dot(&bodies[i + 1].transform_point(&inr[i].com.into()).coords)).sum();
+        let pot: f64 = (0..DOF)
+            .map(|i| {
+                -inr[i].mass
+                    * self
+                        .gravity
+                        .dot(&bodies[i + 1].transform_point(&inr[i].com.into()).coords)
+            })
+            .sum();
         (kin, pot)
     }
 
-    fn rnea(&self, q: &Joints, qd: &Joints, qdd: &Joints, payload: Option<&Payload>, with_gravity: bool) -> Joints {
+    fn rnea(
+        &self,
+        q: &Joints,
+        qd: &Joints,
+        qdd: &Joints,
+        payload: Option<&Payload>,
+        with_gravity: bool,
+    ) -> Joints {
         let bodies = self.body_poses(q);
         let inr = self.inertials_with(payload);
         let mut w = Vector3::zeros();
         let mut dw = Vector3::zeros();
         // Linear acceleration of the current joint origin; gravity enters as a base acceleration.
-        let mut a = if with_gravity { -self.gravity } else { Vector3::zeros() };
+        let mut a = if with_gravity {
+            -self.gravity
+        } else {
+            Vector3::zeros()
+        };
         let mut p_prev = Vector3::zeros();
         let mut f = [Vector3::zeros(); DOF];
         let mut n = [Vector3::zeros(); DOF];
@@ -93,7 +123,11 @@ impl RobotModel {
         let mut f_next = Vector3::zeros();
         let mut n_next = Vector3::zeros();
         for i in (0..DOF).rev() {
-            let d_next = if i + 1 < DOF { p[i + 1] - p[i] } else { Vector3::zeros() };
+            let d_next = if i + 1 < DOF {
+                p[i + 1] - p[i]
+            } else {
+                Vector3::zeros()
+            };
             let fi = f[i] + f_next;
             let ni = n[i] + r_c[i].cross(&f[i]) + n_next + d_next.cross(&f_next);
             tau[i] = z[i].dot(&ni);

@@ -17,9 +17,17 @@ pub enum RobotError {
     #[error("URDF '{origin}': {message}")]
     Structure { origin: String, message: String },
     #[error("{what}: expected {expected} values, got {got}")]
-    WrongCount { what: String, expected: usize, got: usize },
+    WrongCount {
+        what: String,
+        expected: usize,
+        got: usize,
+    },
     #[error("{what}: value {index} is not finite ({value})")]
-    NotFinite { what: String, index: usize, value: f64 },
+    NotFinite {
+        what: String,
+        index: usize,
+        value: f64,
+    },
     #[error("{what}: {message}")]
     Invalid { what: String, message: String },
     #[error("pose unreachable: {0}")]

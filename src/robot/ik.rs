@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Matrix4, Vector3, Vector6};
 
 use super::dh::DhParams;
 use super::model::{Joints, RobotModel, DOF};
-use super::{RobotError, Result};
+use super::{Result, RobotError};
 
 /// Position tolerance a returned solution must meet (m); orientation the same in rad.
 pub const IK_TOL: f64 = 1e-9;
@@ -17,7 +17,11 @@ impl RobotModel {
     /// All IK solutions of the flange pose `target` within joint limits, closest to `seed` first
     /// (each joint taken at the 2π-equivalent nearest the seed). Errors when the pose is out of
     /// reach or every solution violates a limit.
-    pub fn inverse_kinematics(&self, target: &Isometry3<f64>, seed: &Joints) -> Result<Vec<Joints>> {
+    pub fn inverse_kinematics(
+        &self,
+        target: &Isometry3<f64>,
+        seed: &Joints,
+    ) -> Result<Vec<Joints>> {
         let raw = match DhParams::from_model(self) {
             Some(dh) => analytic_ur(&dh, target, seed),
             None => self.dls_ik(target, seed, 200).into_iter().collect(),
@@ -61,10 +65,16 @@ impl RobotModel {
         for i in 0..DOF {
             let lim = self.joints[i].limits;
             let base = q[i] + TAU * ((seed[i] - q[i]) / TAU).round();
-            let best = [base, base - TAU, base + TAU, base - 2.0 * TAU, base + 2.0 * TAU]
-                .into_iter()
-                .filter(|v| *v >= lim.lower - 1e-12 && *v <= lim.upper + 1e-12)
-                .min_by(|a, b| (a - seed[i]).abs().total_cmp(&(b - seed[i]).abs()))?;
+            let best = [
+                base,
+                base - TAU,
+                base + TAU,
+                base - 2.0 * TAU,
+                base + 2.0 * TAU,
+            ]
+            .into_iter()
+            .filter(|v| *v >= lim.lower - 1e-12 && *v <= lim.upper + 1e-12)
+            .min_by(|a, b| (a - seed[i]).abs().total_cmp(&(b - seed[i]).abs()))?;
             out[i] = best.clamp(lim.lower, lim.upper);
         }
         Some(out)
@@ -116,12 +126,20 @@ pub fn pose_error(from: &Isometry3<f64>, to: &Isometry3<f64>) -> Vector6<f64> {
 }
 
 fn dist(a: &Joints, b: &Joints) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
 }
 
 fn wrap(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(TAU) - PI;
-    if w <= -PI { w + TAU } else { w }
+    if w <= -PI {
+        w + TAU
+    } else {
+        w
+    }
 }
 
 /// Closed-form IK of the UR DH chain (Hawkins 2013), every real branch.
@@ -166,7 +184,8 @@ fn analytic_ur(dh: &DhParams, target: &Isometry3<f64>, seed: &Joints) -> Vec<Joi
             let t45 = dh.link_transform(4, th5);
             let t56 = dh.link_transform(5, th6);
             let t14 = t01.try_inverse().unwrap() * t * (t45 * t56).try_inverse().unwrap();
-            let p13 = t14 * nalgebra::Vector4::new(0.0, -d4, 0.0, 1.0) - nalgebra::Vector4::new(0.0, 0.0, 0.0, 1.0);
+            let p13 = t14 * nalgebra::Vector4::new(0.0, -d4, 0.0, 1.0)
+                - nalgebra::Vector4::new(0.0, 0.0, 0.0, 1.0);
             let p13n = Vector3::new(p13.x, p13.y, p13.z).norm();
             let c3 = (p13n * p13n - a2 * a2 - a3 * a3) / (2.0 * a2 * a3);
             if c3.abs() > 1.0 + 1e-9 {

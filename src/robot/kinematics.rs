@@ -18,7 +18,10 @@ impl RobotModel {
     /// Pose of every URDF link frame, in chain order.
     pub fn link_poses(&self, q: &Joints) -> Vec<(String, Isometry3<f64>)> {
         let bodies = self.body_poses(q);
-        self.links.iter().map(|l| (l.name.clone(), bodies[l.body] * l.offset)).collect()
+        self.links
+            .iter()
+            .map(|l| (l.name.clone(), bodies[l.body] * l.offset))
+            .collect()
     }
 
     /// Pose of the flange (`tool0`).
@@ -29,7 +32,12 @@ impl RobotModel {
     /// World positions and unit axes of the six joints.
     pub fn joint_axes(&self, q: &Joints) -> [(Vector3<f64>, Vector3<f64>); DOF] {
         let bodies = self.body_poses(q);
-        std::array::from_fn(|i| (bodies[i + 1].translation.vector, bodies[i + 1].rotation * self.joints[i].axis.into_inner()))
+        std::array::from_fn(|i| {
+            (
+                bodies[i + 1].translation.vector,
+                bodies[i + 1].rotation * self.joints[i].axis.into_inner(),
+            )
+        })
     }
 
     /// Geometric Jacobian of the flange origin: rows 0..3 linear, 3..6 angular velocity, base frame.

@@ -12,7 +12,10 @@ pub mod urdf;
 pub use dh::DhParams;
 pub use error::{Result, RobotError};
 pub use kinematics::quat_wxyz;
-pub use model::{check_finite, joints_from_slice, Collider, Inertial, Joint, JointLimits, Joints, LinkFrame, ModelName, Payload, RobotModel, Shape, DOF};
+pub use model::{
+    check_finite, joints_from_slice, Collider, Inertial, Joint, JointLimits, Joints, LinkFrame,
+    ModelName, Payload, RobotModel, Shape, DOF,
+};
 pub use urdf::{load_urdf_file, parse_urdf, FLANGE_LINK};
 
 /// The UR joints in order, as UR names them.

@@ -99,7 +99,11 @@ pub struct Inertial {
 
 impl Inertial {
     pub fn zero() -> Self {
-        Inertial { mass: 0.0, com: Vector3::zeros(), inertia: Matrix3::zeros() }
+        Inertial {
+            mass: 0.0,
+            com: Vector3::zeros(),
+            inertia: Matrix3::zeros(),
+        }
     }
 
     /// This inertial expressed in a parent frame in which its own frame has pose `pose`.
@@ -123,7 +127,11 @@ impl Inertial {
             let d = i.com - com;
             i.inertia + i.mass * (Matrix3::identity() * d.norm_squared() - d * d.transpose())
         };
-        Inertial { mass: m, com, inertia: shift(self) + shift(other) }
+        Inertial {
+            mass: m,
+            com,
+            inertia: shift(self) + shift(other),
+        }
     }
 }
 
@@ -131,11 +139,21 @@ impl Inertial {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 #[serde(tag = "type", rename_all = "lowercase")]
 pub enum Shape {
-    Box { size: [f64; 3] },
-    Cylinder { radius: f64, length: f64 },
+    Box {
+        size: [f64; 3],
+    },
+    Cylinder {
+        radius: f64,
+        length: f64,
+    },
     /// `length` is the distance between the two hemisphere centres.
-    Capsule { radius: f64, length: f64 },
-    Sphere { radius: f64 },
+    Capsule {
+        radius: f64,
+        length: f64,
+    },
+    Sphere {
+        radius: f64,
+    },
 }
 
 /// A collision shape attached to a body.
@@ -199,7 +217,9 @@ impl RobotModel {
 
     /// Check a joint vector against the position limits.
     pub fn within_limits(&self, q: &Joints) -> bool {
-        q.iter().zip(self.joints.iter()).all(|(v, j)| *v >= j.limits.lower - 1e-12 && *v <= j.limits.upper + 1e-12)
+        q.iter()
+            .zip(self.joints.iter())
+            .all(|(v, j)| *v >= j.limits.lower - 1e-12 && *v <= j.limits.upper + 1e-12)
     }
 
     /// Body 6 inertial with a payload at the flange merged in.
@@ -207,7 +227,11 @@ impl RobotModel {
         let mut out = self.inertials;
         if let Some(p) = payload {
             let com = self.flange.transform_point(&p.com.into()).coords;
-            let extra = Inertial { mass: p.mass, com, inertia: Matrix3::zeros() };
+            let extra = Inertial {
+                mass: p.mass,
+                com,
+                inertia: Matrix3::zeros(),
+            };
             out[DOF - 1] = out[DOF - 1].combined(&extra);
         }
         out
@@ -217,7 +241,11 @@ impl RobotModel {
 /// Validate a slice as a finite joint vector.
 pub fn joints_from_slice(what: &str, v: &[f64]) -> super::Result<Joints> {
     if v.len() != DOF {
-        return Err(super::RobotError::WrongCount { what: what.to_string(), expected: DOF, got: v.len() });
+        return Err(super::RobotError::WrongCount {
+            what: what.to_string(),
+            expected: DOF,
+            got: v.len(),
+        });
     }
     check_finite(what, v)?;
     Ok(std::array::from_fn(|i| v[i]))
@@ -226,7 +254,11 @@ pub fn joints_from_slice(what: &str, v: &[f64]) -> super::Result<Joints> {
 /// Reject NaN and infinities with the index of the offending value.
 pub fn check_finite(what: &str, v: &[f64]) -> super::Result<()> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(super::RobotError::NotFinite { what: what.to_string(), index: i, value: v[i] }),
+        Some(i) => Err(super::RobotError::NotFinite {
+            what: what.to_string(),
+            index: i,
+            value: v[i],
+        }),
         None => Ok(()),
     }
 }

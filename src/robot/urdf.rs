@@ -7,14 +7,17 @@ use std::path::Path;
 use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::model::{Collider, Inertial, Joint, JointLimits, LinkFrame, RobotModel, Shape, DOF};
-use super::{RobotError, Result};
+use super::{Result, RobotError};
 
 /// The link whose frame is the flange.
 pub const FLANGE_LINK: &str = "tool0";
 
 /// Read and parse a URDF file.
 pub fn load_urdf_file(path: &Path) -> Result<RobotModel> {
-    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io { path: path.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     parse_urdf(&text, &path.display().to_string())
 }
 
@@ -22,36 +25,62 @@ pub fn load_urdf_file(path: &Path) -> Result<RobotModel> {
 pub fn pose_to_iso(p: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = p.xyz.0;
     let [r, pi, ya] = p.rpy.0;
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, pi, ya))
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(r, pi, ya),
+    )
 }
 
 fn structure(origin: &str, message: impl Into<String>) -> RobotError {
-    RobotError::Structure { origin: origin.to_string(), message: message.into() }
+    RobotError::Structure {
+        origin: origin.to_string(),
+        message: message.into(),
+    }
 }
 
 /// Parse URDF text; `origin` names the source in error messages.
 pub fn parse_urdf(text: &str, origin: &str) -> Result<RobotModel> {
-    let robot = urdf_rs::read_from_string(text)
-        .map_err(|e| RobotError::Urdf { origin: origin.to_string(), message: e.to_string() })?;
+    let robot = urdf_rs::read_from_string(text).map_err(|e| RobotError::Urdf {
+        origin: origin.to_string(),
+        message: e.to_string(),
+    })?;
 
-    let links: HashMap<&str, &urdf_rs::Link> = robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    let links: HashMap<&str, &urdf_rs::Link> =
+        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
     let mut parent_of: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
     for j in &robot.joints {
         for end in [&j.parent.link, &j.child.link] {
             if !links.contains_key(end.as_str()) {
-                return Err(structure(origin, format!("joint '{}' names unknown link '{}'", j.name, end)));
+                return Err(structure(
+                    origin,
+                    format!("joint '{}' names unknown link '{}'", j.name, end),
+                ));
             }
         }
         if parent_of.insert(j.child.link.as_str(), j).is_some() {
-            return Err(structure(origin, format!("link '{}' has two parent joints", j.child.link)));
+            return Err(structure(
+                origin,
+                format!("link '{}' has two parent joints", j.child.link),
+            ));
         }
     }
-    let roots: Vec<&str> = robot.links.iter().map(|l| l.name.as_str()).filter(|n| !parent_of.contains_key(n)).collect();
+    let roots: Vec<&str> = robot
+        .links
+        .iter()
+        .map(|l| l.name.as_str())
+        .filter(|n| !parent_of.contains_key(n))
+        .collect();
     if roots.len() != 1 {
-        return Err(structure(origin, format!("expected one root link, found {:?}", roots)));
+        return Err(structure(
+            origin,
+            format!("expected one root link, found {:?}", roots),
+        ));
     }
     if !links.contains_key(FLANGE_LINK) {
-        return Err(structure(origin, format!("no '{FLANGE_LINK}' link (the flange frame)")));
+        return Err(structure(
+            origin,
+            format!("no '{FLANGE_LINK}' link (the flange frame)"),
+        ));
     }
 
     // Path root → tool0.
@@ -66,19 +95,44 @@ pub fn parse_urdf(text: &str, origin: &str) -> Result<RobotModel> {
     }
     path.reverse();
 
-    let movable: Vec<&&urdf_rs::Joint> = path.iter().filter(|j| j.joint_type != urdf_rs::JointType::Fixed).collect();
+    let movable: Vec<&&urdf_rs::Joint> = path
+        .iter()
+        .filter(|j| j.joint_type != urdf_rs::JointType::Fixed)
+        .collect();
     if movable.len() != DOF {
-        return Err(structure(origin, format!("expected {DOF} revolute joints from '{}' to '{FLANGE_LINK}', found {}", roots[0], movable.len())));
+        return Err(structure(
+            origin,
+            format!(
+                "expected {DOF} revolute joints from '{}' to '{FLANGE_LINK}', found {}",
+                roots[0],
+                movable.len()
+            ),
+        ));
     }
     for j in &movable {
-        if !matches!(j.joint_type, urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous) {
-            return Err(structure(origin, format!("joint '{}' is {:?}; only revolute joints are supported", j.name, j.joint_type)));
+        if !matches!(
+            j.joint_type,
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous
+        ) {
+            return Err(structure(
+                origin,
+                format!(
+                    "joint '{}' is {:?}; only revolute joints are supported",
+                    j.name, j.joint_type
+                ),
+            ));
         }
     }
     // Every other joint must be fixed (side branches are merged).
     for j in &robot.joints {
         if j.joint_type != urdf_rs::JointType::Fixed && !path.iter().any(|p| p.name == j.name) {
-            return Err(structure(origin, format!("movable joint '{}' is not on the chain to '{FLANGE_LINK}'", j.name)));
+            return Err(structure(
+                origin,
+                format!(
+                    "movable joint '{}' is not on the chain to '{FLANGE_LINK}'",
+                    j.name
+                ),
+            ));
         }
     }
 
@@ -97,25 +151,46 @@ pub fn parse_urdf(text: &str, origin: &str) -> Result<RobotModel> {
             let [ax, ay, az] = j.axis.xyz.0;
             let axis = Vector3::new(ax, ay, az);
             if !(axis.norm() > 1e-9) || !axis.iter().all(|v| v.is_finite()) {
-                return Err(structure(origin, format!("joint '{}' has a zero or invalid axis", j.name)));
+                return Err(structure(
+                    origin,
+                    format!("joint '{}' has a zero or invalid axis", j.name),
+                ));
             }
             let lim = &j.limit;
-            let (lower, upper) = if j.joint_type == urdf_rs::JointType::Continuous || !lim.lower.is_finite() {
-                (-f64::INFINITY, f64::INFINITY)
-            } else {
-                (lim.lower, lim.upper)
-            };
+            let (lower, upper) =
+                if j.joint_type == urdf_rs::JointType::Continuous || !lim.lower.is_finite() {
+                    (-f64::INFINITY, f64::INFINITY)
+                } else {
+                    (lim.lower, lim.upper)
+                };
             if lower > upper {
-                return Err(structure(origin, format!("joint '{}': lower limit {lower} above upper limit {upper}", j.name)));
+                return Err(structure(
+                    origin,
+                    format!(
+                        "joint '{}': lower limit {lower} above upper limit {upper}",
+                        j.name
+                    ),
+                ));
             }
             if !(lim.velocity > 0.0) || !(lim.effort > 0.0) {
-                return Err(structure(origin, format!("joint '{}': velocity and effort limits must be positive", j.name)));
+                return Err(structure(
+                    origin,
+                    format!(
+                        "joint '{}': velocity and effort limits must be positive",
+                        j.name
+                    ),
+                ));
             }
             joints.push(Joint {
                 name: j.name.clone(),
                 origin: origin_pose,
                 axis: Unit::new_normalize(axis),
-                limits: JointLimits { lower, upper, velocity: lim.velocity, effort: lim.effort },
+                limits: JointLimits {
+                    lower,
+                    upper,
+                    velocity: lim.velocity,
+                    effort: lim.effort,
+                },
                 damping: j.dynamics.as_ref().map(|d| d.damping).unwrap_or(0.0),
             });
             frames.insert(j.child.link.clone(), (joints.len(), Isometry3::identity()));
@@ -146,17 +221,29 @@ pub fn parse_urdf(text: &str, origin: &str) -> Result<RobotModel> {
     for name in &order {
         let (body, off) = frames[name];
         let l = links[name.as_str()];
-        link_frames.push(LinkFrame { name: name.clone(), body, offset: off });
+        link_frames.push(LinkFrame {
+            name: name.clone(),
+            body,
+            offset: off,
+        });
         let inr = &l.inertial;
         if inr.mass.value < 0.0 || !inr.mass.value.is_finite() {
-            return Err(structure(origin, format!("link '{name}': mass {} is not a non-negative number", inr.mass.value)));
+            return Err(structure(
+                origin,
+                format!(
+                    "link '{name}': mass {} is not a non-negative number",
+                    inr.mass.value
+                ),
+            ));
         }
         if body > 0 && inr.mass.value > 0.0 {
             let i = &inr.inertia;
             let local = Inertial {
                 mass: inr.mass.value,
                 com: Vector3::zeros(),
-                inertia: Matrix3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz),
+                inertia: Matrix3::new(
+                    i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+                ),
             };
             let placed = local.transformed(&(off * pose_to_iso(&inr.origin)));
             inertials[body - 1] = inertials[body - 1].combined(&placed);
@@ -184,14 +271,22 @@ pub fn parse_urdf(text: &str, origin: &str) -> Result<RobotModel> {
     }
     for (k, inr) in inertials.iter().enumerate() {
         if !(inr.mass > 0.0) {
-            return Err(structure(origin, format!("body after joint '{}' has no mass", joints[k].name)));
+            return Err(structure(
+                origin,
+                format!("body after joint '{}' has no mass", joints[k].name),
+            ));
         }
     }
     let (fbody, flange) = frames[FLANGE_LINK];
     if fbody != DOF {
-        return Err(structure(origin, format!("'{FLANGE_LINK}' is not attached after the last joint")));
+        return Err(structure(
+            origin,
+            format!("'{FLANGE_LINK}' is not attached after the last joint"),
+        ));
     }
-    let joints: [Joint; DOF] = joints.try_into().map_err(|_| structure(origin, "joint count"))?;
+    let joints: [Joint; DOF] = joints
+        .try_into()
+        .map_err(|_| structure(origin, "joint count"))?;
     Ok(RobotModel {
         name: robot.name.clone(),
         joints,

@@ -21,7 +21,13 @@ pub struct SimBench {
 }
 
 /// Step `envs` envs holding their pose (box resting) for about `seconds` of wall time.
-pub fn bench_sim(cfg: &Config, envs: usize, seconds: f64, threads: usize, seed: u64) -> Result<SimBench, SimError> {
+pub fn bench_sim(
+    cfg: &Config,
+    envs: usize,
+    seconds: f64,
+    threads: usize,
+    seed: u64,
+) -> Result<SimBench, SimError> {
     let seeds: Vec<u64> = (0..envs as u64).map(|i| seed + i).collect();
     let mut batch = BatchEnv::new(cfg, &seeds, threads)?;
     let actions = vec![[0.0; 6]; envs];

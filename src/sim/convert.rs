@@ -17,13 +17,21 @@ pub fn quat_to_rapier(q: &UnitQuaternion<f64>) -> Rotation {
 }
 
 pub fn quat_from_rapier(q: &Rotation) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_quaternion(Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64))
+    UnitQuaternion::from_quaternion(Quaternion::new(
+        q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+    ))
 }
 
 pub fn iso_to_rapier(p: &Isometry3<f64>) -> Pose {
-    Pose::from_parts(vec_to_rapier(&p.translation.vector), quat_to_rapier(&p.rotation))
+    Pose::from_parts(
+        vec_to_rapier(&p.translation.vector),
+        quat_to_rapier(&p.rotation),
+    )
 }
 
 pub fn iso_from_rapier(p: &Pose) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::from(vec_from_rapier(p.translation)), quat_from_rapier(&p.rotation))
+    Isometry3::from_parts(
+        Translation3::from(vec_from_rapier(p.translation)),
+        quat_from_rapier(&p.rotation),
+    )
 }

@@ -68,15 +68,30 @@ impl SimSnapshot {
     pub fn box_pose(&self) -> Isometry3<f64> {
         let [w, x, y, z] = self.box_quaternion;
         let p = self.box_position;
-        Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)))
+        Isometry3::from_parts(
+            Translation3::new(p[0], p[1], p[2]),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+        )
     }
     /// Every number is finite and the quaternion is not degenerate.
     pub fn validate(&self) -> Result<(), String> {
-        let all: Vec<f64> = self.q.iter().chain(&self.target_q).chain(&self.box_position).chain(&self.box_quaternion).copied().collect();
+        let all: Vec<f64> = self
+            .q
+            .iter()
+            .chain(&self.target_q)
+            .chain(&self.box_position)
+            .chain(&self.box_quaternion)
+            .copied()
+            .collect();
         if all.iter().any(|v| !v.is_finite()) {
             return Err("a value is not finite".into());
         }
-        let n: f64 = self.box_quaternion.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let n: f64 = self
+            .box_quaternion
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
         if (n - 1.0).abs() > 1e-3 {
             return Err(format!("box quaternion has norm {n}, expected 1"));
         }
@@ -107,7 +122,11 @@ impl Env {
     }
 
     /// An env with explicit episode parameters (tests, replay of a recorded episode).
-    pub fn with_params(cfg: &Config, model: &RobotModel, params: EpisodeParams) -> Result<Self, SimError> {
+    pub fn with_params(
+        cfg: &Config,
+        model: &RobotModel,
+        params: EpisodeParams,
+    ) -> Result<Self, SimError> {
         let seed = params.seed;
         let world = SimWorld::new(cfg, model, params)?;
         let decimation = cfg.sim.decimation();
@@ -168,13 +187,20 @@ impl Env {
     /// feed-forward) and advance `decimation` physics steps.
     pub fn step(&mut self, action: &Joints) -> Result<StepOut, SimError> {
         if let Some(i) = action.iter().position(|a| !a.is_finite()) {
-            return Err(SimError::BadAction { index: i, value: action[i] });
+            return Err(SimError::BadAction {
+                index: i,
+                value: action[i],
+            });
         }
         let clip = self.cfg.sim.action_clip;
         let a: Joints = action.map(|v| v.clamp(-clip, clip));
         self.pending.push_back(a);
         let delay = self.world.params().action_delay;
-        let exec = if self.pending.len() > delay { self.pending.pop_front().unwrap() } else { [0.0; DOF] };
+        let exec = if self.pending.len() > delay {
+            self.pending.pop_front().unwrap()
+        } else {
+            [0.0; DOF]
+        };
         let s = self.cfg.sim.action_scale;
         let n = self.cfg.sim.decimation();
         let t_policy = 1.0 / self.cfg.sim.policy_hz;
@@ -224,20 +250,40 @@ impl Env {
     pub fn noisy_state(&mut self) -> NoisyState {
         let r = &self.cfg.randomization;
         let (sq, sqd, st, sp, sr) = if r.enabled {
-            (r.noise_q, r.noise_qd, r.noise_tau, r.noise_box_pos, r.noise_box_rot)
+            (
+                r.noise_q,
+                r.noise_qd,
+                r.noise_tau,
+                r.noise_box_pos,
+                r.noise_box_rot,
+            )
         } else {
             (0.0, 0.0, 0.0, 0.0, 0.0)
         };
         let rng = &mut self.rng;
-        let mut g = |std: f64| if std > 0.0 { Normal::new(0.0, std).unwrap().sample(rng) } else { 0.0 };
+        let mut g = |std: f64| {
+            if std > 0.0 {
+                Normal::new(0.0, std).unwrap().sample(rng)
+            } else {
+                0.0
+            }
+        };
         let q = self.world.q().map(|v| v + g(sq));
         let qd = self.world.qd().map(|v| v + g(sqd));
         let tau = self.world.tau().map(|v| v + g(st));
         let bp = self.world.box_pose();
         let dp = Vector3::new(g(sp), g(sp), g(sp));
         let dr = UnitQuaternion::from_scaled_axis(Vector3::new(g(sr), g(sr), g(sr)));
-        let box_pose = Isometry3::from_parts(Translation3::from(bp.translation.vector + dp), dr * bp.rotation);
-        NoisyState { q, qd, tau, box_pose }
+        let box_pose = Isometry3::from_parts(
+            Translation3::from(bp.translation.vector + dp),
+            dr * bp.rotation,
+        );
+        NoisyState {
+            q,
+            qd,
+            tau,
+            box_pose,
+        }
     }
 
     /// The physics-rate samples of the last policy step.
@@ -268,10 +314,16 @@ pub struct BatchEnv {
 impl BatchEnv {
     /// `threads` = 0 uses rayon's default (all cores).
     pub fn new(cfg: &Config, seeds: &[u64], threads: usize) -> Result<Self, SimError> {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| SimError::Build(e.to_string()))?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| SimError::Build(e.to_string()))?;
         let model = RobotModel::builtin(cfg.robot.model);
         let envs = pool.install(|| {
-            seeds.par_iter().map(|s| Env::with_params(cfg, &model, EpisodeParams::draw(cfg, *s))).collect::<Result<Vec<_>, _>>()
+            seeds
+                .par_iter()
+                .map(|s| Env::with_params(cfg, &model, EpisodeParams::draw(cfg, *s)))
+                .collect::<Result<Vec<_>, _>>()
         })?;
         Ok(BatchEnv { envs, pool })
     }
@@ -288,10 +340,18 @@ impl BatchEnv {
 
     pub fn step(&mut self, actions: &[Joints]) -> Result<Vec<StepOut>, SimError> {
         if actions.len() != self.envs.len() {
-            return Err(SimError::BatchSize { envs: self.envs.len(), actions: actions.len() });
+            return Err(SimError::BatchSize {
+                envs: self.envs.len(),
+                actions: actions.len(),
+            });
         }
         let envs = &mut self.envs;
-        self.pool.install(|| envs.par_iter_mut().zip(actions.par_iter()).map(|(e, a)| e.step(a)).collect())
+        self.pool.install(|| {
+            envs.par_iter_mut()
+                .zip(actions.par_iter())
+                .map(|(e, a)| e.step(a))
+                .collect()
+        })
     }
 
     pub fn reset(&mut self, index: usize, seed: u64) -> Result<(), SimError> {

@@ -71,7 +71,10 @@ pub fn world_box_clearance(w: &super::SimWorld) -> f64 {
     for sx in [-0.5, 0.5] {
         for sy in [-0.5, 0.5] {
             for sz in [-0.5, 0.5] {
-                low = low.min(p.transform_point(&nalgebra::Point3::new(sx * s[0], sy * s[1], sz * s[2])).z);
+                low = low.min(
+                    p.transform_point(&nalgebra::Point3::new(sx * s[0], sy * s[1], sz * s[2]))
+                        .z,
+                );
             }
         }
     }
@@ -95,7 +98,11 @@ pub fn target_at(t: f64) -> Joints {
 }
 
 /// Run the script for `seconds` (≥ 12 for a 5 s hold), calling `on_step` after every policy step.
-pub fn run_squeeze_lift(env: &mut Env, seconds: f64, mut on_step: impl FnMut(&Env, &Joints) -> Result<(), SimError>) -> Result<LiftOutcome, SimError> {
+pub fn run_squeeze_lift(
+    env: &mut Env,
+    seconds: f64,
+    mut on_step: impl FnMut(&Env, &Joints) -> Result<(), SimError>,
+) -> Result<LiftOutcome, SimError> {
     let cfg = env.config().clone();
     let s = cfg.sim.action_scale;
     let n = (seconds * cfg.sim.policy_hz).round() as u64;
@@ -104,7 +111,9 @@ pub fn run_squeeze_lift(env: &mut Env, seconds: f64, mut on_step: impl FnMut(&En
         let t_next = (k + 1) as f64 / cfg.sim.policy_hz;
         let want = target_at(t_next);
         let cur = *env.world().target_q();
-        let a: Joints = std::array::from_fn(|i| ((want[i] - cur[i]) / s).clamp(-cfg.sim.action_clip, cfg.sim.action_clip));
+        let a: Joints = std::array::from_fn(|i| {
+            ((want[i] - cur[i]) / s).clamp(-cfg.sim.action_clip, cfg.sim.action_clip)
+        });
         env.step(&a)?;
         on_step(env, &a)?;
         tr.step(env.world(), 1.0 / cfg.sim.policy_hz);
@@ -129,7 +138,10 @@ pub struct LiftTracker {
 
 impl LiftTracker {
     pub fn new() -> Self {
-        LiftTracker { max_c: f64::NEG_INFINITY, ..Default::default() }
+        LiftTracker {
+            max_c: f64::NEG_INFINITY,
+            ..Default::default()
+        }
     }
     /// Account one step of length `dt` (s).
     pub fn step(&mut self, w: &super::SimWorld, dt: f64) {
@@ -157,7 +169,11 @@ impl LiftTracker {
             unintended_contact_steps: self.unintended,
             robot_table_contact_steps: self.table,
             unintended_bodies: (0..7).filter(|b| self.bodies & (1 << b) != 0).collect(),
-            squeeze_n: if self.lifted > 0 { self.squeeze / self.lifted as f64 } else { 0.0 },
+            squeeze_n: if self.lifted > 0 {
+                self.squeeze / self.lifted as f64
+            } else {
+                0.0
+            },
             policy_steps: self.steps,
         }
     }

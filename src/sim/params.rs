@@ -63,12 +63,19 @@ impl EpisodeParams {
         p.box_mass = uniform(&mut rng, r.box_mass);
         p.box_table_friction = uniform(&mut rng, r.box_table_friction);
         p.box_link_friction = uniform(&mut rng, r.box_link_friction);
-        p.box_xy = [cfg.scene.box_xy[0] + uniform(&mut rng, r.box_dx), cfg.scene.box_xy[1] + uniform(&mut rng, r.box_dy)];
+        p.box_xy = [
+            cfg.scene.box_xy[0] + uniform(&mut rng, r.box_dx),
+            cfg.scene.box_xy[1] + uniform(&mut rng, r.box_dy),
+        ];
         p.box_yaw = cfg.scene.box_yaw + uniform(&mut rng, r.box_dyaw);
         let g = uniform(&mut rng, r.gain_scale);
         p.kp = cfg.sim.kp.map(|k| k * g);
         p.kd = cfg.sim.kd.map(|k| k * g);
-        p.action_delay = if r.action_delay_max > 0 { rng.random_range(0..=r.action_delay_max) } else { 0 };
+        p.action_delay = if r.action_delay_max > 0 {
+            rng.random_range(0..=r.action_delay_max)
+        } else {
+            0
+        };
         p
     }
 }

@@ -34,13 +34,25 @@ fn schema_for(name: &str) -> serde_json::Value {
     match name {
         "foxglove.PoseInFrame" => foxglove::pose_in_frame_schema(),
         "foxglove.SceneUpdate" => foxglove::scene_update_schema(),
-        "calm.Episode" => json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "params": {"type": "object"}}}),
-        "calm.JointCommand" => json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "q": j6, "qd": j6}}),
-        "calm.JointState" => json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "q": j6, "qd": j6, "tau": j6}}),
-        "calm.Action" => json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "action": j6, "executed": j6}}),
-        "calm.BoxVelocity" => json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "linear": v3, "angular": v3}}),
-        "calm.BoxContacts" => json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"},
-            "frame": {"type": "string"}, "wrist3": force, "upper_arm": force, "other_links": force, "table": force, "robot_table": {"type": "boolean"}}}),
+        "calm.Episode" => {
+            json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "params": {"type": "object"}}})
+        }
+        "calm.JointCommand" => {
+            json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "q": j6, "qd": j6}})
+        }
+        "calm.JointState" => {
+            json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "q": j6, "qd": j6, "tau": j6}})
+        }
+        "calm.Action" => {
+            json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "action": j6, "executed": j6}})
+        }
+        "calm.BoxVelocity" => {
+            json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"}, "linear": v3, "angular": v3}})
+        }
+        "calm.BoxContacts" => {
+            json!({"type": "object", "title": name, "properties": {"t": {"type": "number"}, "episode": {"type": "integer"},
+            "frame": {"type": "string"}, "wrist3": force, "upper_arm": force, "other_links": force, "table": force, "robot_table": {"type": "boolean"}}})
+        }
         _ => json!({"type": "object"}),
     }
 }
@@ -65,14 +77,23 @@ impl SimRecorder {
         for (i, (topic, schema)) in SIM_TOPICS.iter().enumerate() {
             ch[i] = log.channel(topic, schema, &schema_for(schema))?;
         }
-        Ok(SimRecorder { log, ch, offset: 0.0, episode: 0 })
+        Ok(SimRecorder {
+            log,
+            ch,
+            offset: 0.0,
+            episode: 0,
+        })
     }
 
     /// Mark the start of an episode (call after `Env::reset`).
     pub fn begin_episode(&mut self, env: &Env, episode: u64) -> Result<(), RecordError> {
         self.episode = episode;
         let t = self.offset + env.world().time();
-        self.log.write(self.ch[0], t, &json!({"t": t, "episode": episode, "params": env.world().params()}))?;
+        self.log.write(
+            self.ch[0],
+            t,
+            &json!({"t": t, "episode": episode, "params": env.world().params()}),
+        )?;
         self.write_policy_rate(env, &[0.0; 6])
     }
 
@@ -81,8 +102,16 @@ impl SimRecorder {
         let e = self.episode;
         for s in env.physics_samples() {
             let t = self.offset + s.time;
-            self.log.write(self.ch[1], t, &json!({"t": t, "episode": e, "q": s.target_q, "qd": s.target_qd}))?;
-            self.log.write(self.ch[2], t, &json!({"t": t, "episode": e, "q": s.q, "qd": s.qd, "tau": s.tau}))?;
+            self.log.write(
+                self.ch[1],
+                t,
+                &json!({"t": t, "episode": e, "q": s.target_q, "qd": s.target_qd}),
+            )?;
+            self.log.write(
+                self.ch[2],
+                t,
+                &json!({"t": t, "episode": e, "q": s.q, "qd": s.qd, "tau": s.tau}),
+            )?;
         }
         self.write_policy_rate(env, action)
     }
@@ -92,8 +121,16 @@ impl SimRecorder {
         let t = self.offset + w.time();
         let e = self.episode;
         let st = env.state();
-        self.log.write(self.ch[3], t, &json!({"t": t, "episode": e, "action": action, "executed": st.executed_action}))?;
-        self.log.write(self.ch[4], t, &foxglove::pose_in_frame(t, "world", &st.box_pose))?;
+        self.log.write(
+            self.ch[3],
+            t,
+            &json!({"t": t, "episode": e, "action": action, "executed": st.executed_action}),
+        )?;
+        self.log.write(
+            self.ch[4],
+            t,
+            &foxglove::pose_in_frame(t, "world", &st.box_pose),
+        )?;
         self.log.write(self.ch[5], t, &json!({"t": t, "episode": e, "linear": st.box_linvel.as_slice(), "angular": st.box_angvel.as_slice()}))?;
         let c = &st.contacts;
         let f = |x: &super::ContactForce| json!({"normal": x.normal.as_slice(), "friction": x.friction.as_slice(), "points": x.points});
@@ -135,7 +172,14 @@ fn scene(env: &Env, t: f64) -> serde_json::Value {
     // The task frame origin as a small marker on the table top.
     let cfg = env.config();
     let mut task = Entity::default();
-    let origin = Isometry3::from_parts(Translation3::new(cfg.scene.task_origin_xy[0], cfg.scene.task_origin_xy[1], 0.001), UnitQuaternion::identity());
+    let origin = Isometry3::from_parts(
+        Translation3::new(
+            cfg.scene.task_origin_xy[0],
+            cfg.scene.task_origin_xy[1],
+            0.001,
+        ),
+        UnitQuaternion::identity(),
+    );
     task.cylinder(&origin, 0.02, 0.002, [0.2, 0.8, 0.3, 0.8]);
     let _ = quat_wxyz;
     foxglove::scene_update(vec![

@@ -23,7 +23,12 @@ pub struct Scripted {
 
 impl Scripted {
     pub fn new(kind: ScriptedKind, seed: u64, action_scale: f64, policy_hz: f64) -> Self {
-        Scripted { kind, rng: ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D)), action_scale, policy_hz }
+        Scripted {
+            kind,
+            rng: ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D)),
+            action_scale,
+            policy_hz,
+        }
     }
 
     /// The action for policy step `step` (0-based) of an episode.

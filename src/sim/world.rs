@@ -54,7 +54,12 @@ impl SimWorld {
     }
 
     /// Build the scene with the arm at rest at `q0` (PD target `q0`).
-    pub fn new_at(cfg: &Config, model: &RobotModel, params: EpisodeParams, q0: &Joints) -> Result<Self, SimError> {
+    pub fn new_at(
+        cfg: &Config,
+        model: &RobotModel,
+        params: EpisodeParams,
+        q0: &Joints,
+    ) -> Result<Self, SimError> {
         if let Some(i) = q0.iter().position(|v| !v.is_finite()) {
             return Err(SimError::Build(format!("start joint {i} is not finite")));
         }
@@ -68,8 +73,16 @@ impl SimWorld {
             _ => FrictionModel::Simplified,
         };
         let mount = Isometry3::from_parts(
-            Translation3::new(cfg.robot.mount_xyz[0], cfg.robot.mount_xyz[1], cfg.robot.mount_xyz[2]),
-            UnitQuaternion::from_euler_angles(cfg.robot.mount_rpy[0], cfg.robot.mount_rpy[1], cfg.robot.mount_rpy[2]),
+            Translation3::new(
+                cfg.robot.mount_xyz[0],
+                cfg.robot.mount_xyz[1],
+                cfg.robot.mount_xyz[2],
+            ),
+            UnitQuaternion::from_euler_angles(
+                cfg.robot.mount_rpy[0],
+                cfg.robot.mount_rpy[1],
+                cfg.robot.mount_rpy[2],
+            ),
         );
         let q0 = *q0;
         let poses = model.body_poses(&q0);
@@ -85,7 +98,11 @@ impl SimWorld {
                 let m3 = nalgebra_to_mat3(&inr.inertia);
                 RigidBodyBuilder::dynamic()
                     .pose(pose)
-                    .additional_mass_properties(MassProperties::with_inertia_matrix(vec_to_rapier(&inr.com), inr.mass as f32, m3))
+                    .additional_mass_properties(MassProperties::with_inertia_matrix(
+                        vec_to_rapier(&inr.com),
+                        inr.mass as f32,
+                        m3,
+                    ))
                     .can_sleep(false)
             };
             bodies[b] = world.bodies.insert(rb.build());
@@ -106,7 +123,9 @@ impl SimWorld {
                 .friction(params.box_link_friction as f32)
                 .collision_groups(groups)
                 .build();
-            let h = world.colliders.insert_with_parent(col, bodies[*b], &mut world.bodies);
+            let h = world
+                .colliders
+                .insert_with_parent(col, bodies[*b], &mut world.bodies);
             arm_colliders.push((h, region));
         }
 
@@ -114,9 +133,10 @@ impl SimWorld {
         let mut joints = [MultibodyJointHandle::invalid(); DOF];
         for i in 0..DOF {
             let j = &model.joints[i];
-            let x_to_axis = UnitQuaternion::rotation_between(&Vector3::x(), &j.axis).unwrap_or_else(|| {
-                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
-            });
+            let x_to_axis = UnitQuaternion::rotation_between(&Vector3::x(), &j.axis)
+                .unwrap_or_else(|| {
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+                });
             let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
             let frame1 = j.origin * frame2;
             let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
@@ -130,12 +150,18 @@ impl SimWorld {
                 .ok_or_else(|| SimError::Build(format!("rapier refused joint {}", j.name)))?;
         }
         {
-            let (mb, _) = world.multibody_joints.get_mut(joints[0]).ok_or_else(|| SimError::Build("no multibody".into()))?;
+            let (mb, _) = world
+                .multibody_joints
+                .get_mut(joints[0])
+                .ok_or_else(|| SimError::Build("no multibody".into()))?;
             mb.set_self_contacts_enabled(false);
             // The first forward kinematics drops the fixed root's 6 dofs: set per-dof data after.
             mb.forward_kinematics(&world.bodies, false);
             if mb.ndofs() != DOF {
-                return Err(SimError::Build(format!("multibody has {} dofs, expected {DOF}", mb.ndofs())));
+                return Err(SimError::Build(format!(
+                    "multibody has {} dofs, expected {DOF}",
+                    mb.ndofs()
+                )));
             }
             for (k, v) in mb.armature_mut().iter_mut().enumerate() {
                 *v = cfg.sim.armature[k] as f32;
@@ -158,31 +184,63 @@ impl SimWorld {
         let top_centre = Vector3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0);
         let table_pose = Isometry3::from_parts(Translation3::from(top_centre), tilt)
             * Isometry3::translation(0.0, 0.0, -s.table_size[2] / 2.0);
-        let table_body = world.bodies.insert(RigidBodyBuilder::fixed().pose(iso_to_rapier(&table_pose)).build());
-        let table_col = ColliderBuilder::cuboid((s.table_size[0] / 2.0) as f32, (s.table_size[1] / 2.0) as f32, (s.table_size[2] / 2.0) as f32)
-            .friction(params.box_table_friction as f32)
-            .collision_groups(InteractionGroups::new(G_TABLE, G_BOX | G_ARM, InteractionTestMode::And))
-            .build();
-        let table_collider = world.colliders.insert_with_parent(table_col, table_body, &mut world.bodies);
+        let table_body = world.bodies.insert(
+            RigidBodyBuilder::fixed()
+                .pose(iso_to_rapier(&table_pose))
+                .build(),
+        );
+        let table_col = ColliderBuilder::cuboid(
+            (s.table_size[0] / 2.0) as f32,
+            (s.table_size[1] / 2.0) as f32,
+            (s.table_size[2] / 2.0) as f32,
+        )
+        .friction(params.box_table_friction as f32)
+        .collision_groups(InteractionGroups::new(
+            G_TABLE,
+            G_BOX | G_ARM,
+            InteractionTestMode::And,
+        ))
+        .build();
+        let table_collider =
+            world
+                .colliders
+                .insert_with_parent(table_col, table_body, &mut world.bodies);
 
         // Box: resting on the table top at its start pose.
         let [bx, by, bz] = params.box_size;
         let on_top = Isometry3::from_parts(Translation3::from(top_centre), tilt)
             * Isometry3::from_parts(
-                Translation3::new(params.box_xy[0] - top_centre.x, params.box_xy[1] - top_centre.y, bz / 2.0 + 1e-4),
+                Translation3::new(
+                    params.box_xy[0] - top_centre.x,
+                    params.box_xy[1] - top_centre.y,
+                    bz / 2.0 + 1e-4,
+                ),
                 UnitQuaternion::from_axis_angle(&Vector3::z_axis(), params.box_yaw),
             );
-        let box_body = world.bodies.insert(RigidBodyBuilder::dynamic().pose(iso_to_rapier(&on_top)).can_sleep(cfg.sim.sleeping).build());
-        let box_col = ColliderBuilder::cuboid((bx / 2.0) as f32, (by / 2.0) as f32, (bz / 2.0) as f32)
-            .mass(params.box_mass as f32)
-            // Friction of a pair = box (1.0) × the other collider's coefficient.
-            .friction(1.0)
-            .friction_combine_rule(CoefficientCombineRule::Multiply)
-            .collision_groups(InteractionGroups::new(G_BOX, G_ARM | G_BASE | G_TABLE, InteractionTestMode::And))
-            .build();
-        let box_collider = world.colliders.insert_with_parent(box_col, box_body, &mut world.bodies);
+        let box_body = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(iso_to_rapier(&on_top))
+                .can_sleep(cfg.sim.sleeping)
+                .build(),
+        );
+        let box_col =
+            ColliderBuilder::cuboid((bx / 2.0) as f32, (by / 2.0) as f32, (bz / 2.0) as f32)
+                .mass(params.box_mass as f32)
+                // Friction of a pair = box (1.0) × the other collider's coefficient.
+                .friction(1.0)
+                .friction_combine_rule(CoefficientCombineRule::Multiply)
+                .collision_groups(InteractionGroups::new(
+                    G_BOX,
+                    G_ARM | G_BASE | G_TABLE,
+                    InteractionTestMode::And,
+                ))
+                .build();
+        let box_collider = world
+            .colliders
+            .insert_with_parent(box_col, box_body, &mut world.bodies);
 
-        let limits = std::array::from_fn(|i| (model.joints[i].limits.lower, model.joints[i].limits.upper));
+        let limits =
+            std::array::from_fn(|i| (model.joints[i].limits.lower, model.joints[i].limits.upper));
         let mut w = SimWorld {
             world,
             model: model.clone(),
@@ -276,7 +334,8 @@ impl SimWorld {
     /// Saturated PD law at the current state.
     fn pd_torque(&self) -> Joints {
         std::array::from_fn(|i| {
-            let raw = self.params.kp[i] * (self.target_q[i] - self.q[i]) + self.params.kd[i] * (self.target_qd[i] - self.qd[i]);
+            let raw = self.params.kp[i] * (self.target_q[i] - self.q[i])
+                + self.params.kd[i] * (self.target_qd[i] - self.qd[i]);
             raw.clamp(-self.tau_max[i], self.tau_max[i])
         })
     }
@@ -309,13 +368,23 @@ impl SimWorld {
     /// Debug view of the engine's per-dof damping and armature.
     pub fn engine_dof_params(&self) -> (Vec<f32>, Vec<f32>) {
         let (mb, _) = self.world.multibody_joints.get(self.joints[0]).unwrap();
-        (mb.damping().iter().copied().collect(), mb.armature().iter().copied().collect())
+        (
+            mb.damping().iter().copied().collect(),
+            mb.armature().iter().copied().collect(),
+        )
     }
 
     fn read_joint_state(&mut self) {
-        let Some((mb, _)) = self.world.multibody_joints.get(self.joints[0]) else { return };
+        let Some((mb, _)) = self.world.multibody_joints.get(self.joints[0]) else {
+            return;
+        };
         for i in 0..DOF {
-            let id = self.world.multibody_joints.get(self.joints[i]).map(|(_, id)| id).unwrap_or(0);
+            let id = self
+                .world
+                .multibody_joints
+                .get(self.joints[i])
+                .map(|(_, id)| id)
+                .unwrap_or(0);
             if let Some(link) = mb.link(id) {
                 self.q[i] = link.joint.coords()[3] as f64;
                 self.qd[i] = mb.joint_velocity(link)[0] as f64;
@@ -344,7 +413,9 @@ impl SimWorld {
                 let mut fric = Vector3::zeros();
                 for sc in &m.data.solver_contacts {
                     let idx = (sc.contact_id[0] & 0x7fff_ffff) as usize;
-                    let Some(pt) = m.points.get(idx) else { continue };
+                    let Some(pt) = m.points.get(idx) else {
+                        continue;
+                    };
                     // Speculative contacts (within the prediction distance, no impulse) carry no
                     // force and do not count as touching.
                     if pt.data.impulse <= 0.0 {
@@ -356,7 +427,11 @@ impl SimWorld {
                 }
                 f.friction += fric;
             }
-            (f.points > 0).then(|| ContactForce { normal: inv_rot * f.normal, friction: inv_rot * f.friction, points: f.points })
+            (f.points > 0).then(|| ContactForce {
+                normal: inv_rot * f.normal,
+                friction: inv_rot * f.friction,
+                points: f.points,
+            })
         };
         for (h, region) in &self.arm_colliders {
             if let Some(f) = read(*h) {
@@ -369,7 +444,10 @@ impl SimWorld {
         // Robot–table contact (unintended) from the narrow phase, arm colliders only.
         out.robot_table = self.arm_colliders.iter().any(|(h, r)| {
             *r != Region::Base
-                && np.contact_pair(*h, self.table_collider).map(|p| p.has_any_active_contact()).unwrap_or(false)
+                && np
+                    .contact_pair(*h, self.table_collider)
+                    .map(|p| p.has_any_active_contact())
+                    .unwrap_or(false)
         });
         out
     }
@@ -425,12 +503,20 @@ impl SimWorld {
     /// Arm collision shapes with their world poses (for visualisation).
     pub fn arm_shapes(&self) -> Vec<(String, Shape, Isometry3<f64>)> {
         let poses = self.link_poses();
-        self.model.colliders.iter().map(|(b, c)| (c.name.clone(), c.shape, poses[*b] * c.origin)).collect()
+        self.model
+            .colliders
+            .iter()
+            .map(|(b, c)| (c.name.clone(), c.shape, poses[*b] * c.origin))
+            .collect()
     }
     /// Table pose (centre of the slab) and half extents.
     pub fn table(&self) -> (Isometry3<f64>, Vector3<f64>) {
         let c = &self.world.colliders[self.table_collider];
-        let he = c.shape().as_cuboid().map(|cb| vec_from_rapier(cb.half_extents)).unwrap_or_default();
+        let he = c
+            .shape()
+            .as_cuboid()
+            .map(|cb| vec_from_rapier(cb.half_extents))
+            .unwrap_or_default();
         (iso_from_rapier(c.position()), he)
     }
 }
@@ -438,18 +524,27 @@ impl SimWorld {
 /// URDF cylinders and capsules run along z; rapier's along y.
 fn shape_frame(shape: &Shape) -> Isometry3<f64> {
     match shape {
-        Shape::Cylinder { .. } | Shape::Capsule { .. } => {
-            Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2))
-        }
+        Shape::Cylinder { .. } | Shape::Capsule { .. } => Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+        ),
         _ => Isometry3::identity(),
     }
 }
 
 fn shape_collider(shape: &Shape) -> ColliderBuilder {
     match *shape {
-        Shape::Box { size } => ColliderBuilder::cuboid((size[0] / 2.0) as f32, (size[1] / 2.0) as f32, (size[2] / 2.0) as f32),
-        Shape::Cylinder { radius, length } => ColliderBuilder::cylinder((length / 2.0) as f32, radius as f32),
-        Shape::Capsule { radius, length } => ColliderBuilder::capsule_y((length / 2.0) as f32, radius as f32),
+        Shape::Box { size } => ColliderBuilder::cuboid(
+            (size[0] / 2.0) as f32,
+            (size[1] / 2.0) as f32,
+            (size[2] / 2.0) as f32,
+        ),
+        Shape::Cylinder { radius, length } => {
+            ColliderBuilder::cylinder((length / 2.0) as f32, radius as f32)
+        }
+        Shape::Capsule { radius, length } => {
+            ColliderBuilder::capsule_y((length / 2.0) as f32, radius as f32)
+        }
         Shape::Sphere { radius } => ColliderBuilder::ball(radius as f32),
     }
 }

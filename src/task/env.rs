@@ -86,7 +86,14 @@ pub enum TaskError {
 
 impl StageEnv {
     /// `resets`: stored start states (required for grasp and lift, ignored for reposition).
-    pub fn new(cfg: &Config, stage: Stage, num_envs: usize, seed: u64, threads: usize, resets: Vec<SimSnapshot>) -> Result<Self, TaskError> {
+    pub fn new(
+        cfg: &Config,
+        stage: Stage,
+        num_envs: usize,
+        seed: u64,
+        threads: usize,
+        resets: Vec<SimSnapshot>,
+    ) -> Result<Self, TaskError> {
         if stage != Stage::Reposition && resets.is_empty() {
             return Err(TaskError::NoResets(stage));
         }
@@ -114,7 +121,9 @@ impl StageEnv {
         for i in 0..num_envs {
             me.reset_env(i)?;
         }
-        me.states = (0..num_envs).map(|i| TaskState::read(me.batch.envs()[i].world(), &me.geom)).collect();
+        me.states = (0..num_envs)
+            .map(|i| TaskState::read(me.batch.envs()[i].world(), &me.geom))
+            .collect();
         Ok(me)
     }
 
@@ -191,11 +200,23 @@ impl StageEnv {
         let n = self.num_envs();
         let od = self.obs_dim();
         if actions.len() != n * 6 {
-            return Err(TaskError::Sim(SimError::BatchSize { envs: n, actions: actions.len() / 6 }));
+            return Err(TaskError::Sim(SimError::BatchSize {
+                envs: n,
+                actions: actions.len() / 6,
+            }));
         }
-        let acts: Vec<Joints> = (0..n).map(|i| std::array::from_fn(|k| actions[i * 6 + k] as f64)).collect();
+        let acts: Vec<Joints> = (0..n)
+            .map(|i| std::array::from_fn(|k| actions[i * 6 + k] as f64))
+            .collect();
         self.batch.step(&acts)?;
-        let mut res = StepResult { obs: vec![], reward: vec![0.0; n], done: vec![false; n], truncated: vec![false; n], final_obs: Vec::with_capacity(n * od), success: vec![None; n] };
+        let mut res = StepResult {
+            obs: vec![],
+            reward: vec![0.0; n],
+            done: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: Vec::with_capacity(n * od),
+            success: vec![None; n],
+        };
         for i in 0..n {
             let s = TaskState::read(self.batch.envs()[i].world(), &self.geom);
             let a: Joints = acts[i].map(|v| v.clamp(-1.0, 1.0));
@@ -208,8 +229,17 @@ impl StageEnv {
                 res.truncated[i] = o == Outcome::Timeout;
                 res.success[i] = Some(o == Outcome::Success);
                 let e = &self.episodes[i];
-                let terminal = (self.collect_terminal && o == Outcome::Success).then(|| self.batch.envs()[i].snapshot());
-                self.finished.push(Finished { outcome: o, steps: e.steps, unintended_steps: e.unintended_steps, table_steps: e.table_steps, terminal, seed: self.seeds[i], index: self.index[i] });
+                let terminal = (self.collect_terminal && o == Outcome::Success)
+                    .then(|| self.batch.envs()[i].snapshot());
+                self.finished.push(Finished {
+                    outcome: o,
+                    steps: e.steps,
+                    unintended_steps: e.unintended_steps,
+                    table_steps: e.table_steps,
+                    terminal,
+                    seed: self.seeds[i],
+                    index: self.index[i],
+                });
             }
         }
         for i in 0..n {
@@ -234,11 +264,13 @@ impl VecEnv for StageEnv {
     }
     fn reset(&mut self) -> Result<Vec<f32>, EnvError> {
         for i in 0..self.num_envs() {
-            self.reset_env(i).map_err(|e| EnvError(format!("{:?} stage, resetting env {i}: {e}", self.stage)))?;
+            self.reset_env(i)
+                .map_err(|e| EnvError(format!("{:?} stage, resetting env {i}: {e}", self.stage)))?;
         }
         Ok(self.observations())
     }
     fn step(&mut self, actions: &[f32]) -> Result<StepResult, EnvError> {
-        self.step_checked(actions).map_err(|e| EnvError(format!("{:?} stage step: {e}", self.stage)))
+        self.step_checked(actions)
+            .map_err(|e| EnvError(format!("{:?} stage step: {e}", self.stage)))
     }
 }

@@ -97,7 +97,21 @@ pub struct Episode {
 
 impl Episode {
     pub fn new(stage: Stage) -> Self {
-        Episode { stage, steps: 0, prev_action: [0.0; 6], hold: 0, latch: 0, latched: false, confirm: 0, confirmed: false, loss: 0, lifted: false, unintended_steps: 0, table_steps: 0, prev: None }
+        Episode {
+            stage,
+            steps: 0,
+            prev_action: [0.0; 6],
+            hold: 0,
+            latch: 0,
+            latched: false,
+            confirm: 0,
+            confirmed: false,
+            loss: 0,
+            lifted: false,
+            unintended_steps: 0,
+            table_steps: 0,
+            prev: None,
+        }
     }
 
     /// Record the state at the episode start (before any action).
@@ -107,13 +121,22 @@ impl Episode {
 
     /// Account one step: `a` the action in [-1, 1] (as the policy sent it), `s` the state after it.
     /// Returns the reward terms and, when the episode ends, its outcome.
-    pub fn step(&mut self, t: &TaskSection, a: &Joints, s: &TaskState) -> (RewardTerms, Option<Outcome>) {
+    pub fn step(
+        &mut self,
+        t: &TaskSection,
+        a: &Joints,
+        s: &TaskState,
+    ) -> (RewardTerms, Option<Outcome>) {
         let prev = self.prev.unwrap_or(*s);
         self.steps += 1;
         self.unintended_steps += s.unintended_contact as usize;
         self.table_steps += s.robot_table as usize;
         let a2: f64 = a.iter().map(|v| v * v).sum();
-        let da2: f64 = a.iter().zip(&self.prev_action).map(|(x, y)| (x - y).powi(2)).sum();
+        let da2: f64 = a
+            .iter()
+            .zip(&self.prev_action)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum();
         let mut r = RewardTerms::default();
         let mut out = None;
         // Unsafe states end every stage.
@@ -136,7 +159,11 @@ impl Episode {
         match out {
             // Success pays at least what staying to the time limit could still have earned, so
             // that ending the episode successfully is never worth less than lingering in it.
-            Some(Outcome::Success) => r.terminal += 10.0 + self.stage.max_step_reward() * (t.max_steps[self.stage.index()].saturating_sub(self.steps)) as f64,
+            Some(Outcome::Success) => {
+                r.terminal += 10.0
+                    + self.stage.max_step_reward()
+                        * (t.max_steps[self.stage.index()].saturating_sub(self.steps)) as f64
+            }
             Some(Outcome::Timeout) | None => {}
             Some(_) => r.terminal -= 10.0,
         }
@@ -146,13 +173,27 @@ impl Episode {
     }
 
     fn in_region(t: &TaskSection, s: &TaskState) -> bool {
-        s.eps_xy[0].abs() <= t.region_tol_xy[0] && s.eps_xy[1].abs() <= t.region_tol_xy[1] && s.yaw_err.abs() <= t.yaw_tol
+        s.eps_xy[0].abs() <= t.region_tol_xy[0]
+            && s.eps_xy[1].abs() <= t.region_tol_xy[1]
+            && s.yaw_err.abs() <= t.yaw_tol
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn reposition(&mut self, t: &TaskSection, s: &TaskState, p: &TaskState, a2: f64, da2: f64, r: &mut RewardTerms, out: &mut Option<Outcome>) {
+    fn reposition(
+        &mut self,
+        t: &TaskSection,
+        s: &TaskState,
+        p: &TaskState,
+        a2: f64,
+        da2: f64,
+        r: &mut RewardTerms,
+        out: &mut Option<Outcome>,
+    ) {
         // Target progress (planar distance outside the tolerance, and yaw).
-        let d = |x: &TaskState| (x.eps_xy[0].abs() - 0.5 * t.region_tol_xy[0]).max(0.0) + (x.eps_xy[1].abs() - 0.5 * t.region_tol_xy[1]).max(0.0);
+        let d = |x: &TaskState| {
+            (x.eps_xy[0].abs() - 0.5 * t.region_tol_xy[0]).max(0.0)
+                + (x.eps_xy[1].abs() - 0.5 * t.region_tol_xy[1]).max(0.0)
+        };
         r.progress += 20.0 * (d(p) - d(s)) + 2.0 * (p.yaw_err.abs() - s.yaw_err.abs());
         // Push-face approach: wrist 3 toward the far (+x) face, at mid height.
         let face = s.box_size[0] / 2.0 + 0.04;
@@ -176,7 +217,9 @@ impl Episode {
         } else {
             self.hold = 0;
         }
-        r.penalty -= 0.01 * a2 + 0.02 * da2 + 0.5 * ((s.q[0] - SQUEEZE_Q[0]).abs() + (s.q[1] - SQUEEZE_Q[1]).abs());
+        r.penalty -= 0.01 * a2
+            + 0.02 * da2
+            + 0.5 * ((s.q[0] - SQUEEZE_Q[0]).abs() + (s.q[1] - SQUEEZE_Q[1]).abs());
         if out.is_none() {
             if s.tilt > 0.35 {
                 *out = Some(Outcome::BoxTipped);
@@ -187,11 +230,22 @@ impl Episode {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn grasp(&mut self, t: &TaskSection, s: &TaskState, p: &TaskState, a2: f64, da2: f64, r: &mut RewardTerms, out: &mut Option<Outcome>) {
+    fn grasp(
+        &mut self,
+        t: &TaskSection,
+        s: &TaskState,
+        p: &TaskState,
+        a2: f64,
+        da2: f64,
+        r: &mut RewardTerms,
+        out: &mut Option<Outcome>,
+    ) {
         let gq = s.grasp_quality(t.grasp_force);
         // Contact at the designated links, centred and opposed.
-        r.contact += 0.3 * (s.wrist3_contact as u8 as f64) + 0.3 * (s.upper_contact as u8 as f64) + 0.5 * gq;
-        r.approach -= 0.5 * (s.p_wrist3.z.abs() / (s.box_size[2] / 2.0)).min(1.0) + 0.5 * ((s.p_wrist3.x - (s.box_size[0] / 2.0 + 0.04)).max(0.0));
+        r.contact +=
+            0.3 * (s.wrist3_contact as u8 as f64) + 0.3 * (s.upper_contact as u8 as f64) + 0.5 * gq;
+        r.approach -= 0.5 * (s.p_wrist3.z.abs() / (s.box_size[2] / 2.0)).min(1.0)
+            + 0.5 * ((s.p_wrist3.x - (s.box_size[0] / 2.0 + 0.04)).max(0.0));
         let firm = gq >= 0.7 && s.f_wrist3.norm() >= t.grasp_force;
         r.penalty -= 2.0 * s.box_speed() + (s.robot_table as u8 as f64);
         if !self.latched {
@@ -202,7 +256,8 @@ impl Episode {
             r.penalty -= 0.005 * a2;
         } else {
             // Stable hold after the latch; motion and force variation are penalised.
-            r.penalty -= 0.05 * a2 + 0.05 * da2 + 0.01 * (s.f_wrist3.norm() - p.f_wrist3.norm()).abs();
+            r.penalty -=
+                0.05 * a2 + 0.05 * da2 + 0.01 * (s.f_wrist3.norm() - p.f_wrist3.norm()).abs();
             if gq >= 0.5 {
                 self.hold += 1;
                 r.hold += 1.0;
@@ -222,7 +277,15 @@ impl Episode {
         }
     }
 
-    fn lift(&mut self, t: &TaskSection, s: &TaskState, p: &TaskState, a2: f64, r: &mut RewardTerms, out: &mut Option<Outcome>) {
+    fn lift(
+        &mut self,
+        t: &TaskSection,
+        s: &TaskState,
+        p: &TaskState,
+        a2: f64,
+        r: &mut RewardTerms,
+        out: &mut Option<Outcome>,
+    ) {
         let gq = s.grasp_quality(t.grasp_force);
         let h = s.clearance;
         let dh = h - p.clearance;
@@ -267,13 +330,24 @@ impl Episode {
     }
 
     /// The teacher observation of this stage (CONTRACT §3), raw (the policy normalises it).
-    pub fn observation(&self, t: &TaskSection, g: &TaskGeometry, s: &TaskState, out: &mut Vec<f32>) {
+    pub fn observation(
+        &self,
+        t: &TaskSection,
+        g: &TaskGeometry,
+        s: &TaskState,
+        out: &mut Vec<f32>,
+    ) {
         let start = out.len();
         let mut put = |xs: &[f64]| out.extend(xs.iter().map(|v| *v as f32));
         put(&s.q);
         put(&s.qd);
         put(&self.prev_action);
-        let tn: Vec<f64> = s.tau.iter().zip(&g.torque_limit).map(|(a, b)| a / b).collect();
+        let tn: Vec<f64> = s
+            .tau
+            .iter()
+            .zip(&g.torque_limit)
+            .map(|(a, b)| a / b)
+            .collect();
         put(&tn);
         put(&s.box_size.map(|v| v / SIZE_SCALE));
         put(s.p_wrist3.as_slice());
@@ -289,7 +363,11 @@ impl Episode {
         let mut put = |xs: &[f64]| out.extend(xs.iter().map(|v| *v as f32));
         match self.stage {
             Stage::Reposition => put(&[(4.0 * s.yaw_err).sin(), (4.0 * s.yaw_err).cos()]),
-            Stage::Grasp => put(&[self.latched as u8 as f64, self.hold as f64 / t.grasp_hold_steps.max(1) as f64, self.loss as f64 / LOSS_MAX as f64]),
+            Stage::Grasp => put(&[
+                self.latched as u8 as f64,
+                self.hold as f64 / t.grasp_hold_steps.max(1) as f64,
+                self.loss as f64 / LOSS_MAX as f64,
+            ]),
             Stage::Lift => put(&[
                 s.grasp_quality(t.grasp_force),
                 self.confirmed as u8 as f64,

@@ -28,7 +28,9 @@ pub struct ScriptedTeacher {
 
 impl TeacherPolicy for ScriptedTeacher {
     fn act(&mut self, obs: &[f32], od: usize) -> Vec<f32> {
-        obs.chunks(od).flat_map(|o| scripted_action(self.stage, &self.cfg.task, self.cfg.sim.action_scale, o)).collect()
+        obs.chunks(od)
+            .flat_map(|o| scripted_action(self.stage, &self.cfg.task, self.cfg.sim.action_scale, o))
+            .collect()
     }
     fn name(&self) -> String {
         "scripted".into()
@@ -95,7 +97,10 @@ pub fn evaluate(
     while count < episodes {
         let a = policy.act(&obs, od);
         if let Some(i) = a.iter().position(|v| !v.is_finite()) {
-            return Err(TaskError::Sim(crate::sim::SimError::BadAction { index: i % 6, value: a[i] as f64 }));
+            return Err(TaskError::Sim(crate::sim::SimError::BadAction {
+                index: i % 6,
+                value: a[i] as f64,
+            }));
         }
         let r = env.step_checked(&a)?;
         obs = r.obs;
@@ -133,7 +138,8 @@ pub fn evaluate(
         seed,
         unintended_contact_episodes: all.iter().filter(|f| f.unintended_steps > 0).count(),
         robot_table_contact_episodes: all.iter().filter(|f| f.table_steps > 0).count(),
-        mean_unintended_contact_steps: all.iter().map(|f| f.unintended_steps as f64).sum::<f64>() / m,
+        mean_unintended_contact_steps: all.iter().map(|f| f.unintended_steps as f64).sum::<f64>()
+            / m,
         mean_episode_steps: all.iter().map(|f| f.steps as f64).sum::<f64>() / m,
         wall_s: t0.elapsed().as_secs_f64(),
     };
@@ -156,7 +162,10 @@ pub const HANDOFF_FORMAT: &str = "calm-handoff-1";
 
 impl Handoff {
     pub fn save(&self, path: &Path) -> Result<(), TaskError> {
-        let err = |m: String| TaskError::Handoff { path: path.display().to_string(), message: m };
+        let err = |m: String| TaskError::Handoff {
+            path: path.display().to_string(),
+            message: m,
+        };
         if let Some(d) = path.parent() {
             if !d.as_os_str().is_empty() {
                 std::fs::create_dir_all(d).map_err(|e| err(e.to_string()))?;
@@ -169,19 +178,33 @@ impl Handoff {
     /// Load and check a buffer; `for_stage` is the stage that will start from it (its states
     /// must come from the stage before).
     pub fn load(path: &Path, for_stage: Stage) -> Result<Handoff, TaskError> {
-        let err = |m: String| TaskError::Handoff { path: path.display().to_string(), message: m };
+        let err = |m: String| TaskError::Handoff {
+            path: path.display().to_string(),
+            message: m,
+        };
         let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        let h: Handoff = serde_json::from_str(&text).map_err(|e| err(format!("not a handoff buffer: {e}")))?;
+        let h: Handoff =
+            serde_json::from_str(&text).map_err(|e| err(format!("not a handoff buffer: {e}")))?;
         if h.format != HANDOFF_FORMAT {
-            return Err(err(format!("format '{}', expected '{HANDOFF_FORMAT}'", h.format)));
+            return Err(err(format!(
+                "format '{}', expected '{HANDOFF_FORMAT}'",
+                h.format
+            )));
         }
         let want = match for_stage {
             Stage::Grasp => Stage::Reposition,
             Stage::Lift => Stage::Grasp,
-            Stage::Reposition => return Err(err("the reposition stage starts from drawn scenes, not from a buffer".into())),
+            Stage::Reposition => {
+                return Err(err(
+                    "the reposition stage starts from drawn scenes, not from a buffer".into(),
+                ))
+            }
         };
         if h.stage != want {
-            return Err(err(format!("holds {:?} terminal states; the {:?} stage starts from {:?} states", h.stage, for_stage, want)));
+            return Err(err(format!(
+                "holds {:?} terminal states; the {:?} stage starts from {:?} states",
+                h.stage, for_stage, want
+            )));
         }
         if h.states.is_empty() {
             return Err(err("holds no states".into()));

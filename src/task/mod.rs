@@ -13,7 +13,12 @@ pub mod teacher;
 
 pub use env::{reposition_start, task_config, Finished, StageEnv, TaskError};
 pub use episode::{Episode, Outcome, RewardTerms, CONFIRM_STEPS, SQUEEZE_Q};
-pub use eval::{evaluate, EvalReport, Handoff, NetworkTeacher, ScriptedTeacher, TeacherPolicy, HANDOFF_FORMAT};
-pub use obs::{DeployableObs, ObsHistory, Stage, CORE_DIM, HISTORY_K, OBS_D, OBS_G, OBS_L, OBS_R, PRIVILEGED_BASE};
+pub use eval::{
+    evaluate, EvalReport, Handoff, NetworkTeacher, ScriptedTeacher, TeacherPolicy, HANDOFF_FORMAT,
+};
+pub use obs::{
+    DeployableObs, ObsHistory, Stage, CORE_DIM, HISTORY_K, OBS_D, OBS_G, OBS_L, OBS_R,
+    PRIVILEGED_BASE,
+};
 pub use scripted::scripted_action;
 pub use state::{wrap_quarter, TaskGeometry, TaskState, FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};

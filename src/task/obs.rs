@@ -108,7 +108,11 @@ impl Default for ObsHistory {
 
 impl ObsHistory {
     pub fn new() -> Self {
-        ObsHistory { rows: vec![[0.0; OBS_D]; HISTORY_K], head: 0, filled: false }
+        ObsHistory {
+            rows: vec![[0.0; OBS_D]; HISTORY_K],
+            head: 0,
+            filled: false,
+        }
     }
     /// Forget everything (episode start); the next push fills the whole history.
     pub fn reset(&mut self) {
@@ -126,6 +130,10 @@ impl ObsHistory {
     }
     /// `[K · 34]`, oldest first; `None` before the first push.
     pub fn flatten(&self) -> Option<Vec<f32>> {
-        self.filled.then(|| (0..HISTORY_K).flat_map(|i| self.rows[(self.head + i) % HISTORY_K]).collect())
+        self.filled.then(|| {
+            (0..HISTORY_K)
+                .flat_map(|i| self.rows[(self.head + i) % HISTORY_K])
+                .collect()
+        })
     }
 }

@@ -24,7 +24,9 @@ const F_U: usize = 45;
 const XI: usize = 51;
 
 fn norm3(o: &[f32], at: usize) -> f64 {
-    (o[at] as f64).hypot(o[at + 1] as f64).hypot(o[at + 2] as f64)
+    (o[at] as f64)
+        .hypot(o[at + 1] as f64)
+        .hypot(o[at + 2] as f64)
 }
 
 /// The scripted action of `stage` for one raw teacher observation; `scale` = sim.action_scale.
@@ -69,7 +71,11 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
         Stage::Lift => {
             let confirmed = o[XI + 1] > 0.5;
             let h = o[H] as f64 * t.lift_height;
-            a[1] = if confirmed && h < t.lift_height + 0.03 { 0.17 } else { 0.0 };
+            a[1] = if confirmed && h < t.lift_height + 0.03 {
+                0.17
+            } else {
+                0.0
+            };
             a[3] = if fw < 0.5 * t.grasp_force { -0.05 } else { 0.0 };
         }
     }

@@ -31,12 +31,24 @@ impl TaskGeometry {
     pub fn new(cfg: &Config, model: &RobotModel) -> Self {
         let s = &cfg.scene;
         let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), s.table_tilt);
-        let table_top = Isometry3::from_parts(Translation3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0), tilt);
-        let off = Vector3::new(s.task_origin_xy[0] - s.table_center_xy[0], s.task_origin_xy[1] - s.table_center_xy[1], 0.0);
+        let table_top = Isometry3::from_parts(
+            Translation3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0),
+            tilt,
+        );
+        let off = Vector3::new(
+            s.task_origin_xy[0] - s.table_center_xy[0],
+            s.task_origin_xy[1] - s.table_center_xy[1],
+            0.0,
+        );
         let task = table_top * Isometry3::translation(off.x, off.y, 0.0);
         let centre = |body: usize, pick: &dyn Fn(&str) -> bool| -> Point3<f64> {
             let cs: Vec<_> = model.colliders.iter().filter(|(b, _)| *b == body).collect();
-            let c = cs.iter().find(|(_, c)| pick(&c.name)).or(cs.last()).map(|(_, c)| c.origin.translation.vector).unwrap_or_default();
+            let c = cs
+                .iter()
+                .find(|(_, c)| pick(&c.name))
+                .or(cs.last())
+                .map(|(_, c)| c.origin.translation.vector)
+                .unwrap_or_default();
             Point3::from(c)
         };
         TaskGeometry {

@@ -10,9 +10,21 @@ use crate::ppo::{Ppo, PpoError};
 pub fn load_teacher(dir: &Path, stage: Stage) -> Result<NetworkTeacher, PpoError> {
     let (policy, norm, arch) = Ppo::load_policy(dir)?;
     if arch.obs_dim != stage.teacher_obs_dim() || arch.act_dim != 6 {
-        return Err(PpoError::Checkpoint { path: dir.display().to_string(), message: format!("policy takes {} observations, the {:?} teacher {}", arch.obs_dim, stage, stage.teacher_obs_dim()) });
+        return Err(PpoError::Checkpoint {
+            path: dir.display().to_string(),
+            message: format!(
+                "policy takes {} observations, the {:?} teacher {}",
+                arch.obs_dim,
+                stage,
+                stage.teacher_obs_dim()
+            ),
+        });
     }
-    Ok(NetworkTeacher { policy, norm, label: dir.display().to_string() })
+    Ok(NetworkTeacher {
+        policy,
+        norm,
+        label: dir.display().to_string(),
+    })
 }
 
 use std::io::Write;
@@ -79,33 +91,75 @@ pub struct TeacherOutcome {
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> TaskError {
-    TaskError::Handoff { path: path.display().to_string(), message: e.to_string() }
+    TaskError::Handoff {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 /// The policy architecture of a teacher for `stage` under `cfg`.
 pub fn teacher_arch(cfg: &Config, stage: Stage) -> PolicyArch {
-    PolicyArch { obs_dim: stage.teacher_obs_dim(), act_dim: 6, hidden: cfg.ppo.hidden.clone(), activation: cfg.ppo.activation.clone(), init_log_std: cfg.ppo.init_log_std }
+    PolicyArch {
+        obs_dim: stage.teacher_obs_dim(),
+        act_dim: 6,
+        hidden: cfg.ppo.hidden.clone(),
+        activation: cfg.ppo.activation.clone(),
+        init_log_std: cfg.ppo.init_log_std,
+    }
 }
 
 /// Collect DAgger-relabelled data and clone the script into `ppo`'s actor.
-fn warm_start(job: &TeacherJob, ppo: &mut Ppo, mut log: impl FnMut(&str)) -> Result<BcReport, TaskError> {
+fn warm_start(
+    job: &TeacherJob,
+    ppo: &mut Ppo,
+    mut log: impl FnMut(&str),
+) -> Result<BcReport, TaskError> {
     let t0 = std::time::Instant::now();
     let tc = &job.cfg.teacher;
-    let mut env = StageEnv::new(&job.cfg, job.stage, job.cfg.ppo.num_envs, job.seed ^ 0xB0C, job.threads, job.resets.clone())?;
+    let mut env = StageEnv::new(
+        &job.cfg,
+        job.stage,
+        job.cfg.ppo.num_envs,
+        job.seed ^ 0xB0C,
+        job.threads,
+        job.resets.clone(),
+    )?;
     let od = env.obs_dim();
     let mut rng = ChaCha8Rng::seed_from_u64(job.seed ^ 0xDA66E5);
     let noise = Normal::new(0.0, tc.bc_noise.max(1e-12)).expect("finite std");
     let (mut all_obs, mut all_act) = (vec![], vec![]);
-    let mut rep = BcReport { rounds: tc.bc_rounds, samples: 0, mse: vec![], collect_success: vec![], wall_s: 0.0 };
+    let mut rep = BcReport {
+        rounds: tc.bc_rounds,
+        samples: 0,
+        mse: vec![],
+        collect_success: vec![],
+        wall_s: 0.0,
+    };
     let scale = job.cfg.sim.action_scale;
     for round in 0..tc.bc_rounds {
         let mut obs = env.observations();
         let (mut ok, mut ended) = (0usize, 0usize);
         let policy = ppo.policy();
         for _ in 0..tc.bc_steps {
-            let labels: Vec<f32> = obs.chunks(od).flat_map(|o| scripted_action(job.stage, &job.cfg.task, scale, o)).collect();
-            let exec = if round == 0 { labels.clone() } else { Ppo::act_mean(&policy, &ppo.norm, &obs, od) };
-            let exec: Vec<f32> = exec.iter().map(|a| if tc.bc_noise > 0.0 { (a + noise.sample(&mut rng) as f32).clamp(-1.0, 1.0) } else { *a }).collect();
+            let labels: Vec<f32> = obs
+                .chunks(od)
+                .flat_map(|o| scripted_action(job.stage, &job.cfg.task, scale, o))
+                .collect();
+            let exec = if round == 0 {
+                labels.clone()
+            } else {
+                Ppo::act_mean(&policy, &ppo.norm, &obs, od)
+            };
+            let exec: Vec<f32> = exec
+                .iter()
+                .map(|a| {
+                    if tc.bc_noise > 0.0 {
+                        (a + noise.sample(&mut rng) as f32).clamp(-1.0, 1.0)
+                    } else {
+                        *a
+                    }
+                })
+                .collect();
             all_obs.extend_from_slice(&obs);
             all_act.extend_from_slice(&labels);
             let r = env.step_checked(&exec)?;
@@ -116,10 +170,18 @@ fn warm_start(job: &TeacherJob, ppo: &mut Ppo, mut log: impl FnMut(&str)) -> Res
             obs = r.obs;
         }
         let _ = env.take_finished();
-        rep.collect_success.push(if ended > 0 { ok as f64 / ended as f64 } else { f64::NAN });
+        rep.collect_success.push(if ended > 0 {
+            ok as f64 / ended as f64
+        } else {
+            f64::NAN
+        });
         let mse = ppo.behaviour_clone(&all_obs, &all_act, tc.bc_epochs, tc.bc_batch, tc.bc_lr)?;
         rep.mse.push(mse);
-        log(&format!("bc round {round}: {} samples, mse {mse:.5}, success while collecting {:.2}", all_obs.len() / od, rep.collect_success[round]));
+        log(&format!(
+            "bc round {round}: {} samples, mse {mse:.5}, success while collecting {:.2}",
+            all_obs.len() / od,
+            rep.collect_success[round]
+        ));
     }
     rep.samples = all_obs.len() / od;
     rep.wall_s = t0.elapsed().as_secs_f64();
@@ -144,15 +206,26 @@ fn save_checkpoint(ppo: &Ppo, ck: &Path) -> Result<(), TaskError> {
 
 /// The checkpoint to resume from: `ck`, or `ck.old` if a kill fell between the two renames.
 fn resume_point(ck: &Path) -> Option<PathBuf> {
-    [ck.to_path_buf(), ck.with_extension("old")].into_iter().find(|d| d.join("state.json").exists())
+    [ck.to_path_buf(), ck.with_extension("old")]
+        .into_iter()
+        .find(|d| d.join("state.json").exists())
 }
 
 /// Metrics lines of a resumed run: keep those up to the checkpoint's iteration.
 fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
     // Lines are read as plain JSON: NaN metrics (no episode ended in an iteration) are `null`.
-    let iteration = |l: &str| serde_json::from_str::<serde_json::Value>(l).ok().and_then(|v| v["iteration"].as_u64());
-    let kept: Vec<&str> = text.lines().filter(|l| iteration(l).is_some_and(|i| i as usize <= upto)).collect();
+    let iteration = |l: &str| {
+        serde_json::from_str::<serde_json::Value>(l)
+            .ok()
+            .and_then(|v| v["iteration"].as_u64())
+    };
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| iteration(l).is_some_and(|i| i as usize <= upto))
+        .collect();
     let mut body = kept.join("\n");
     if !body.is_empty() {
         body.push('\n');
@@ -163,7 +236,10 @@ fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
 /// The learning curve PNG from the metrics log.
 pub fn plot_curve(log: &Path, png: &Path, stage: Stage) -> Result<(), TaskError> {
     let text = std::fs::read_to_string(log).map_err(|e| io_err(log, e))?;
-    let rows: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let rows: Vec<serde_json::Value> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
     if rows.is_empty() {
         return Ok(());
     }
@@ -183,16 +259,43 @@ pub fn plot_curve(log: &Path, png: &Path, stage: Stage) -> Result<(), TaskError>
             .collect::<Vec<f64>>()
     };
     let panels = vec![
-        ("mean return".to_string(), vec![("return".to_string(), col(&|r| num(r, "mean_return")))]),
-        ("stage success rate (stochastic policy)".to_string(), vec![("success".to_string(), col(&|r| num(r, "success_rate")))]),
-        ("KL".to_string(), vec![("kl".to_string(), col(&|r| num(r, "kl")))]),
-        ("learning rate x 1000, entropy / 10".to_string(), vec![("lr x 1000".to_string(), col(&|r| num(r, "lr") * 1000.0)), ("entropy/10".to_string(), col(&|r| num(r, "entropy") / 10.0))]),
+        (
+            "mean return".to_string(),
+            vec![("return".to_string(), col(&|r| num(r, "mean_return")))],
+        ),
+        (
+            "stage success rate (stochastic policy)".to_string(),
+            vec![("success".to_string(), col(&|r| num(r, "success_rate")))],
+        ),
+        (
+            "KL".to_string(),
+            vec![("kl".to_string(), col(&|r| num(r, "kl")))],
+        ),
+        (
+            "learning rate x 1000, entropy / 10".to_string(),
+            vec![
+                ("lr x 1000".to_string(), col(&|r| num(r, "lr") * 1000.0)),
+                ("entropy/10".to_string(), col(&|r| num(r, "entropy") / 10.0)),
+            ],
+        ),
     ];
-    crate::report::line_panels_x(png, &format!("{stage:?} teacher: PPO after the warm start"), "PPO iteration", &t, &panels, "").map_err(|e| io_err(png, e))
+    crate::report::line_panels_x(
+        png,
+        &format!("{stage:?} teacher: PPO after the warm start"),
+        "PPO iteration",
+        &t,
+        &panels,
+        "",
+    )
+    .map_err(|e| io_err(png, e))
 }
 
 /// Train a teacher: warm start (unless resuming), PPO with checkpoints, final evaluation.
-pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats), mut log: impl FnMut(&str)) -> Result<TeacherOutcome, TaskError> {
+pub fn train_teacher(
+    job: &TeacherJob,
+    mut on_iter: impl FnMut(&IterationStats),
+    mut log: impl FnMut(&str),
+) -> Result<TeacherOutcome, TaskError> {
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(&job.out).map_err(|e| io_err(&job.out, e))?;
     let ck = job.out.join("checkpoint");
@@ -216,7 +319,8 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
         if tc.bc_rounds > 0 {
             let r = warm_start(job, &mut p, &mut log)?;
             let text = serde_json::to_string_pretty(&r).map_err(|e| io_err(&job.out, e))?;
-            crate::report::write_atomic(&job.out.join("bc.json"), &text).map_err(|e| io_err(&job.out, e))?;
+            crate::report::write_atomic(&job.out.join("bc.json"), &text)
+                .map_err(|e| io_err(&job.out, e))?;
             bc = Some(r);
             p.set_log_std(tc.init_log_std);
             p.lr = tc.ppo_lr.clamp(job.cfg.ppo.lr_min, job.cfg.ppo.lr_max);
@@ -226,23 +330,66 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
         p
     };
     if bc.is_none() {
-        bc = std::fs::read_to_string(job.out.join("bc.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+        bc = std::fs::read_to_string(job.out.join("bc.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
     }
     if job.stage != Stage::Reposition {
-        let prev = if job.stage == Stage::Grasp { Stage::Reposition } else { Stage::Grasp };
-        Handoff { format: HANDOFF_FORMAT.into(), stage: prev, policy: "training resets".into(), states: job.resets.clone() }.save(&job.out.join("resets.json"))?;
+        let prev = if job.stage == Stage::Grasp {
+            Stage::Reposition
+        } else {
+            Stage::Grasp
+        };
+        Handoff {
+            format: HANDOFF_FORMAT.into(),
+            stage: prev,
+            policy: "training resets".into(),
+            states: job.resets.clone(),
+        }
+        .save(&job.out.join("resets.json"))?;
     }
-    let mut env = StageEnv::new(&job.cfg, job.stage, job.cfg.ppo.num_envs, job.seed.wrapping_add(ppo.iteration as u64 * 7919), job.threads, job.resets.clone())?;
-    let mut file = std::fs::OpenOptions::new().create(true).append(true).open(&metrics).map_err(|e| io_err(&metrics, e))?;
-    let deadline = job.max_minutes.map(|m| t0 + std::time::Duration::from_secs_f64(m * 60.0));
+    let mut env = StageEnv::new(
+        &job.cfg,
+        job.stage,
+        job.cfg.ppo.num_envs,
+        job.seed.wrapping_add(ppo.iteration as u64 * 7919),
+        job.threads,
+        job.resets.clone(),
+    )?;
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics)
+        .map_err(|e| io_err(&metrics, e))?;
+    let deadline = job
+        .max_minutes
+        .map(|m| t0 + std::time::Duration::from_secs_f64(m * 60.0));
     // Model selection: the deterministic policy's success on held-apart seeds.
     let best_dir = job.out.join("best");
     let best_file = job.out.join("selection.json");
-    let mut sel: Selection = std::fs::read_to_string(&best_file).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
+    let mut sel: Selection = std::fs::read_to_string(&best_file)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
     sel.history.retain(|(i, _)| *i <= ppo.iteration);
     let select = |ppo: &Ppo, sel: &mut Selection| -> Result<(), TaskError> {
-        let mut t = NetworkTeacher { policy: ppo.policy(), norm: ppo.norm.clone(), label: "selection".into() };
-        let (r, _) = evaluate(&job.cfg, job.stage, &mut t, tc.select_episodes, 64, job.seed.wrapping_add(500_000), job.threads, job.resets.clone(), false, |_| {})?;
+        let mut t = NetworkTeacher {
+            policy: ppo.policy(),
+            norm: ppo.norm.clone(),
+            label: "selection".into(),
+        };
+        let (r, _) = evaluate(
+            &job.cfg,
+            job.stage,
+            &mut t,
+            tc.select_episodes,
+            64,
+            job.seed.wrapping_add(500_000),
+            job.threads,
+            job.resets.clone(),
+            false,
+            |_| {},
+        )?;
         sel.history.push((ppo.iteration, r.success_rate));
         if sel.best_iteration.is_none() || r.success_rate >= sel.best_success {
             sel.best_iteration = Some(ppo.iteration);
@@ -254,7 +401,10 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
     };
     if sel.best_iteration.is_none() {
         select(&ppo, &mut sel)?;
-        log(&format!("iteration {}: deterministic success {:.3} on {} selection episodes", ppo.iteration, sel.best_success, tc.select_episodes));
+        log(&format!(
+            "iteration {}: deterministic success {:.3} on {} selection episodes",
+            ppo.iteration, sel.best_success, tc.select_episodes
+        ));
     }
     while ppo.iteration < tc.iterations {
         if deadline.is_some_and(|d| std::time::Instant::now() > d) {
@@ -263,11 +413,22 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
         ppo.actor_frozen = ppo.iteration < tc.critic_warmup && tc.bc_rounds > 0;
         ppo.norm_frozen = tc.freeze_normalizer && tc.bc_rounds > 0;
         let st = ppo.iterate(&mut env)?;
-        writeln!(file, "{}", serde_json::to_string(&st).map_err(|e| io_err(&metrics, e))?).map_err(|e| io_err(&metrics, e))?;
+        writeln!(
+            file,
+            "{}",
+            serde_json::to_string(&st).map_err(|e| io_err(&metrics, e))?
+        )
+        .map_err(|e| io_err(&metrics, e))?;
         on_iter(&st);
         if ppo.iteration % tc.select_every == 0 {
             select(&ppo, &mut sel)?;
-            log(&format!("iteration {}: deterministic success {:.3} (best {:.3} at {})", ppo.iteration, sel.history.last().map(|h| h.1).unwrap_or(f64::NAN), sel.best_success, sel.best_iteration.unwrap_or(0)));
+            log(&format!(
+                "iteration {}: deterministic success {:.3} (best {:.3} at {})",
+                ppo.iteration,
+                sel.history.last().map(|h| h.1).unwrap_or(f64::NAN),
+                sel.best_success,
+                sel.best_iteration.unwrap_or(0)
+            ));
         }
         if ppo.iteration % job.cfg.ppo.save_every == 0 {
             file.flush().map_err(|e| io_err(&metrics, e))?;
@@ -287,15 +448,40 @@ pub fn train_teacher(job: &TeacherJob, mut on_iter: impl FnMut(&IterationStats),
         best.save(&job.out).map_err(|e| io_err(&job.out, e))?;
         let mut teacher = load_teacher(&job.out, job.stage).map_err(|e| io_err(&job.out, e))?;
         teacher.label = format!("teacher-{}", stage_label(job.stage));
-        let (r, _) = evaluate(&job.cfg, job.stage, &mut teacher, tc.eval_episodes, 64, job.seed.wrapping_add(1_000_000), job.threads, job.resets.clone(), false, |_| {})?;
-        log(&format!("evaluation: {}/{} successes", r.successes, r.episodes));
+        let (r, _) = evaluate(
+            &job.cfg,
+            job.stage,
+            &mut teacher,
+            tc.eval_episodes,
+            64,
+            job.seed.wrapping_add(1_000_000),
+            job.threads,
+            job.resets.clone(),
+            false,
+            |_| {},
+        )?;
+        log(&format!(
+            "evaluation: {}/{} successes",
+            r.successes, r.episodes
+        ));
         eval = Some(r);
     }
-    let out = TeacherOutcome { stage: job.stage, iterations: ppo.iteration, finished, bc, selected_iteration: sel.best_iteration, selection_success: sel.best_success, eval, train_wall_s };
+    let out = TeacherOutcome {
+        stage: job.stage,
+        iterations: ppo.iteration,
+        finished,
+        bc,
+        selected_iteration: sel.best_iteration,
+        selection_success: sel.best_success,
+        eval,
+        train_wall_s,
+    };
     let text = serde_json::to_string_pretty(&out).map_err(|e| io_err(&job.out, e))?;
-    crate::report::write_atomic(&job.out.join("metrics.json"), &text).map_err(|e| io_err(&job.out, e))?;
+    crate::report::write_atomic(&job.out.join("metrics.json"), &text)
+        .map_err(|e| io_err(&job.out, e))?;
     let cfg_text = toml::to_string(&job.cfg).map_err(|e| io_err(&job.out, e))?;
-    crate::report::write_atomic(&job.out.join("config.toml"), &cfg_text).map_err(|e| io_err(&job.out, e))?;
+    crate::report::write_atomic(&job.out.join("config.toml"), &cfg_text)
+        .map_err(|e| io_err(&job.out, e))?;
     Ok(out)
 }
 

@@ -17,7 +17,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::actuator::models::{quantize, ripple, stribeck_magnitude, Backlash, DelayLine, FirstOrderLag};
+use crate::actuator::models::{
+    quantize, ripple, stribeck_magnitude, Backlash, DelayLine, FirstOrderLag,
+};
 use crate::actuator::{drive_gains, EffectKind as K, Effects};
 use crate::config::Config;
 use crate::hardware::{validate_command, Hardware, HardwareError, HardwareState, JointCommand};
@@ -69,7 +71,10 @@ pub fn twin_model(base: &RobotModel, effects: &Effects) -> RobotModel {
     }
     if let Some(p) = effects.get(K::Payload).next() {
         let c = p.param("com");
-        let payload = Payload { mass: p.param("mass")[0], com: nalgebra::Vector3::new(c[0], c[1], c[2]) };
+        let payload = Payload {
+            mass: p.param("mass")[0],
+            com: nalgebra::Vector3::new(c[0], c[1], c[2]),
+        };
         m.inertials = m.inertials_with(Some(&payload));
     }
     m
@@ -121,10 +126,18 @@ impl Twin {
         let q0 = cfg.sim.home_q;
         Ok(Twin {
             k_drive: drive_gains(cfg.robot.model),
-            delay_q: (0..DOF).map(|j| DelayLine::new(fx.delay[j], dt, q0[j])).collect(),
-            delay_qd: (0..DOF).map(|j| DelayLine::new(fx.delay[j], dt, 0.0)).collect(),
-            backlash: (0..DOF).map(|j| Backlash::new(fx.backlash[j], q0[j])).collect(),
-            lag: (0..DOF).map(|j| FirstOrderLag::new(fx.lag[j], dt)).collect(),
+            delay_q: (0..DOF)
+                .map(|j| DelayLine::new(fx.delay[j], dt, q0[j]))
+                .collect(),
+            delay_qd: (0..DOF)
+                .map(|j| DelayLine::new(fx.delay[j], dt, 0.0))
+                .collect(),
+            backlash: (0..DOF)
+                .map(|j| Backlash::new(fx.backlash[j], q0[j]))
+                .collect(),
+            lag: (0..DOF)
+                .map(|j| FirstOrderLag::new(fx.lag[j], dt))
+                .collect(),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7475_7769_6e00),
             world,
             fx,
@@ -159,7 +172,11 @@ impl Hardware for Twin {
         for j in 0..DOF {
             let qc = self.delay_q[j].push(cmd.q[j]);
             let qdc = self.delay_qd[j].push(cmd.qd[j]);
-            let (ql, engaged) = if self.fx.backlash[j] > 0.0 { self.backlash[j].update(qc) } else { (qc, true) };
+            let (ql, engaged) = if self.fx.backlash[j] > 0.0 {
+                self.backlash[j].update(qc)
+            } else {
+                (qc, true)
+            };
             tq[j] = ql;
             tqd[j] = if engaged { qdc } else { 0.0 };
         }
@@ -168,11 +185,14 @@ impl Hardware for Twin {
         let qd = *self.world.qd();
         let tau_prev = *self.world.tau();
         let dry: Joints = std::array::from_fn(|j| {
-            let s = self.fx.stribeck[j].map(|(st, sc, v)| stribeck_magnitude(qd[j], st, sc, v)).unwrap_or(0.0);
+            let s = self.fx.stribeck[j]
+                .map(|(st, sc, v)| stribeck_magnitude(qd[j], st, sc, v))
+                .unwrap_or(0.0);
             self.fx.coulomb[j] + s + self.fx.load[j] * tau_prev[j].abs()
         });
         self.world.set_dry_friction(&dry);
-        let dist: Joints = std::array::from_fn(|j| ripple(q[j], self.fx.ripple[j].0, self.fx.ripple[j].1));
+        let dist: Joints =
+            std::array::from_fn(|j| ripple(q[j], self.fx.ripple[j].0, self.fx.ripple[j].1));
         self.world.set_disturbance(&dist);
         self.world.step();
         let tau = *self.world.tau();
@@ -181,9 +201,18 @@ impl Hardware for Twin {
             let raw = tau[j] / (self.k_drive[j] * self.fx.kt_scale[j]);
             let lagged = self.lag[j].update(raw);
             let (std, quantum) = self.fx.noise[j];
-            let noisy = if std > 0.0 { lagged + Normal::new(0.0, std).unwrap().sample(&mut self.rng) } else { lagged };
+            let noisy = if std > 0.0 {
+                lagged + Normal::new(0.0, std).unwrap().sample(&mut self.rng)
+            } else {
+                lagged
+            };
             current[j] = quantize(noisy, quantum);
         }
-        Ok(HardwareState { time: self.world.time(), q: *self.world.q(), qd: *self.world.qd(), current })
+        Ok(HardwareState {
+            time: self.world.time(),
+            q: *self.world.q(),
+            qd: *self.world.qd(),
+            current,
+        })
     }
 }
