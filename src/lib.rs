@@ -7,7 +7,6 @@ pub mod actuator;
 pub mod cli;
 pub mod collect;
 pub mod config;
-pub mod error;
 pub mod gap;
 pub mod hardware;
 pub mod mapper;
@@ -19,5 +18,3 @@ pub mod robot;
 pub mod sim;
 pub mod task;
 pub mod twin;
-
-pub use error::{CalmError, Result};

@@ -12,11 +12,32 @@ fn builtin_profiles_load_and_validate() {
 }
 
 #[test]
-fn shipped_files_on_disk_match_the_builtins() {
+fn profiles_round_trip_through_their_toml_and_the_paper_profile_has_the_papers_settings() {
+    // What `calm config` prints is a config file that loads back to the same configuration.
     for p in ["quick", "paper"] {
-        let path = format!("{}/configs/{p}.toml", env!("CARGO_MANIFEST_DIR"));
-        Config::load(std::path::Path::new(&path)).unwrap();
+        let c = Config::profile(p).unwrap();
+        let text = toml::to_string(&c).unwrap();
+        let back = Config::from_toml(&text, "printed.toml").unwrap();
+        assert_eq!(
+            serde_json::to_value(&c).unwrap(),
+            serde_json::to_value(&back).unwrap(),
+            "{p}: the printed configuration does not load back to itself"
+        );
     }
+    // The paper's rates and mapper (docs/CONTRACT.md §1, §4).
+    let paper = Config::profile("paper").unwrap();
+    assert_eq!((paper.sim.physics_hz, paper.sim.policy_hz), (120.0, 30.0));
+    let m = &paper.mapper;
+    assert_eq!((m.history, m.horizon), (120, 60));
+    let t = &m.transformer;
+    assert_eq!((t.d_model, t.layers, t.heads), (128, 4, 8));
+    // Files written with the former key names (`pd_substeps`, `substeps`) still load.
+    let old = calm::config::PROFILES[0]
+        .1
+        .replacen("pd_updates = ", "pd_substeps = ", 1)
+        .replacen("solver_iterations = ", "substeps = ", 1);
+    let c = Config::from_toml(&old, "old.toml").unwrap();
+    assert_eq!((c.sim.pd_updates, c.sim.solver_iterations), (1, 2));
 }
 
 fn quick_with(from: &str, to: &str) -> String {
@@ -27,7 +48,10 @@ fn quick_with(from: &str, to: &str) -> String {
 
 #[test]
 fn unknown_key_is_named() {
-    let t = quick_with("\nsubsteps = 2", "\nsubsteps = 2\nsubstepz = 2");
+    let t = quick_with(
+        "\nsolver_iterations = 2",
+        "\nsolver_iterations = 2\nsubstepz = 2",
+    );
     let e = Config::from_toml(&t, "my.toml").unwrap_err();
     let s = e.to_string();
     assert!(matches!(e, ConfigError::Field { .. }), "{s}");
@@ -36,9 +60,9 @@ fn unknown_key_is_named() {
 
 #[test]
 fn wrong_type_names_the_key_path() {
-    let t = quick_with("\nsubsteps = 2", "\nsubsteps = \"four\"");
+    let t = quick_with("\nsolver_iterations = 2", "\nsolver_iterations = \"four\"");
     let s = Config::from_toml(&t, "my.toml").unwrap_err().to_string();
-    assert!(s.contains("sim.substeps"), "{s}");
+    assert!(s.contains("sim.solver_iterations"), "{s}");
 }
 
 #[test]
@@ -54,7 +78,11 @@ fn wrong_count_names_the_key() {
 #[test]
 fn invalid_values_are_rejected_with_key_and_reason() {
     let cases = [
-        ("\nsubsteps = 2", "\nsubsteps = 0", "sim.substeps"),
+        (
+            "\nsolver_iterations = 2",
+            "\nsolver_iterations = 0",
+            "sim.solver_iterations",
+        ),
         ("policy_hz = 30.0", "policy_hz = 50.0", "sim.policy_hz"),
         ("box_mass = 0.5", "box_mass = -0.5", "scene.box_mass"),
         (

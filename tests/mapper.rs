@@ -426,7 +426,7 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
             .unwrap();
     assert!(out.best_heldout_loss.is_finite() && out.curve[0].train_loss.is_finite());
     assert_eq!(
-        model.norm.anchor_lag, 3,
+        model.norm().anchor_lag, 3,
         "positions relative to the first of the 4 supervised tokens"
     );
     let e = calm::mapper::train::train(job(2, tiny_transformer(), true), &mut |_, _, _, _| {})
@@ -452,7 +452,7 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
         &mut |_, _, _, _| {},
     )
     .unwrap();
-    assert_eq!(gru.norm.anchor_lag, 2);
+    assert_eq!(gru.norm().anchor_lag, 2);
 }
 
 #[test]
@@ -530,8 +530,8 @@ fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() 
     // Streaming from the episode start: every 4th push equals the batch forecast's first step
     // of the window ending there (once a full history has arrived).
     let mut s = StreamingNet::new(
-        loaded.net.clone().unwrap(),
-        loaded.norm.clone(),
+        loaded.net().cloned().unwrap(),
+        loaded.norm().clone(),
         cfg.history,
         4,
     );

@@ -122,7 +122,8 @@ fn bench_sim_prints_one_json_object() {
         "policy_steps_per_s",
         "envs",
         "threads",
-        "substeps",
+        "solver_iterations",
+        "pd_updates",
     ] {
         assert!(v.get(k).is_some(), "missing {k}");
     }

@@ -3,10 +3,10 @@
 //! friction (so the check is not vacuous).
 
 use calm::config::Config;
-use calm::sim::feasibility::{run_squeeze_lift, squeeze_lift_config};
 use calm::sim::Env;
+use calm::task::squeeze_lift::{run_squeeze_lift, squeeze_lift_config};
 
-fn lift(profile: &str, mass: f64, friction: f64) -> calm::sim::feasibility::LiftOutcome {
+fn lift(profile: &str, mass: f64, friction: f64) -> calm::task::squeeze_lift::LiftOutcome {
     let cfg = squeeze_lift_config(&Config::profile(profile).unwrap(), mass, friction);
     let mut env = Env::new(&cfg, 0).unwrap();
     run_squeeze_lift(&mut env, 12.0, |_, _| Ok(())).unwrap()

@@ -25,7 +25,17 @@ fn scripted_states(
         stage,
         cfg: c.clone(),
     };
-    evaluate(&c, stage, &mut p, episodes, 8, 3, 0, resets, true, |_| {}).unwrap()
+    let job = calm::task::EvalJob {
+        cfg: &c,
+        stage,
+        episodes,
+        num_envs: 8,
+        seed: 3,
+        threads: 0,
+        resets,
+        keep_terminal: true,
+    };
+    evaluate(job, &mut p, |_| {}).unwrap()
 }
 
 #[test]

@@ -1,11 +1,6 @@
 //! The effect models as plain functions and small state machines over joint signals. The twin
 //! runs them; the gap diagnosis fits them — one definition, two uses.
 
-/// Smoothed sign used where a friction *value* (not a constraint) is needed: tanh(v / v_s).
-pub fn smooth_sign(v: f64, v_s: f64) -> f64 {
-    (v / v_s).tanh()
-}
-
 /// Stribeck friction magnitude at speed |v|: τ_c + (τ_s − τ_c)·exp(−(v/v_s)²).
 pub fn stribeck_magnitude(v: f64, static_torque: f64, coulomb_torque: f64, velocity: f64) -> f64 {
     coulomb_torque + (static_torque - coulomb_torque) * (-(v / velocity).powi(2)).exp()

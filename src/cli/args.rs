@@ -1,6 +1,6 @@
 //! Parsing of numeric list arguments such as `--q 0,-1.57,0,0,0,0`.
 
-use crate::CalmError;
+use super::error::CalmError;
 
 /// Parse `n` comma-separated finite numbers for argument `arg`.
 pub fn parse_vec(arg: &str, text: &str, n: usize) -> Result<Vec<f64>, CalmError> {

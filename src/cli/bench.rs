@@ -3,7 +3,9 @@
 use clap::{Args, Subcommand};
 
 use super::common::ProfileArgs;
-use crate::{CalmError, Result};
+use super::error::{CalmError, Result};
+use super::output::{emit, pretty};
+use crate::mapper::{LearnedKind, Recipe};
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCmd {
@@ -79,15 +81,18 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             }
             let cfg = a.profile.load()?;
             let r = crate::sim::bench::bench_sim(&cfg, a.envs, a.seconds, a.threads, a.seed)?;
-            if a.json {
-                println!("{}", serde_json::to_string(&r).unwrap_or_default());
-            } else {
-                println!(
-                    "{} envs on {} threads: {:.0} policy steps/s, {:.0} physics steps/s (substeps {}, pd_substeps {})",
-                    r.envs, r.threads, r.policy_steps_per_s, r.physics_steps_per_s, r.substeps, r.pd_substeps
-                );
-            }
-            Ok(())
+            emit(a.json, &r, |r| {
+                format!(
+                    "{} envs on {} threads: {:.0} policy steps/s, {:.0} physics steps/s \
+                     (pd_updates {}, solver_iterations {})",
+                    r.envs,
+                    r.threads,
+                    r.policy_steps_per_s,
+                    r.physics_steps_per_s,
+                    r.pd_updates,
+                    r.solver_iterations
+                )
+            })
         }
         BenchCmd::Ppo(a) => {
             if a.obs_dim == 0 || !(a.sim_seconds > 0.0) {
@@ -97,45 +102,64 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 ));
             }
             let cfg = a.profile.load()?;
-            let r =
-                crate::ppo::bench::bench_ppo(&cfg, a.obs_dim, a.iterations, a.sim_seconds, a.seed)?;
-            if a.json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!(
-                    "update {:.0} samples/s (minibatch {}), policy {:.0} steps/s, sim {:.0} steps/s ({} envs), collection {:.0}, whole iterations {:.0} env steps/s",
-                    r.update_samples_per_s, r.minibatch, r.policy_samples_per_s, r.sim_policy_steps_per_s, r.sim_envs, r.collection_steps_per_s, r.overall_steps_per_s
-                );
-            }
-            Ok(())
+            let trainer = crate::ppo::bench::bench_ppo(&cfg.ppo, a.obs_dim, a.iterations, a.seed)?;
+            let sim_envs = 16;
+            let sim = crate::sim::bench::bench_sim(&cfg, sim_envs, a.sim_seconds, 0, a.seed)?;
+            let r = trainer.with_sim(sim.policy_steps_per_s, sim_envs);
+            emit(a.json, &r, |r| {
+                format!(
+                    "update {:.0} samples/s (minibatch {}), policy {:.0} steps/s, sim {:.0} \
+                     steps/s ({} envs), collection {:.0}, whole iterations {:.0} env steps/s",
+                    r.trainer.update_samples_per_s,
+                    r.trainer.minibatch,
+                    r.trainer.policy_samples_per_s,
+                    r.sim_policy_steps_per_s,
+                    r.sim_envs,
+                    r.collection_steps_per_s,
+                    r.overall_steps_per_s
+                )
+            })
         }
         BenchCmd::Mapper(a) => {
             let cfg = a.profile.load()?;
             let mut out = Vec::new();
-            for (name, arch, lr) in crate::mapper::bench::archs(&cfg.mapper) {
-                if !a.models.is_empty() && !a.models.iter().any(|m| m == name) {
+            for kind in LearnedKind::ALL {
+                if !a.models.is_empty() && !a.models.iter().any(|m| m == kind.name()) {
                     continue;
                 }
+                let recipe = Recipe::for_kind(kind, &cfg.mapper);
                 let r = crate::mapper::bench::bench_model(
-                    name,
-                    &arch,
-                    lr,
+                    kind.name(),
+                    &recipe.arch,
+                    recipe.lr,
                     &cfg.mapper,
                     a.batches,
                     a.seed,
                 );
                 eprintln!(
-                    "{name:12} {:>9} params  train {:8.1} samples/s ({:.0} ms/batch of {})  stream {:.0} µs/step, {:.0} µs/inference",
-                    r.params, r.train_samples_per_s, r.train_ms_per_batch, r.batch, r.stream_us_per_step, r.stream_us_per_inference_p50
+                    "{:12} {:>9} params  train {:8.1} samples/s ({:.0} ms/batch of {})  \
+                     stream {:.0} µs/step, {:.0} µs/inference",
+                    kind.name(),
+                    r.params,
+                    r.train_samples_per_s,
+                    r.train_ms_per_batch,
+                    r.batch,
+                    r.stream_us_per_step,
+                    r.stream_us_per_inference_p50
                 );
                 out.push(r);
             }
             if out.is_empty() {
                 return Err(CalmError::arg("--models", "none of mlp, gru, transformer"));
             }
-            let v = serde_json::json!({"profile": cfg.profile, "threads": rayon::current_num_threads(), "models": out});
+            let v = serde_json::json!({
+                "profile": cfg.profile,
+                "threads": rayon::current_num_threads(),
+                "models": out
+            });
+            // The per-model lines above are the human form.
             if a.json {
-                println!("{v}");
+                emit(true, &v, pretty)?;
             }
             Ok(())
         }

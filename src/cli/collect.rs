@@ -6,12 +6,12 @@ use clap::{Args, ValueEnum};
 use serde_json::json;
 
 use super::common::{progress, ProfileArgs};
+use super::error::{CalmError, Result};
 use crate::actuator::{drive_gains, Effects};
 use crate::collect::{collect, free_space, import::import_rtde};
 use crate::record::paired::{PairedInfo, PairedWriter};
 use crate::robot::ModelName;
 use crate::twin::Twin;
-use crate::{CalmError, Result};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum HardwareKind {

@@ -5,11 +5,11 @@ use std::path::PathBuf;
 use clap::{Args, Subcommand};
 
 use super::common::ProfileArgs;
+use super::error::{CalmError, Result};
 use crate::actuator::Effects;
 use crate::gap::policy::{run_policy, PolicySpec};
 use crate::gap::{bench::run_bench, diagnose, report::write_report};
 use crate::record::paired::PairedRecording;
-use crate::{CalmError, Result};
 
 #[derive(Debug, Subcommand)]
 pub enum GapCmd {

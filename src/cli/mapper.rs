@@ -2,16 +2,16 @@
 
 use std::path::PathBuf;
 
+use std::collections::BTreeMap;
+
 use clap::{Args, ValueEnum};
-use serde_json::{json, Map, Value};
+use serde_json::json;
 
 use super::common::{progress, ProfileArgs};
-use crate::mapper::nets::Arch;
-use crate::mapper::{
-    self, eval, load_model, save_model, LinearMapper, MapperData, MapperModel, TrainJob,
-};
+use super::error::{CalmError, Result};
+use super::output::{emit, pretty};
+use crate::mapper::{self, eval, load_model, FitJob, Kind, MapperData, Provenance};
 use crate::record::paired::PairedRecording;
-use crate::{CalmError, Result};
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
 pub enum MapperKind {
@@ -70,6 +70,17 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
+impl From<MapperKind> for Kind {
+    fn from(k: MapperKind) -> Kind {
+        match k {
+            MapperKind::Linear => Kind::Linear,
+            MapperKind::Mlp => Kind::Mlp,
+            MapperKind::Gru => Kind::Gru,
+            MapperKind::Transformer => Kind::Transformer,
+        }
+    }
+}
+
 pub fn train(a: TrainArgs) -> Result<()> {
     let mut cfg = a.profile.load()?;
     if let Some(m) = a.max_minutes {
@@ -95,111 +106,44 @@ pub fn train(a: TrainArgs) -> Result<()> {
             ),
         ));
     }
-    let started = std::time::Instant::now();
-    let (model, training) = if a.model == MapperKind::Linear {
-        (
-            MapperModel::linear(
-                mc.history,
-                mc.horizon,
-                LinearMapper::fit(&data),
-                data.normalization(None, None),
-            ),
-            Value::Null,
-        )
-    } else {
-        let kind = match a.model {
-            MapperKind::Mlp => "mlp",
-            MapperKind::Gru => "gru",
-            _ => "transformer",
-        };
-        let r = Arch::from_config(kind, mc).expect("a learned mapper kind");
-        let job = TrainJob {
-            data: &data,
-            arch: r.arch,
-            lr: r.lr,
-            dense: r.dense,
-            schedule: r.schedule,
-            cfg: mc,
+    let kind = Kind::from(a.model);
+    let job = FitJob {
+        data: &data,
+        kind,
+        cfg: mc,
+        seed: a.seed,
+        out: a.out.clone(),
+        resume: a.resume,
+        provenance: Provenance {
+            data: a.data.display().to_string(),
+            profile: cfg.profile.clone(),
+            config: a.profile.config.as_ref().map(|c| c.display().to_string()),
             seed: a.seed,
-            checkpoint: a.out.join("checkpoint"),
-            resume: a.resume,
-        };
-        let bar = progress(0, &format!("{:?} epoch 1", a.model).to_lowercase());
-        let mut last_epoch = 0;
-        let mut on_batch = |epoch: usize, done: usize, total: usize, loss: f64| {
-            if epoch != last_epoch {
-                last_epoch = epoch;
-                bar.set_length(total as u64);
-                bar.set_position(0);
-            }
-            bar.set_position(done as u64);
-            bar.set_message(format!("epoch {epoch} loss {loss:.4}"));
-        };
-        let (model, outcome) = mapper::train::train(job, &mut on_batch)?;
-        bar.finish_and_clear();
-        plot_curve(&a.out, &outcome)?;
-        (model, serde_json::to_value(&outcome)?)
+        },
     };
-    let mut metrics = eval::evaluate(&model, &data, 1);
-    metrics["data"] = json!(a.data.display().to_string());
-    metrics["profile"] = json!(cfg.profile);
-    if let Some(c) = &a.profile.config {
-        metrics["config"] = json!(c.display().to_string());
-    }
-    metrics["seed"] = json!(a.seed);
-    metrics["training"] = training;
-    metrics["wall_seconds"] = json!(started.elapsed().as_secs_f64());
-    save_model(&a.out, &model, &metrics)?;
-    if a.json {
-        println!(
-            "{}",
-            json!({"model": model.name(), "out": a.out.display().to_string(), "heldout": metrics})
-        );
-    } else {
-        eprintln!(
+    let bar = progress(0, &format!("{kind} epoch 1"));
+    let mut last_epoch = 0;
+    let mut on_batch = |epoch: usize, done: usize, total: usize, loss: f64| {
+        if epoch != last_epoch {
+            last_epoch = epoch;
+            bar.set_length(total as u64);
+            bar.set_position(0);
+        }
+        bar.set_position(done as u64);
+        bar.set_message(format!("epoch {epoch} loss {loss:.4}"));
+    };
+    let (model, metrics) = mapper::fit(job, &mut on_batch)?;
+    bar.finish_and_clear();
+    let summary =
+        json!({"model": model.name(), "out": a.out.display().to_string(), "heldout": metrics});
+    emit(a.json, &summary, |_| {
+        format!(
             "{} mapper → {} (held-out MAE {:.4} A)",
             model.name(),
             a.out.display(),
-            metrics["mae"].as_f64().unwrap_or(f64::NAN)
-        );
-    }
-    Ok(())
-}
-
-/// learning_curve.png: training and held-out loss per epoch.
-fn plot_curve(out: &std::path::Path, o: &mapper::TrainOutcome) -> Result<()> {
-    if o.curve.len() < 2 {
-        return Ok(());
-    }
-    let t: Vec<f64> = o.curve.iter().map(|c| c.epoch as f64).collect();
-    let panels = vec![
-        (
-            "loss (normalised units)".to_string(),
-            vec![
-                (
-                    "train".to_string(),
-                    o.curve.iter().map(|c| c.train_loss).collect(),
-                ),
-                (
-                    "held-out".to_string(),
-                    o.curve.iter().map(|c| c.heldout_loss).collect(),
-                ),
-            ],
-        ),
-        (
-            "learning rate".to_string(),
-            vec![("lr".to_string(), o.curve.iter().map(|c| c.lr).collect())],
-        ),
-    ];
-    crate::report::line_panels_x(
-        &out.join("learning_curve.png"),
-        "Mapper training",
-        "epoch",
-        &t,
-        &panels,
-        "loss / lr",
-    )?;
-    Ok(())
+            metrics.heldout.mae
+        )
+    })
 }
 
 pub fn evaluate(a: EvalArgs) -> Result<()> {
@@ -214,15 +158,10 @@ pub fn evaluate(a: EvalArgs) -> Result<()> {
             .unwrap_or_else(|| m.name().to_string());
         models.push((name, m));
     }
-    let mut out = Map::new();
-    let mut metrics = Vec::new();
-    let mut samples = 0;
-    for (name, m) in &models {
-        let v = eval::evaluate(m, &data, a.stride);
-        samples = v["windows"].as_u64().unwrap_or(0);
-        metrics.push((name.clone(), v.clone()));
-        out.insert(name.clone(), v);
-    }
+    let metrics: Vec<(String, mapper::Metrics)> = models
+        .iter()
+        .map(|(name, m)| (name.clone(), eval::evaluate(m, &data, a.stride)))
+        .collect();
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| CalmError::io(dir.display().to_string(), e))?;
         eval::plot(
@@ -233,11 +172,9 @@ pub fn evaluate(a: EvalArgs) -> Result<()> {
             &dir.join("fig5b.png"),
         )?;
     }
-    let v = json!({"samples": samples, "models": Value::Object(out)});
-    if a.json {
-        println!("{v}");
-    } else {
-        eprintln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-    }
-    Ok(())
+    let samples = metrics.last().map(|(_, m)| m.windows).unwrap_or(0);
+    let by_name: BTreeMap<&str, &mapper::Metrics> =
+        metrics.iter().map(|(n, m)| (n.as_str(), m)).collect();
+    let v = json!({"samples": samples, "models": by_name});
+    emit(a.json, &v, pretty)
 }

@@ -4,8 +4,10 @@ mod args;
 mod bench;
 mod collect;
 mod common;
+mod error;
 mod gap;
 mod mapper;
+mod output;
 mod robot;
 mod sim;
 mod teacher;
@@ -13,6 +15,7 @@ mod teacher;
 use clap::{Parser, Subcommand};
 
 pub use args::parse_vec;
+pub use error::{CalmError, Result};
 
 #[derive(Debug, Parser)]
 #[command(name = "calm", version, about = "CALM: lift boxes too wide for the gripper by squeezing them between the arm's own links", long_about = None)]
@@ -65,7 +68,7 @@ pub struct ConfigArgs {
     pub json: bool,
 }
 
-pub fn run(cli: Cli) -> crate::Result<()> {
+pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Robot(cmd) => robot::run(cmd),
         Command::Sim(cmd) => sim::run(cmd),
@@ -82,10 +85,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
             if a.json {
                 println!("{}", serde_json::to_string(&cfg)?);
             } else {
-                println!(
-                    "{}",
-                    toml::to_string(&cfg).map_err(|e| crate::CalmError::Other(e.to_string()))?
-                );
+                println!("{}", toml::to_string(&cfg)?);
             }
             Ok(())
         }

@@ -7,8 +7,8 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde_json::{json, Map, Value};
 
 use super::args::parse_vec;
+use super::error::{CalmError, Result};
 use crate::robot::{quat_wxyz, DhParams, ModelName, Payload, RobotModel, DOF};
-use crate::{CalmError, Result};
 
 #[derive(Debug, Subcommand)]
 pub enum RobotCmd {

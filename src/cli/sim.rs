@@ -2,12 +2,12 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Subcommand};
-use serde_json::json;
-
 use super::common::{progress, ProfileArgs};
-use crate::sim::{Env, Scripted, ScriptedKind, SimRecorder};
-use crate::{CalmError, Result};
+use super::error::{CalmError, Result};
+use super::output::{emit, pretty};
+use crate::sim::{rollout as run_rollout, Env, RolloutJob, ScriptedKind, SimRecorder};
+use crate::task::squeeze_lift::{run_squeeze_lift, squeeze_lift_config};
+use clap::{Args, Subcommand};
 
 #[derive(Debug, Subcommand)]
 pub enum SimCmd {
@@ -74,52 +74,28 @@ fn rollout(a: RolloutArgs) -> Result<()> {
         return Err(CalmError::arg("--episodes/--steps", "must be at least 1"));
     }
     let cfg = a.profile.load()?;
-    let start = std::time::Instant::now();
-    let mut env = Env::new(&cfg, a.seed)?;
     let mut rec = a.record.as_deref().map(SimRecorder::create).transpose()?;
     let bar = progress(a.episodes * a.steps, "rollout");
-    let (mut unintended, mut robot_table, mut disp_sum) = (0u64, 0u64, 0.0);
-    for ep in 0..a.episodes {
-        let seed = a.seed + ep;
-        env.reset(seed)?;
-        let p0 = env.state().box_pose.translation.vector;
-        if let Some(r) = rec.as_mut() {
-            r.begin_episode(&env, ep)?;
-        }
-        let mut pol = Scripted::new(a.policy, seed, cfg.sim.action_scale, cfg.sim.policy_hz);
-        for k in 0..a.steps {
-            let act = pol.act(k);
-            let out = env.step(&act)?;
-            unintended += out.contacts.unintended_box_contact() as u64;
-            robot_table += out.contacts.robot_table as u64;
-            if let Some(r) = rec.as_mut() {
-                r.record_step(&env, &act)?;
-            }
-            bar.inc(1);
-        }
-        disp_sum += (env.state().box_pose.translation.vector - p0).norm();
-        if let Some(r) = rec.as_mut() {
-            r.end_episode(&env);
-        }
-    }
+    let job = RolloutJob {
+        policy: a.policy,
+        episodes: a.episodes,
+        steps: a.steps,
+        seed: a.seed,
+    };
+    let summary = run_rollout(&cfg, job, rec.as_mut(), || bar.inc(1))?;
     bar.finish_and_clear();
     let path = rec.map(|r| r.finish()).transpose()?;
-    let summary = json!({
-        "policy": format!("{:?}", a.policy).to_lowercase(), "episodes": a.episodes, "policy_steps": a.episodes * a.steps,
-        "seed": a.seed, "record": path.as_ref().map(|p| p.display().to_string()),
-        "box_displacement_mean_m": disp_sum / a.episodes as f64,
-        "unintended_contact_steps": unintended, "robot_table_contact_steps": robot_table,
-        "wall_s": start.elapsed().as_secs_f64(),
-    });
-    if a.json {
-        println!("{summary}");
-    } else {
-        eprintln!(
-            "{}",
-            serde_json::to_string_pretty(&summary).unwrap_or_default()
-        );
+    #[derive(serde::Serialize)]
+    struct Out {
+        #[serde(flatten)]
+        summary: crate::sim::RolloutSummary,
+        record: Option<String>,
     }
-    Ok(())
+    let out = Out {
+        summary,
+        record: path.as_ref().map(|p| p.display().to_string()),
+    };
+    emit(a.json, &out, pretty)
 }
 
 fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
@@ -130,13 +106,13 @@ fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
         ));
     }
     let base = a.profile.load()?;
-    let cfg = crate::sim::feasibility::squeeze_lift_config(&base, a.box_mass, a.friction);
+    let cfg = squeeze_lift_config(&base, a.box_mass, a.friction);
     let mut env = Env::new(&cfg, 0)?;
     let mut rec = a.record.as_deref().map(SimRecorder::create).transpose()?;
     if let Some(r) = rec.as_mut() {
         r.begin_episode(&env, 0)?;
     }
-    let out = crate::sim::feasibility::run_squeeze_lift(&mut env, a.seconds, |e, act| {
+    let out = run_squeeze_lift(&mut env, a.seconds, |e, act| {
         if let Some(r) = rec.as_mut() {
             r.record_step(e, act)?;
         }
@@ -145,11 +121,5 @@ fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
     if let Some(r) = rec {
         r.finish()?;
     }
-    let v = serde_json::to_value(&out)?;
-    if a.json {
-        println!("{v}");
-    } else {
-        eprintln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-    }
-    Ok(())
+    emit(a.json, &out, pretty)
 }

@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 use clap::{Args, ValueEnum};
 
 use super::common::{progress, ProfileArgs};
+use super::error::{CalmError, Result};
+use super::output::emit;
 use crate::task::teacher::stage_label as stage_name;
-use crate::task::{evaluate, Handoff, ScriptedTeacher, Stage, TeacherPolicy};
-use crate::{CalmError, Result};
+use crate::task::{evaluate, EvalJob, Handoff, ScriptedTeacher, Stage, TeacherPolicy};
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum StageArg {
@@ -107,18 +108,17 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     };
     let resets = load_resets(stage, a.resets.as_deref(), folder.as_deref())?;
     let bar = progress(a.episodes as u64, &format!("eval {}", stage_name(stage)));
-    let (report, terminal) = evaluate(
-        &cfg,
+    let job = EvalJob {
+        cfg: &cfg,
         stage,
-        policy.as_mut(),
-        a.episodes,
-        a.envs,
-        a.seed,
-        a.threads,
+        episodes: a.episodes,
+        num_envs: a.envs,
+        seed: a.seed,
+        threads: a.threads,
         resets,
-        a.save_handoff.is_some(),
-        |k| bar.set_position(k as u64),
-    )?;
+        keep_terminal: a.save_handoff.is_some(),
+    };
+    let (report, terminal) = evaluate(job, policy.as_mut(), |k| bar.set_position(k as u64))?;
     bar.finish_and_clear();
     if let Some(p) = &a.save_handoff {
         let n = terminal.len();
@@ -131,20 +131,17 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         .save(p)?;
         eprintln!("stored {n} successful terminal states in {}", p.display());
     }
-    if a.json {
-        println!("{}", serde_json::to_string(&report)?);
-    } else {
-        println!(
+    emit(a.json, &report, |r| {
+        format!(
             "{} {}: {}/{} successes ({:.1} %), failures {:?}",
             stage_name(stage),
-            report.policy,
-            report.successes,
-            report.episodes,
-            100.0 * report.success_rate,
-            report.failures
-        );
-    }
-    Ok(())
+            r.policy,
+            r.successes,
+            r.episodes,
+            100.0 * r.success_rate,
+            r.failures
+        )
+    })
 }
 
 #[derive(Debug, Args)]
@@ -250,27 +247,22 @@ pub fn train(a: TrainArgs) -> Result<()> {
         },
     )?;
     bar.finish_and_clear();
-    if a.json {
-        println!("{}", serde_json::to_string(&outcome)?);
-    } else {
-        match &outcome.eval {
-            Some(e) => println!(
-                "{}: {} iterations, evaluation {}/{} ({:.1} %) → {}",
-                stage_name(stage),
-                outcome.iterations,
-                e.successes,
-                e.episodes,
-                100.0 * e.success_rate,
-                out.display()
-            ),
-            None => println!(
-                "{}: stopped at iteration {} of {} (resume with --resume) → {}",
-                stage_name(stage),
-                outcome.iterations,
-                cfg.teacher.iterations,
-                out.display()
-            ),
-        }
-    }
-    Ok(())
+    emit(a.json, &outcome, |o| match &o.eval {
+        Some(e) => format!(
+            "{}: {} iterations, evaluation {}/{} ({:.1} %) → {}",
+            stage_name(stage),
+            o.iterations,
+            e.successes,
+            e.episodes,
+            100.0 * e.success_rate,
+            out.display()
+        ),
+        None => format!(
+            "{}: stopped at iteration {} of {} (resume with --resume) → {}",
+            stage_name(stage),
+            o.iterations,
+            cfg.teacher.iterations,
+            out.display()
+        ),
+    })
 }

@@ -61,11 +61,15 @@ pub struct SimSection {
     pub physics_hz: f64,
     /// Policy rate (Hz); the contract fixes 30. physics_hz / policy_hz must be an integer.
     pub policy_hz: f64,
-    /// PD updates per physics step: each is one rapier step of dt / pd_substeps with the
-    /// stiffness torque of its start state (the damping is implicit in the engine).
-    pub pd_substeps: usize,
-    /// Rapier solver substeps per PD update.
-    pub substeps: usize,
+    /// PD updates per physics step (default 1): each is one rapier step of dt / pd_updates with
+    /// the stiffness torque of its start state (the damping is implicit in the engine).
+    /// Formerly `pd_substeps`, still accepted.
+    #[serde(alias = "pd_substeps")]
+    pub pd_updates: usize,
+    /// Rapier solver iterations per rapier step (`IntegrationParameters::num_solver_iterations`;
+    /// quick 2, paper 4): more cut the squeeze's creep. Formerly `substeps`, still accepted.
+    #[serde(alias = "substeps")]
+    pub solver_iterations: usize,
     /// PD stiffness per joint (N·m/rad).
     pub kp: [f64; 6],
     /// PD damping per joint (N·m·s/rad).
@@ -166,16 +170,16 @@ impl SimSection {
                 format!("physics_hz / policy_hz = {ratio} must be a whole number ≥ 1"),
             );
         }
-        if self.pd_substeps == 0 || self.pd_substeps > 32 {
+        if self.pd_updates == 0 || self.pd_updates > 32 {
             return check::err(
-                "sim.pd_substeps",
-                format!("must be 1..=32, got {}", self.pd_substeps),
+                "sim.pd_updates",
+                format!("must be 1..=32, got {}", self.pd_updates),
             );
         }
-        if self.substeps == 0 || self.substeps > 64 {
+        if self.solver_iterations == 0 || self.solver_iterations > 64 {
             return check::err(
-                "sim.substeps",
-                format!("must be 1..=64, got {}", self.substeps),
+                "sim.solver_iterations",
+                format!("must be 1..=64, got {}", self.solver_iterations),
             );
         }
         check::positive("sim.kp", &self.kp)?;

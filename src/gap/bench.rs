@@ -15,7 +15,7 @@ use crate::record::paired::{PairedInfo, PairedRecording, PairedWriter};
 use crate::twin::Twin;
 
 /// (kind, joint) pairs an effects set claims; `payload` has no joint (usize::MAX). The noise is
-/// a floor, not an explained gap (CONTRACT §8), and is left out.
+/// a floor, not an explained gap (docs/CONTRACT.md §8), and is left out.
 pub fn pairs_of_truth(e: &Effects) -> BTreeSet<(String, usize)> {
     let mut s = BTreeSet::new();
     for x in &e.effects {
@@ -110,18 +110,15 @@ pub fn run_bench(
 ) -> Result<BenchResult, GapError> {
     let start = std::time::Instant::now();
     let mut files: Vec<_> = std::fs::read_dir(dir)
-        .map_err(|e| GapError::Io(format!("{}: {e}", dir.display())))?
+        .map_err(|e| GapError::io(dir, e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().map(|x| x == "toml").unwrap_or(false))
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(GapError::Io(format!(
-            "no .toml scenarios in {}",
-            dir.display()
-        )));
+        return Err(GapError::NoScenarios(dir.to_path_buf()));
     }
-    std::fs::create_dir_all(work).map_err(|e| GapError::Io(e.to_string()))?;
+    std::fs::create_dir_all(work).map_err(|e| GapError::io(work, e))?;
     let (mut tp, mut fp, mut fneg) = (0usize, 0usize, 0usize);
     let mut shrinks = Vec::new();
     let mut resims = Vec::new();
@@ -129,7 +126,7 @@ pub fn run_bench(
     let mut none_clean = None;
     for (i, f) in files.iter().enumerate() {
         let name = f.file_stem().unwrap().to_string_lossy().to_string();
-        let truth = Effects::load(f).map_err(|e| GapError::Io(e.to_string()))?;
+        let truth = Effects::load(f)?;
         let out = work.join(format!("{name}.mcap"));
         let s = seed + i as u64;
         let info = PairedInfo {
@@ -143,10 +140,8 @@ pub fn run_bench(
             source: "gap bench (scenario withheld)".into(),
         };
         let mut w = PairedWriter::create(&out, &info)?;
-        let mut twin = Twin::new(&free_space(cfg), truth.clone(), s)
-            .map_err(|e| GapError::Resim(e.to_string()))?;
-        collect(cfg, &mut twin, minutes * 60.0, s, &mut w, |_| {})
-            .map_err(|e| GapError::Resim(e.to_string()))?;
+        let mut twin = Twin::new(&free_space(cfg), truth.clone(), s)?;
+        collect(cfg, &mut twin, minutes * 60.0, s, &mut w, |_| {})?;
         w.finish()?;
         let rec = PairedRecording::load(&out)?;
         let d = diagnose(&rec, cfg)?;

@@ -14,6 +14,8 @@ pub mod policy;
 pub mod report;
 mod signals;
 
+use std::collections::BTreeMap;
+
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::{json, Map, Value};
@@ -38,10 +40,44 @@ pub enum GapError {
     Model(String),
     #[error(transparent)]
     Record(#[from] crate::record::RecordError),
+    #[error("re-simulation: the identified effects do not form an effects file: {0}")]
+    Effects(#[from] crate::actuator::EffectsError),
     #[error("re-simulation: {0}")]
-    Resim(String),
-    #[error("{0}")]
-    Io(String),
+    Sim(#[from] crate::sim::SimError),
+    #[error("re-simulation: {0}")]
+    Hardware(#[from] crate::hardware::HardwareError),
+    #[error("collecting a scenario's recording: {0}")]
+    Collect(#[from] crate::collect::CollectError),
+    #[error("{path}: {source}")]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("report figure: {0}")]
+    Plot(#[from] crate::report::PlotError),
+    #[error("policy folder '{path}': {message}")]
+    Policy {
+        path: std::path::PathBuf,
+        message: String,
+    },
+    #[error("policy folder '{path}': policy.toml: {source}")]
+    PolicyToml {
+        path: std::path::PathBuf,
+        #[source]
+        source: toml::de::Error,
+    },
+    #[error("no .toml scenarios in {0}")]
+    NoScenarios(std::path::PathBuf),
+}
+
+impl GapError {
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        GapError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
 }
 
 /// A fitted slope must depart from the documented drive gain by more than this (and 3 σ) to be
@@ -51,7 +87,7 @@ pub const TORQUE_CONSTANT_MIN: f64 = 0.05;
 /// Minimum recording length (s).
 pub const MIN_SECONDS: f64 = 30.0;
 
-/// One identified effect (CONTRACT §5 names).
+/// One identified effect (docs/CONTRACT.md §5 names).
 #[derive(Debug, Clone, Serialize)]
 pub struct IdentifiedEffect {
     pub kind: String,
@@ -73,7 +109,19 @@ pub struct Shrink {
     pub resim_shrink: f64,
     pub q_mae_before: f64,
     pub q_mae_after: f64,
-    pub per_joint: Vec<Value>,
+    pub per_joint: Vec<JointShrink>,
+}
+
+/// One joint's line of [`Shrink`].
+#[derive(Debug, Clone, Serialize)]
+pub struct JointShrink {
+    pub joint: usize,
+    pub current_mae_nominal: f64,
+    pub current_mae_before: f64,
+    pub current_mae_after: f64,
+    pub resim_current_mae_after: f64,
+    pub q_mae_before: f64,
+    pub q_mae_after: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -110,7 +158,12 @@ fn vals(v: &[f64]) -> Value {
     json!(v)
 }
 
-/// Diagnose a paired recording against the nominal simulator of `cfg`.
+/// Diagnose a paired recording against the nominal simulator of `cfg`. The steps: locate the
+/// gap ([`locate::locate`]), fit each joint's current and motion ([`fit_currents`],
+/// [`select_motion`]), refit the current against a re-simulation with the motion effects where
+/// there are any ([`refit_with_motion_effects`]), turn the fits into effects ([`assemble`]),
+/// re-simulate the recording with them ([`resimulate`]) and measure the shrink
+/// ([`measure_shrink`]).
 pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapError> {
     let start = std::time::Instant::now();
     let seconds = rec.duration();
@@ -126,29 +179,14 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         .parse()
         .map_err(|_| GapError::Model(rec.info.model.clone()))?;
     let model = RobotModel::builtin(model_name);
-    let sig = Signals::from(rec, &model);
+    let mut sig = Signals::from(rec, &model);
     let sp = Splits::new(sig.n, (rec.info.rate_hz as usize).min(sig.n / 10));
     let k = rec.info.k_drive;
     let mf = ModelFeatures::new(&sig, &model);
 
     let where_ = locate::locate(&sig, &sp, &k);
-    // The command delay is read off the motion first (it moves the joints; a current lag does not).
     let calib: Vec<f64> = (0..DOF).map(|j| where_.calibration[j][0]).collect();
-    let delays: Vec<Option<f64>> = (0..DOF)
-        .into_par_iter()
-        .map(|j| {
-            if calib[j] > 0.0 {
-                identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp)
-            } else {
-                None
-            }
-        })
-        .collect();
-    let delays = common_delay(delays);
-    let fits: Vec<JointFit> = (0..DOF)
-        .into_par_iter()
-        .map(|j| select_joint(&sig, &mf, j, &sp, delays[j]))
-        .collect();
+    let fits = fit_currents(&sig, &mf, &sp, &calib, cfg);
     let motions: Vec<MotionFit> = (0..DOF)
         .into_par_iter()
         .map(|j| {
@@ -162,49 +200,13 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             )
         })
         .collect();
-    // Motion effects (backlash, softer gains) also shape the drive torque. Re-simulate the
-    // commands with them and explain the current against that torque, so the current channel
-    // does not invent terms for what the motion effects already account for.
-    let mut sig = sig;
     let fits = if motions
         .iter()
         .any(|m| m.backlash.is_some() || m.kp_scale.is_some())
     {
-        let mut noop = Vec::new();
-        let (_, motion_tomls) = assemble(&fits, &motions, &k, cfg, &mut noop, true);
-        let fx = Effects::parse(&motion_tomls.join("\n"), "<motion effects>")
-            .map_err(|e| GapError::Resim(e.to_string()))?;
-        let rcfg = replay_config(cfg, model_name, rec.samples[0].cmd_q);
-        let mut tw = Twin::new(&rcfg, fx, 0).map_err(|e| GapError::Resim(e.to_string()))?;
-        for (n, s) in rec.samples.iter().enumerate() {
-            let st = tw
-                .exchange(&JointCommand {
-                    q: s.cmd_q,
-                    qd: s.cmd_qd,
-                })
-                .map_err(|e| GapError::Resim(e.to_string()))?;
-            let tau = tw.world().tau();
-            for j in 0..DOF {
-                sig.tau[j][n] = tau[j];
-                sig.sim_q[j][n] = st.q[j];
-            }
-        }
-        // Against the simulation with the motion effects, a dead band no longer looks like a delay.
-        let delays: Vec<Option<f64>> = (0..DOF)
-            .into_par_iter()
-            .map(|j| {
-                if calib[j] > 0.0 {
-                    identify::motion_delay(&sig, j, calib[j], cfg.sim.kp[j], &sp)
-                } else {
-                    None
-                }
-            })
-            .collect();
-        let delays = common_delay(delays);
-        (0..DOF)
-            .into_par_iter()
-            .map(|j| select_joint(&sig, &mf, j, &sp, delays[j]))
-            .collect()
+        let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
+        refit_with_motion_effects(rec, &mut sig, &fits, &motions, &k, cfg, &replay)?;
+        fit_currents(&sig, &mf, &sp, &calib, cfg)
     } else {
         fits
     };
@@ -212,117 +214,26 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     let mut notes = Vec::new();
     for f in &fits {
         if !f.moving {
-            notes.push(format!("joint {}: no motion (|q̇| ≤ 0.05 rad/s): friction, delay, armature and ripple cannot be identified on it", f.joint));
+            notes.push(format!(
+                "joint {}: no motion (|q̇| ≤ 0.05 rad/s): friction, delay, armature and ripple \
+                 cannot be identified on it",
+                f.joint
+            ));
         }
     }
     let (effects, toml_effects) = assemble(&fits, &motions, &k, cfg, &mut notes, false);
     let noise_floor: [f64; DOF] = std::array::from_fn(|j| fits[j].residual_std);
     let mut all = toml_effects.clone();
-    let noisy: Vec<usize> = (0..DOF).filter(|&j| noise_floor[j] > 1e-3).collect();
-    if !noisy.is_empty() {
-        all.push(format!(
-            "[[effect]]\nkind = \"current_noise\"\njoints = {:?}\nstd = [{}]\nquantum = [{}]\n",
-            noisy,
-            noisy
-                .iter()
-                .map(|&j| format!("{:.6}", noise_floor[j]))
-                .collect::<Vec<_>>()
-                .join(", "),
-            noisy
-                .iter()
-                .map(|&j| format!("{:.6}", quantum(&sig.y[j])))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
-    }
+    all.extend(noise_table(&noise_floor, &sig));
     let effects_toml = all.join("\n");
 
     // Re-simulate the recorded commands through the nominal simulator plus the identified
     // effects (without the noise, which only adds to any MAE).
-    let resim_text = toml_effects.join("\n");
-    let identified =
-        Effects::parse(&resim_text, "<identified>").map_err(|e| GapError::Resim(e.to_string()))?;
-    let rcfg = replay_config(cfg, model_name, rec.samples[0].cmd_q);
-    let mut twin = Twin::new(&rcfg, identified, 0).map_err(|e| GapError::Resim(e.to_string()))?;
-    let mut resim_i = vec![[0.0; DOF]; sig.n];
-    let mut resim_q = vec![[0.0; DOF]; sig.n];
-    for (n, s) in rec.samples.iter().enumerate() {
-        let st = twin
-            .exchange(&JointCommand {
-                q: s.cmd_q,
-                qd: s.cmd_qd,
-            })
-            .map_err(|e| GapError::Resim(e.to_string()))?;
-        resim_i[n] = st.current;
-        resim_q[n] = st.q;
-    }
-    let held = sp.held();
-    let hn = held.len().max(1) as f64;
-    let mut per_joint = Vec::new();
-    let (mut nom, mut before, mut after, mut rs, mut qb, mut qa) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for j in 0..DOF {
-        let nom_j = held
-            .clone()
-            .map(|t| (sig.y[j][t] - sig.tau[j][t] / k[j]).abs())
-            .sum::<f64>()
-            / hn;
-        let rs_j = held
-            .clone()
-            .map(|t| (sig.y[j][t] - resim_i[t][j]).abs())
-            .sum::<f64>()
-            / hn;
-        let qb_j = held
-            .clone()
-            .map(|t| (sig.q[j][t] - rec.samples[t].sim_q[j]).abs())
-            .sum::<f64>()
-            / hn;
-        let qa_j = held
-            .clone()
-            .map(|t| (sig.q[j][t] - resim_q[t][j]).abs())
-            .sum::<f64>()
-            / hn;
-        per_joint.push(json!({"joint": j, "current_mae_nominal": nom_j, "current_mae_before": fits[j].held_mae_calibrated,
-            "current_mae_after": fits[j].held_mae_final, "resim_current_mae_after": rs_j, "q_mae_before": qb_j, "q_mae_after": qa_j}));
-        nom += nom_j / DOF as f64;
-        before += fits[j].held_mae_calibrated / DOF as f64;
-        after += fits[j].held_mae_final / DOF as f64;
-        rs += rs_j / DOF as f64;
-        qb += qb_j / DOF as f64;
-        qa += qa_j / DOF as f64;
-    }
-    let shrink = Shrink {
-        current_mae_nominal: nom,
-        current_mae_before: before,
-        current_mae_after: after,
-        shrink: if before > 0.0 {
-            1.0 - after / before
-        } else {
-            0.0
-        },
-        resim_current_mae_after: rs,
-        resim_shrink: if before > 0.0 { 1.0 - rs / before } else { 0.0 },
-        q_mae_before: qb,
-        q_mae_after: qa,
-        per_joint,
-    };
-    let tr_range = sp.train_end..(sp.train_end + (15.0 / sig.dt) as usize).min(sig.n);
-    let traces = Traces {
-        t: tr_range.clone().map(|k| k as f64 * sig.dt).collect(),
-        hardware: (0..DOF)
-            .map(|j| tr_range.clone().map(|k| sig.y[j][k]).collect())
-            .collect(),
-        calibrated: (0..DOF)
-            .map(|j| {
-                tr_range
-                    .clone()
-                    .map(|k| where_.calibration[j][0] * sig.tau[j][k] + where_.calibration[j][1])
-                    .collect()
-            })
-            .collect(),
-        resim: (0..DOF)
-            .map(|j| tr_range.clone().map(|k| resim_i[k][j]).collect())
-            .collect(),
-    };
+    let identified = Effects::parse(&toml_effects.join("\n"), "<identified>")?;
+    let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
+    let resim = resimulate(rec, &replay, identified)?;
+    let shrink = measure_shrink(rec, &sig, &sp, &k, &fits, &resim);
+    let traces = traces(&sig, &sp, &where_, &resim);
     Ok(Diagnosis {
         traces,
         where_,
@@ -337,6 +248,175 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         hardware: rec.info.hardware.clone(),
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Per joint: the command delay read off the motion first (it moves the joints; a current lag
+/// does not), kept only where enough joints share it, then the grey-box current fit.
+fn fit_currents(
+    sig: &Signals,
+    mf: &ModelFeatures,
+    sp: &Splits,
+    calib: &[f64],
+    cfg: &Config,
+) -> Vec<JointFit> {
+    let delays: Vec<Option<f64>> = (0..DOF)
+        .into_par_iter()
+        .map(|j| {
+            if calib[j] > 0.0 {
+                identify::motion_delay(sig, j, calib[j], cfg.sim.kp[j], sp)
+            } else {
+                None
+            }
+        })
+        .collect();
+    let delays = common_delay(delays);
+    (0..DOF)
+        .into_par_iter()
+        .map(|j| select_joint(sig, mf, j, sp, delays[j]))
+        .collect()
+}
+
+/// Motion effects (backlash, softer gains) also shape the drive torque. Re-simulate the commands
+/// with them and replace the simulated torque and position in `sig`, so the current channel,
+/// refit against that torque, does not invent terms for what the motion effects already account
+/// for (and a dead band no longer looks like a delay).
+fn refit_with_motion_effects(
+    rec: &PairedRecording,
+    sig: &mut Signals,
+    fits: &[JointFit],
+    motions: &[MotionFit],
+    k: &[f64; DOF],
+    cfg: &Config,
+    replay: &Config,
+) -> Result<(), GapError> {
+    let mut noop = Vec::new();
+    let (_, motion_tomls) = assemble(fits, motions, k, cfg, &mut noop, true);
+    let fx = Effects::parse(&motion_tomls.join("\n"), "<motion effects>")?;
+    let mut tw = Twin::new(replay, fx, 0)?;
+    for (n, s) in rec.samples.iter().enumerate() {
+        let st = tw.exchange(&JointCommand {
+            q: s.cmd_q,
+            qd: s.cmd_qd,
+        })?;
+        let tau = tw.world().tau();
+        for j in 0..DOF {
+            sig.tau[j][n] = tau[j];
+            sig.sim_q[j][n] = st.q[j];
+        }
+    }
+    Ok(())
+}
+
+/// The `current_noise` table of the joints whose residual is above the 1 mA floor.
+fn noise_table(noise_floor: &[f64; DOF], sig: &Signals) -> Option<String> {
+    let noisy: Vec<usize> = (0..DOF).filter(|&j| noise_floor[j] > 1e-3).collect();
+    if noisy.is_empty() {
+        return None;
+    }
+    let list = |f: &dyn Fn(usize) -> f64| {
+        noisy
+            .iter()
+            .map(|&j| format!("{:.6}", f(j)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    Some(format!(
+        "[[effect]]\nkind = \"current_noise\"\njoints = {:?}\nstd = [{}]\nquantum = [{}]\n",
+        noisy,
+        list(&|j| noise_floor[j]),
+        list(&|j| quantum(&sig.y[j]))
+    ))
+}
+
+/// The recording's commands re-simulated through a twin: current and position per sample.
+struct Resim {
+    current: Vec<[f64; DOF]>,
+    q: Vec<[f64; DOF]>,
+}
+
+fn resimulate(rec: &PairedRecording, replay: &Config, fx: Effects) -> Result<Resim, GapError> {
+    let mut twin = Twin::new(replay, fx, 0)?;
+    let n = rec.samples.len();
+    let mut out = Resim {
+        current: vec![[0.0; DOF]; n],
+        q: vec![[0.0; DOF]; n],
+    };
+    for (i, s) in rec.samples.iter().enumerate() {
+        let st = twin.exchange(&JointCommand {
+            q: s.cmd_q,
+            qd: s.cmd_qd,
+        })?;
+        out.current[i] = st.current;
+        out.q[i] = st.q;
+    }
+    Ok(out)
+}
+
+/// Held-out MAE before and after, per joint and on average (docs/CONTRACT.md §8).
+fn measure_shrink(
+    rec: &PairedRecording,
+    sig: &Signals,
+    sp: &Splits,
+    k: &[f64; DOF],
+    fits: &[JointFit],
+    resim: &Resim,
+) -> Shrink {
+    let held = sp.held();
+    let hn = held.len().max(1) as f64;
+    let mae = |f: &dyn Fn(usize) -> f64| held.clone().map(f).sum::<f64>() / hn;
+    let per_joint: Vec<JointShrink> = (0..DOF)
+        .map(|j| JointShrink {
+            joint: j,
+            current_mae_nominal: mae(&|t| (sig.y[j][t] - sig.tau[j][t] / k[j]).abs()),
+            current_mae_before: fits[j].held_mae_calibrated,
+            current_mae_after: fits[j].held_mae_final,
+            resim_current_mae_after: mae(&|t| (sig.y[j][t] - resim.current[t][j]).abs()),
+            q_mae_before: mae(&|t| (sig.q[j][t] - rec.samples[t].sim_q[j]).abs()),
+            q_mae_after: mae(&|t| (sig.q[j][t] - resim.q[t][j]).abs()),
+        })
+        .collect();
+    let mean =
+        |f: &dyn Fn(&JointShrink) -> f64| per_joint.iter().map(|p| f(p) / DOF as f64).sum::<f64>();
+    let before = mean(&|p| p.current_mae_before);
+    let after = mean(&|p| p.current_mae_after);
+    let rs = mean(&|p| p.resim_current_mae_after);
+    Shrink {
+        current_mae_nominal: mean(&|p| p.current_mae_nominal),
+        current_mae_before: before,
+        current_mae_after: after,
+        shrink: if before > 0.0 {
+            1.0 - after / before
+        } else {
+            0.0
+        },
+        resim_current_mae_after: rs,
+        resim_shrink: if before > 0.0 { 1.0 - rs / before } else { 0.0 },
+        q_mae_before: mean(&|p| p.q_mae_before),
+        q_mae_after: mean(&|p| p.q_mae_after),
+        per_joint,
+    }
+}
+
+/// 15 s of the held-out part for the report's figure.
+fn traces(sig: &Signals, sp: &Splits, where_: &Where, resim: &Resim) -> Traces {
+    let tr_range = sp.train_end..(sp.train_end + (15.0 / sig.dt) as usize).min(sig.n);
+    Traces {
+        t: tr_range.clone().map(|k| k as f64 * sig.dt).collect(),
+        hardware: (0..DOF)
+            .map(|j| tr_range.clone().map(|k| sig.y[j][k]).collect())
+            .collect(),
+        calibrated: (0..DOF)
+            .map(|j| {
+                tr_range
+                    .clone()
+                    .map(|k| where_.calibration[j][0] * sig.tau[j][k] + where_.calibration[j][1])
+                    .collect()
+            })
+            .collect(),
+        resim: (0..DOF)
+            .map(|j| tr_range.clone().map(|k| resim.current[k][j]).collect())
+            .collect(),
+    }
 }
 
 /// A command delay belongs to the controller's pipeline, which all joints share: a delay seen in
@@ -413,7 +493,8 @@ impl Acc {
 }
 
 /// Turn per-joint fits into effects (JSON entries and TOML tables).
-/// `motion_only`: just the backlash and controller-gain tables (for the intermediate re-simulation).
+/// `motion_only`: just the backlash and controller-gain tables (for the intermediate
+/// re-simulation).
 fn assemble(
     fits: &[JointFit],
     motions: &[MotionFit],
@@ -422,11 +503,61 @@ fn assemble(
     notes: &mut Vec<String>,
     motion_only: bool,
 ) -> (Vec<IdentifiedEffect>, Vec<String>) {
-    use std::collections::BTreeMap;
-    let mut acc: BTreeMap<EffectKind, Acc> = BTreeMap::new();
-    let mut payloads: Vec<(Vec<f64>, Vec<f64>, f64, f64)> = Vec::new();
-    let mut link: BTreeMap<usize, (f64, f64, f64, f64)> = BTreeMap::new();
+    let mut asm = Assembly::default();
     for f in fits {
+        asm.add_current_fit(f, k, cfg, notes);
+    }
+    if motion_only {
+        asm = Assembly::default();
+    }
+    asm.pool_link_masses();
+    asm.add_motion_fits(motions, notes);
+    if asm.acc.contains_key(&EffectKind::ControllerGains) {
+        notes.push(
+            "controller_gains: kd_scale is not identifiable from these signals and is reported \
+             as 1"
+                .into(),
+        );
+    }
+    let (mut out, mut tomls) = render(&asm.acc);
+    if let Some((effect, toml)) = payload_effect(&asm.payloads, notes) {
+        tomls.push(toml);
+        out.push(effect);
+    }
+    (out, tomls)
+}
+
+/// One joint's payload estimate: values and standard deviations (mass, then three unused
+/// columns), held-out MAE before and after.
+type PayloadFit = (Vec<f64>, Vec<f64>, f64, f64);
+
+/// Effects under assembly: per kind, plus the link-mass terms (pooled by link) and the payload
+/// terms (pooled over the joints that selected one).
+#[derive(Default)]
+struct Assembly {
+    acc: BTreeMap<EffectKind, Acc>,
+    payloads: Vec<PayloadFit>,
+    /// Per link: Σ w·scale, Σ w, held-out MAE before and after.
+    link: BTreeMap<usize, (f64, f64, f64, f64)>,
+}
+
+impl Assembly {
+    fn push(&mut self, kind: EffectKind, j: usize, vals: &[(&str, f64, f64)], hb: f64, ha: f64) {
+        self.acc
+            .entry(kind)
+            .or_insert_with(Acc::new)
+            .push(j, vals, hb, ha);
+    }
+
+    /// The current channel's terms of one joint, in torque units via the fitted slope, and the
+    /// torque constant that slope implies.
+    fn add_current_fit(
+        &mut self,
+        f: &JointFit,
+        k: &[f64; DOF],
+        cfg: &Config,
+        notes: &mut Vec<String>,
+    ) {
         let j = f.joint;
         let (a_fit, sa) = (f.theta[0], f.theta_std[0]);
         // The slope converts current-unit coefficients to torque; on a joint whose τ^sim barely
@@ -434,7 +565,11 @@ fn assemble(
         let slope_ok = f.moving && a_fit > 0.0 && sa < 0.1 * a_fit;
         let a = if slope_ok { a_fit } else { 1.0 / k[j] };
         if !slope_ok && f.moving {
-            notes.push(format!("joint {j}: τ^sim too small to identify the current/torque slope (fit {a_fit:.4} ± {sa:.4} A/N·m); torque_constant not identifiable, the documented drive gain is used"));
+            notes.push(format!(
+                "joint {j}: τ^sim too small to identify the current/torque slope (fit \
+                 {a_fit:.4} ± {sa:.4} A/N·m); torque_constant not identifiable, the documented \
+                 drive gain is used"
+            ));
         }
         // Column offsets of each term.
         let mut col = 2;
@@ -462,39 +597,44 @@ fn assemble(
             let th = f.theta[o] / a;
             let sd = f.theta_std[o] / a.abs();
             match *t {
-                Term::Coulomb if stribeck.is_none() => acc
-                    .entry(EffectKind::Coulomb)
-                    .or_insert_with(Acc::new)
-                    .push(j, &[("torque", th.abs(), sd)], hb, ha),
+                Term::Coulomb if stribeck.is_none() => {
+                    self.push(EffectKind::Coulomb, j, &[("torque", th.abs(), sd)], hb, ha)
+                }
                 Term::Coulomb => {}
                 Term::Stribeck(vs) => {
                     let oc = offsets[coulomb_idx.unwrap_or(ti)];
                     let tc = f.theta[oc] / a;
                     let (hb0, _) = step_of(Candidate::Term(Term::Coulomb));
-                    acc.entry(EffectKind::Stribeck)
-                        .or_insert_with(Acc::new)
-                        .push(
-                            j,
-                            &[
-                                ("static_torque", (tc + th).max(0.0), sd),
-                                ("coulomb_torque", tc.max(0.0), f.theta_std[oc] / a.abs()),
-                                ("velocity", vs, 0.0),
-                            ],
-                            hb0,
-                            ha,
-                        );
+                    self.push(
+                        EffectKind::Stribeck,
+                        j,
+                        &[
+                            ("static_torque", (tc + th).max(0.0), sd),
+                            ("coulomb_torque", tc.max(0.0), f.theta_std[oc] / a.abs()),
+                            ("velocity", vs, 0.0),
+                        ],
+                        hb0,
+                        ha,
+                    );
                 }
-                Term::Viscous => acc
-                    .entry(EffectKind::Viscous)
-                    .or_insert_with(Acc::new)
-                    .push(j, &[("coeff", th.max(0.0), sd)], hb, ha),
-                Term::Load => acc
-                    .entry(EffectKind::LoadFriction)
-                    .or_insert_with(Acc::new)
-                    .push(j, &[("coeff", th.max(0.0), sd)], hb, ha),
+                Term::Viscous => self.push(
+                    EffectKind::Viscous,
+                    j,
+                    &[("coeff", th.max(0.0), sd)],
+                    hb,
+                    ha,
+                ),
+                Term::Load => self.push(
+                    EffectKind::LoadFriction,
+                    j,
+                    &[("coeff", th.max(0.0), sd)],
+                    hb,
+                    ha,
+                ),
                 Term::Ripple(c) => {
                     let amp = (f.theta[o].hypot(f.theta[o + 1])) / a;
-                    acc.entry(EffectKind::Ripple).or_insert_with(Acc::new).push(
+                    self.push(
+                        EffectKind::Ripple,
                         j,
                         &[("amplitude", amp, sd), ("cycles_per_rev", c, 0.0)],
                         hb,
@@ -503,12 +643,10 @@ fn assemble(
                 }
                 Term::Armature => {
                     let inertia = (cfg.sim.armature[j] + th).max(0.0);
-                    acc.entry(EffectKind::Armature)
-                        .or_insert_with(Acc::new)
-                        .push(j, &[("inertia", inertia, sd)], hb, ha)
+                    self.push(EffectKind::Armature, j, &[("inertia", inertia, sd)], hb, ha)
                 }
                 Term::LinkMass(i) => {
-                    let e = link.entry(i).or_insert((0.0, 0.0, hb, ha));
+                    let e = self.link.entry(i).or_insert((0.0, 0.0, hb, ha));
                     let w = 1.0 / (sd * sd).max(1e-12);
                     e.0 += w * (1.0 + th);
                     e.1 += w;
@@ -516,13 +654,14 @@ fn assemble(
                 Term::Payload => {
                     let v: Vec<f64> = vec![f.theta[o] / a, 0.0, 0.0, 0.0];
                     let s: Vec<f64> = vec![f.theta_std[o] / a.abs(), 1.0, 1.0, 1.0];
-                    payloads.push((v, s, hb, ha));
+                    self.payloads.push((v, s, hb, ha));
                 }
             }
         }
         if f.model.delay > 0.0 {
             let (hb, ha) = step_of(Candidate::Delay(f.model.delay));
-            acc.entry(EffectKind::Delay).or_insert_with(Acc::new).push(
+            self.push(
+                EffectKind::Delay,
                 j,
                 &[("seconds", f.model.delay * cfg.sim.dt(), 0.5e-3)],
                 hb,
@@ -531,76 +670,98 @@ fn assemble(
         }
         if f.model.lag > 0.0 {
             let (hb, ha) = step_of(Candidate::Lag(f.model.lag));
-            acc.entry(EffectKind::CurrentLag)
-                .or_insert_with(Acc::new)
-                .push(j, &[("time_constant", f.model.lag, 0.0005)], hb, ha);
+            self.push(
+                EffectKind::CurrentLag,
+                j,
+                &[("time_constant", f.model.lag, 0.0005)],
+                hb,
+                ha,
+            );
         }
         // Torque constant: the fitted slope against the documented drive gain.
         let scale = 1.0 / (a * k[j]);
         let sd_scale = sa / (a * a * k[j]);
-        if slope_ok {
-            if (scale - 1.0).abs() > (3.0 * sd_scale).max(TORQUE_CONSTANT_MIN) {
-                acc.entry(EffectKind::TorqueConstant)
-                    .or_insert_with(Acc::new)
-                    .push(
-                        j,
-                        &[("scale", scale, sd_scale)],
-                        f.held_mae_calibrated,
-                        f.held_mae_calibrated,
+        if slope_ok && (scale - 1.0).abs() > (3.0 * sd_scale).max(TORQUE_CONSTANT_MIN) {
+            self.push(
+                EffectKind::TorqueConstant,
+                j,
+                &[("scale", scale, sd_scale)],
+                f.held_mae_calibrated,
+                f.held_mae_calibrated,
+            );
+        }
+    }
+
+    /// One `link_mass` entry per link, the inverse-variance mean of the joints that saw it.
+    fn pool_link_masses(&mut self) {
+        let link = std::mem::take(&mut self.link);
+        for (i, (ws, w, hb, ha)) in &link {
+            self.push(
+                EffectKind::LinkMass,
+                *i,
+                &[("scale", ws / w, (1.0 / w).sqrt())],
+                *hb,
+                *ha,
+            );
+        }
+    }
+
+    /// Backlash per joint, and controller gains where enough joints share them.
+    fn add_motion_fits(&mut self, motions: &[MotionFit], notes: &mut Vec<String>) {
+        // Like the delay, the low-level position loop is the controller's: softer gains seen on
+        // fewer than MIN_DELAY_JOINTS joints are another effect's trace (stick-slip also makes a
+        // joint trail).
+        let gain_joints = motions
+            .iter()
+            .filter(|m| {
+                m.kp_scale
+                    .map(|(s, _)| (0.2..=3.0).contains(&s))
+                    .unwrap_or(false)
+            })
+            .count();
+        let gains_common = gain_joints >= MIN_DELAY_JOINTS;
+        if gain_joints > 0 && !gains_common {
+            notes.push(format!(
+                "softer/stiffer position loop seen on only {gain_joints} joint(s): not reported \
+                 as controller_gains"
+            ));
+        }
+        for m in motions {
+            if let Some((w, s)) = m.backlash {
+                if w > 0.0 {
+                    self.push(
+                        EffectKind::Backlash,
+                        m.joint,
+                        &[("width", w, s)],
+                        m.held_before,
+                        m.held_after,
                     );
+                }
             }
-        }
-    }
-    if motion_only {
-        acc.clear();
-        payloads.clear();
-        link.clear();
-    }
-    for (i, (ws, w, hb, ha)) in &link {
-        acc.entry(EffectKind::LinkMass)
-            .or_insert_with(Acc::new)
-            .push(*i, &[("scale", ws / w, (1.0 / w).sqrt())], *hb, *ha);
-    }
-    // Like the delay, the low-level position loop is the controller's: softer gains seen on fewer
-    // than MIN_DELAY_JOINTS joints are another effect's trace (stick-slip also makes a joint trail).
-    let gain_joints = motions
-        .iter()
-        .filter(|m| {
-            m.kp_scale
-                .map(|(s, _)| (0.2..=3.0).contains(&s))
-                .unwrap_or(false)
-        })
-        .count();
-    let gains_common = gain_joints >= MIN_DELAY_JOINTS;
-    if gain_joints > 0 && !gains_common {
-        notes.push(format!("softer/stiffer position loop seen on only {gain_joints} joint(s): not reported as controller_gains"));
-    }
-    for m in motions {
-        if let Some((w, s)) = m.backlash {
-            if w > 0.0 {
-                acc.entry(EffectKind::Backlash)
-                    .or_insert_with(Acc::new)
-                    .push(m.joint, &[("width", w, s)], m.held_before, m.held_after);
-            }
-        }
-        if let Some((s, sd)) = m.kp_scale {
-            if s > 3.0 || s < 0.2 {
-                notes.push(format!("joint {}: the hardware's position loop tracks like kp × {s:.1} of the simulator PD — outside what the twin's gains model (0.2–3) and not re-simulated", m.joint));
-            } else if gains_common && s > 0.0 && s.is_finite() {
-                acc.entry(EffectKind::ControllerGains)
-                    .or_insert_with(Acc::new)
-                    .push(
+            if let Some((s, sd)) = m.kp_scale {
+                if s > 3.0 || s < 0.2 {
+                    notes.push(format!(
+                        "joint {}: the hardware's position loop tracks like kp × {s:.1} of the \
+                         simulator PD — outside what the twin's gains model (0.2–3) and not \
+                         re-simulated",
+                        m.joint
+                    ));
+                } else if gains_common && s > 0.0 && s.is_finite() {
+                    self.push(
+                        EffectKind::ControllerGains,
                         m.joint,
                         &[("kp_scale", s, sd), ("kd_scale", 1.0, 0.0)],
                         m.held_before,
                         m.held_after,
                     );
+                }
             }
         }
     }
-    if acc.contains_key(&EffectKind::ControllerGains) {
-        notes.push("controller_gains: kd_scale is not identifiable from these signals and is reported as 1".into());
-    }
+}
+
+/// The per-kind effects as JSON entries and TOML tables.
+fn render(acc: &BTreeMap<EffectKind, Acc>) -> (Vec<IdentifiedEffect>, Vec<String>) {
     let mut out = Vec::new();
     let mut tomls = Vec::new();
     for (kind, a) in acc {
@@ -636,49 +797,57 @@ fn assemble(
             heldout_mae_after: a.after.iter().sum::<f64>() / a.after.len() as f64,
         });
     }
-    if !payloads.is_empty() {
-        // Inverse-variance average over the joints that selected it.
-        let mut est = [0.0; 4];
-        let mut sd = [0.0; 4];
-        for c in 0..4 {
-            let (mut ws, mut w) = (0.0, 0.0);
-            for (v, s, _, _) in &payloads {
-                let wi = 1.0 / (s[c] * s[c]).max(1e-12);
-                ws += wi * v[c];
-                w += wi;
-            }
-            est[c] = ws / w;
-            sd[c] = (1.0 / w).sqrt();
-        }
-        let com = [0.0, 0.0, 0.0];
-        let hb = payloads.iter().map(|p| p.2).sum::<f64>() / payloads.len() as f64;
-        let ha = payloads.iter().map(|p| p.3).sum::<f64>() / payloads.len() as f64;
-        let mut params = Map::new();
-        params.insert("mass".into(), json!([est[0]]));
-        params.insert("com".into(), json!(com));
-        let mut unc = Map::new();
-        unc.insert("mass".into(), json!([sd[0]]));
-        unc.insert("com".into(), json!([f64::NAN, f64::NAN, f64::NAN]));
-        let _ = &sd[1..];
-        if est[0] > 0.0 {
-            tomls.push(format!(
-                "[[effect]]\nkind = \"payload\"\nmass = {:.6}\ncom = [{:.6}, {:.6}, {:.6}]\n",
-                est[0], com[0], com[1], com[2]
-            ));
-            out.push(IdentifiedEffect {
-                kind: "payload".into(),
-                joints: vec![],
-                params,
-                uncertainty: unc,
-                heldout_mae_before: hb,
-                heldout_mae_after: ha,
-            });
-        } else {
-            notes.push(format!(
-                "payload term selected but its mass came out negative ({:.3} kg): not reported",
-                est[0]
-            ));
-        }
-    }
     (out, tomls)
+}
+
+/// The payload: the inverse-variance average over the joints that selected it, reported when
+/// its mass is positive.
+fn payload_effect(
+    payloads: &[PayloadFit],
+    notes: &mut Vec<String>,
+) -> Option<(IdentifiedEffect, String)> {
+    if payloads.is_empty() {
+        return None;
+    }
+    let mut est = [0.0; 4];
+    let mut sd = [0.0; 4];
+    for c in 0..4 {
+        let (mut ws, mut w) = (0.0, 0.0);
+        for (v, s, _, _) in payloads {
+            let wi = 1.0 / (s[c] * s[c]).max(1e-12);
+            ws += wi * v[c];
+            w += wi;
+        }
+        est[c] = ws / w;
+        sd[c] = (1.0 / w).sqrt();
+    }
+    if !(est[0] > 0.0) {
+        notes.push(format!(
+            "payload term selected but its mass came out negative ({:.3} kg): not reported",
+            est[0]
+        ));
+        return None;
+    }
+    let com = [0.0, 0.0, 0.0];
+    let hb = payloads.iter().map(|p| p.2).sum::<f64>() / payloads.len() as f64;
+    let ha = payloads.iter().map(|p| p.3).sum::<f64>() / payloads.len() as f64;
+    let mut params = Map::new();
+    params.insert("mass".into(), json!([est[0]]));
+    params.insert("com".into(), json!(com));
+    let mut unc = Map::new();
+    unc.insert("mass".into(), json!([sd[0]]));
+    unc.insert("com".into(), json!([f64::NAN, f64::NAN, f64::NAN]));
+    let toml = format!(
+        "[[effect]]\nkind = \"payload\"\nmass = {:.6}\ncom = [{:.6}, {:.6}, {:.6}]\n",
+        est[0], com[0], com[1], com[2]
+    );
+    let effect = IdentifiedEffect {
+        kind: "payload".into(),
+        joints: vec![],
+        params,
+        uncertainty: unc,
+        heldout_mae_before: hb,
+        heldout_mae_after: ha,
+    };
+    Some((effect, toml))
 }

@@ -9,10 +9,11 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::GapError;
 use crate::actuator::Effects;
 use crate::config::Config;
 use crate::hardware::{Hardware, JointCommand};
-use crate::sim::feasibility::{squeeze_lift_config, target_at, LiftOutcome, LiftTracker};
+use crate::task::squeeze_lift::{squeeze_lift_config, target_at, LiftOutcome, LiftTracker};
 use crate::twin::Twin;
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -22,22 +23,19 @@ pub enum PolicySpec {
 }
 
 impl PolicySpec {
-    pub fn load(dir: &Path) -> Result<Self, super::GapError> {
+    pub fn load(dir: &Path) -> Result<Self, GapError> {
         let f = dir.join("policy.toml");
-        let text = std::fs::read_to_string(&f).map_err(|e| {
-            super::GapError::Io(format!(
-                "policy folder '{}': cannot read policy.toml: {e}",
-                dir.display()
-            ))
+        let text = std::fs::read_to_string(&f).map_err(|e| GapError::io(&f, e))?;
+        let spec: PolicySpec = toml::from_str(&text).map_err(|source| GapError::PolicyToml {
+            path: dir.to_path_buf(),
+            source,
         })?;
-        let spec: PolicySpec = toml::from_str(&text)
-            .map_err(|e| super::GapError::Io(format!("{}: {e}", f.display())))?;
         let PolicySpec::ScriptedSqueezeLift { box_mass, friction } = &spec;
         if !(*box_mass > 0.0) || !(*friction >= 0.0) {
-            return Err(super::GapError::Io(format!(
-                "{}: box_mass must be > 0 and friction ≥ 0",
-                f.display()
-            )));
+            return Err(GapError::Policy {
+                path: dir.to_path_buf(),
+                message: "policy.toml: box_mass must be > 0 and friction ≥ 0".into(),
+            });
         }
         Ok(spec)
     }
@@ -49,10 +47,10 @@ pub fn run_policy(
     cfg: &Config,
     effects: Effects,
     seconds: f64,
-) -> Result<LiftOutcome, super::GapError> {
+) -> Result<LiftOutcome, GapError> {
     let PolicySpec::ScriptedSqueezeLift { box_mass, friction } = spec;
     let c = squeeze_lift_config(cfg, *box_mass, *friction);
-    let mut twin = Twin::new(&c, effects, 0).map_err(|e| super::GapError::Resim(e.to_string()))?;
+    let mut twin = Twin::new(&c, effects, 0)?;
     let dt = c.sim.dt();
     let mut tr = LiftTracker::new();
     let n = (seconds / dt).round() as usize;
@@ -61,8 +59,7 @@ pub fn run_policy(
         let q = target_at(k as f64 * dt);
         let qd: [f64; 6] = std::array::from_fn(|i| (q[i] - prev[i]) / dt);
         prev = q;
-        twin.exchange(&JointCommand { q, qd })
-            .map_err(|e| super::GapError::Resim(e.to_string()))?;
+        twin.exchange(&JointCommand { q, qd })?;
         tr.step(twin.world(), dt);
     }
     Ok(tr.outcome())

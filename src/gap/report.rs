@@ -3,13 +3,11 @@
 use std::path::Path;
 
 use super::locate::REGIMES;
-use super::Diagnosis;
+use super::{Diagnosis, GapError};
 use crate::report::{grouped_bars, line_panels, write_atomic};
 
-pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super::GapError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| super::GapError::Io(format!("{}: {e}", dir.display())))?;
-    let io = |e: crate::report::PlotError| super::GapError::Io(e.to_string());
+pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapError> {
+    std::fs::create_dir_all(dir).map_err(|e| GapError::io(dir, e))?;
     let joints: Vec<String> = (0..6).map(crate::robot::joint_label).collect();
     // Where: MAE per regime per joint.
     let series: Vec<(String, Vec<f64>)> = REGIMES
@@ -32,25 +30,23 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
         "current MAE [A]",
         &joints,
         &series,
-    )
-    .map_err(io)?;
+    )?;
     // Shrink per joint.
     let pj = &d.shrink.per_joint;
-    let get = |k: &str| {
-        pj.iter()
-            .map(|v| v[k].as_f64().unwrap_or(f64::NAN))
-            .collect::<Vec<f64>>()
-    };
+    let get = |f: fn(&super::JointShrink) -> f64| pj.iter().map(f).collect::<Vec<f64>>();
     let shrink_series = vec![
-        ("nominal τ/k".to_string(), get("current_mae_nominal")),
-        ("calibrated (before)".to_string(), get("current_mae_before")),
+        ("nominal τ/k".to_string(), get(|p| p.current_mae_nominal)),
+        (
+            "calibrated (before)".to_string(),
+            get(|p| p.current_mae_before),
+        ),
         (
             "identified effects (after)".to_string(),
-            get("current_mae_after"),
+            get(|p| p.current_mae_after),
         ),
         (
             "re-simulated with effects".to_string(),
-            get("resim_current_mae_after"),
+            get(|p| p.resim_current_mae_after),
         ),
     ];
     grouped_bars(
@@ -59,8 +55,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
         "current MAE [A]",
         &joints,
         &shrink_series,
-    )
-    .map_err(io)?;
+    )?;
     let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
         .map(|j| {
             (
@@ -85,8 +80,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
         &d.traces.t,
         &panels,
         "current [A]",
-    )
-    .map_err(io)?;
+    )?;
 
     let mut md = String::new();
     md += &format!("# Sim-to-real gap diagnosis\n\nRecording: `{source}` ({} model, {} hardware), {} samples, {:.1} s. Chronological split: first 80 % for fitting (its last quarter for selection), last 20 % held out. Diagnosis took {:.1} s.\n\n", d.model, d.hardware, d.samples, d.seconds, d.wall_s);
@@ -166,8 +160,9 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), super
     md += "## Identified effects file\n\n```toml\n";
     md += &d.effects_toml;
     md += "```\n";
-    write_atomic(&dir.join("summary.md"), &md).map_err(|e| super::GapError::Io(e.to_string()))?;
-    write_atomic(&dir.join("effects.toml"), &d.effects_toml)
-        .map_err(|e| super::GapError::Io(e.to_string()))?;
+    let summary = dir.join("summary.md");
+    write_atomic(&summary, &md).map_err(|e| GapError::io(&summary, e))?;
+    let effects = dir.join("effects.toml");
+    write_atomic(&effects, &d.effects_toml).map_err(|e| GapError::io(&effects, e))?;
     Ok(())
 }

@@ -146,11 +146,3 @@ fn stream_timing(arch: &Arch, h: usize, f: usize, seed: u64, norm: Normalization
         infer.get(infer.len() / 2).copied().unwrap_or(f64::NAN),
     )
 }
-
-/// The three learned mappers of a profile.
-pub fn archs(cfg: &MapperSection) -> Vec<(&'static str, Arch, f64)> {
-    ["mlp", "gru", "transformer"]
-        .into_iter()
-        .filter_map(|k| Arch::from_config(k, cfg).map(|r| (k, r.arch, r.lr)))
-        .collect()
-}

@@ -3,6 +3,7 @@
 //! forecast step is the current at the window's last input sample); chronological split, first
 //! 80 % train, last 20 % held out, no window crossing it; normalisation from the training part.
 
+use super::kind::InvalidModel;
 use serde::{Deserialize, Serialize};
 
 use crate::record::paired::PairedRecording;
@@ -97,10 +98,10 @@ impl Normalization {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidModel> {
         if let Some(s) = self.velocity_scale {
             if !(s > 0.0 && s.is_finite()) {
-                return Err(format!("velocity_scale must be > 0, got {s}"));
+                return Err(InvalidModel(format!("velocity_scale must be > 0, got {s}")));
             }
         }
         for (name, v, n) in [
@@ -110,17 +111,19 @@ impl Normalization {
             ("y_std", &self.y_std, 6),
         ] {
             if v.len() != n {
-                return Err(format!(
+                return Err(InvalidModel(format!(
                     "normalization '{name}' has {} values, expected {n}",
                     v.len()
-                ));
+                )));
             }
             if v.iter().any(|x| !x.is_finite()) {
-                return Err(format!("normalization '{name}' holds a non-finite value"));
+                return Err(InvalidModel(format!(
+                    "normalization '{name}' holds a non-finite value"
+                )));
             }
         }
         if self.x_std.iter().chain(&self.y_std).any(|s| *s <= 0.0) {
-            return Err("normalization std must be > 0".into());
+            return Err(InvalidModel("normalization std must be > 0".into()));
         }
         Ok(())
     }

@@ -3,12 +3,28 @@
 
 use std::path::Path;
 
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
 
 use super::dataset::MapperData;
-use super::folder::{MapperModel, ModelSpec};
+use super::folder::MapperModel;
+use super::train::TrainOutcome;
 
-pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Value {
+/// Held-out metrics of one model (A).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// First-step MAE, mean over joints.
+    pub mae: f64,
+    /// First-step RMSE over all joints.
+    pub rmse: f64,
+    pub mae_per_joint: Vec<f64>,
+    pub rmse_per_joint: Vec<f64>,
+    /// MAE over the whole forecast horizon.
+    pub horizon_mae: f64,
+    /// Held-out windows evaluated.
+    pub windows: usize,
+}
+
+pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Metrics {
     let (h, f) = model.windows();
     let wins = data.held_windows(h, f, stride);
     let (mut ae, mut se, mut hz) = ([0.0; 6], [0.0; 6], 0.0);
@@ -28,21 +44,21 @@ pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Value 
     let n = wins.len().max(1) as f64;
     let mae_j: Vec<f64> = ae.iter().map(|v| v / n).collect();
     let rmse_j: Vec<f64> = se.iter().map(|v| (v / n).sqrt()).collect();
-    json!({
-        "mae": mae_j.iter().sum::<f64>() / 6.0,
-        "rmse": (se.iter().sum::<f64>() / (6.0 * n)).sqrt(),
-        "mae_per_joint": mae_j,
-        "rmse_per_joint": rmse_j,
-        "horizon_mae": hz / (n * 6.0 * f as f64),
-        "windows": wins.len(),
-    })
+    Metrics {
+        mae: mae_j.iter().sum::<f64>() / 6.0,
+        rmse: (se.iter().sum::<f64>() / (6.0 * n)).sqrt(),
+        mae_per_joint: mae_j,
+        rmse_per_joint: rmse_j,
+        horizon_mae: hz / (n * 6.0 * f as f64),
+        windows: wins.len(),
+    }
 }
 
 /// (a) 15 s of simulated effort, measured current and each model's prediction per joint;
 /// (b) MAE per joint per model.
 pub fn plot(
     models: &[(String, MapperModel)],
-    metrics: &[(String, Value)],
+    metrics: &[(String, Metrics)],
     data: &MapperData,
     path_a: &Path,
     path_b: &Path,
@@ -54,10 +70,7 @@ pub fn plot(
         .map(|j| {
             models
                 .iter()
-                .find_map(|(_, m)| match &m.spec {
-                    ModelSpec::Linear { weights, .. } => Some(weights.slope[j]),
-                    ModelSpec::Learned { .. } => None,
-                })
+                .find_map(|(_, m)| m.linear_weights().map(|w| w.slope[j]))
                 .unwrap_or(1.0)
         })
         .collect();
@@ -99,15 +112,7 @@ pub fn plot(
     let joints: Vec<String> = (0..6).map(crate::robot::joint_label).collect();
     let series: Vec<(String, Vec<f64>)> = metrics
         .iter()
-        .map(|(n, v)| {
-            (
-                n.clone(),
-                v["mae_per_joint"]
-                    .as_array()
-                    .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
-                    .unwrap_or_default(),
-            )
-        })
+        .map(|(n, v)| (n.clone(), v.mae_per_joint.clone()))
         .collect();
     crate::report::grouped_bars(
         path_b,
@@ -116,4 +121,32 @@ pub fn plot(
         &joints,
         &series,
     )
+}
+
+/// learning_curve.png: training and held-out loss, and the learning rate, per epoch.
+pub fn plot_learning_curve(path: &Path, o: &TrainOutcome) -> Result<(), crate::report::PlotError> {
+    if o.curve.len() < 2 {
+        return Ok(());
+    }
+    let t: Vec<f64> = o.curve.iter().map(|c| c.epoch as f64).collect();
+    let panels = vec![
+        (
+            "loss (normalised units)".to_string(),
+            vec![
+                (
+                    "train".to_string(),
+                    o.curve.iter().map(|c| c.train_loss).collect(),
+                ),
+                (
+                    "held-out".to_string(),
+                    o.curve.iter().map(|c| c.heldout_loss).collect(),
+                ),
+            ],
+        ),
+        (
+            "learning rate".to_string(),
+            vec![("lr".to_string(), o.curve.iter().map(|c| c.lr).collect())],
+        ),
+    ];
+    crate::report::line_panels_x(path, "Mapper training", "epoch", &t, &panels, "loss / lr")
 }

@@ -1,24 +1,44 @@
-//! The model folder (CONTRACT §6): `model.json` (kind, window sizes, linear weights or the
+//! The model folder (docs/CONTRACT.md §6): `model.json` (kind, window sizes, linear weights or the
 //! network architecture), `weights.bpk` (burnpack, learned models), `normalization.json`,
 //! `metrics.json` (held-out evaluation). Loading checks kind, shapes, weights and normalisation
 //! and names what is wrong; a folder never holds a half-written file.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use super::dataset::{Normalization, X_DIM};
+use super::kind::{InvalidModel, Kind};
 use super::linear::LinearMapper;
 use super::nets::{Arch, Net};
+use crate::nn::WeightsError;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ModelFolderError {
-    #[error("model folder '{dir}': {message}")]
-    Bad { dir: String, message: String },
+    #[error("model folder '{dir}': {file}: {source}")]
+    Invalid {
+        dir: PathBuf,
+        file: &'static str,
+        #[source]
+        source: InvalidModel,
+    },
+    #[error("model folder '{dir}': {file} is not valid JSON of its kind: {source}")]
+    Json {
+        dir: PathBuf,
+        file: String,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("model folder '{dir}': weights.bpk does not match model.json: {source}")]
+    Weights {
+        dir: PathBuf,
+        #[source]
+        source: WeightsError,
+    },
     #[error("model folder '{dir}': cannot read '{file}': {source}")]
     Io {
-        dir: String,
+        dir: PathBuf,
         file: String,
         #[source]
         source: std::io::Error,
@@ -26,10 +46,11 @@ pub enum ModelFolderError {
 }
 
 impl ModelFolderError {
-    pub(crate) fn bad(dir: &Path, message: impl Into<String>) -> Self {
-        ModelFolderError::Bad {
-            dir: dir.display().to_string(),
-            message: message.into(),
+    fn invalid(dir: &Path, file: &'static str, message: impl Into<String>) -> Self {
+        ModelFolderError::Invalid {
+            dir: dir.to_path_buf(),
+            file,
+            source: InvalidModel(message.into()),
         }
     }
 }
@@ -50,88 +71,119 @@ pub enum ModelSpec {
     },
 }
 
-impl ModelSpec {
-    pub fn windows(&self) -> (usize, usize) {
-        match self {
-            ModelSpec::Linear {
-                history, horizon, ..
-            }
-            | ModelSpec::Learned {
-                history, horizon, ..
-            } => (*history, *horizon),
-        }
-    }
-    pub fn name(&self) -> &'static str {
-        match self {
-            ModelSpec::Linear { .. } => "linear",
-            ModelSpec::Learned { arch, .. } => arch.name(),
-        }
-    }
-}
-
-/// A loaded, frozen mapper.
+/// A loaded, frozen mapper: the linear baseline, or a learned network (on the plain, no
+/// autodiff, CPU device) with its architecture.
 #[derive(Debug)]
-pub struct MapperModel {
-    pub spec: ModelSpec,
-    pub norm: Normalization,
-    /// The network (learned models), on the plain (no autodiff) CPU device.
-    pub net: Option<Net>,
-}
-
-impl MapperModel {
-    pub fn linear(
+pub enum MapperModel {
+    Linear {
         history: usize,
         horizon: usize,
         weights: LinearMapper,
         norm: Normalization,
-    ) -> Self {
-        MapperModel {
-            spec: ModelSpec::Linear {
-                history,
-                horizon,
-                weights,
-            },
-            norm,
-            net: None,
+    },
+    Learned {
+        history: usize,
+        horizon: usize,
+        arch: Arch,
+        norm: Normalization,
+        net: Net,
+    },
+}
+
+impl MapperModel {
+    pub fn kind(&self) -> Kind {
+        match self {
+            MapperModel::Linear { .. } => Kind::Linear,
+            MapperModel::Learned { arch, .. } => arch.kind().into(),
         }
     }
     pub fn name(&self) -> &'static str {
-        self.spec.name()
+        self.kind().name()
     }
+    /// (history H, horizon F) in 120 Hz samples.
     pub fn windows(&self) -> (usize, usize) {
-        self.spec.windows()
+        match self {
+            MapperModel::Linear {
+                history, horizon, ..
+            }
+            | MapperModel::Learned {
+                history, horizon, ..
+            } => (*history, *horizon),
+        }
+    }
+    pub fn norm(&self) -> &Normalization {
+        match self {
+            MapperModel::Linear { norm, .. } | MapperModel::Learned { norm, .. } => norm,
+        }
+    }
+    /// The network of a learned model.
+    pub fn net(&self) -> Option<&Net> {
+        match self {
+            MapperModel::Linear { .. } => None,
+            MapperModel::Learned { net, .. } => Some(net),
+        }
+    }
+    /// The linear baseline's weights.
+    pub fn linear_weights(&self) -> Option<&LinearMapper> {
+        match self {
+            MapperModel::Linear { weights, .. } => Some(weights),
+            MapperModel::Learned { .. } => None,
+        }
+    }
+    /// What `model.json` says of this model.
+    pub fn spec(&self) -> ModelSpec {
+        match self {
+            MapperModel::Linear {
+                history,
+                horizon,
+                weights,
+                ..
+            } => ModelSpec::Linear {
+                history: *history,
+                horizon: *horizon,
+                weights: weights.clone(),
+            },
+            MapperModel::Learned {
+                history,
+                horizon,
+                arch,
+                ..
+            } => ModelSpec::Learned {
+                history: *history,
+                horizon: *horizon,
+                arch: arch.clone(),
+            },
+        }
     }
 
     /// F-step forecasts (A) for the windows ending at each `t` (inputs `x[t−H+1 ..= t]`).
     pub fn forecast_batch(&self, x: &[[f64; X_DIM]], ts: &[usize]) -> Vec<Vec<[f64; 6]>> {
-        match (&self.spec, &self.net) {
-            (
-                ModelSpec::Linear {
-                    horizon, weights, ..
-                },
-                _,
-            ) => ts
+        match self {
+            MapperModel::Linear {
+                horizon, weights, ..
+            } => ts
                 .iter()
                 .map(|&t| vec![weights.predict(&x[t]); *horizon])
                 .collect(),
-            (
-                ModelSpec::Learned {
-                    history, horizon, ..
-                },
-                Some(net),
-            ) => {
+            MapperModel::Learned {
+                history,
+                horizon,
+                norm,
+                net,
+                ..
+            } => {
                 let dev = crate::nn::cpu();
                 let mut out = Vec::with_capacity(ts.len());
                 for chunk in ts.chunks(256) {
-                    let xb = super::batch::windows_tensor(x, chunk, *history, &self.norm, &dev);
+                    let xb = super::batch::windows_tensor(x, chunk, *history, norm, &dev);
                     let y = crate::nn::to_vec(net.forward(xb));
                     for b in 0..chunk.len() {
                         out.push(
                             (0..*horizon)
                                 .map(|k| {
                                     std::array::from_fn(|j| {
-                                        y[(b * horizon + k) * 6 + j] as f64 * self.norm.y_std[j]
-                                            + self.norm.y_mean[j]
+                                        y[(b * horizon + k) * 6 + j] as f64 * norm.y_std[j]
+                                            + norm.y_mean[j]
                                     })
                                 })
                                 .collect(),
@@ -139,9 +191,6 @@ impl MapperModel {
                     }
                 }
                 out
-            }
-            (ModelSpec::Learned { .. }, None) => {
-                unreachable!("learned model loaded without its network")
             }
         }
     }
@@ -154,7 +203,7 @@ impl MapperModel {
 
 fn io_err(dir: &Path, file: &str, source: std::io::Error) -> ModelFolderError {
     ModelFolderError::Io {
-        dir: dir.display().to_string(),
+        dir: dir.to_path_buf(),
         file: file.into(),
         source,
     }
@@ -165,8 +214,11 @@ pub(crate) fn write_json(
     file: &str,
     v: &impl Serialize,
 ) -> Result<(), ModelFolderError> {
-    let text =
-        serde_json::to_string_pretty(v).map_err(|e| ModelFolderError::bad(dir, e.to_string()))?;
+    let text = serde_json::to_string_pretty(v).map_err(|source| ModelFolderError::Json {
+        dir: dir.to_path_buf(),
+        file: file.into(),
+        source,
+    })?;
     crate::report::write_atomic(&dir.join(file), &text).map_err(|source| io_err(dir, file, source))
 }
 
@@ -174,45 +226,68 @@ pub(crate) fn write_json(
 pub fn save_model(
     dir: &Path,
     model: &MapperModel,
-    metrics: &serde_json::Value,
+    metrics: &impl Serialize,
 ) -> Result<(), ModelFolderError> {
     std::fs::create_dir_all(dir).map_err(|source| io_err(dir, ".", source))?;
-    if let Some(net) = &model.net {
-        crate::nn::write_module_atomic(net.clone(), &dir.join("weights.bpk"))
-            .map_err(|m| ModelFolderError::bad(dir, m))?;
+    if let Some(net) = model.net() {
+        crate::nn::write_module_atomic(net.clone(), &dir.join("weights.bpk")).map_err(
+            |source| ModelFolderError::Weights {
+                dir: dir.to_path_buf(),
+                source,
+            },
+        )?;
     }
-    write_json(dir, "normalization.json", &model.norm)?;
+    write_json(dir, "normalization.json", model.norm())?;
     write_json(dir, "metrics.json", metrics)?;
-    write_json(dir, "model.json", &model.spec)
+    write_json(dir, "model.json", &model.spec())
 }
 
 pub fn load_model(dir: &Path) -> Result<MapperModel, ModelFolderError> {
     let read = |file: &str| {
         std::fs::read_to_string(dir.join(file)).map_err(|source| io_err(dir, file, source))
     };
-    let spec: ModelSpec = serde_json::from_str(&read("model.json")?)
-        .map_err(|e| ModelFolderError::bad(dir, format!("model.json: {e}")))?;
+    let json = |file: &str, source| ModelFolderError::Json {
+        dir: dir.to_path_buf(),
+        file: file.into(),
+        source,
+    };
+    let spec: ModelSpec =
+        serde_json::from_str(&read("model.json")?).map_err(|e| json("model.json", e))?;
     let norm: Normalization = serde_json::from_str(&read("normalization.json")?)
-        .map_err(|e| ModelFolderError::bad(dir, format!("normalization.json: {e}")))?;
+        .map_err(|e| json("normalization.json", e))?;
     norm.validate()
-        .map_err(|m| ModelFolderError::bad(dir, format!("normalization.json: {m}")))?;
-    let (h, f) = spec.windows();
+        .map_err(|source| ModelFolderError::Invalid {
+            dir: dir.to_path_buf(),
+            file: "normalization.json",
+            source,
+        })?;
+    let (history, horizon) = match &spec {
+        ModelSpec::Linear {
+            history, horizon, ..
+        }
+        | ModelSpec::Learned {
+            history, horizon, ..
+        } => (*history, *horizon),
+    };
+    let (h, f) = (history, horizon);
     if h == 0 || f == 0 || h > 100_000 || f > 100_000 {
-        return Err(ModelFolderError::bad(
+        return Err(ModelFolderError::invalid(
             dir,
-            format!("model.json: window sizes must be positive (history {h}, horizon {f})"),
+            "model.json",
+            format!("window sizes must be positive (history {h}, horizon {f})"),
         ));
     }
     if norm.anchor_lag >= h {
-        return Err(ModelFolderError::bad(
+        return Err(ModelFolderError::invalid(
             dir,
+            "normalization.json",
             format!(
-                "normalization.json: anchor_lag {} does not fit a history of {h}",
+                "anchor_lag {} does not fit a history of {h}",
                 norm.anchor_lag
             ),
         ));
     }
-    let net = match &spec {
+    match spec {
         ModelSpec::Linear { weights, .. } => {
             if weights
                 .slope
@@ -220,32 +295,46 @@ pub fn load_model(dir: &Path) -> Result<MapperModel, ModelFolderError> {
                 .chain(&weights.offset)
                 .any(|v| !v.is_finite())
             {
-                return Err(ModelFolderError::bad(
+                return Err(ModelFolderError::invalid(
                     dir,
-                    "model.json: linear weights hold a non-finite value",
+                    "model.json",
+                    "linear weights hold a non-finite value",
                 ));
             }
-            None
+            Ok(MapperModel::Linear {
+                history,
+                horizon,
+                weights,
+                norm,
+            })
         }
         ModelSpec::Learned { arch, .. } => {
             arch.validate()
-                .map_err(|m| ModelFolderError::bad(dir, format!("model.json: {m}")))?;
+                .map_err(|source| ModelFolderError::Invalid {
+                    dir: dir.to_path_buf(),
+                    file: "model.json",
+                    source,
+                })?;
             let dev: Device = crate::nn::cpu();
             let net = crate::nn::read_module(arch.init(h, f, &dev), &dir.join("weights.bpk"))
-                .map_err(|m| {
-                    ModelFolderError::bad(
-                        dir,
-                        format!("weights.bpk does not match model.json: {m}"),
-                    )
+                .map_err(|source| ModelFolderError::Weights {
+                    dir: dir.to_path_buf(),
+                    source,
                 })?;
             if !crate::nn::module_finite(&net) {
-                return Err(ModelFolderError::bad(
+                return Err(ModelFolderError::invalid(
                     dir,
-                    "weights.bpk holds a non-finite weight",
+                    "weights.bpk",
+                    "holds a non-finite weight",
                 ));
             }
-            Some(net)
+            Ok(MapperModel::Learned {
+                history,
+                horizon,
+                arch,
+                norm,
+                net,
+            })
         }
-    };
-    Ok(MapperModel { spec, norm, net })
+    }
 }

@@ -1,4 +1,4 @@
-//! The current mapper (CONTRACT §4): predicts the physical motor current from simulated command,
+//! The current mapper (docs/CONTRACT.md §4): predicts the physical motor current from simulated command,
 //! joint-state and effort histories. The dataset (windows, chronological split, training-only
 //! normalisation), the linear baseline, the learned MLP / GRU / causal Transformer on burn and
 //! their training, the model folder, evaluation and streaming inference.
@@ -7,16 +7,22 @@ mod batch;
 pub mod bench;
 mod dataset;
 pub mod eval;
+mod fit;
 mod folder;
 mod frozen;
+mod kind;
 mod linear;
 pub mod nets;
 mod streaming;
 pub mod train;
 
 pub use dataset::{MapperData, Normalization, X_DIM};
+pub use eval::Metrics;
+pub use fit::{fit, FitError, FitJob, FolderMetrics, Provenance};
 pub use folder::{load_model, save_model, MapperModel, ModelFolderError, ModelSpec};
 pub use frozen::FrozenNet;
+pub use kind::{InvalidModel, Kind, LearnedKind, UnknownKind};
 pub use linear::LinearMapper;
+pub use nets::Recipe;
 pub use streaming::{streaming, StreamingLinear, StreamingMapper, StreamingNet};
-pub use train::{TrainError, TrainJob, TrainOutcome};
+pub use train::{StopReason, TrainError, TrainJob, TrainOutcome};

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dataset::X_DIM;
 use super::frozen::{Dense, FrozenBlock, FrozenCore, FrozenNet, Norm};
+use super::kind::{InvalidModel, LearnedKind};
 use crate::nn::{causal_softmax, elu, gelu, FusedGru, FusedGruConfig};
 
 /// Architecture of a learned mapper (stored in `model.json`).
@@ -51,22 +52,22 @@ fn legacy_pos_init_std() -> f64 {
     0.02
 }
 
-impl Arch {
-    /// The profile's recipe for a learned kind ("mlp", "gru", "transformer"): architecture, lr,
-    /// dense-supervision positions (the MLP: 1) and schedule (the model's own, else `[mapper]`'s).
-    pub fn from_config(kind: &str, cfg: &crate::config::MapperSection) -> Option<Recipe> {
+impl Recipe {
+    /// The profile's recipe for a learned kind: architecture, lr, dense-supervision positions
+    /// (the MLP: 1) and schedule (the model's own, else `[mapper]`'s).
+    pub fn for_kind(kind: LearnedKind, cfg: &crate::config::MapperSection) -> Recipe {
         let t = &cfg.transformer;
         let own = |s: Option<crate::config::LrSchedule>| s.unwrap_or(cfg.lr_schedule);
         match kind {
-            "mlp" => Some(Recipe {
+            LearnedKind::Mlp => Recipe {
                 arch: Arch::Mlp {
                     hidden: cfg.mlp.hidden.clone(),
                 },
                 lr: cfg.mlp.lr,
                 dense: 1,
                 schedule: own(cfg.mlp.lr_schedule),
-            }),
-            "gru" => Some(Recipe {
+            },
+            LearnedKind::Gru => Recipe {
                 arch: Arch::Gru {
                     hidden: cfg.gru.hidden,
                     layers: cfg.gru.layers,
@@ -74,8 +75,8 @@ impl Arch {
                 lr: cfg.gru.lr,
                 dense: cfg.gru.dense_positions,
                 schedule: own(cfg.gru.lr_schedule),
-            }),
-            "transformer" => Some(Recipe {
+            },
+            LearnedKind::Transformer => Recipe {
                 arch: Arch::Transformer {
                     d_model: t.d_model,
                     layers: t.layers,
@@ -87,27 +88,59 @@ impl Arch {
                 lr: t.lr,
                 dense: t.dense_positions,
                 schedule: own(t.lr_schedule),
-            }),
-            _ => None,
+            },
+        }
+    }
+}
+
+impl Arch {
+    pub fn kind(&self) -> LearnedKind {
+        match self {
+            Arch::Mlp { .. } => LearnedKind::Mlp,
+            Arch::Gru { .. } => LearnedKind::Gru,
+            Arch::Transformer { .. } => LearnedKind::Transformer,
         }
     }
 
     pub fn name(&self) -> &'static str {
-        match self {
-            Arch::Mlp { .. } => "mlp",
-            Arch::Gru { .. } => "gru",
-            Arch::Transformer { .. } => "transformer",
-        }
+        self.kind().name()
     }
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidModel> {
+        let bad = |m: String| Err(InvalidModel(m));
         match self {
-            Arch::Mlp { hidden } if hidden.is_empty() || hidden.iter().any(|h| *h == 0) => Err("mlp.hidden must list positive widths".into()),
-            Arch::Gru { hidden, layers } if *hidden == 0 || *layers == 0 => Err("gru hidden and layers must be > 0".into()),
-            Arch::Transformer { d_model, layers, heads, d_ff, .. } if *d_model == 0 || *layers == 0 || *heads == 0 || *d_ff == 0 || d_model % heads != 0 => {
-                Err(format!("transformer needs positive sizes and d_model ({d_model}) divisible by heads ({heads})"))
+            Arch::Mlp { hidden } if hidden.is_empty() || hidden.iter().any(|h| *h == 0) => {
+                bad("mlp.hidden must list positive widths".into())
             }
-            Arch::Transformer { dropout, .. } if !(0.0..0.9).contains(dropout) => Err(format!("transformer dropout must be in [0, 0.9), got {dropout}")),
-            Arch::Transformer { pos_init_std, .. } if !(*pos_init_std > 0.0 && pos_init_std.is_finite()) => Err(format!("transformer pos_init_std must be > 0, got {pos_init_std}")),
+            Arch::Gru { hidden, layers } if *hidden == 0 || *layers == 0 => {
+                bad("gru hidden and layers must be > 0".into())
+            }
+            Arch::Transformer {
+                d_model,
+                layers,
+                heads,
+                d_ff,
+                ..
+            } if *d_model == 0
+                || *layers == 0
+                || *heads == 0
+                || *d_ff == 0
+                || d_model % heads != 0 =>
+            {
+                bad(format!(
+                    "transformer needs positive sizes and d_model ({d_model}) divisible by \
+                     heads ({heads})"
+                ))
+            }
+            Arch::Transformer { dropout, .. } if !(0.0..0.9).contains(dropout) => bad(format!(
+                "transformer dropout must be in [0, 0.9), got {dropout}"
+            )),
+            Arch::Transformer { pos_init_std, .. }
+                if !(*pos_init_std > 0.0 && pos_init_std.is_finite()) =>
+            {
+                bad(format!(
+                    "transformer pos_init_std must be > 0, got {pos_init_std}"
+                ))
+            }
             _ => Ok(()),
         }
     }

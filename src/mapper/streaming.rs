@@ -5,7 +5,7 @@
 //! is padded with the episode's first sample.
 
 use super::dataset::{Normalization, X_DIM};
-use super::folder::{MapperModel, ModelSpec};
+use super::folder::MapperModel;
 use super::frozen::FrozenNet;
 use super::linear::LinearMapper;
 use super::nets::Net;
@@ -107,13 +107,10 @@ impl StreamingMapper for StreamingNet {
 
 /// The streaming form of a loaded model.
 pub fn streaming(model: MapperModel, decimation: usize) -> Box<dyn StreamingMapper + Send> {
-    match (model.spec, model.net) {
-        (ModelSpec::Linear { weights, .. }, _) => {
-            Box::new(StreamingLinear::new(weights, decimation))
-        }
-        (ModelSpec::Learned { history, .. }, Some(net)) => {
-            Box::new(StreamingNet::new(net, model.norm, history, decimation))
-        }
-        (ModelSpec::Learned { .. }, None) => unreachable!("learned model without its network"),
+    match model {
+        MapperModel::Linear { weights, .. } => Box::new(StreamingLinear::new(weights, decimation)),
+        MapperModel::Learned {
+            history, norm, net, ..
+        } => Box::new(StreamingNet::new(net, norm, history, decimation)),
     }
 }

@@ -1,15 +1,19 @@
 //! Training of the learned mappers: AdamW on the multistep current-alignment loss (Huber +
 //! λ_Δ·first differences + λ_Δ²·second differences, on normalised currents), shuffled windows
 //! from the training 80 %, the held-out loss after every epoch, early stopping with the best
-//! weights kept, the learning rate halved after two epochs without improvement, a checkpoint
-//! (weights, optimiser, curve, counters) after every epoch, and `resume` after a kill.
+//! weights kept, the learning rate halved after two epochs without improvement (or the budget
+//! schedule), weight averaging, a checkpoint (weights, optimiser, averaged weights, curve,
+//! counters; [`crate::nn::Checkpoint`]) after every epoch, and `resume` after a kill.
+//!
+//! [`train`] runs the steps in order: [`check_job`], [`Session::start`] (fresh or resumed),
+//! then per epoch [`Session::train_epoch`] and [`Session::end_epoch`], and [`Session::finish`].
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::grad_clipping::GradientClippingConfig;
-use burn::optim::AdamWConfig;
+use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::tensor::Tensor;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -18,17 +22,41 @@ use serde::{Deserialize, Serialize};
 
 use super::batch::{targets_tensor, targets_tensor_dense, windows_tensor, windows_tensor_mirrored};
 use super::dataset::{MapperData, Normalization};
-use super::folder::{MapperModel, ModelSpec};
+use super::folder::MapperModel;
 use super::nets::{Arch, Net};
 use crate::config::MapperSection;
 use crate::config::{LrSchedule, Mirror};
+use crate::nn::{Checkpoint, CheckpointError, CheckpointWriter, Ema, WeightsError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    #[error("mapper training: {0}")]
-    Data(String),
-    #[error("mapper checkpoint '{path}': {message}")]
-    Checkpoint { path: String, message: String },
+    #[error(
+        "mapper training: {samples} samples give {windows} training windows of \
+         {history}+{horizon}: too few (need ≥ one batch of {batch} and a held-out part)"
+    )]
+    TooFewWindows {
+        samples: usize,
+        windows: usize,
+        history: usize,
+        horizon: usize,
+        batch: usize,
+    },
+    #[error(
+        "mapper training: dense supervision over {positions} positions: needs 1..={history}, \
+         and 1 for the MLP"
+    )]
+    DensePositions { positions: usize, history: usize },
+    #[error(
+        "mapper checkpoint '{path}': made with other settings, architecture, seed or data; \
+         train into a new --out or drop --resume"
+    )]
+    OtherRun { path: PathBuf },
+    #[error("mapper checkpoint: {0}")]
+    Checkpoint(#[from] CheckpointError),
+    #[error("mapper checkpoint weights: {0}")]
+    Weights(#[from] WeightsError),
+    #[error("mapper checkpoint '{path}': optimiser state: {message}")]
+    Optimizer { path: PathBuf, message: String },
     #[error("mapper training diverged at epoch {epoch}: the loss is not finite")]
     Diverged { epoch: usize },
 }
@@ -72,14 +100,35 @@ struct State {
     curve: Vec<EpochRecord>,
 }
 
+/// Why a run stopped (a resumed run continues the last).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// `patience` epochs without a better held-out loss.
+    EarlyStopping,
+    /// `max_epochs` trained.
+    MaxEpochs,
+    /// The next epoch would end past `max_minutes`.
+    TimeBudget,
+}
+
+impl StopReason {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StopReason::EarlyStopping => "early_stopping",
+            StopReason::MaxEpochs => "max_epochs",
+            StopReason::TimeBudget => "time_budget",
+        }
+    }
+}
+
 /// What a finished (or budget-stopped) run reports.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrainOutcome {
     pub epochs: usize,
     pub best_epoch: usize,
     pub best_heldout_loss: f64,
-    /// "early_stopping", "max_epochs" or "time_budget" (resume continues the last).
-    pub stopped: String,
+    pub stopped: StopReason,
     pub train_seconds: f64,
     pub samples_per_s: f64,
     pub resumed: bool,
@@ -93,7 +142,7 @@ pub struct TrainJob<'a> {
     /// Dense supervision: the loss covers the forecasts from each of the window's last
     /// `dense` tokens (1: the final token only, the one deployed; the MLP has only that).
     pub dense: usize,
-    /// The learning-rate schedule (the profile's, or the model's own: `Arch::from_config`).
+    /// The learning-rate schedule (the profile's, or the model's own: `Recipe::for_kind`).
     pub schedule: LrSchedule,
     pub cfg: &'a MapperSection,
     pub seed: u64,
@@ -105,12 +154,11 @@ pub struct TrainJob<'a> {
 /// Progress callback: (epoch, batches done, batches in the epoch, running loss).
 pub type Progress<'a> = &'a mut dyn FnMut(usize, usize, usize, f64);
 
-fn ck_err(path: &Path, message: impl Into<String>) -> TrainError {
-    TrainError::Checkpoint {
-        path: path.display().to_string(),
-        message: message.into(),
-    }
-}
+/// Files of a mapper checkpoint.
+const NET: &str = "net.bpk";
+const OPTIM: &str = "optim.bpk";
+const BEST: &str = "best.bpk";
+const EMA: &str = "ema.bpk";
 
 /// The loss on normalised forecasts `[B, F, 6]`.
 pub fn alignment_loss(pred: Tensor<3>, target: Tensor<3>, cfg: &MapperSection) -> Tensor<1> {
@@ -209,27 +257,34 @@ pub fn budget_lr(
         .max(0.5 / total as f64)
 }
 
-pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOutcome), TrainError> {
-    let cfg = job.cfg;
+/// Reject a job the data cannot train: too few windows, or dense supervision out of range.
+pub fn check_job(job: &TrainJob) -> Result<Vec<usize>, TrainError> {
+    let (cfg, data) = (job.cfg, job.data);
     let (h, f) = (cfg.history, cfg.horizon);
-    let data = job.data;
     let train_wins = data.train_windows(h, f, 1);
     if train_wins.len() < cfg.batch || data.held_windows(h, f, 1).is_empty() {
-        return Err(TrainError::Data(format!("{} samples give {} training windows of {h}+{f}: too few (need ≥ one batch of {} and a held-out part)", data.len(), train_wins.len(), cfg.batch)));
+        return Err(TrainError::TooFewWindows {
+            samples: data.len(),
+            windows: train_wins.len(),
+            history: h,
+            horizon: f,
+            batch: cfg.batch,
+        });
     }
     let k = job.dense;
     if k == 0 || k > h || (k > 1 && matches!(job.arch, Arch::Mlp { .. })) {
-        return Err(TrainError::Data(format!(
-            "dense supervision over {k} positions: needs 1..={h}, and 1 for the MLP"
-        )));
+        return Err(TrainError::DensePositions {
+            positions: k,
+            history: h,
+        });
     }
-    // Positions relative to the first supervised token, so none of them sees its own future.
-    let norm = data.normalization_anchored(
-        Some(cfg.velocity_scale),
-        cfg.relative_positions.then_some(h),
-        if cfg.relative_positions { k - 1 } else { 0 },
-    );
-    // Stopping criteria may change on resume; everything that shapes the trajectory may not.
+    Ok(train_wins)
+}
+
+/// What a checkpoint must agree with: everything that shapes the trajectory (stopping criteria
+/// may change on resume).
+fn fingerprint(job: &TrainJob) -> Fingerprint {
+    let cfg = job.cfg;
     let mut settings = serde_json::to_value(cfg).unwrap_or_default();
     if let Some(m) = settings.as_object_mut() {
         for k in [
@@ -242,8 +297,8 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         ] {
             m.remove(k);
         }
-        if k > 1 {
-            m.insert("dense_positions".into(), k.into());
+        if job.dense > 1 {
+            m.insert("dense_positions".into(), job.dense.into());
         }
         // The schedule this model trains under; the default leaves the fingerprints of
         // checkpoints that predate the setting.
@@ -259,112 +314,170 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             m.remove("ema_decay");
         }
     }
-    let fingerprint = Fingerprint {
+    Fingerprint {
         arch: job.arch.clone(),
         lr: job.lr,
         seed: job.seed,
-        samples: data.len(),
+        samples: job.data.len(),
         settings,
-    };
-    let ck = &job.checkpoint;
-    std::fs::create_dir_all(ck).map_err(|e| ck_err(ck, e.to_string()))?;
-    let (state_p, net_p, opt_p, best_p, ema_p) = (
-        ck.join("state.json"),
-        ck.join("net.bpk"),
-        ck.join("optim.bpk"),
-        ck.join("best.bpk"),
-        ck.join("ema.bpk"),
-    );
+    }
+}
 
-    let dev = crate::nn::cpu_autodiff();
-    let (gain, bias) = skip_from_linear(&super::linear::LinearMapper::fit(data), &norm);
-    let mut net = init_net(&job.arch, h, f, job.seed, &dev).with_skip(gain, bias);
-    let mut optim = AdamWConfig::new()
+type Optim = ModuleOptimizer;
+
+fn optimizer(cfg: &MapperSection) -> Optim {
+    AdamWConfig::new()
         .with_epsilon(1e-8)
         .with_weight_decay(cfg.weight_decay as f32)
         .with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip as f32)))
-        .init();
-    let mut state = State {
-        fingerprint: fingerprint.clone(),
-        epochs_done: 0,
-        best_loss: f64::INFINITY,
-        best_epoch: 0,
-        bad_epochs: 0,
-        lr: job.lr,
-        elapsed_s: 0.0,
-        longest_epoch_s: 0.0,
-        ema_steps: 0,
-        curve: vec![],
-    };
-    let resumed = job.resume && state_p.exists();
-    if resumed {
-        let text =
-            std::fs::read_to_string(&state_p).map_err(|e| ck_err(&state_p, e.to_string()))?;
-        let s: State = serde_json::from_str(&text).map_err(|e| ck_err(&state_p, e.to_string()))?;
-        if s.fingerprint != fingerprint {
-            return Err(ck_err(&state_p, "made with other settings, architecture, seed or data; train into a new --out or drop --resume"));
-        }
-        net = crate::nn::read_module(net, &net_p).map_err(|m| ck_err(&net_p, m))?;
-        optim = optim
-            .load(&opt_p)
-            .map_err(|e| ck_err(&opt_p, format!("{e:?}")))?;
-        state = s;
-    } else if state_p.exists() {
-        // A fresh run must not mix with an old checkpoint's best weights.
-        let _ = std::fs::remove_file(&state_p);
-        let _ = std::fs::remove_file(&best_p);
-    }
-    // The weight average follows the raw weights from here (a resumed run from its saved shadow).
-    let mut ema = if cfg.ema_decay > 0.0 {
-        let start = if resumed {
-            crate::nn::read_module(net.valid(), &ema_p).map_err(|m| ck_err(&ema_p, m))?
-        } else {
-            net.valid()
-        };
-        Some(crate::nn::Ema::new(&start, cfg.ema_decay, state.ema_steps))
-    } else {
-        None
-    };
+        .init()
+}
 
-    let parts = crate::nn::parallel_parts(cfg.batch);
-    let started = Instant::now();
-    let elapsed0 = state.elapsed_s;
-    let stride = cfg.train_stride.max(1);
-    let mut stopped = "max_epochs".to_string();
-    while state.epochs_done < cfg.max_epochs {
-        if state.bad_epochs >= cfg.patience {
-            stopped = "early_stopping".into();
-            break;
+/// One training run in progress: the network, its optimiser and weight average, the counters,
+/// and the checkpoint they are saved to.
+pub struct Session<'a> {
+    job: &'a TrainJob<'a>,
+    norm: Normalization,
+    net: Net,
+    optim: Optim,
+    ema: Option<Ema>,
+    state: State,
+    ck: Checkpoint,
+    resumed: bool,
+    started: Instant,
+    elapsed0: f64,
+    dev: burn::tensor::Device,
+}
+
+impl<'a> Session<'a> {
+    /// A fresh run (initial weights from the seed, the skip from the linear baseline), or the
+    /// checkpoint's run when `job.resume` finds one made with the same fingerprint.
+    pub fn start(job: &'a TrainJob<'a>) -> Result<Self, TrainError> {
+        let cfg = job.cfg;
+        let (h, f, k) = (cfg.history, cfg.horizon, job.dense);
+        let data = job.data;
+        // Positions relative to the first supervised token, so none of them sees its own future.
+        let norm = data.normalization_anchored(
+            Some(cfg.velocity_scale),
+            cfg.relative_positions.then_some(h),
+            if cfg.relative_positions { k - 1 } else { 0 },
+        );
+        let fingerprint = fingerprint(job);
+        let ck = Checkpoint::new(&job.checkpoint);
+        let dev = crate::nn::cpu_autodiff();
+        let (gain, bias) = skip_from_linear(&super::linear::LinearMapper::fit(data), &norm);
+        let mut net = init_net(&job.arch, h, f, job.seed, &dev).with_skip(gain, bias);
+        let mut optim = optimizer(cfg);
+        let mut state = State {
+            fingerprint: fingerprint.clone(),
+            epochs_done: 0,
+            best_loss: f64::INFINITY,
+            best_epoch: 0,
+            bad_epochs: 0,
+            lr: job.lr,
+            elapsed_s: 0.0,
+            longest_epoch_s: 0.0,
+            ema_steps: 0,
+            curve: vec![],
+        };
+        let resume_from = ck.resume_point().filter(|_| job.resume);
+        let resumed = resume_from.is_some();
+        let mut ema_start = None;
+        if resume_from.is_some() {
+            let (dir, s): (_, State) = ck.read_state()?;
+            if s.fingerprint != fingerprint {
+                return Err(TrainError::OtherRun {
+                    path: dir.join(crate::nn::STATE_FILE),
+                });
+            }
+            net = crate::nn::read_module(net, &dir.join(NET))?;
+            let op = dir.join(OPTIM);
+            optim = optim.load(&op).map_err(|e| TrainError::Optimizer {
+                path: op,
+                message: format!("{e:?}"),
+            })?;
+            if cfg.ema_decay > 0.0 {
+                ema_start = Some(crate::nn::read_module(net.valid(), &dir.join(EMA))?);
+            }
+            state = s;
+        } else {
+            // A fresh run must not mix with an old checkpoint's best weights.
+            ck.clear();
         }
-        // The budget is a limit, not a start line: no epoch starts that would end past it
-        // (judged by the longest epoch so far, training + held-out evaluation:
-        // by the mean, one slower epoch ran a seed-2 Transformer to 1,201 s of 1,200); a fresh
-        // run trains at least one epoch.
-        let epoch_start = Instant::now();
-        let elapsed = elapsed0 + started.elapsed().as_secs_f64();
-        let mean_epoch = if state.epochs_done > 0 {
-            state.elapsed_s / state.epochs_done as f64
+        // The weight average follows the raw weights from here (a resumed run from its saved
+        // shadow).
+        let ema = (cfg.ema_decay > 0.0).then(|| {
+            let start = ema_start.unwrap_or_else(|| net.valid());
+            Ema::new(&start, cfg.ema_decay, state.ema_steps)
+        });
+        let elapsed0 = state.elapsed_s;
+        Ok(Session {
+            job,
+            norm,
+            net,
+            optim,
+            ema,
+            state,
+            ck,
+            resumed,
+            started: Instant::now(),
+            elapsed0,
+            dev,
+        })
+    }
+
+    /// Why the run stops before the next epoch, if it does. The budget is a limit, not a start
+    /// line: no epoch starts that would end past it (judged by the longest epoch so far,
+    /// training + held-out evaluation: by the mean, one slower epoch ran a seed-2 Transformer
+    /// to 1,201 s of 1,200); a fresh run trains at least one epoch.
+    fn stop_before_next(&self) -> Option<StopReason> {
+        let cfg = self.job.cfg;
+        if self.state.epochs_done >= cfg.max_epochs {
+            return Some(StopReason::MaxEpochs);
+        }
+        if self.state.bad_epochs >= cfg.patience {
+            return Some(StopReason::EarlyStopping);
+        }
+        let elapsed = self.elapsed0 + self.started.elapsed().as_secs_f64();
+        if self.state.epochs_done > 0
+            && elapsed + self.mean_epoch_s().max(self.state.longest_epoch_s)
+                > cfg.max_minutes * 60.0
+        {
+            return Some(StopReason::TimeBudget);
+        }
+        None
+    }
+
+    fn mean_epoch_s(&self) -> f64 {
+        if self.state.epochs_done > 0 {
+            self.state.elapsed_s / self.state.epochs_done as f64
         } else {
             0.0
-        };
-        if state.epochs_done > 0
-            && elapsed + mean_epoch.max(state.longest_epoch_s) > cfg.max_minutes * 60.0
-        {
-            stopped = "time_budget".into();
-            break;
         }
-        let epoch = state.epochs_done + 1;
+    }
+
+    /// One epoch of AdamW steps over shuffled (and mirrored) training windows; returns the mean
+    /// training loss and the windows trained on.
+    pub fn train_epoch(
+        &mut self,
+        epoch: usize,
+        train_wins: &[usize],
+        progress: Progress,
+    ) -> Result<(f64, usize), TrainError> {
+        let (job, cfg) = (self.job, self.job.cfg);
+        let (h, f, k) = (cfg.history, cfg.horizon, job.dense);
         if job.schedule == LrSchedule::Budget {
-            state.lr = budget_lr(
+            self.state.lr = budget_lr(
                 job.lr,
                 epoch,
                 cfg.max_epochs,
                 cfg.max_minutes * 60.0,
-                mean_epoch,
+                self.mean_epoch_s(),
             );
         }
         let mut rng =
             ChaCha8Rng::seed_from_u64(job.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
+        let stride = cfg.train_stride.max(1);
         let offset = rng.random_range(0..stride);
         let mut wins: Vec<usize> = train_wins
             .iter()
@@ -374,10 +487,9 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
             .collect();
         wins.shuffle(&mut rng);
         let n_batches = wins.len() / cfg.batch;
-        // Dropout masks from a per-epoch seed: a resumed run draws what the uninterrupted one would.
-        dev.seed(job.seed.wrapping_add(epoch as u64 * 7919));
-        let t0 = Instant::now();
-        let mut sum = 0.0;
+        // Dropout masks from a per-epoch seed: a resumed run draws what the uninterrupted one
+        // would.
+        self.dev.seed(job.seed.wrapping_add(epoch as u64 * 7919));
         // Mirror augmentation (drawn per epoch): each window negated with probability ½, or
         // each joint of each window.
         let mirror: Vec<u8> = (0..wins.len())
@@ -387,19 +499,20 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
                 Mirror::Joint => rng.random_range(0..64u8),
             })
             .collect();
+        let parts = crate::nn::parallel_parts(cfg.batch);
+        let (data, norm, dev) = (job.data, &self.norm, &self.dev);
+        let mut sum = 0.0;
         for (bi, chunk) in wins.chunks_exact(cfg.batch).enumerate() {
             let bp = chunk.len() / parts;
             let flips = &mirror[bi * cfg.batch..(bi + 1) * cfg.batch];
-            let (grads, lv) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {
+            let (grads, lv) = crate::nn::mean_grads(&self.net, dev, parts, |m, i| {
                 let part = &chunk[i * bp..(i + 1) * bp];
                 let fl = Some(&flips[i * bp..(i + 1) * bp]);
-                let pred = m.forward_tail(
-                    windows_tensor_mirrored(&data.x, part, h, &norm, fl, &dev),
-                    k,
-                );
+                let pred =
+                    m.forward_tail(windows_tensor_mirrored(&data.x, part, h, norm, fl, dev), k);
                 alignment_loss(
                     pred,
-                    targets_tensor_dense(&data.y, part, f, k, &norm, fl, &dev),
+                    targets_tensor_dense(&data.y, part, f, k, norm, fl, dev),
                     cfg,
                 )
             });
@@ -407,95 +520,145 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
                 return Err(TrainError::Diverged { epoch });
             }
             sum += lv;
-            net = optim.step(state.lr, net, grads);
-            if let Some(e) = ema.as_mut() {
-                e.update(&net);
+            self.net = self.optim.step(self.state.lr, self.net.clone(), grads);
+            if let Some(e) = self.ema.as_mut() {
+                e.update(&self.net);
             }
             progress(epoch, bi + 1, n_batches, sum / (bi + 1) as f64);
         }
-        let secs = t0.elapsed().as_secs_f64();
+        Ok((sum / n_batches.max(1) as f64, n_batches * cfg.batch))
+    }
+
+    /// After an epoch: judge the (averaged) weights on the held-out windows, keep the best,
+    /// adapt the learning rate, record the epoch and save the checkpoint.
+    pub fn end_epoch(
+        &mut self,
+        epoch: usize,
+        train_loss: f64,
+        train_s: f64,
+        samples: usize,
+        epoch_start: Instant,
+    ) -> Result<(), TrainError> {
+        let (job, cfg) = (self.job, self.job.cfg);
         // The model judged, kept as the best and shipped: the weight average where there is one.
-        let judged = match &ema {
-            Some(e) => e.apply(net.valid()),
-            None => net.valid(),
+        let judged = match &self.ema {
+            Some(e) => e.apply(self.net.valid()),
+            None => self.net.valid(),
         };
-        let held = heldout_loss(&judged, data, &norm, cfg);
+        let held = heldout_loss(&judged, job.data, &self.norm, cfg);
         if !held.is_finite() {
             return Err(TrainError::Diverged { epoch });
         }
-        if held < state.best_loss {
-            state.best_loss = held;
-            state.best_epoch = epoch;
-            state.bad_epochs = 0;
-            crate::nn::write_module_atomic(judged.clone(), &best_p)
-                .map_err(|m| ck_err(&best_p, m))?;
+        let improved = held < self.state.best_loss;
+        if improved {
+            self.state.best_loss = held;
+            self.state.best_epoch = epoch;
+            self.state.bad_epochs = 0;
         } else {
-            state.bad_epochs += 1;
-            if state.bad_epochs % 2 == 0 && job.schedule == LrSchedule::Plateau {
-                state.lr *= 0.5;
+            self.state.bad_epochs += 1;
+            if self.state.bad_epochs % 2 == 0 && job.schedule == LrSchedule::Plateau {
+                self.state.lr *= 0.5;
             }
         }
-        state.curve.push(EpochRecord {
+        self.state.curve.push(EpochRecord {
             epoch,
-            train_loss: sum / n_batches.max(1) as f64,
+            train_loss,
             heldout_loss: held,
-            lr: state.lr,
-            seconds: secs,
-            samples_per_s: (n_batches * cfg.batch) as f64 / secs.max(1e-9),
+            lr: self.state.lr,
+            seconds: train_s,
+            samples_per_s: samples as f64 / train_s.max(1e-9),
         });
-        state.epochs_done = epoch;
-        state.elapsed_s = elapsed0 + started.elapsed().as_secs_f64();
-        // (The checkpoint writes below, a fraction of a second, are not in it.)
-        state.longest_epoch_s = state
+        self.state.epochs_done = epoch;
+        self.state.elapsed_s = self.elapsed0 + self.started.elapsed().as_secs_f64();
+        // (The checkpoint write below, a fraction of a second, is not in it.)
+        self.state.longest_epoch_s = self
+            .state
             .longest_epoch_s
             .max(epoch_start.elapsed().as_secs_f64());
-        crate::nn::write_module_atomic(net.clone(), &net_p).map_err(|m| ck_err(&net_p, m))?;
-        if let Some(e) = &ema {
-            crate::nn::write_module_atomic(judged, &ema_p).map_err(|m| ck_err(&ema_p, m))?;
-            state.ema_steps = e.steps();
+        if let Some(e) = &self.ema {
+            self.state.ema_steps = e.steps();
         }
-        let tmp = opt_p.with_extension("tmp");
-        optim
-            .save(&tmp)
-            .map_err(|e| ck_err(&opt_p, format!("{e:?}")))?;
-        std::fs::rename(&tmp, &opt_p).map_err(|e| ck_err(&opt_p, e.to_string()))?;
-        let text =
-            serde_json::to_string_pretty(&state).map_err(|e| ck_err(&state_p, e.to_string()))?;
-        crate::report::write_atomic(&state_p, &text)
-            .map_err(|e| ck_err(&state_p, e.to_string()))?;
+        let (net, optim, state, ema) = (&self.net, &self.optim, &self.state, self.ema.is_some());
+        self.ck
+            .save(|w: &CheckpointWriter| -> Result<(), TrainError> {
+                crate::nn::write_module_atomic(net.clone(), &w.path(NET))?;
+                let op = w.path(OPTIM);
+                optim.save(&op).map_err(|e| TrainError::Optimizer {
+                    path: op.clone(),
+                    message: format!("{e:?}"),
+                })?;
+                if improved {
+                    crate::nn::write_module_atomic(judged.clone(), &w.path(BEST))?;
+                } else {
+                    w.carry(BEST)?;
+                }
+                if ema {
+                    crate::nn::write_module_atomic(judged.clone(), &w.path(EMA))?;
+                }
+                w.state(state)?;
+                Ok(())
+            })
     }
-    if state.epochs_done >= cfg.max_epochs && state.bad_epochs >= cfg.patience {
-        stopped = "early_stopping".into();
+
+    /// The best weights as the trained model, and the run's outcome.
+    pub fn finish(self, stopped: StopReason) -> Result<(MapperModel, TrainOutcome), TrainError> {
+        let cfg = self.job.cfg;
+        let (h, f) = (cfg.history, cfg.horizon);
+        let plain = crate::nn::cpu();
+        let dir = self
+            .ck
+            .resume_point()
+            .unwrap_or_else(|| self.ck.dir().to_path_buf());
+        let best = crate::nn::read_module(self.job.arch.init(h, f, &plain), &dir.join(BEST))?;
+        let state = self.state;
+        let total: f64 = state.curve.iter().map(|c| c.seconds).sum();
+        let samples: f64 = state
+            .curve
+            .iter()
+            .map(|c| c.samples_per_s * c.seconds)
+            .sum();
+        let outcome = TrainOutcome {
+            epochs: state.epochs_done,
+            best_epoch: state.best_epoch,
+            best_heldout_loss: state.best_loss,
+            stopped,
+            train_seconds: state.elapsed_s,
+            samples_per_s: samples / total.max(1e-9),
+            resumed: self.resumed,
+            curve: state.curve,
+        };
+        let model = MapperModel::Learned {
+            history: h,
+            horizon: f,
+            arch: self.job.arch.clone(),
+            norm: self.norm,
+            net: best,
+        };
+        Ok((model, outcome))
     }
-    let plain = crate::nn::cpu();
-    let best = crate::nn::read_module(job.arch.init(h, f, &plain), &best_p)
-        .map_err(|m| ck_err(&best_p, m))?;
-    let total: f64 = state.curve.iter().map(|c| c.seconds).sum();
-    let samples: f64 = state
-        .curve
-        .iter()
-        .map(|c| c.samples_per_s * c.seconds)
-        .sum();
-    let outcome = TrainOutcome {
-        epochs: state.epochs_done,
-        best_epoch: state.best_epoch,
-        best_heldout_loss: state.best_loss,
-        stopped,
-        train_seconds: state.elapsed_s,
-        samples_per_s: samples / total.max(1e-9),
-        resumed,
-        curve: state.curve,
+}
+
+/// Train a learned mapper: the steps of the module documentation, in order.
+pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOutcome), TrainError> {
+    let train_wins = check_job(&job)?;
+    let mut s = Session::start(&job)?;
+    let stopped = loop {
+        if let Some(why) = s.stop_before_next() {
+            break why;
+        }
+        let epoch_start = Instant::now();
+        let epoch = s.state.epochs_done + 1;
+        let t0 = Instant::now();
+        let (loss, samples) = s.train_epoch(epoch, &train_wins, progress)?;
+        let secs = t0.elapsed().as_secs_f64();
+        s.end_epoch(epoch, loss, secs, samples, epoch_start)?;
     };
-    Ok((
-        MapperModel {
-            spec: ModelSpec::Learned {
-                history: h,
-                horizon: f,
-                arch: job.arch,
-            },
-            norm,
-            net: Some(best),
-        },
-        outcome,
-    ))
+    // A run that reached max_epochs with its patience spent stopped early.
+    let stopped =
+        if s.state.epochs_done >= job.cfg.max_epochs && s.state.bad_epochs >= job.cfg.patience {
+            StopReason::EarlyStopping
+        } else {
+            stopped
+        };
+    s.finish(stopped)
 }

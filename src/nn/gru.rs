@@ -73,13 +73,6 @@ impl FusedGru {
         inp
     }
 
-    /// Run over the steps from a zero state; returns the top layer's final hidden state.
-    pub fn forward_last(&self, steps: Vec<Tensor<2>>) -> Tensor<2> {
-        self.forward_tail(steps, 1)
-            .pop()
-            .expect("at least one step")
-    }
-
     /// Run over the steps from a zero state; returns the top layer's hidden state after each
     /// of the last `k` steps (oldest first).
     pub fn forward_tail(&self, steps: Vec<Tensor<2>>, k: usize) -> Vec<Tensor<2>> {

@@ -1,9 +1,10 @@
 //! Neural building blocks on burn shared by the mapper, the PPO teachers and the student:
 //! branch-free activations (flex runs element-wise ops scalar and single-threaded, so fewer and
-//! simpler ops are faster — `shared/spec/BURN_NOTES.md`), a fused multi-layer GRU, and host ↔
-//! tensor conversion.
+//! simpler ops are faster — `docs/NN.md`), a fused multi-layer GRU, host ↔ tensor conversion,
+//! weights files and the trainers' one checkpoint type.
 
 mod act;
+mod checkpoint;
 mod ema;
 pub mod fused;
 mod gru;
@@ -11,10 +12,14 @@ mod io;
 mod parallel;
 
 pub use act::{sigmoid, tanh};
+pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter, STATE_FILE};
 pub use ema::Ema;
 pub use fused::{causal_softmax, elu, gelu};
 pub use gru::{FusedGru, FusedGruConfig};
-pub use io::{module_finite, read_module, tensor1, tensor2, tensor3, to_vec, write_module_atomic};
+pub use io::{
+    module_finite, read_module, tensor1, tensor2, tensor3, to_vec, write_module_atomic,
+    WeightsError,
+};
 pub use parallel::{mean_grads, parallel_parts};
 
 /// The CPU device (burn's pure-Rust flex backend) and its autodiff twin.

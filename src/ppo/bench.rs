@@ -2,7 +2,8 @@
 //! - update: samples/s of the PPO epochs (forward, backward, Adam) at the profile's minibatch;
 //! - policy: samples/s of the frozen policy's inference + sampling during collection (on a
 //!   synthetic environment that costs nothing, so this is the trainer's own share);
-//! - sim: policy steps/s of the simulator's batch of environments (`calm bench sim`);
+//! - sim: policy steps/s of the simulator's batch of environments (`calm bench sim`, measured by
+//!   the CLI and combined here by [`PpoBench::with_sim`]);
 //! - collection = policy and sim in series; overall = collection and update in series
 //!   (1 / Σ 1/rate), i.e. env steps per second of wall time for whole iterations.
 
@@ -10,8 +11,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::{EnvError, PolicyArch, Ppo, StepResult, VecEnv};
-use crate::config::Config;
+use super::{EnvError, PolicyArch, Ppo, PpoError, StepResult, VecEnv};
+use crate::config::PpoSection;
 
 /// Random observations, zero reward, 100-step episodes.
 struct NoiseEnv {
@@ -58,6 +59,7 @@ impl VecEnv for NoiseEnv {
     }
 }
 
+/// The trainer's own share of a PPO iteration: the update and the policy during collection.
 #[derive(Debug, Clone, Serialize)]
 pub struct PpoBench {
     pub obs_dim: usize,
@@ -70,20 +72,45 @@ pub struct PpoBench {
     pub iterations: usize,
     pub update_samples_per_s: f64,
     pub policy_samples_per_s: f64,
+}
+
+/// [`PpoBench`] with a simulator's measured rate beside it: collection = policy and simulator
+/// in series, whole iterations = collection and update in series.
+#[derive(Debug, Clone, Serialize)]
+pub struct IterationBench {
+    #[serde(flatten)]
+    pub trainer: PpoBench,
     pub sim_policy_steps_per_s: f64,
     pub sim_envs: usize,
     pub collection_steps_per_s: f64,
     pub overall_steps_per_s: f64,
 }
 
+impl PpoBench {
+    /// Combine with the simulator's policy steps/s measured on `sim_envs` environments.
+    pub fn with_sim(self, sim_policy_steps_per_s: f64, sim_envs: usize) -> IterationBench {
+        let collection = 1.0 / (1.0 / self.policy_samples_per_s + 1.0 / sim_policy_steps_per_s);
+        // Each sample is visited `epochs` times by the update; `update_samples_per_s` counts
+        // those visits.
+        let update_per_env_step = self.update_samples_per_s / self.epochs as f64;
+        IterationBench {
+            trainer: self,
+            sim_policy_steps_per_s,
+            sim_envs,
+            collection_steps_per_s: collection,
+            overall_steps_per_s: 1.0 / (1.0 / collection + 1.0 / update_per_env_step),
+        }
+    }
+}
+
+/// Time `iterations` PPO iterations (after one warm-up) of the profile's actor + critic on an
+/// environment that costs nothing.
 pub fn bench_ppo(
-    cfg: &Config,
+    s: &PpoSection,
     obs_dim: usize,
     iterations: usize,
-    sim_seconds: f64,
     seed: u64,
-) -> Result<PpoBench, crate::CalmError> {
-    let s = cfg.ppo.clone();
+) -> Result<PpoBench, PpoError> {
     let arch = PolicyArch {
         obs_dim,
         act_dim: 6,
@@ -107,12 +134,6 @@ pub fn bench_ppo(
         pol += st.collect_steps_per_s;
     }
     let k = iterations.max(1) as f64;
-    let (up, pol) = (up / k, pol / k);
-    let sim_envs = 16;
-    let sim = crate::sim::bench::bench_sim(cfg, sim_envs, sim_seconds, 0, seed)?.policy_steps_per_s;
-    let collection = 1.0 / (1.0 / pol + 1.0 / sim);
-    // Each sample is visited `epochs` times by the update; `up` counts those visits.
-    let update_per_env_step = up / s.epochs as f64;
     Ok(PpoBench {
         obs_dim,
         act_dim: 6,
@@ -122,11 +143,7 @@ pub fn bench_ppo(
         minibatch: s.num_envs * s.steps_per_env / s.minibatches,
         epochs: s.epochs,
         iterations: iterations.max(1),
-        update_samples_per_s: up,
-        policy_samples_per_s: pol,
-        sim_policy_steps_per_s: sim,
-        sim_envs,
-        collection_steps_per_s: collection,
-        overall_steps_per_s: 1.0 / (1.0 / collection + 1.0 / update_per_env_step),
+        update_samples_per_s: up / k,
+        policy_samples_per_s: pol / k,
     })
 }

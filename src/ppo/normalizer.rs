@@ -69,15 +69,19 @@ impl RunningNorm {
             .collect()
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), super::PpoError> {
         if self.mean.len() != self.var.len() {
-            return Err("normalizer mean and var differ in length".into());
+            return Err(super::PpoError::Invalid(
+                "normalizer mean and var differ in length".into(),
+            ));
         }
         if self.mean.iter().chain(&self.var).any(|v| !v.is_finite())
             || self.var.iter().any(|v| *v < 0.0)
             || !(self.count > 0.0)
         {
-            return Err("normalizer holds non-finite or negative statistics".into());
+            return Err(super::PpoError::Invalid(
+                "normalizer holds non-finite or negative statistics".into(),
+            ));
         }
         Ok(())
     }

@@ -28,6 +28,22 @@ const LN_2PI: f32 = 1.837_877_1;
 pub enum PpoError {
     #[error("PPO checkpoint '{path}': {message}")]
     Checkpoint { path: String, message: String },
+    #[error("PPO checkpoint: {0}")]
+    Store(#[from] crate::nn::CheckpointError),
+    #[error("PPO policy weights: {0}")]
+    Weights(#[from] crate::nn::WeightsError),
+    #[error("PPO checkpoint '{path}': {source}")]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("PPO checkpoint '{path}': not a trainer state: {source}")]
+    Json {
+        path: std::path::PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error("PPO: {0}")]
     Invalid(String),
     #[error("PPO environment, iteration {iteration}: {source}")]
@@ -456,16 +472,21 @@ impl Ppo {
 
     // ---- checkpoints ----
 
+    /// Write the policy, optimiser and trainer state (`state.json`) into `dir` (created): a
+    /// teacher folder, or the folder a [`crate::nn::Checkpoint`] save is filling.
     pub fn save(&self, dir: &Path) -> Result<(), PpoError> {
-        std::fs::create_dir_all(dir).map_err(|e| ck(dir, e.to_string()))?;
-        crate::nn::write_module_atomic(self.model.clone(), &dir.join("policy.bpk"))
-            .map_err(|m| ck(dir, m))?;
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| PpoError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        crate::nn::write_module_atomic(self.model.clone(), &dir.join("policy.bpk"))?;
         let op = dir.join("optim.bpk");
         let tmp = op.with_extension("tmp");
         self.optim
             .save(&tmp)
             .map_err(|e| ck(&op, format!("{e:?}")))?;
-        std::fs::rename(&tmp, &op).map_err(|e| ck(&op, e.to_string()))?;
+        std::fs::rename(&tmp, &op).map_err(io(&op))?;
         let st = State {
             arch: self.arch.clone(),
             settings: self.settings.clone(),
@@ -475,18 +496,36 @@ impl Ppo {
             rng_seed: self.rng.get_seed(),
             rng_word_pos: self.rng.get_word_pos().to_string(),
         };
-        let p = dir.join("state.json");
-        let text = serde_json::to_string_pretty(&st).map_err(|e| ck(&p, e.to_string()))?;
-        crate::report::write_atomic(&p, &text).map_err(|e| ck(&p, e.to_string()))
+        let p = dir.join(crate::nn::STATE_FILE);
+        let text = serde_json::to_string_pretty(&st).map_err(|source| PpoError::Json {
+            path: p.clone(),
+            source,
+        })?;
+        crate::report::write_atomic(&p, &text).map_err(io(&p))
+    }
+
+    fn read_state(dir: &Path) -> Result<State, PpoError> {
+        let p = dir.join(crate::nn::STATE_FILE);
+        let text = std::fs::read_to_string(&p).map_err(|source| PpoError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        let st: State = serde_json::from_str(&text).map_err(|source| PpoError::Json {
+            path: p.clone(),
+            source,
+        })?;
+        st.norm.validate().map_err(|e| match e {
+            PpoError::Invalid(m) => ck(&p, m),
+            other => other,
+        })?;
+        Ok(st)
     }
 
     /// Load a policy folder for inference (weights, normaliser, architecture; no optimiser
     /// state needed): `policy.bpk` + `state.json`.
     pub fn load_policy(dir: &Path) -> Result<(ActorCritic, RunningNorm, PolicyArch), PpoError> {
-        let p = dir.join("state.json");
-        let text = std::fs::read_to_string(&p).map_err(|e| ck(&p, e.to_string()))?;
-        let st: State = serde_json::from_str(&text).map_err(|e| ck(&p, e.to_string()))?;
-        st.norm.validate().map_err(|m| ck(&p, m))?;
+        let p = dir.join(crate::nn::STATE_FILE);
+        let st = Self::read_state(dir)?;
         if st.norm.dim() != st.arch.obs_dim {
             return Err(ck(
                 &p,
@@ -498,26 +537,22 @@ impl Ppo {
             ));
         }
         let fresh = Ppo::new(st.arch.clone(), st.settings.clone(), 0);
-        let model =
-            crate::nn::read_module(fresh.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        let model = crate::nn::read_module(fresh.model, &dir.join("policy.bpk"))?;
         Ok((model.valid(), st.norm, st.arch))
     }
 
     /// Resume from a checkpoint folder; the architecture and settings must match.
     pub fn load(dir: &Path, arch: &PolicyArch, settings: &PpoSection) -> Result<Self, PpoError> {
-        let p = dir.join("state.json");
-        let text = std::fs::read_to_string(&p).map_err(|e| ck(&p, e.to_string()))?;
-        let st: State = serde_json::from_str(&text).map_err(|e| ck(&p, e.to_string()))?;
+        let p = dir.join(crate::nn::STATE_FILE);
+        let st = Self::read_state(dir)?;
         if &st.arch != arch {
             return Err(ck(
                 &p,
                 "made for another policy architecture or observation/action size",
             ));
         }
-        st.norm.validate().map_err(|m| ck(&p, m))?;
         let mut me = Ppo::new(st.arch.clone(), settings.clone(), 0);
-        me.model =
-            crate::nn::read_module(me.model, &dir.join("policy.bpk")).map_err(|m| ck(dir, m))?;
+        me.model = crate::nn::read_module(me.model, &dir.join("policy.bpk"))?;
         me.optim = optimizer(settings)
             .load(dir.join("optim.bpk"))
             .map_err(|e| ck(&dir.join("optim.bpk"), format!("{e:?}")))?;

@@ -12,8 +12,12 @@ pub enum RobotError {
         #[source]
         source: std::io::Error,
     },
-    #[error("malformed URDF '{origin}': {message}")]
-    Urdf { origin: String, message: String },
+    #[error("malformed URDF '{origin}': {source}")]
+    Urdf {
+        origin: String,
+        #[source]
+        source: urdf_rs::UrdfError,
+    },
     #[error("URDF '{origin}': {message}")]
     Structure { origin: String, message: String },
     #[error("{what}: expected {expected} values, got {got}")]

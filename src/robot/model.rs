@@ -200,19 +200,8 @@ pub struct RobotModel {
 }
 
 impl RobotModel {
-    /// Load one of the shipped models.
-    pub fn builtin(name: ModelName) -> Self {
-        super::urdf::parse_urdf(name.urdf(), name.as_str())
-            .expect("shipped URDF is valid (checked by tests)")
-    }
-
     pub fn limits(&self) -> [JointLimits; DOF] {
         std::array::from_fn(|i| self.joints[i].limits)
-    }
-
-    /// Pose of body `body`'s frame given all body poses.
-    pub fn link_frame(&self, name: &str) -> Option<&LinkFrame> {
-        self.links.iter().find(|l| l.name == name)
     }
 
     /// Check a joint vector against the position limits.

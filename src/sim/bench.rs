@@ -14,8 +14,8 @@ pub struct SimBench {
     pub policy_steps_per_s: f64,
     pub envs: usize,
     pub threads: usize,
-    pub substeps: usize,
-    pub pd_substeps: usize,
+    pub solver_iterations: usize,
+    pub pd_updates: usize,
     pub seconds: f64,
     pub policy_steps: u64,
 }
@@ -48,8 +48,8 @@ pub fn bench_sim(
         policy_steps_per_s: policy as f64 / el,
         envs,
         threads: batch.threads(),
-        substeps: cfg.sim.substeps,
-        pd_substeps: cfg.sim.pd_substeps,
+        solver_iterations: cfg.sim.solver_iterations,
+        pd_updates: cfg.sim.pd_updates,
         seconds: el,
         policy_steps: policy,
     })

@@ -1,12 +1,9 @@
-//! The policy-rate environment (CONTRACT §1): incremental joint-position actions at 30 Hz, each
+//! The policy-rate environment (docs/CONTRACT.md §1): incremental joint-position actions at 30 Hz, each
 //! held for 4 physics steps at 120 Hz; and a batch of independent envs stepped in parallel.
 
 use std::collections::VecDeque;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
 use super::contact::BoxContacts;
@@ -42,15 +39,6 @@ pub struct StepOut {
     pub executed_action: Joints,
 }
 
-/// Sensor readings with the configured noise (domain randomization).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NoisyState {
-    pub q: Joints,
-    pub qd: Joints,
-    pub tau: Joints,
-    pub box_pose: Isometry3<f64>,
-}
-
 /// A restorable state of an episode: its parameters, the arm at rest at `q` with PD target
 /// `target_q`, and the box pose. Velocities are not kept (stored states are settled ones: the
 /// stage successes that seed the next stage require the box at rest).
@@ -74,7 +62,8 @@ impl SimSnapshot {
         )
     }
     /// Every number is finite and the quaternion is not degenerate.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |m: String| Err(SimError::BadSnapshot(m));
         let all: Vec<f64> = self
             .q
             .iter()
@@ -84,7 +73,7 @@ impl SimSnapshot {
             .copied()
             .collect();
         if all.iter().any(|v| !v.is_finite()) {
-            return Err("a value is not finite".into());
+            return bad("a value is not finite".into());
         }
         let n: f64 = self
             .box_quaternion
@@ -93,10 +82,10 @@ impl SimSnapshot {
             .sum::<f64>()
             .sqrt();
         if (n - 1.0).abs() > 1e-3 {
-            return Err(format!("box quaternion has norm {n}, expected 1"));
+            return bad(format!("box quaternion has norm {n}, expected 1"));
         }
         if self.params.box_size.iter().any(|s| !(*s > 0.0)) || !(self.params.box_mass > 0.0) {
-            return Err("box size and mass must be positive".into());
+            return bad("box size and mass must be positive".into());
         }
         Ok(())
     }
@@ -107,7 +96,6 @@ pub struct Env {
     cfg: Config,
     model: RobotModel,
     world: SimWorld,
-    rng: ChaCha8Rng,
     pending: VecDeque<Joints>,
     last_action: Joints,
     steps: u64,
@@ -127,14 +115,12 @@ impl Env {
         model: &RobotModel,
         params: EpisodeParams,
     ) -> Result<Self, SimError> {
-        let seed = params.seed;
         let world = SimWorld::new(cfg, model, params)?;
         let decimation = cfg.sim.decimation();
         Ok(Env {
             cfg: cfg.clone(),
             model: model.clone(),
             world,
-            rng: ChaCha8Rng::seed_from_u64(seed),
             pending: VecDeque::new(),
             last_action: [0.0; DOF],
             steps: 0,
@@ -151,7 +137,7 @@ impl Env {
 
     /// Start an episode from a stored state (same parameters, arm and box where they were).
     pub fn restore(&mut self, snap: &SimSnapshot) -> Result<(), SimError> {
-        snap.validate().map_err(SimError::Build)?;
+        snap.validate()?;
         self.reset_with(snap.params.clone(), &snap.q)?;
         self.world.set_joint_targets(&snap.target_q, &[0.0; DOF]);
         self.world.set_box_pose(&snap.box_pose());
@@ -161,7 +147,6 @@ impl Env {
     /// Start an episode with these parameters and the arm at rest at `q0`.
     pub fn reset_with(&mut self, params: EpisodeParams, q0: &Joints) -> Result<(), SimError> {
         self.world = SimWorld::new_at(&self.cfg, &self.model, params.clone(), q0)?;
-        self.rng = ChaCha8Rng::seed_from_u64(params.seed);
         self.pending.clear();
         self.last_action = [0.0; DOF];
         self.steps = 0;
@@ -246,55 +231,12 @@ impl Env {
         self.out()
     }
 
-    /// Sensor readings with Gaussian noise of the configured standard deviations.
-    pub fn noisy_state(&mut self) -> NoisyState {
-        let r = &self.cfg.randomization;
-        let (sq, sqd, st, sp, sr) = if r.enabled {
-            (
-                r.noise_q,
-                r.noise_qd,
-                r.noise_tau,
-                r.noise_box_pos,
-                r.noise_box_rot,
-            )
-        } else {
-            (0.0, 0.0, 0.0, 0.0, 0.0)
-        };
-        let rng = &mut self.rng;
-        let mut g = |std: f64| {
-            if std > 0.0 {
-                Normal::new(0.0, std).unwrap().sample(rng)
-            } else {
-                0.0
-            }
-        };
-        let q = self.world.q().map(|v| v + g(sq));
-        let qd = self.world.qd().map(|v| v + g(sqd));
-        let tau = self.world.tau().map(|v| v + g(st));
-        let bp = self.world.box_pose();
-        let dp = Vector3::new(g(sp), g(sp), g(sp));
-        let dr = UnitQuaternion::from_scaled_axis(Vector3::new(g(sr), g(sr), g(sr)));
-        let box_pose = Isometry3::from_parts(
-            Translation3::from(bp.translation.vector + dp),
-            dr * bp.rotation,
-        );
-        NoisyState {
-            q,
-            qd,
-            tau,
-            box_pose,
-        }
-    }
-
     /// The physics-rate samples of the last policy step.
     pub fn physics_samples(&self) -> &[PhysicsSample] {
         &self.physics
     }
     pub fn world(&self) -> &SimWorld {
         &self.world
-    }
-    pub fn world_mut(&mut self) -> &mut SimWorld {
-        &mut self.world
     }
     pub fn config(&self) -> &Config {
         &self.cfg
@@ -316,8 +258,7 @@ impl BatchEnv {
     pub fn new(cfg: &Config, seeds: &[u64], threads: usize) -> Result<Self, SimError> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
-            .build()
-            .map_err(|e| SimError::Build(e.to_string()))?;
+            .build()?;
         let model = RobotModel::builtin(cfg.robot.model);
         let envs = pool.install(|| {
             seeds

@@ -6,17 +6,18 @@ pub mod bench;
 mod contact;
 mod convert;
 mod env;
-pub mod feasibility;
 mod params;
 mod recorder;
+mod rollout;
 mod scripted;
 mod world;
 
 pub use contact::{BoxContacts, ContactForce, Region};
 pub use convert::{iso_from_rapier, iso_to_rapier};
-pub use env::{BatchEnv, Env, NoisyState, PhysicsSample, SimSnapshot, StepOut};
+pub use env::{BatchEnv, Env, PhysicsSample, SimSnapshot, StepOut};
 pub use params::{uniform, EpisodeParams};
 pub use recorder::{SimRecorder, SIM_TOPICS};
+pub use rollout::{rollout, RolloutJob, RolloutSummary};
 pub use scripted::{Scripted, ScriptedKind};
 pub use world::SimWorld;
 
@@ -24,6 +25,10 @@ pub use world::SimWorld;
 pub enum SimError {
     #[error("cannot build the scene: {0}")]
     Build(String),
+    #[error("stored state: {0}")]
+    BadSnapshot(String),
+    #[error("cannot start the simulation threads: {0}")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
     #[error("action {index} is not finite ({value}); actions must be finite numbers")]
     BadAction { index: usize, value: f64 },
     #[error(transparent)]

@@ -38,13 +38,237 @@ pub struct SimWorld {
     q: Joints,
     qd: Joints,
     tau: Joints,
-    pd_substeps: usize,
-    substeps: usize,
+    pd_updates: usize,
+    solver_iterations: usize,
     dt: f64,
     time: f64,
     contacts: BoxContacts,
     /// Joint-side torque not produced by the drive (twin effects such as ripple), N·m.
     disturbance: Joints,
+}
+
+/// The engine with gravity, the rapier step (dt / pd_updates), solver iterations and friction
+/// model of the configuration.
+fn physics_world(cfg: &Config) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    let ip = &mut world.integration_parameters;
+    ip.dt = (cfg.sim.dt() / cfg.sim.pd_updates as f64) as f32;
+    ip.num_solver_iterations = cfg.sim.solver_iterations;
+    ip.friction_model = match cfg.sim.friction_model.as_str() {
+        "coulomb" => FrictionModel::Coulomb,
+        _ => FrictionModel::Simplified,
+    };
+    world
+}
+
+/// The robot base in the world.
+fn mount_pose(cfg: &Config) -> Isometry3<f64> {
+    let [x, y, z] = cfg.robot.mount_xyz;
+    let [r, p, yaw] = cfg.robot.mount_rpy;
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(r, p, yaw),
+    )
+}
+
+/// Bodies 0 (base, fixed) ..= 6, dynamic with the model's mass properties, posed at `q0`.
+fn add_arm_bodies(
+    world: &mut PhysicsWorld,
+    model: &RobotModel,
+    mount: &Isometry3<f64>,
+    q0: &Joints,
+) -> [RigidBodyHandle; DOF + 1] {
+    let poses = model.body_poses(q0);
+    let mut bodies = [RigidBodyHandle::invalid(); DOF + 1];
+    for b in 0..=DOF {
+        let pose = iso_to_rapier(&(mount * poses[b]));
+        let rb = if b == 0 {
+            RigidBodyBuilder::fixed().pose(pose)
+        } else {
+            let inr = &model.inertials[b - 1];
+            let m3 = nalgebra_to_mat3(&inr.inertia);
+            RigidBodyBuilder::dynamic()
+                .pose(pose)
+                .additional_mass_properties(MassProperties::with_inertia_matrix(
+                    vec_to_rapier(&inr.com),
+                    inr.mass as f32,
+                    m3,
+                ))
+                .can_sleep(false)
+        };
+        bodies[b] = world.bodies.insert(rb.build());
+    }
+    bodies
+}
+
+/// The arm's colliders, massless (mass comes from the URDF inertials), each with its region.
+fn add_arm_colliders(
+    world: &mut PhysicsWorld,
+    model: &RobotModel,
+    bodies: &[RigidBodyHandle; DOF + 1],
+    params: &EpisodeParams,
+) -> Vec<(ColliderHandle, Region)> {
+    let mut arm_colliders = Vec::new();
+    for (b, c) in &model.colliders {
+        let region = Region::of_link(&c.link, *b);
+        let groups = if *b == 0 {
+            InteractionGroups::new(G_BASE, G_BOX, InteractionTestMode::And)
+        } else {
+            InteractionGroups::new(G_ARM, G_BOX | G_TABLE, InteractionTestMode::And)
+        };
+        let col = shape_collider(&c.shape)
+            .position(iso_to_rapier(&(c.origin * shape_frame(&c.shape))))
+            .density(0.0)
+            .friction(params.box_link_friction as f32)
+            .collision_groups(groups)
+            .build();
+        let h = world
+            .colliders
+            .insert_with_parent(col, bodies[*b], &mut world.bodies);
+        arm_colliders.push((h, region));
+    }
+    arm_colliders
+}
+
+/// The six revolute multibody joints (rapier's turn about local X, mapped onto the URDF axis),
+/// with armature, implicit PD damping, and the generalized coordinates set to `q0`.
+fn add_arm_joints(
+    world: &mut PhysicsWorld,
+    model: &RobotModel,
+    bodies: &[RigidBodyHandle; DOF + 1],
+    cfg: &Config,
+    params: &EpisodeParams,
+    q0: &Joints,
+) -> Result<[MultibodyJointHandle; DOF], SimError> {
+    let mut joints = [MultibodyJointHandle::invalid(); DOF];
+    for i in 0..DOF {
+        let j = &model.joints[i];
+        let x_to_axis =
+            UnitQuaternion::rotation_between(&Vector3::x(), &j.axis).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+            });
+        let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
+        let frame1 = j.origin * frame2;
+        let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+            .local_frame1(iso_to_rapier(&frame1))
+            .local_frame2(iso_to_rapier(&frame2))
+            .contacts_enabled(false)
+            .build();
+        joints[i] = world
+            .multibody_joints
+            .insert(bodies[i], bodies[i + 1], joint, true)
+            .ok_or_else(|| SimError::Build(format!("rapier refused joint {}", j.name)))?;
+    }
+    let (mb, _) = world
+        .multibody_joints
+        .get_mut(joints[0])
+        .ok_or_else(|| SimError::Build("no multibody".into()))?;
+    mb.set_self_contacts_enabled(false);
+    // The first forward kinematics drops the fixed root's 6 dofs: set per-dof data after.
+    mb.forward_kinematics(&world.bodies, false);
+    if mb.ndofs() != DOF {
+        return Err(SimError::Build(format!(
+            "multibody has {} dofs, expected {DOF}",
+            mb.ndofs()
+        )));
+    }
+    for (k, v) in mb.armature_mut().iter_mut().enumerate() {
+        *v = cfg.sim.armature[k] as f32;
+    }
+    // The PD's velocity term is integrated implicitly as joint damping (an explicit kd at
+    // 120 Hz is unstable at UR gains); passive joint damping adds to it.
+    for (k, v) in mb.damping_mut().iter_mut().enumerate() {
+        *v = (params.kd[k] + cfg.sim.joint_damping[k]) as f32;
+    }
+    // Set the generalized coordinates to the start pose.
+    let disp: Vec<f32> = q0.iter().map(|v| *v as f32).collect();
+    mb.apply_displacements(&disp);
+    mb.forward_kinematics(&world.bodies, false);
+    mb.update_rigid_bodies(&mut world.bodies, true);
+    Ok(joints)
+}
+
+/// The table's collider and the frame of its top (centre and tilt), which the box rests on.
+struct Table {
+    collider: ColliderHandle,
+    top_centre: Vector3<f64>,
+    tilt: UnitQuaternion<f64>,
+}
+
+/// A fixed slab whose top is at world z = 0 (tilted about x through the top centre).
+fn add_table(world: &mut PhysicsWorld, cfg: &Config, params: &EpisodeParams) -> Table {
+    let s = &cfg.scene;
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), s.table_tilt);
+    let top_centre = Vector3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0);
+    let table_pose = Isometry3::from_parts(Translation3::from(top_centre), tilt)
+        * Isometry3::translation(0.0, 0.0, -s.table_size[2] / 2.0);
+    let table_body = world.bodies.insert(
+        RigidBodyBuilder::fixed()
+            .pose(iso_to_rapier(&table_pose))
+            .build(),
+    );
+    let table_col = ColliderBuilder::cuboid(
+        (s.table_size[0] / 2.0) as f32,
+        (s.table_size[1] / 2.0) as f32,
+        (s.table_size[2] / 2.0) as f32,
+    )
+    .friction(params.box_table_friction as f32)
+    .collision_groups(InteractionGroups::new(
+        G_TABLE,
+        G_BOX | G_ARM,
+        InteractionTestMode::And,
+    ))
+    .build();
+    let collider = world
+        .colliders
+        .insert_with_parent(table_col, table_body, &mut world.bodies);
+    Table {
+        collider,
+        top_centre,
+        tilt,
+    }
+}
+
+/// The box, resting on the table top at its start pose.
+fn add_box(
+    world: &mut PhysicsWorld,
+    cfg: &Config,
+    params: &EpisodeParams,
+    table: &Table,
+) -> (RigidBodyHandle, ColliderHandle) {
+    let [bx, by, bz] = params.box_size;
+    let c = table.top_centre;
+    let on_top = Isometry3::from_parts(Translation3::from(c), table.tilt)
+        * Isometry3::from_parts(
+            Translation3::new(
+                params.box_xy[0] - c.x,
+                params.box_xy[1] - c.y,
+                bz / 2.0 + 1e-4,
+            ),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), params.box_yaw),
+        );
+    let box_body = world.bodies.insert(
+        RigidBodyBuilder::dynamic()
+            .pose(iso_to_rapier(&on_top))
+            .can_sleep(cfg.sim.sleeping)
+            .build(),
+    );
+    let box_col = ColliderBuilder::cuboid((bx / 2.0) as f32, (by / 2.0) as f32, (bz / 2.0) as f32)
+        .mass(params.box_mass as f32)
+        // Friction of a pair = box (1.0) × the other collider's coefficient.
+        .friction(1.0)
+        .friction_combine_rule(CoefficientCombineRule::Multiply)
+        .collision_groups(InteractionGroups::new(
+            G_BOX,
+            G_ARM | G_BASE | G_TABLE,
+            InteractionTestMode::And,
+        ))
+        .build();
+    let box_collider = world
+        .colliders
+        .insert_with_parent(box_col, box_body, &mut world.bodies);
+    (box_body, box_collider)
 }
 
 impl SimWorld {
@@ -53,7 +277,9 @@ impl SimWorld {
         Self::new_at(cfg, model, params, &cfg.sim.home_q)
     }
 
-    /// Build the scene with the arm at rest at `q0` (PD target `q0`).
+    /// Build the scene with the arm at rest at `q0` (PD target `q0`). The steps, in the order
+    /// the engine's handles depend on: the engine and its integration parameters, the arm's
+    /// bodies, colliders and multibody joints, the table, the box.
     pub fn new_at(
         cfg: &Config,
         model: &RobotModel,
@@ -63,182 +289,14 @@ impl SimWorld {
         if let Some(i) = q0.iter().position(|v| !v.is_finite()) {
             return Err(SimError::Build(format!("start joint {i} is not finite")));
         }
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vector::new(0.0, 0.0, -9.81);
-        let ip = &mut world.integration_parameters;
-        ip.dt = (cfg.sim.dt() / cfg.sim.pd_substeps as f64) as f32;
-        ip.num_solver_iterations = cfg.sim.substeps;
-        ip.friction_model = match cfg.sim.friction_model.as_str() {
-            "coulomb" => FrictionModel::Coulomb,
-            _ => FrictionModel::Simplified,
-        };
-        let mount = Isometry3::from_parts(
-            Translation3::new(
-                cfg.robot.mount_xyz[0],
-                cfg.robot.mount_xyz[1],
-                cfg.robot.mount_xyz[2],
-            ),
-            UnitQuaternion::from_euler_angles(
-                cfg.robot.mount_rpy[0],
-                cfg.robot.mount_rpy[1],
-                cfg.robot.mount_rpy[2],
-            ),
-        );
+        let mut world = physics_world(cfg);
+        let mount = mount_pose(cfg);
         let q0 = *q0;
-        let poses = model.body_poses(&q0);
-
-        // Bodies: base fixed, links dynamic with the model's mass properties.
-        let mut bodies = [RigidBodyHandle::invalid(); DOF + 1];
-        for b in 0..=DOF {
-            let pose = iso_to_rapier(&(mount * poses[b]));
-            let rb = if b == 0 {
-                RigidBodyBuilder::fixed().pose(pose)
-            } else {
-                let inr = &model.inertials[b - 1];
-                let m3 = nalgebra_to_mat3(&inr.inertia);
-                RigidBodyBuilder::dynamic()
-                    .pose(pose)
-                    .additional_mass_properties(MassProperties::with_inertia_matrix(
-                        vec_to_rapier(&inr.com),
-                        inr.mass as f32,
-                        m3,
-                    ))
-                    .can_sleep(false)
-            };
-            bodies[b] = world.bodies.insert(rb.build());
-        }
-
-        // Arm colliders, massless (mass comes from the URDF inertials).
-        let mut arm_colliders = Vec::new();
-        for (b, c) in &model.colliders {
-            let region = Region::of_link(&c.link, *b);
-            let groups = if *b == 0 {
-                InteractionGroups::new(G_BASE, G_BOX, InteractionTestMode::And)
-            } else {
-                InteractionGroups::new(G_ARM, G_BOX | G_TABLE, InteractionTestMode::And)
-            };
-            let col = shape_collider(&c.shape)
-                .position(iso_to_rapier(&(c.origin * shape_frame(&c.shape))))
-                .density(0.0)
-                .friction(params.box_link_friction as f32)
-                .collision_groups(groups)
-                .build();
-            let h = world
-                .colliders
-                .insert_with_parent(col, bodies[*b], &mut world.bodies);
-            arm_colliders.push((h, region));
-        }
-
-        // Joints: rapier revolute joints turn about local X; map X onto the URDF axis.
-        let mut joints = [MultibodyJointHandle::invalid(); DOF];
-        for i in 0..DOF {
-            let j = &model.joints[i];
-            let x_to_axis = UnitQuaternion::rotation_between(&Vector3::x(), &j.axis)
-                .unwrap_or_else(|| {
-                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
-                });
-            let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
-            let frame1 = j.origin * frame2;
-            let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
-                .local_frame1(iso_to_rapier(&frame1))
-                .local_frame2(iso_to_rapier(&frame2))
-                .contacts_enabled(false)
-                .build();
-            joints[i] = world
-                .multibody_joints
-                .insert(bodies[i], bodies[i + 1], joint, true)
-                .ok_or_else(|| SimError::Build(format!("rapier refused joint {}", j.name)))?;
-        }
-        {
-            let (mb, _) = world
-                .multibody_joints
-                .get_mut(joints[0])
-                .ok_or_else(|| SimError::Build("no multibody".into()))?;
-            mb.set_self_contacts_enabled(false);
-            // The first forward kinematics drops the fixed root's 6 dofs: set per-dof data after.
-            mb.forward_kinematics(&world.bodies, false);
-            if mb.ndofs() != DOF {
-                return Err(SimError::Build(format!(
-                    "multibody has {} dofs, expected {DOF}",
-                    mb.ndofs()
-                )));
-            }
-            for (k, v) in mb.armature_mut().iter_mut().enumerate() {
-                *v = cfg.sim.armature[k] as f32;
-            }
-            // The PD's velocity term is integrated implicitly as joint damping (an explicit
-            // kd at 120 Hz is unstable at UR gains); passive joint damping adds to it.
-            for (k, v) in mb.damping_mut().iter_mut().enumerate() {
-                *v = (params.kd[k] + cfg.sim.joint_damping[k]) as f32;
-            }
-            // Set the generalized coordinates to the home pose.
-            let disp: Vec<f32> = q0.iter().map(|v| *v as f32).collect();
-            mb.apply_displacements(&disp);
-            mb.forward_kinematics(&world.bodies, false);
-            mb.update_rigid_bodies(&mut world.bodies, true);
-        }
-
-        // Table: a fixed slab whose top is at world z = 0 (tilted about x through the top centre).
-        let s = &cfg.scene;
-        let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), s.table_tilt);
-        let top_centre = Vector3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0);
-        let table_pose = Isometry3::from_parts(Translation3::from(top_centre), tilt)
-            * Isometry3::translation(0.0, 0.0, -s.table_size[2] / 2.0);
-        let table_body = world.bodies.insert(
-            RigidBodyBuilder::fixed()
-                .pose(iso_to_rapier(&table_pose))
-                .build(),
-        );
-        let table_col = ColliderBuilder::cuboid(
-            (s.table_size[0] / 2.0) as f32,
-            (s.table_size[1] / 2.0) as f32,
-            (s.table_size[2] / 2.0) as f32,
-        )
-        .friction(params.box_table_friction as f32)
-        .collision_groups(InteractionGroups::new(
-            G_TABLE,
-            G_BOX | G_ARM,
-            InteractionTestMode::And,
-        ))
-        .build();
-        let table_collider =
-            world
-                .colliders
-                .insert_with_parent(table_col, table_body, &mut world.bodies);
-
-        // Box: resting on the table top at its start pose.
-        let [bx, by, bz] = params.box_size;
-        let on_top = Isometry3::from_parts(Translation3::from(top_centre), tilt)
-            * Isometry3::from_parts(
-                Translation3::new(
-                    params.box_xy[0] - top_centre.x,
-                    params.box_xy[1] - top_centre.y,
-                    bz / 2.0 + 1e-4,
-                ),
-                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), params.box_yaw),
-            );
-        let box_body = world.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .pose(iso_to_rapier(&on_top))
-                .can_sleep(cfg.sim.sleeping)
-                .build(),
-        );
-        let box_col =
-            ColliderBuilder::cuboid((bx / 2.0) as f32, (by / 2.0) as f32, (bz / 2.0) as f32)
-                .mass(params.box_mass as f32)
-                // Friction of a pair = box (1.0) × the other collider's coefficient.
-                .friction(1.0)
-                .friction_combine_rule(CoefficientCombineRule::Multiply)
-                .collision_groups(InteractionGroups::new(
-                    G_BOX,
-                    G_ARM | G_BASE | G_TABLE,
-                    InteractionTestMode::And,
-                ))
-                .build();
-        let box_collider = world
-            .colliders
-            .insert_with_parent(box_col, box_body, &mut world.bodies);
-
+        let bodies = add_arm_bodies(&mut world, model, &mount, &q0);
+        let arm_colliders = add_arm_colliders(&mut world, model, &bodies, &params);
+        let joints = add_arm_joints(&mut world, model, &bodies, cfg, &params, &q0)?;
+        let table = add_table(&mut world, cfg, &params);
+        let (box_body, box_collider) = add_box(&mut world, cfg, &params, &table);
         let limits =
             std::array::from_fn(|i| (model.joints[i].limits.lower, model.joints[i].limits.upper));
         let mut w = SimWorld {
@@ -248,7 +306,7 @@ impl SimWorld {
             joints,
             box_body,
             box_collider,
-            table_collider,
+            table_collider: table.collider,
             arm_colliders,
             mount,
             params,
@@ -259,8 +317,8 @@ impl SimWorld {
             q: q0,
             qd: [0.0; DOF],
             tau: [0.0; DOF],
-            pd_substeps: cfg.sim.pd_substeps,
-            substeps: cfg.sim.substeps,
+            pd_updates: cfg.sim.pd_updates,
+            solver_iterations: cfg.sim.solver_iterations,
             dt: cfg.sim.dt(),
             time: 0.0,
             contacts: BoxContacts::default(),
@@ -304,7 +362,7 @@ impl SimWorld {
         self.disturbance = *torque;
     }
 
-    /// Advance one physics step (1/120 s with the contract's rates) as `pd_substeps` rapier
+    /// Advance one physics step (1/120 s with the contract's rates) as `pd_updates` rapier
     /// steps. The PD law `clamp(kp(q* − q) + kd(q̇* − q̇), ±τmax)` is split so that it stays
     /// stable at UR gains: its damping `−kd·q̇` is integrated implicitly by the engine (joint
     /// damping), and the rest is applied as a joint torque from the step's start state,
@@ -313,9 +371,9 @@ impl SimWorld {
     /// over the step, `drive − kd·(q_end − q_start)/h`: exactly the damping impulse divided by
     /// the step length.
     pub fn step(&mut self) {
-        let h = self.dt / self.pd_substeps as f64;
+        let h = self.dt / self.pd_updates as f64;
         let mut tau_sum = [0.0; DOF];
-        for _ in 0..self.pd_substeps {
+        for _ in 0..self.pd_updates {
             let q_start = self.q;
             let drive = self.drive_torque();
             let applied: Joints = std::array::from_fn(|i| drive[i] + self.disturbance[i]);
@@ -326,7 +384,7 @@ impl SimWorld {
                 tau_sum[i] += drive[i] - self.params.kd[i] * (self.q[i] - q_start[i]) / h;
             }
         }
-        self.tau = tau_sum.map(|t| t / self.pd_substeps as f64);
+        self.tau = tau_sum.map(|t| t / self.pd_updates as f64);
         self.time += self.dt;
         self.contacts = self.read_contacts();
     }
@@ -365,15 +423,6 @@ impl SimWorld {
         }
     }
 
-    /// Debug view of the engine's per-dof damping and armature.
-    pub fn engine_dof_params(&self) -> (Vec<f32>, Vec<f32>) {
-        let (mb, _) = self.world.multibody_joints.get(self.joints[0]).unwrap();
-        (
-            mb.damping().iter().copied().collect(),
-            mb.armature().iter().copied().collect(),
-        )
-    }
-
     fn read_joint_state(&mut self) {
         let Some((mb, _)) = self.world.multibody_joints.get(self.joints[0]) else {
             return;
@@ -395,9 +444,9 @@ impl SimWorld {
     fn read_contacts(&self) -> BoxContacts {
         let box_pose = self.box_pose();
         let inv_rot = box_pose.rotation.inverse();
-        // Impulses are those of the last rapier step (dt / pd_substeps).
-        let dt = self.dt / self.pd_substeps as f64;
-        let sub_dt = dt / self.substeps as f64;
+        // Impulses are those of the last rapier step (dt / pd_updates).
+        let dt = self.dt / self.pd_updates as f64;
+        let sub_dt = dt / self.solver_iterations as f64;
         let np = &self.world.narrow_phase;
         let mut out = BoxContacts::default();
         let read = |other: ColliderHandle| -> Option<ContactForce> {
@@ -493,8 +542,20 @@ impl SimWorld {
         let b = &self.world.bodies[self.box_body];
         (vec_from_rapier(b.linvel()), vec_from_rapier(b.angvel()))
     }
-    pub fn box_is_sleeping(&self) -> bool {
-        self.world.bodies[self.box_body].is_sleeping()
+    /// Height of the box's lowest corner above the table top (m; the world's z = 0).
+    pub fn box_clearance(&self) -> f64 {
+        let p = self.box_pose();
+        let s = self.params().box_size;
+        let mut low = f64::INFINITY;
+        for sx in [-0.5, 0.5] {
+            for sy in [-0.5, 0.5] {
+                for sz in [-0.5, 0.5] {
+                    let corner = nalgebra::Point3::new(sx * s[0], sy * s[1], sz * s[2]);
+                    low = low.min(p.transform_point(&corner).z);
+                }
+            }
+        }
+        low
     }
     /// World poses of bodies 0..=6 as the physics engine holds them.
     pub fn link_poses(&self) -> [Isometry3<f64>; DOF + 1] {

@@ -82,6 +82,39 @@ pub enum TaskError {
     Handoff { path: String, message: String },
     #[error(transparent)]
     Ppo(#[from] crate::ppo::PpoError),
+    #[error("teacher checkpoint: {0}")]
+    Checkpoint(#[from] crate::nn::CheckpointError),
+    #[error("'{path}': {source}")]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("'{path}': {source}")]
+    Json {
+        path: std::path::PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("configuration as TOML: {0}")]
+    Toml(#[from] toml::ser::Error),
+    #[error("learning curve: {0}")]
+    Plot(#[from] crate::report::PlotError),
+}
+
+impl TaskError {
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        TaskError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+    pub(crate) fn json(path: &std::path::Path, source: serde_json::Error) -> Self {
+        TaskError::Json {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
 }
 
 impl StageEnv {

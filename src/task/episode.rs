@@ -10,7 +10,7 @@ use crate::config::TaskSection;
 use crate::robot::Joints;
 
 /// Nominal squeeze posture of the layout (rad): shoulder pan and lift stay near it.
-pub const SQUEEZE_Q: Joints = crate::sim::feasibility::GRASP_Q;
+pub const SQUEEZE_Q: Joints = super::squeeze_lift::GRASP_Q;
 /// Lift: confirmation steps before lifting counts as confirmed.
 pub const CONFIRM_STEPS: usize = 5;
 /// Counter normalisation for losses.

@@ -71,21 +71,40 @@ pub struct EvalReport {
     pub wall_s: f64,
 }
 
+/// What to evaluate a policy on.
+#[derive(Debug, Clone)]
+pub struct EvalJob<'a> {
+    pub cfg: &'a Config,
+    pub stage: Stage,
+    pub episodes: usize,
+    /// Environments stepped together (the result does not depend on it).
+    pub num_envs: usize,
+    pub seed: u64,
+    /// Simulation threads (0 = all cores).
+    pub threads: usize,
+    /// Start states for grasp and lift (a handoff buffer of the previous stage).
+    pub resets: Vec<SimSnapshot>,
+    /// Keep the successful terminal states (the next stage's handoff buffer).
+    pub keep_terminal: bool,
+}
+
 /// Run `episodes` episodes (the first `episodes` started, so the sample is not biased toward
 /// short episodes) and return the report and, if `keep_terminal`, the successful terminal states.
-#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
-    cfg: &Config,
-    stage: Stage,
+    job: EvalJob,
     policy: &mut dyn TeacherPolicy,
-    episodes: usize,
-    num_envs: usize,
-    seed: u64,
-    threads: usize,
-    resets: Vec<SimSnapshot>,
-    keep_terminal: bool,
     mut on_episode: impl FnMut(usize),
 ) -> Result<(EvalReport, Vec<SimSnapshot>), TaskError> {
+    let EvalJob {
+        cfg,
+        stage,
+        episodes,
+        num_envs,
+        seed,
+        threads,
+        resets,
+        keep_terminal,
+    } = job;
     let t0 = std::time::Instant::now();
     let n = num_envs.min(episodes).max(1);
     let mut env = StageEnv::new(cfg, stage, n, seed, threads, resets)?;
@@ -162,17 +181,13 @@ pub const HANDOFF_FORMAT: &str = "calm-handoff-1";
 
 impl Handoff {
     pub fn save(&self, path: &Path) -> Result<(), TaskError> {
-        let err = |m: String| TaskError::Handoff {
-            path: path.display().to_string(),
-            message: m,
-        };
         if let Some(d) = path.parent() {
             if !d.as_os_str().is_empty() {
-                std::fs::create_dir_all(d).map_err(|e| err(e.to_string()))?;
+                std::fs::create_dir_all(d).map_err(|e| TaskError::io(d, e))?;
             }
         }
-        let text = serde_json::to_string(self).map_err(|e| err(e.to_string()))?;
-        crate::report::write_atomic(path, &text).map_err(|e| err(e.to_string()))
+        let text = serde_json::to_string(self).map_err(|e| TaskError::json(path, e))?;
+        crate::report::write_atomic(path, &text).map_err(|e| TaskError::io(path, e))
     }
 
     /// Load and check a buffer; `for_stage` is the stage that will start from it (its states
@@ -182,7 +197,7 @@ impl Handoff {
             path: path.display().to_string(),
             message: m,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| TaskError::io(path, e))?;
         let h: Handoff =
             serde_json::from_str(&text).map_err(|e| err(format!("not a handoff buffer: {e}")))?;
         if h.format != HANDOFF_FORMAT {

@@ -1,20 +1,23 @@
-//! Task stages (CONTRACT §1–3): the privileged task state, the three stage episodes with their
+//! Task stages (docs/CONTRACT.md §1–3): the privileged task state, the three stage episodes with their
 //! rewards, terminations and success, the teacher observations o^R/o^G/o^L and the deployable
 //! o^D; the stage environments for PPO, scripted per-stage controllers, teacher evaluation and
-//! the handoff buffers between stages; and teacher training (behaviour-cloning warm start + PPO).
+//! the handoff buffers between stages; teacher training (behaviour-cloning warm start + PPO);
+//! and the scripted squeeze-and-lift that proves the grasp layout.
 
 mod env;
 mod episode;
 mod eval;
 mod obs;
 mod scripted;
+pub mod squeeze_lift;
 mod state;
 pub mod teacher;
 
 pub use env::{reposition_start, task_config, Finished, StageEnv, TaskError};
 pub use episode::{Episode, Outcome, RewardTerms, CONFIRM_STEPS, SQUEEZE_Q};
 pub use eval::{
-    evaluate, EvalReport, Handoff, NetworkTeacher, ScriptedTeacher, TeacherPolicy, HANDOFF_FORMAT,
+    evaluate, EvalJob, EvalReport, Handoff, NetworkTeacher, ScriptedTeacher, TeacherPolicy,
+    HANDOFF_FORMAT,
 };
 pub use obs::{
     DeployableObs, ObsHistory, Stage, CORE_DIM, HISTORY_K, OBS_D, OBS_G, OBS_L, OBS_R,

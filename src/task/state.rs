@@ -130,7 +130,7 @@ impl TaskState {
             upper_contact: k.upper_arm.in_contact(),
             unintended_contact: k.unintended_box_contact(),
             robot_table: k.robot_table,
-            clearance: crate::sim::feasibility::world_box_clearance(w),
+            clearance: w.box_clearance(),
             eps_xy: [t.x, t.y],
             yaw_err: wrap_quarter(x_box.y.atan2(x_box.x)),
             tilt: z_box.z.clamp(-1.0, 1.0).acos(),

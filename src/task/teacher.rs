@@ -1,10 +1,25 @@
-//! Teacher training: behaviour cloning from the scripted controller (with DAgger relabelling) as a warm start, then PPO.
+//! Teacher training: behaviour cloning from the scripted controller (with DAgger relabelling) as
+//! a warm start, then PPO with model selection, checkpoints ([`crate::nn::Checkpoint`]) and a
+//! final evaluation. [`train_teacher`] runs the steps: [`start`] (fresh with the warm start, or
+//! resumed), [`run_ppo`] (iterations, selection, checkpoints), [`final_evaluation`] and
+//! [`write_outcome`].
 
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
-use super::eval::NetworkTeacher;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use super::env::{StageEnv, TaskError};
+use super::eval::{evaluate, EvalJob, EvalReport, Handoff, NetworkTeacher, HANDOFF_FORMAT};
 use super::obs::Stage;
-use crate::ppo::{Ppo, PpoError};
+use super::scripted::scripted_action;
+use crate::config::Config;
+use crate::nn::Checkpoint;
+use crate::ppo::{IterationStats, PolicyArch, Ppo, PpoError, VecEnv};
+use crate::sim::SimSnapshot;
 
 /// Load a trained teacher folder (policy.bpk + state.json) for `stage`.
 pub fn load_teacher(dir: &Path, stage: Stage) -> Result<NetworkTeacher, PpoError> {
@@ -26,21 +41,6 @@ pub fn load_teacher(dir: &Path, stage: Stage) -> Result<NetworkTeacher, PpoError
         label: dir.display().to_string(),
     })
 }
-
-use std::io::Write;
-use std::path::PathBuf;
-
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
-use serde::{Deserialize, Serialize};
-
-use super::env::{StageEnv, TaskError};
-use super::eval::{evaluate, EvalReport, Handoff, HANDOFF_FORMAT};
-use super::scripted::scripted_action;
-use crate::config::Config;
-use crate::ppo::{IterationStats, PolicyArch, VecEnv};
-use crate::sim::SimSnapshot;
 
 /// Everything `train-teacher` needs.
 pub struct TeacherJob {
@@ -88,13 +88,6 @@ pub struct TeacherOutcome {
     pub selection_success: f64,
     pub eval: Option<EvalReport>,
     pub train_wall_s: f64,
-}
-
-fn io_err(path: &Path, e: impl std::fmt::Display) -> TaskError {
-    TaskError::Handoff {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    }
 }
 
 /// The policy architecture of a teacher for `stage` under `cfg`.
@@ -188,29 +181,6 @@ fn warm_start(
     Ok(rep)
 }
 
-/// Write a checkpoint as one unit: into `ck.tmp`, then swapped in by renames, so that a kill at
-/// any moment leaves either the previous or the new checkpoint whole (`ck` or `ck.old`).
-fn save_checkpoint(ppo: &Ppo, ck: &Path) -> Result<(), TaskError> {
-    let tmp = ck.with_extension("tmp");
-    let old = ck.with_extension("old");
-    let _ = std::fs::remove_dir_all(&tmp);
-    ppo.save(&tmp).map_err(|e| io_err(&tmp, e))?;
-    let _ = std::fs::remove_dir_all(&old);
-    if ck.exists() {
-        std::fs::rename(ck, &old).map_err(|e| io_err(ck, e))?;
-    }
-    std::fs::rename(&tmp, ck).map_err(|e| io_err(ck, e))?;
-    let _ = std::fs::remove_dir_all(&old);
-    Ok(())
-}
-
-/// The checkpoint to resume from: `ck`, or `ck.old` if a kill fell between the two renames.
-fn resume_point(ck: &Path) -> Option<PathBuf> {
-    [ck.to_path_buf(), ck.with_extension("old")]
-        .into_iter()
-        .find(|d| d.join("state.json").exists())
-}
-
 /// Metrics lines of a resumed run: keep those up to the checkpoint's iteration.
 fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
     let Ok(text) = std::fs::read_to_string(path) else {
@@ -230,12 +200,12 @@ fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
     if !body.is_empty() {
         body.push('\n');
     }
-    crate::report::write_atomic(path, &body).map_err(|e| io_err(path, e))
+    crate::report::write_atomic(path, &body).map_err(|e| TaskError::io(path, e))
 }
 
 /// The learning curve PNG from the metrics log.
 pub fn plot_curve(log: &Path, png: &Path, stage: Stage) -> Result<(), TaskError> {
-    let text = std::fs::read_to_string(log).map_err(|e| io_err(log, e))?;
+    let text = std::fs::read_to_string(log).map_err(|e| TaskError::io(log, e))?;
     let rows: Vec<serde_json::Value> = text
         .lines()
         .filter_map(|l| serde_json::from_str(l).ok())
@@ -287,7 +257,7 @@ pub fn plot_curve(log: &Path, png: &Path, stage: Stage) -> Result<(), TaskError>
         &panels,
         "",
     )
-    .map_err(|e| io_err(png, e))
+    .map_err(TaskError::from)
 }
 
 /// Train a teacher: warm start (unless resuming), PPO with checkpoints, final evaluation.
@@ -297,43 +267,9 @@ pub fn train_teacher(
     mut log: impl FnMut(&str),
 ) -> Result<TeacherOutcome, TaskError> {
     let t0 = std::time::Instant::now();
-    std::fs::create_dir_all(&job.out).map_err(|e| io_err(&job.out, e))?;
-    let ck = job.out.join("checkpoint");
-    let metrics = job.out.join("metrics.jsonl");
-    let arch = teacher_arch(&job.cfg, job.stage);
-    let tc = job.cfg.teacher.clone();
-    let mut ppo_cfg = job.cfg.ppo.clone();
-    ppo_cfg.kl_target = tc.ppo_kl_target;
-    let mut bc = None;
-    let mut ppo = if let Some(from) = resume_point(&ck).filter(|_| job.resume) {
-        let p = Ppo::load(&from, &arch, &ppo_cfg).map_err(|e| io_err(&from, e))?;
-        trim_log(&metrics, p.iteration)?;
-        log(&format!("resumed at iteration {}", p.iteration));
-        p
-    } else {
-        if job.resume {
-            log("no checkpoint to resume: starting fresh");
-        }
-        let _ = std::fs::remove_file(&metrics);
-        let mut p = Ppo::new(arch.clone(), ppo_cfg.clone(), job.seed);
-        if tc.bc_rounds > 0 {
-            let r = warm_start(job, &mut p, &mut log)?;
-            let text = serde_json::to_string_pretty(&r).map_err(|e| io_err(&job.out, e))?;
-            crate::report::write_atomic(&job.out.join("bc.json"), &text)
-                .map_err(|e| io_err(&job.out, e))?;
-            bc = Some(r);
-            p.set_log_std(tc.init_log_std);
-            p.lr = tc.ppo_lr.clamp(job.cfg.ppo.lr_min, job.cfg.ppo.lr_max);
-        }
-        let _ = std::fs::remove_file(job.out.join("selection.json"));
-        save_checkpoint(&p, &ck)?;
-        p
-    };
-    if bc.is_none() {
-        bc = std::fs::read_to_string(job.out.join("bc.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok());
-    }
+    std::fs::create_dir_all(&job.out).map_err(|e| TaskError::io(&job.out, e))?;
+    let files = Files::of(&job.out);
+    let (mut ppo, bc) = start(job, &files, &mut log)?;
     if job.stage != Stage::Reposition {
         let prev = if job.stage == Stage::Grasp {
             Stage::Reposition
@@ -348,6 +284,121 @@ pub fn train_teacher(
         }
         .save(&job.out.join("resets.json"))?;
     }
+    let deadline = job
+        .max_minutes
+        .map(|m| t0 + std::time::Duration::from_secs_f64(m * 60.0));
+    let sel = run_ppo(job, &files, &mut ppo, deadline, &mut on_iter, &mut log)?;
+    let finished = ppo.iteration >= job.cfg.teacher.iterations;
+    plot_curve(
+        &files.metrics,
+        &job.out.join("learning_curve.png"),
+        job.stage,
+    )?;
+    let train_wall_s = t0.elapsed().as_secs_f64();
+    let eval = if finished {
+        let r = final_evaluation(job, &files)?;
+        log(&format!(
+            "evaluation: {}/{} successes",
+            r.successes, r.episodes
+        ));
+        Some(r)
+    } else {
+        None
+    };
+    let out = TeacherOutcome {
+        stage: job.stage,
+        iterations: ppo.iteration,
+        finished,
+        bc,
+        selected_iteration: sel.best_iteration,
+        selection_success: sel.best_success,
+        eval,
+        train_wall_s,
+    };
+    write_outcome(job, &out)?;
+    Ok(out)
+}
+
+/// The files of a teacher folder during training.
+struct Files {
+    /// The resumable PPO state.
+    checkpoint: Checkpoint,
+    /// The policy kept by model selection.
+    best: Checkpoint,
+    metrics: PathBuf,
+    selection: PathBuf,
+    bc: PathBuf,
+}
+
+impl Files {
+    fn of(out: &Path) -> Self {
+        Files {
+            checkpoint: Checkpoint::new(out.join("checkpoint")),
+            best: Checkpoint::new(out.join("best")),
+            metrics: out.join("metrics.jsonl"),
+            selection: out.join("selection.json"),
+            bc: out.join("bc.json"),
+        }
+    }
+}
+
+fn ppo_settings(job: &TeacherJob) -> crate::config::PpoSection {
+    let mut ppo_cfg = job.cfg.ppo.clone();
+    ppo_cfg.kl_target = job.cfg.teacher.ppo_kl_target;
+    ppo_cfg
+}
+
+/// A resumed run from the checkpoint (its metrics log trimmed to it), or a fresh one: the
+/// behaviour-cloning warm start, the exploration noise and PPO rate of the fine-tuning, and a
+/// first checkpoint.
+fn start(
+    job: &TeacherJob,
+    files: &Files,
+    log: &mut impl FnMut(&str),
+) -> Result<(Ppo, Option<BcReport>), TaskError> {
+    let arch = teacher_arch(&job.cfg, job.stage);
+    let tc = &job.cfg.teacher;
+    let ppo_cfg = ppo_settings(job);
+    if let Some(from) = files.checkpoint.resume_point().filter(|_| job.resume) {
+        let p = Ppo::load(&from, &arch, &ppo_cfg)?;
+        trim_log(&files.metrics, p.iteration)?;
+        log(&format!("resumed at iteration {}", p.iteration));
+        let bc = std::fs::read_to_string(&files.bc)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
+        return Ok((p, bc));
+    }
+    if job.resume {
+        log("no checkpoint to resume: starting fresh");
+    }
+    let _ = std::fs::remove_file(&files.metrics);
+    let mut p = Ppo::new(arch, ppo_cfg, job.seed);
+    let mut bc = None;
+    if tc.bc_rounds > 0 {
+        let r = warm_start(job, &mut p, &mut *log)?;
+        let text = serde_json::to_string_pretty(&r).map_err(|e| TaskError::json(&files.bc, e))?;
+        crate::report::write_atomic(&files.bc, &text).map_err(|e| TaskError::io(&files.bc, e))?;
+        bc = Some(r);
+        p.set_log_std(tc.init_log_std);
+        p.lr = tc.ppo_lr.clamp(job.cfg.ppo.lr_min, job.cfg.ppo.lr_max);
+    }
+    let _ = std::fs::remove_file(&files.selection);
+    files.checkpoint.save(|w| p.save(w.dir()))?;
+    Ok((p, bc))
+}
+
+/// PPO iterations until the configured count or the deadline: a metrics line per iteration,
+/// model selection every `select_every` (the best policy kept in `best/`), a checkpoint every
+/// `save_every` and at the end. Returns the selection state.
+fn run_ppo(
+    job: &TeacherJob,
+    files: &Files,
+    ppo: &mut Ppo,
+    deadline: Option<std::time::Instant>,
+    on_iter: &mut impl FnMut(&IterationStats),
+    log: &mut impl FnMut(&str),
+) -> Result<Selection, TaskError> {
+    let tc = &job.cfg.teacher;
     let mut env = StageEnv::new(
         &job.cfg,
         job.stage,
@@ -356,51 +407,20 @@ pub fn train_teacher(
         job.threads,
         job.resets.clone(),
     )?;
+    let metrics = &files.metrics;
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
-        .open(&metrics)
-        .map_err(|e| io_err(&metrics, e))?;
-    let deadline = job
-        .max_minutes
-        .map(|m| t0 + std::time::Duration::from_secs_f64(m * 60.0));
+        .open(metrics)
+        .map_err(|e| TaskError::io(metrics, e))?;
     // Model selection: the deterministic policy's success on held-apart seeds.
-    let best_dir = job.out.join("best");
-    let best_file = job.out.join("selection.json");
-    let mut sel: Selection = std::fs::read_to_string(&best_file)
+    let mut sel: Selection = std::fs::read_to_string(&files.selection)
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or_default();
     sel.history.retain(|(i, _)| *i <= ppo.iteration);
-    let select = |ppo: &Ppo, sel: &mut Selection| -> Result<(), TaskError> {
-        let mut t = NetworkTeacher {
-            policy: ppo.policy(),
-            norm: ppo.norm.clone(),
-            label: "selection".into(),
-        };
-        let (r, _) = evaluate(
-            &job.cfg,
-            job.stage,
-            &mut t,
-            tc.select_episodes,
-            64,
-            job.seed.wrapping_add(500_000),
-            job.threads,
-            job.resets.clone(),
-            false,
-            |_| {},
-        )?;
-        sel.history.push((ppo.iteration, r.success_rate));
-        if sel.best_iteration.is_none() || r.success_rate >= sel.best_success {
-            sel.best_iteration = Some(ppo.iteration);
-            sel.best_success = r.success_rate;
-            save_checkpoint(ppo, &best_dir)?;
-        }
-        let text = serde_json::to_string_pretty(sel).map_err(|e| io_err(&best_file, e))?;
-        crate::report::write_atomic(&best_file, &text).map_err(|e| io_err(&best_file, e))
-    };
     if sel.best_iteration.is_none() {
-        select(&ppo, &mut sel)?;
+        select(job, files, ppo, &mut sel)?;
         log(&format!(
             "iteration {}: deterministic success {:.3} on {} selection episodes",
             ppo.iteration, sel.best_success, tc.select_episodes
@@ -413,15 +433,11 @@ pub fn train_teacher(
         ppo.actor_frozen = ppo.iteration < tc.critic_warmup && tc.bc_rounds > 0;
         ppo.norm_frozen = tc.freeze_normalizer && tc.bc_rounds > 0;
         let st = ppo.iterate(&mut env)?;
-        writeln!(
-            file,
-            "{}",
-            serde_json::to_string(&st).map_err(|e| io_err(&metrics, e))?
-        )
-        .map_err(|e| io_err(&metrics, e))?;
+        let line = serde_json::to_string(&st).map_err(|e| TaskError::json(metrics, e))?;
+        writeln!(file, "{line}").map_err(|e| TaskError::io(metrics, e))?;
         on_iter(&st);
         if ppo.iteration % tc.select_every == 0 {
-            select(&ppo, &mut sel)?;
+            select(job, files, ppo, &mut sel)?;
             log(&format!(
                 "iteration {}: deterministic success {:.3} (best {:.3} at {})",
                 ppo.iteration,
@@ -431,58 +447,87 @@ pub fn train_teacher(
             ));
         }
         if ppo.iteration % job.cfg.ppo.save_every == 0 {
-            file.flush().map_err(|e| io_err(&metrics, e))?;
-            save_checkpoint(&ppo, &ck)?;
+            file.flush().map_err(|e| TaskError::io(metrics, e))?;
+            files.checkpoint.save(|w| ppo.save(w.dir()))?;
         }
     }
-    file.flush().map_err(|e| io_err(&metrics, e))?;
-    save_checkpoint(&ppo, &ck)?;
-    let finished = ppo.iteration >= tc.iterations;
-    plot_curve(&metrics, &job.out.join("learning_curve.png"), job.stage)?;
-    let train_wall_s = t0.elapsed().as_secs_f64();
-    let mut eval = None;
-    if finished {
-        // The selected policy, then its independent evaluation from the stage's reset states.
-        let from = resume_point(&best_dir).unwrap_or(best_dir.clone());
-        let best = Ppo::load(&from, &arch, &ppo_cfg).map_err(|e| io_err(&from, e))?;
-        best.save(&job.out).map_err(|e| io_err(&job.out, e))?;
-        let mut teacher = load_teacher(&job.out, job.stage).map_err(|e| io_err(&job.out, e))?;
-        teacher.label = format!("teacher-{}", stage_label(job.stage));
-        let (r, _) = evaluate(
-            &job.cfg,
-            job.stage,
-            &mut teacher,
-            tc.eval_episodes,
-            64,
-            job.seed.wrapping_add(1_000_000),
-            job.threads,
-            job.resets.clone(),
-            false,
-            |_| {},
-        )?;
-        log(&format!(
-            "evaluation: {}/{} successes",
-            r.successes, r.episodes
-        ));
-        eval = Some(r);
-    }
-    let out = TeacherOutcome {
-        stage: job.stage,
-        iterations: ppo.iteration,
-        finished,
-        bc,
-        selected_iteration: sel.best_iteration,
-        selection_success: sel.best_success,
-        eval,
-        train_wall_s,
+    file.flush().map_err(|e| TaskError::io(metrics, e))?;
+    files.checkpoint.save(|w| ppo.save(w.dir()))?;
+    Ok(sel)
+}
+
+/// Evaluate the deterministic policy on the selection seeds; keep it in `best/` when it is at
+/// least as good as the best so far.
+fn select(
+    job: &TeacherJob,
+    files: &Files,
+    ppo: &Ppo,
+    sel: &mut Selection,
+) -> Result<(), TaskError> {
+    let tc = &job.cfg.teacher;
+    let mut t = NetworkTeacher {
+        policy: ppo.policy(),
+        norm: ppo.norm.clone(),
+        label: "selection".into(),
     };
-    let text = serde_json::to_string_pretty(&out).map_err(|e| io_err(&job.out, e))?;
-    crate::report::write_atomic(&job.out.join("metrics.json"), &text)
-        .map_err(|e| io_err(&job.out, e))?;
-    let cfg_text = toml::to_string(&job.cfg).map_err(|e| io_err(&job.out, e))?;
-    crate::report::write_atomic(&job.out.join("config.toml"), &cfg_text)
-        .map_err(|e| io_err(&job.out, e))?;
-    Ok(out)
+    let eval = EvalJob {
+        cfg: &job.cfg,
+        stage: job.stage,
+        episodes: tc.select_episodes,
+        num_envs: 64,
+        seed: job.seed.wrapping_add(500_000),
+        threads: job.threads,
+        resets: job.resets.clone(),
+        keep_terminal: false,
+    };
+    let (r, _) = evaluate(eval, &mut t, |_| {})?;
+    sel.history.push((ppo.iteration, r.success_rate));
+    if sel.best_iteration.is_none() || r.success_rate >= sel.best_success {
+        sel.best_iteration = Some(ppo.iteration);
+        sel.best_success = r.success_rate;
+        files.best.save(|w| ppo.save(w.dir()))?;
+    }
+    let text =
+        serde_json::to_string_pretty(sel).map_err(|e| TaskError::json(&files.selection, e))?;
+    crate::report::write_atomic(&files.selection, &text)
+        .map_err(|e| TaskError::io(&files.selection, e))
+}
+
+/// The selected policy written into the teacher folder, then its independent evaluation from
+/// the stage's reset states.
+fn final_evaluation(job: &TeacherJob, files: &Files) -> Result<EvalReport, TaskError> {
+    let tc = &job.cfg.teacher;
+    let arch = teacher_arch(&job.cfg, job.stage);
+    let from = files
+        .best
+        .resume_point()
+        .unwrap_or_else(|| files.best.dir().to_path_buf());
+    let best = Ppo::load(&from, &arch, &ppo_settings(job))?;
+    best.save(&job.out)?;
+    let mut teacher = load_teacher(&job.out, job.stage)?;
+    teacher.label = format!("teacher-{}", stage_label(job.stage));
+    let eval = EvalJob {
+        cfg: &job.cfg,
+        stage: job.stage,
+        episodes: tc.eval_episodes,
+        num_envs: 64,
+        seed: job.seed.wrapping_add(1_000_000),
+        threads: job.threads,
+        resets: job.resets.clone(),
+        keep_terminal: false,
+    };
+    let (r, _) = evaluate(eval, &mut teacher, |_| {})?;
+    Ok(r)
+}
+
+/// `metrics.json` and the `config.toml` the teacher was trained with.
+fn write_outcome(job: &TeacherJob, out: &TeacherOutcome) -> Result<(), TaskError> {
+    let m = job.out.join("metrics.json");
+    let text = serde_json::to_string_pretty(out).map_err(|e| TaskError::json(&m, e))?;
+    crate::report::write_atomic(&m, &text).map_err(|e| TaskError::io(&m, e))?;
+    let c = job.out.join("config.toml");
+    let cfg_text = toml::to_string(&job.cfg)?;
+    crate::report::write_atomic(&c, &cfg_text).map_err(|e| TaskError::io(&c, e))
 }
 
 pub fn stage_label(s: Stage) -> &'static str {

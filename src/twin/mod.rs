@@ -1,4 +1,4 @@
-//! The hardware twin: the simulator plus the actuator effects of an effects file (CONTRACT §5),
+//! The hardware twin: the simulator plus the actuator effects of an effects file (docs/CONTRACT.md §5),
 //! standing in for the physical robot. With `none.toml` it *is* the nominal simulator and its
 //! current is exactly τ^sim / k_drive.
 //!
@@ -22,7 +22,7 @@ use crate::actuator::models::{
 };
 use crate::actuator::{drive_gains, EffectKind as K, Effects};
 use crate::config::Config;
-use crate::hardware::{validate_command, Hardware, HardwareError, HardwareState, JointCommand};
+use crate::hardware::{CheckedCommand, Hardware, HardwareError, HardwareState};
 use crate::robot::{Joints, Payload, RobotModel, DOF};
 use crate::sim::{EpisodeParams, SimError, SimWorld};
 
@@ -165,8 +165,7 @@ impl Hardware for Twin {
         self.dt
     }
 
-    fn exchange(&mut self, cmd: &JointCommand) -> Result<HardwareState, HardwareError> {
-        validate_command(cmd)?;
+    fn apply(&mut self, cmd: &CheckedCommand) -> Result<HardwareState, HardwareError> {
         let mut tq = [0.0; DOF];
         let mut tqd = [0.0; DOF];
         for j in 0..DOF {

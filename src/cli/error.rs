@@ -1,4 +1,5 @@
 //! The error type at the command-line edge: every module's error, with its context, in one enum.
+//! It lives with the CLI, above every module it wraps; no library module returns it.
 
 #[derive(Debug, thiserror::Error)]
 pub enum CalmError {
@@ -21,6 +22,8 @@ pub enum CalmError {
     #[error(transparent)]
     MapperTrain(#[from] crate::mapper::TrainError),
     #[error(transparent)]
+    MapperFit(#[from] crate::mapper::FitError),
+    #[error(transparent)]
     Task(#[from] crate::task::TaskError),
     #[error(transparent)]
     Ppo(#[from] crate::ppo::PpoError),
@@ -36,8 +39,8 @@ pub enum CalmError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{0}")]
-    Other(String),
+    #[error("configuration as TOML: {0}")]
+    Toml(#[from] toml::ser::Error),
 }
 
 pub type Result<T> = std::result::Result<T, CalmError>;

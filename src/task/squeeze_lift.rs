@@ -3,7 +3,7 @@
 //! teachers will be measured against. Open loop, driven through the 30 Hz incremental-action
 //! interface like a policy.
 //!
-//! The layout (from the layout search in RAPIER_NOTES, checked here in 3D): robot base on the
+//! The layout (from the planar layout search in docs/SIM.md, checked here in 3D): robot base on the
 //! table top; the large paper box (0.31 × 0.26 × 0.185 m) standing 0.26 m tall, its 0.185 m side
 //! along x, offset sideways (y = −0.23 m) so the forearm runs beside it; the squeeze is between
 //! the elbow end of the upper-arm link and the wrist-3 flange at
@@ -11,10 +11,9 @@
 
 use serde::Serialize;
 
-use super::env::Env;
-use super::SimError;
 use crate::config::Config;
 use crate::robot::Joints;
+use crate::sim::{Env, SimError, SimWorld};
 
 /// Squeeze pose (rad).
 pub const GRASP_Q: Joints = [0.0, 2.985, 0.509, 2.616, std::f64::consts::FRAC_PI_2, 0.0];
@@ -56,29 +55,6 @@ pub struct LiftOutcome {
     /// Mean squeeze (normal force from wrist 3) while lifted (N).
     pub squeeze_n: f64,
     pub policy_steps: u64,
-}
-
-/// Lowest point of the box above the table (m).
-pub fn box_clearance(env: &Env) -> f64 {
-    world_box_clearance(env.world())
-}
-
-/// Lowest point of the box above the table (m), from the world itself.
-pub fn world_box_clearance(w: &super::SimWorld) -> f64 {
-    let p = w.box_pose();
-    let s = w.params().box_size;
-    let mut low = f64::INFINITY;
-    for sx in [-0.5, 0.5] {
-        for sy in [-0.5, 0.5] {
-            for sz in [-0.5, 0.5] {
-                low = low.min(
-                    p.transform_point(&nalgebra::Point3::new(sx * s[0], sy * s[1], sz * s[2]))
-                        .z,
-                );
-            }
-        }
-    }
-    low
 }
 
 /// The joint-target schedule at time t (s): settle 1 s, close wrist 1 over 1.5 s, wait 0.5 s,
@@ -144,8 +120,8 @@ impl LiftTracker {
         }
     }
     /// Account one step of length `dt` (s).
-    pub fn step(&mut self, w: &super::SimWorld, dt: f64) {
-        let c = world_box_clearance(w);
+    pub fn step(&mut self, w: &SimWorld, dt: f64) {
+        let c = w.box_clearance();
         let k = w.contacts();
         self.max_c = self.max_c.max(c);
         self.unintended += k.unintended_box_contact() as u64;
