@@ -12,6 +12,8 @@ fn main() -> std::process::ExitCode {
     // Never hand freed pages back to the OS: each training step frees and reallocates the same
     // ~1 GB of tensors, and re-faulting them (2 MB pages zeroed by the kernel) took ~30 % of a
     // Transformer-mapper step (perf, this machine). Peak memory is unchanged.
+    // SAFETY: sets a process-wide mimalloc option before any other thread exists; the option
+    // index is the one of the pinned libmimalloc-sys version, and -1 is a valid value for it.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
     let cli = calm::cli::Cli::parse();
     match calm::cli::run(cli) {

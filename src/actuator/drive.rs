@@ -1,6 +1,6 @@
 //! Drive gains: joint torque per motor ampere (N·m/A), per model and joint.
 //!
-//! UR publishes no torque constants. UR_FACTS gives values identified on a real UR10e
+//! UR publishes no torque constants. docs/ROBOT.md gives values identified on a real UR10e
 //! (10.0, 10.7, 8.5, 9.0, 9.5, 10.1 N·m/A) and ~8–11 N·m/A as the plausible range for the big
 //! joints. We use the UR10e figures for the UR10e, and for the smaller arms values in that range
 //! scaled so that their documented current magnitudes come out (a UR3e shoulder swing reaching

@@ -1,4 +1,4 @@
-//! Effects files (CONTRACT §5): any number of `[[effect]]` tables, each applying to `joints`
+//! Effects files (docs/CONTRACT.md §5): any number of `[[effect]]` tables, each applying to `joints`
 //! (all six when omitted) with one value per listed joint. Parsed strictly; every error names the
 //! file, the table and the field.
 
@@ -8,7 +8,7 @@ use toml::Value;
 
 use crate::robot::DOF;
 
-/// The effect kinds of CONTRACT §5.
+/// The effect kinds of docs/CONTRACT.md §5.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EffectKind {
@@ -360,7 +360,7 @@ impl Effects {
         self.get(kind).next().is_some()
     }
 
-    /// The file as TOML (CONTRACT §5 layout).
+    /// The file as TOML (docs/CONTRACT.md §5 layout).
     pub fn to_toml(&self) -> String {
         let mut s = String::new();
         for e in &self.effects {

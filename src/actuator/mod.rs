@@ -1,4 +1,4 @@
-//! Actuator effects the nominal simulator does not model (CONTRACT §5): the effects-file format,
+//! Actuator effects the nominal simulator does not model (docs/CONTRACT.md §5): the effects-file format,
 //! the effect models, and the drive gains that turn torque into motor current.
 
 mod drive;

@@ -26,7 +26,7 @@ pub struct CollectArgs {
     /// The hardware to pair with the nominal simulator.
     #[arg(long, value_enum, default_value = "twin")]
     pub hardware: HardwareKind,
-    /// Effects file of the twin (CONTRACT §5); default: none (the twin equals the simulator).
+    /// Effects file of the twin (docs/CONTRACT.md §5); default: none (the twin equals the simulator).
     #[arg(long)]
     pub effects: Option<PathBuf>,
     /// Minutes of data to record (at 120 Hz).

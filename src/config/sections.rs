@@ -53,7 +53,7 @@ pub struct RobotSection {
     pub mount_rpy: [f64; 3],
 }
 
-/// Physics and low-level control (CONTRACT §1).
+/// Physics and low-level control (docs/CONTRACT.md §1).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimSection {
@@ -326,7 +326,7 @@ pub enum Mirror {
     Joint,
 }
 
-/// Current-mapper training (`calm train-mapper`, CONTRACT §4).
+/// Current-mapper training (`calm train-mapper`, docs/CONTRACT.md §4).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapperSection {

@@ -262,7 +262,7 @@ pub fn select_joint(
         let th = lstsq(&cols, &sig.y[j], sp.train()).unwrap_or_else(|| vec![0.0; cols.len()]);
         (mae(&cols, &th, &sig.y[j], sp.held()), th, cols)
     };
-    // Stribeck contains Coulomb (CONTRACT §8): keep the richer curve only if the held-out data
+    // Stribeck contains Coulomb (docs/CONTRACT.md §8): keep the richer curve only if the held-out data
     // prefer it by a clear margin.
     if let Some(pos) = m.terms.iter().position(|t| matches!(t, Term::Stribeck(_))) {
         let mut simpler = m.clone();

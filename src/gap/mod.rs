@@ -739,7 +739,11 @@ impl Assembly {
                 }
             }
             if let Some((s, sd)) = m.kp_scale {
-                if s > 3.0 || s < 0.2 {
+                // Not `!(0.2..=3.0).contains(&s)`: a NaN scale must fall through to the check
+                // below, not be reported.
+                #[allow(clippy::manual_range_contains)]
+                let outside = s > 3.0 || s < 0.2;
+                if outside {
                     notes.push(format!(
                         "joint {}: the hardware's position loop tracks like kp × {s:.1} of the \
                          simulator PD — outside what the twin's gains model (0.2–3) and not \

@@ -56,7 +56,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
         &joints,
         &shrink_series,
     )?;
-    let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
+    let panels: Vec<crate::report::Panel> = (0..6)
         .map(|j| {
             (
                 crate::robot::joint_label(j),

@@ -1,4 +1,4 @@
-//! Mapper datasets (CONTRACT §4): x_m = [q^cmd, q̇^cmd, q^sim, q̇^sim, τ^sim] ∈ R^30 at 120 Hz and
+//! Mapper datasets (docs/CONTRACT.md §4): x_m = [q^cmd, q̇^cmd, q^sim, q̇^sim, τ^sim] ∈ R^30 at 120 Hz and
 //! the hardware current; windows of H inputs ending at t with targets I[t .. t+F) (the first
 //! forecast step is the current at the window's last input sample); chronological split, first
 //! 80 % train, last 20 % held out, no window crossing it; normalisation from the training part.
@@ -143,12 +143,11 @@ impl MapperData {
             .iter()
             .map(|s| {
                 let mut v = [0.0; X_DIM];
-                for j in 0..6 {
-                    v[j] = s.cmd_q[j];
-                    v[6 + j] = s.cmd_qd[j];
-                    v[12 + j] = s.sim_q[j];
-                    v[18 + j] = s.sim_qd[j];
-                    v[24 + j] = s.sim_tau[j];
+                for (k, part) in [s.cmd_q, s.cmd_qd, s.sim_q, s.sim_qd, s.sim_tau]
+                    .iter()
+                    .enumerate()
+                {
+                    v[6 * k..6 * k + 6].copy_from_slice(part);
                 }
                 v
             })

@@ -79,7 +79,7 @@ pub fn plot(
         .iter()
         .map(|(_, m)| m.forecast_batch(&data.x, &ks))
         .collect();
-    let panels: Vec<(String, Vec<(String, Vec<f64>)>)> = (0..6)
+    let panels: Vec<crate::report::Panel> = (0..6)
         .map(|j| {
             let mut series = vec![
                 (

@@ -73,6 +73,8 @@ pub enum ModelSpec {
 
 /// A loaded, frozen mapper: the linear baseline, or a learned network (on the plain, no
 /// autodiff, CPU device) with its architecture.
+// A handful of models per process: the learned variant's size is not worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum MapperModel {
     Linear {

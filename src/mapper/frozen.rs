@@ -298,13 +298,17 @@ impl FrozenNet {
             // SAFETY: the CPU has the features the function is compiled for (checked here).
             Isa::Avx512 if has_avx512() => unsafe { self.forward_avx512(window) },
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: as above.
+            // SAFETY: the CPU has AVX2 and FMA, the features the function is compiled for
+            // (checked by the guard).
             Isa::Avx512 | Isa::Avx2 if has_avx2() => unsafe { self.forward_avx2(window) },
             _ => self.forward_impl::<16, 4>(window),
         }
     }
 
     /// Two 8-wide registers per tile row, 4 rows: 8 accumulators.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA (`has_avx2()`); the body is safe code compiled for them.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn forward_avx2(&mut self, window: &[f32]) -> [f32; 6] {
@@ -312,6 +316,10 @@ impl FrozenNet {
     }
 
     /// One 16-wide register per tile row, 8 rows: 8 accumulators.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F/VL, AVX2 and FMA (`has_avx512()`); the body is safe code
+    /// compiled for them.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
     unsafe fn forward_avx512(&mut self, window: &[f32]) -> [f32; 6] {

@@ -1,5 +1,5 @@
 //! The learned mappers on burn: an MLP on the flattened history, a GRU, and the paper's causal
-//! Transformer (CONTRACT §4). Inputs are normalised windows `[B, H, 30]`; outputs normalised
+//! Transformer (docs/CONTRACT.md §4). Inputs are normalised windows `[B, H, 30]`; outputs normalised
 //! forecasts `[B, F, 6]` (F steps of the six currents).
 
 use burn::module::{Module, Param};
@@ -108,7 +108,7 @@ impl Arch {
     pub fn validate(&self) -> Result<(), InvalidModel> {
         let bad = |m: String| Err(InvalidModel(m));
         match self {
-            Arch::Mlp { hidden } if hidden.is_empty() || hidden.iter().any(|h| *h == 0) => {
+            Arch::Mlp { hidden } if hidden.is_empty() || hidden.contains(&0) => {
                 bad("mlp.hidden must list positive widths".into())
             }
             Arch::Gru { hidden, layers } if *hidden == 0 || *layers == 0 => {
@@ -172,6 +172,8 @@ impl Arch {
     }
 }
 
+// One network per model; the variants are burn modules of different sizes by nature.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum Core {
     Mlp(MlpNet),

@@ -21,7 +21,7 @@ pub fn tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 
 /// GELU, tanh form: x·σ(2·√(2/π)·(x + 0.044715·x³)) (= 0.5·x·(1 + tanh(√(2/π)(x + 0.044715x³)))).
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    const C: f32 = 1.595_769_1; // 2·√(2/π)
+    const C: f32 = 1.595_769; // 2·√(2/π) = 1.5957691…
     let inner = x.clone().powi_scalar(3).mul_scalar(0.044715 * C) + x.clone().mul_scalar(C);
     x * sigmoid(inner)
 }

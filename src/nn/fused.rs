@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 type AdTensor = burn_backend::tensor::FloatTensor<Autodiff<Flex>>;
 
-pub(crate) const GELU_C: f32 = 1.595_769_1; // 2·√(2/π)
+pub(crate) const GELU_C: f32 = 1.595_769; // 2·√(2/π) = 1.5957691…
 pub(crate) const GELU_A: f32 = 0.044715;
 
 fn f32_tensor(v: Vec<f32>, like: &FlexTensor) -> FlexTensor {
@@ -224,6 +224,9 @@ impl Backward<Flex, 1> for GeluOp {
 }
 
 /// Apply a fused unary op with its backward; `None` when the tensor is not f32 on flex.
+// The error hands the input tensor back to the caller's fallback path (a tensor is a handle,
+// not a large value to move around).
+#[allow(clippy::result_large_err)]
 fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(
     x: Tensor<D>,
     op: O,

@@ -1,13 +1,12 @@
 //! PPO on burn for the privileged teachers (issue 7): a Gaussian MLP actor and critic, running
 //! observation normalisation, GAE with time-out bootstrapping, the clipped surrogate with value
 //! clipping and an entropy bonus, a KL-adaptive learning rate, gradient-norm clipping, and
-//! checkpoints that resume exactly. Environments implement [`VecEnv`]; [`point_mass`] is the
-//! small known task the trainer is tested on.
+//! checkpoints that resume exactly. Environments implement [`VecEnv`] (the trainer's test task, a
+//! point mass, lives with the tests).
 
 pub mod bench;
 mod buffer;
 mod normalizer;
-pub mod point_mass;
 mod policy;
 mod trainer;
 

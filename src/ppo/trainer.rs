@@ -447,8 +447,10 @@ impl Ppo {
                         let t = gather(targets, ad, rows);
                         let mu = m.mean(x.clone());
                         // Critic and log-std take part with zero weight (see `update`: no orphan graphs).
-                        let anchor =
-                            (m.value(x.slice([0..1])).sum() + m.log_std().sum()).mul_scalar(0.0);
+                        #[allow(clippy::single_range_in_vec_init)]
+                        // burn's slice: one range per axis
+                        let first = x.slice([0..1]);
+                        let anchor = (m.value(first).sum() + m.log_std().sum()).mul_scalar(0.0);
                         let loss = (mu - tensor2(t, [bp, ad], &dev)).powi_scalar(2).mean() + anchor;
                         *cell.lock().unwrap_or_else(|e| e.into_inner()) +=
                             to_vec(loss.clone().detach())[0] as f64 / parts as f64;

@@ -1,4 +1,4 @@
-//! MCAP logs (CONTRACT §6): JSON messages with JSON schemas, Foxglove's where one fits, written
+//! MCAP logs (docs/CONTRACT.md §6): JSON messages with JSON schemas, Foxglove's where one fits, written
 //! atomically (to `<path>.tmp`, renamed on finish), and read back.
 
 pub mod foxglove;

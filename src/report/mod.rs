@@ -29,13 +29,18 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
 ];
 
+/// A named line (or bar group) of values.
+pub type Series = (String, Vec<f64>);
+/// A titled panel of lines.
+pub type Panel = (String, Vec<Series>);
+
 /// Grouped bar chart: one group per category, one bar per series.
 pub fn grouped_bars(
     path: &Path,
     title: &str,
     ylabel: &str,
     categories: &[String],
-    series: &[(String, Vec<f64>)],
+    series: &[Series],
 ) -> Result<(), PlotError> {
     let root = BitMapBackend::new(path, (1100, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(path, e))?;
@@ -102,7 +107,7 @@ pub fn line_panels(
     path: &Path,
     title: &str,
     t: &[f64],
-    panels: &[(String, Vec<(String, Vec<f64>)>)],
+    panels: &[Panel],
     ylabel: &str,
 ) -> Result<(), PlotError> {
     line_panels_x(path, title, "t [s]", t, panels, ylabel)
@@ -114,7 +119,7 @@ pub fn line_panels_x(
     title: &str,
     xlabel: &str,
     t: &[f64],
-    panels: &[(String, Vec<(String, Vec<f64>)>)],
+    panels: &[Panel],
     ylabel: &str,
 ) -> Result<(), PlotError> {
     let rows = panels.len().div_ceil(2).max(1);

@@ -1,4 +1,4 @@
-//! UR's published Denavit–Hartenberg model (UR_FACTS): the reference the URDF chain is tested
+//! UR's published Denavit–Hartenberg model (docs/ROBOT.md): the reference the URDF chain is tested
 //! against, and the parametrisation the analytic inverse kinematics works in.
 
 use nalgebra::{Isometry3, Matrix4, Rotation3};
@@ -26,7 +26,7 @@ pub const ALPHA: [f64; 6] = [
 ];
 
 impl DhParams {
-    /// The table of UR_FACTS.
+    /// The table of docs/ROBOT.md.
     pub fn of(model: ModelName) -> Self {
         match model {
             ModelName::Ur3e => DhParams {

@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 /// Where on the robot a collider sits. The designated grasp regions are wrist 3 and the upper
-/// arm (CONTRACT §2); every other link touching the box is unintended.
+/// arm (docs/CONTRACT.md §2); every other link touching the box is unintended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Region {
     Base,

@@ -1,6 +1,6 @@
 //! One stage episode's bookkeeping: the latch, confirmation, hold and loss counters, the stage
 //! reward (the principal terms of the paper's Table II), terminations for unsafe states, success,
-//! unintended-contact counts and the teacher observation (CONTRACT §3).
+//! unintended-contact counts and the teacher observation (docs/CONTRACT.md §3).
 
 use serde::Serialize;
 
@@ -329,7 +329,7 @@ impl Episode {
         }
     }
 
-    /// The teacher observation of this stage (CONTRACT §3), raw (the policy normalises it).
+    /// The teacher observation of this stage (docs/CONTRACT.md §3), raw (the policy normalises it).
     pub fn observation(
         &self,
         t: &TaskSection,

@@ -1,4 +1,4 @@
-//! Observation layouts of CONTRACT §3: the teacher sizes, and the deployable observation o^D
+//! Observation layouts of docs/CONTRACT.md §3: the teacher sizes, and the deployable observation o^D
 //! (34 values) with its one-second history, identical in simulation and on hardware.
 
 use nalgebra::UnitQuaternion;
@@ -69,7 +69,7 @@ pub struct DeployableObs {
 }
 
 impl DeployableObs {
-    /// The 34 values in CONTRACT order; the quaternion as `[w, x, y, z]` with w ≥ 0 (q and −q are
+    /// The 34 values in the order of docs/CONTRACT.md §3; the quaternion as `[w, x, y, z]` with w ≥ 0 (q and −q are
     /// the same rotation; the sign is fixed so that the policy sees one of them).
     pub fn to_array(&self) -> [f32; OBS_D] {
         let mut v = [0.0f32; OBS_D];

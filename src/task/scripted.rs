@@ -13,7 +13,7 @@ use super::obs::Stage;
 use super::state::{FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};
 use crate::config::TaskSection;
 
-/// Observation offsets (CONTRACT §3).
+/// Observation offsets (docs/CONTRACT.md §3).
 const Q: usize = 0;
 const SIZE: usize = 24;
 const P_W: usize = 27;

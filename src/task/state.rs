@@ -1,6 +1,6 @@
 //! The privileged task state read off the simulator: the task frame T, the box in T, the two
 //! designated grasp regions in the box frame B, contact forces in B, clearance, target and yaw
-//! errors (CONTRACT §1–3). Everything a teacher observation, reward or termination needs.
+//! errors (docs/CONTRACT.md §1–3). Everything a teacher observation, reward or termination needs.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 

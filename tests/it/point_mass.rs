@@ -7,7 +7,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{EnvError, StepResult, VecEnv};
+use calm::ppo::{EnvError, StepResult, VecEnv};
 
 const DT: f32 = 0.05;
 const STEPS: usize = 60;

@@ -5,33 +5,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use calm::actuator::{drive_gains, Effects};
-use calm::collect::{collect, free_space};
+use calm::actuator::Effects;
 use calm::config::Config;
 use calm::gap::{bench::pairs_of_truth, diagnose, GapError};
-use calm::record::paired::{PairedInfo, PairedRecording, PairedWriter};
-use calm::robot::ModelName;
-use calm::twin::Twin;
+use calm::record::paired::PairedRecording;
 
 fn record(dir: &Path, name: &str, effects_toml: &str, seconds: f64, seed: u64) -> PathBuf {
-    let cfg = Config::profile("quick").unwrap();
-    let fx = Effects::parse(effects_toml, name).unwrap();
-    let path = dir.join(format!("{name}.mcap"));
-    // The effects are withheld from the recording: the diagnosis sees only signals.
-    let info = PairedInfo {
-        model: "ur7e".into(),
-        hardware: "twin".into(),
-        rate_hz: 120.0,
-        k_drive: drive_gains(ModelName::Ur7e),
-        effects_toml: String::new(),
-        seed,
-        source: "test".into(),
-    };
-    let mut w = PairedWriter::create(&path, &info).unwrap();
-    let mut twin = Twin::new(&free_space(&cfg), fx, seed).unwrap();
-    collect(&cfg, &mut twin, seconds, seed, &mut w, |_| {}).unwrap();
-    w.finish().unwrap();
-    path
+    super::common::twin_recording(dir, name, effects_toml, seconds, seed)
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! Observation layouts of CONTRACT §3: sizes, the deployable observation's order and quaternion
+//! Observation layouts of docs/CONTRACT.md §3: sizes, the deployable observation's order and quaternion
 //! sign, and the history's initialisation and continuity.
 
 use calm::task::{DeployableObs, ObsHistory, Stage, HISTORY_K, OBS_D};

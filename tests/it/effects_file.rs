@@ -1,4 +1,4 @@
-//! Effects files (CONTRACT §5): the shipped files parse; bad files are clear errors naming the
+//! Effects files (docs/CONTRACT.md §5): the shipped files parse; bad files are clear errors naming the
 //! file, the table and the field.
 
 use calm::actuator::{EffectKind, Effects};

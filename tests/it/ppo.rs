@@ -2,8 +2,8 @@
 //! take the still policy's return (≈ −0.8 per step) to a reaching one within a bounded number of
 //! iterations; a checkpoint resumes with the same policy, normaliser and learning rate.
 
+use super::point_mass::PointMass;
 use calm::config::Config;
-use calm::ppo::point_mass::PointMass;
 use calm::ppo::{gae, EnvError, PolicyArch, Ppo, Rollout, StepResult, VecEnv};
 
 fn settings() -> calm::config::PpoSection {
@@ -68,6 +68,7 @@ fn deterministic_successes(ppo: &Ppo) -> usize {
 
 #[test]
 fn ppo_learns_point_mass_reach_within_bounded_iterations() {
+    let _burn = super::common::burn_serial();
     // The learned criterion is a property of the policy, not of one trajectory of floats: the
     // stochastic policy succeeds in >= 80 % of its episodes with return > -16 AND the mean policy
     // reaches >= 48/64 fresh goals. Float summation order differs between CPUs (SIMD paths), so
@@ -108,6 +109,7 @@ fn ppo_learns_point_mass_reach_within_bounded_iterations() {
 
 #[test]
 fn checkpoint_resumes_policy_normaliser_and_schedule() {
+    let _burn = super::common::burn_serial();
     let dir = tempfile::tempdir().unwrap();
     let mut env = PointMass::new(16, 3);
     let mut s = settings();
@@ -138,6 +140,7 @@ fn checkpoint_resumes_policy_normaliser_and_schedule() {
 
 #[test]
 fn behaviour_cloning_fits_the_actor_mean_and_refuses_bad_data() {
+    let _burn = super::common::burn_serial();
     // Targets a = tanh(W·o) of a fixed W: the cloned mean must fit them well.
     let mut ppo = Ppo::new(arch(), settings(), 5);
     let n = 2048;
@@ -201,6 +204,7 @@ impl VecEnv for FailingEnv {
 
 #[test]
 fn regression_env_failure_is_an_error_not_a_panic() {
+    let _burn = super::common::burn_serial();
     let mut env = FailingEnv {
         inner: PointMass::new(4, 1),
         steps_left: 5,
@@ -208,8 +212,8 @@ fn regression_env_failure_is_an_error_not_a_panic() {
     let mut ppo = Ppo::new(arch(), settings(), 1);
     let e = ppo
         .iterate(&mut env)
-        .err()
-        .expect("a failing environment must fail the iteration")
+        .map(|_| ())
+        .expect_err("a failing environment must fail the iteration")
         .to_string();
     assert!(
         e.contains("iteration 1") && e.contains("simulated contact blow-up"),

@@ -3,13 +3,11 @@
 
 use std::process::Command;
 
-use calm::actuator::{drive_gains, Effects};
-use calm::collect::{collect, free_space};
+use calm::actuator::drive_gains;
 use calm::config::Config;
 use calm::mapper::{load_model, LinearMapper, MapperData, StreamingLinear, StreamingMapper, X_DIM};
-use calm::record::paired::{PairedInfo, PairedRecording, PairedWriter};
+use calm::record::paired::PairedRecording;
 use calm::robot::ModelName;
-use calm::twin::Twin;
 
 /// The mapper data of a `recording` (see there).
 fn twin_data(dir: &std::path::Path, fx: &str, seconds: f64) -> MapperData {
@@ -17,22 +15,7 @@ fn twin_data(dir: &std::path::Path, fx: &str, seconds: f64) -> MapperData {
 }
 
 fn recording(dir: &std::path::Path, fx: &str, seconds: f64) -> std::path::PathBuf {
-    let cfg = Config::profile("quick").unwrap();
-    let path = dir.join("p.mcap");
-    let info = PairedInfo {
-        model: "ur7e".into(),
-        hardware: "twin".into(),
-        rate_hz: 120.0,
-        k_drive: drive_gains(ModelName::Ur7e),
-        effects_toml: String::new(),
-        seed: 2,
-        source: "test".into(),
-    };
-    let mut w = PairedWriter::create(&path, &info).unwrap();
-    let mut tw = Twin::new(&free_space(&cfg), Effects::parse(fx, "t").unwrap(), 2).unwrap();
-    collect(&cfg, &mut tw, seconds, 2, &mut w, |_| {}).unwrap();
-    w.finish().unwrap();
-    path
+    super::common::twin_recording(dir, "p", fx, seconds, 2)
 }
 
 #[test]
@@ -188,8 +171,7 @@ use calm::mapper::{save_model, StreamingNet, TrainJob};
 /// running in parallel would interleave: the tests that train here run one at a time
 /// (regression: the killed-run resume test failed one run in two beside the others).
 fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+    super::common::burn_serial()
 }
 
 fn tiny_cfg() -> calm::config::MapperSection {
@@ -426,7 +408,8 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
             .unwrap();
     assert!(out.best_heldout_loss.is_finite() && out.curve[0].train_loss.is_finite());
     assert_eq!(
-        model.norm().anchor_lag, 3,
+        model.norm().anchor_lag,
+        3,
         "positions relative to the first of the 4 supervised tokens"
     );
     let e = calm::mapper::train::train(job(2, tiny_transformer(), true), &mut |_, _, _, _| {})
