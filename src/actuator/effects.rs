@@ -138,8 +138,12 @@ pub enum EffectsError {
         #[source]
         source: std::io::Error,
     },
-    #[error("effects file '{file}' is not valid TOML: {message}")]
-    Parse { file: String, message: String },
+    #[error("effects file '{file}' is not valid TOML: {source}")]
+    Parse {
+        file: String,
+        #[source]
+        source: toml::de::Error,
+    },
     #[error("effects file '{file}', {table}, field '{field}': {message}")]
     Field {
         file: String,
@@ -167,12 +171,12 @@ impl Effects {
     }
 
     pub fn parse(text: &str, file: &str) -> Result<Self, EffectsError> {
-        let root: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| EffectsError::Parse {
-                file: file.into(),
-                message: e.to_string(),
-            })?;
+        let root: toml::Table =
+            text.parse()
+                .map_err(|source: toml::de::Error| EffectsError::Parse {
+                    file: file.into(),
+                    source,
+                })?;
         let ferr = |table: &str, field: &str, message: String| EffectsError::Field {
             file: file.into(),
             table: table.into(),

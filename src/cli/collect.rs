@@ -7,6 +7,7 @@ use serde_json::json;
 
 use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
+use super::output::{emit, pretty};
 use crate::actuator::{drive_gains, Effects};
 use crate::collect::{collect, free_space, import::import_rtde};
 use crate::record::paired::{PairedInfo, PairedWriter};
@@ -46,7 +47,8 @@ pub struct CollectArgs {
 pub struct ImportArgs {
     /// UR record.py CSV (space separated, with a header).
     pub file: PathBuf,
-    /// The arm that recorded it.
+    /// The arm that recorded it: ur3e, ur7e or ur10e (ur5e is accepted as ur7e, the same arm
+    /// with a 7.5 kg payload rating).
     #[arg(long)]
     pub model: String,
     #[command(flatten)]
@@ -99,12 +101,7 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
     let mut v = serde_json::to_value(&summary)?;
     v["out"] = json!(path.display().to_string());
     v["effects"] = json!(info.source);
-    if a.json {
-        println!("{v}");
-    } else {
-        eprintln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-    }
-    Ok(())
+    emit(a.json, &v, pretty)
 }
 
 pub fn run_import(a: ImportArgs) -> Result<()> {
@@ -115,10 +112,5 @@ pub fn run_import(a: ImportArgs) -> Result<()> {
     let v = json!({"samples": n, "seconds": n as f64 / cfg.sim.physics_hz, "model": model.as_str(),
                    "command_source": if from_target { "target_q/target_qd" } else { "actual_q/actual_qd" },
                    "out": a.out.display().to_string(), "wall_s": start.elapsed().as_secs_f64()});
-    if a.json {
-        println!("{v}");
-    } else {
-        eprintln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-    }
-    Ok(())
+    emit(a.json, &v, pretty)
 }

@@ -6,8 +6,8 @@ use clap::{Args, Subcommand};
 
 use super::common::ProfileArgs;
 use super::error::{CalmError, Result};
-use crate::actuator::Effects;
-use crate::gap::policy::{run_policy, PolicySpec};
+use super::output::{emit, pretty};
+use crate::gap::policy::{policy_report, PolicyReport};
 use crate::gap::{bench::run_bench, diagnose, report::write_report};
 use crate::record::paired::PairedRecording;
 
@@ -66,37 +66,41 @@ pub fn run(cmd: GapCmd) -> Result<()> {
             if let Some(dir) = &a.report {
                 write_report(&d, dir, &a.data.display().to_string())?;
             }
-            let mut v = serde_json::to_value(&d)?;
-            if let Some(pdir) = &a.policy {
-                let spec = PolicySpec::load(pdir)?;
-                let identified = Effects::parse(&d.effects_toml, "<identified>")?;
-                let nominal = run_policy(&spec, &cfg, Effects::none(), 12.0)?;
-                let with_effects = run_policy(&spec, &cfg, identified, 12.0)?;
-                let hardware =
-                    if rec.info.hardware == "twin" && !rec.info.effects_toml.trim().is_empty() {
-                        let fx = Effects::parse(&rec.info.effects_toml, "<recording's twin>")?;
-                        Some(run_policy(&spec, &cfg, fx, 12.0)?)
-                    } else {
-                        None
-                    };
-                v["policy"] = serde_json::json!({"folder": pdir.display().to_string(), "nominal": nominal, "identified_effects": with_effects,
-                    "hardware": hardware, "hardware_note": if hardware.is_none() { "the hardware side is a real robot or a twin whose effects the recording withholds: not simulable here" } else { "the recording's twin" }});
+            let policy = a
+                .policy
+                .as_deref()
+                .map(|dir| policy_report(dir, &cfg, &d.effects_toml, &rec.info))
+                .transpose()?;
+            #[derive(serde::Serialize)]
+            struct Out<'a> {
+                #[serde(flatten)]
+                diagnosis: &'a crate::gap::Diagnosis,
+                #[serde(skip_serializing_if = "Option::is_none")]
+                policy: Option<PolicyReport>,
             }
-            if a.json {
-                println!("{v}");
-            } else {
-                if let Some(p) = v.get("policy") {
-                    eprintln!(
-                        "policy: {}",
-                        serde_json::to_string_pretty(p).unwrap_or_default()
-                    );
+            let out = Out {
+                diagnosis: &d,
+                policy,
+            };
+            emit(a.json, &out, |o| {
+                let mut text = String::new();
+                if let Some(p) = &o.policy {
+                    text += &format!("policy: {}\n", pretty(p));
                 }
-                eprintln!("{} effects identified; held-out current MAE {:.4} → {:.4} A ({:.0} % shrink); re-simulated {:.4} A", d.effects.len(), d.shrink.current_mae_before, d.shrink.current_mae_after, 100.0 * d.shrink.shrink, d.shrink.resim_current_mae_after);
+                text += &format!(
+                    "{} effects identified; held-out current MAE {:.4} → {:.4} A ({:.0} % \
+                     shrink); re-simulated {:.4} A",
+                    d.effects.len(),
+                    d.shrink.current_mae_before,
+                    d.shrink.current_mae_after,
+                    100.0 * d.shrink.shrink,
+                    d.shrink.resim_current_mae_after
+                );
                 for e in &d.effects {
-                    eprintln!("  {:<16} joints {:?}", e.kind, e.joints);
+                    text += &format!("\n  {:<16} joints {:?}", e.kind, e.joints);
                 }
-            }
-            Ok(())
+                text
+            })
         }
         GapCmd::Bench(a) => {
             if !(a.minutes > 0.0) {
@@ -112,12 +116,7 @@ pub fn run(cmd: GapCmd) -> Result<()> {
                 bar.inc(1);
             })?;
             bar.finish_and_clear();
-            if a.json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                eprintln!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
-            }
-            Ok(())
+            emit(a.json, &r, pretty)
         }
     }
 }

@@ -82,12 +82,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::ImportRtdeCsv(a) => collect::run_import(a),
         Command::Config(a) => {
             let cfg = crate::config::Config::resolve(a.config.as_deref(), Some(&a.profile))?;
-            if a.json {
-                println!("{}", serde_json::to_string(&cfg)?);
-            } else {
-                println!("{}", toml::to_string(&cfg)?);
-            }
-            Ok(())
+            let text = toml::to_string(&cfg)?;
+            output::emit(a.json, &cfg, |_| text)
         }
     }
 }

@@ -101,12 +101,8 @@ fn pose_json(p: &Isometry3<f64>) -> Value {
     json!({"position": [t.x, t.y, t.z], "quaternion": quat_wxyz(&p.rotation)})
 }
 
-fn print(json_out: bool, value: &Value, human: impl FnOnce() -> String) {
-    if json_out {
-        println!("{value}");
-    } else {
-        println!("{}", human());
-    }
+fn print(json_out: bool, value: &Value, human: impl FnOnce() -> String) -> Result<()> {
+    super::output::emit(json_out, value, |_| human())
 }
 
 pub fn run(cmd: RobotCmd) -> Result<()> {
@@ -150,7 +146,7 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
                     );
                 }
                 s
-            });
+            })?;
         }
         RobotCmd::Fk { model, q, json: j } => {
             let (name, m) = model.load()?;
@@ -165,7 +161,7 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
                 let t = flange.translation.vector;
                 let qw = quat_wxyz(&flange.rotation);
                 format!("flange position [{:.6}, {:.6}, {:.6}] m, quaternion [{:.6}, {:.6}, {:.6}, {:.6}]", t.x, t.y, t.z, qw[0], qw[1], qw[2], qw[3])
-            });
+            })?;
         }
         RobotCmd::Ik {
             model,
@@ -196,7 +192,7 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
                     .map(|s| format!("{:?}", s.map(|x| (x * 1e6).round() / 1e6)))
                     .collect::<Vec<_>>()
                     .join("\n")
-            });
+            })?;
         }
         RobotCmd::Dynamics {
             model,
@@ -243,7 +239,7 @@ pub fn run(cmd: RobotCmd) -> Result<()> {
             let v = json!({"tau": tau});
             print(j, &v, || {
                 format!("tau [N·m] = {:?}", tau.map(|x| (x * 1e4).round() / 1e4))
-            });
+            })?;
         }
     }
     Ok(())

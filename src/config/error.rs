@@ -8,8 +8,12 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
-    #[error("config '{file}' is not valid TOML: {message}")]
-    Parse { file: String, message: String },
+    #[error("config '{file}' is not valid TOML: {source}")]
+    Parse {
+        file: String,
+        #[source]
+        source: toml::de::Error,
+    },
     #[error("config '{file}', key '{key}': {message}")]
     Field {
         file: String,

@@ -46,12 +46,12 @@ impl Config {
 
     /// Parse and validate TOML text; `file` names the source in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<Config, ConfigError> {
-        let value: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| ConfigError::Parse {
-                file: file.to_string(),
-                message: e.to_string(),
-            })?;
+        let value: toml::Table =
+            text.parse()
+                .map_err(|source: toml::de::Error| ConfigError::Parse {
+                    file: file.to_string(),
+                    source,
+                })?;
         let cfg: Config =
             serde_path_to_error::deserialize(toml::Value::Table(value)).map_err(|e| {
                 ConfigError::Field {

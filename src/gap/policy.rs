@@ -64,3 +64,47 @@ pub fn run_policy(
     }
     Ok(tr.outcome())
 }
+
+/// A policy's success on the nominal simulator, on the simulator plus the identified effects,
+/// and on the recording's hardware when that is a twin whose effects the recording carries
+/// (`calm gap diagnose --policy DIR`).
+#[derive(Debug, Clone, Serialize)]
+pub struct PolicyReport {
+    pub folder: String,
+    pub nominal: LiftOutcome,
+    pub identified_effects: LiftOutcome,
+    pub hardware: Option<LiftOutcome>,
+    pub hardware_note: &'static str,
+}
+
+/// Run the policy of `dir` the three ways of [`PolicyReport`] (12 s each).
+pub fn policy_report(
+    dir: &Path,
+    cfg: &Config,
+    identified_effects_toml: &str,
+    info: &crate::record::paired::PairedInfo,
+) -> Result<PolicyReport, GapError> {
+    let spec = PolicySpec::load(dir)?;
+    let identified = Effects::parse(identified_effects_toml, "<identified>")?;
+    let nominal = run_policy(&spec, cfg, Effects::none(), 12.0)?;
+    let identified_effects = run_policy(&spec, cfg, identified, 12.0)?;
+    let hardware = if info.hardware == "twin" && !info.effects_toml.trim().is_empty() {
+        let fx = Effects::parse(&info.effects_toml, "<recording's twin>")?;
+        Some(run_policy(&spec, cfg, fx, 12.0)?)
+    } else {
+        None
+    };
+    let hardware_note = if hardware.is_none() {
+        "the hardware side is a real robot or a twin whose effects the recording withholds: not \
+         simulable here"
+    } else {
+        "the recording's twin"
+    };
+    Ok(PolicyReport {
+        folder: dir.display().to_string(),
+        nominal,
+        identified_effects,
+        hardware,
+        hardware_note,
+    })
+}

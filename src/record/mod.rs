@@ -17,13 +17,32 @@ pub enum RecordError {
         #[source]
         source: std::io::Error,
     },
+    #[error("MCAP file '{path}': {source}")]
+    Mcap {
+        path: String,
+        #[source]
+        source: mcap::McapError,
+    },
     #[error("MCAP file '{path}': {message}")]
-    Mcap { path: String, message: String },
-    #[error("MCAP file '{path}', topic '{topic}': message is not valid JSON: {message}")]
-    BadMessage {
+    Content { path: String, message: String },
+    #[error("MCAP file '{path}', topic '{topic}': {message}")]
+    BadField {
         path: String,
         topic: String,
         message: String,
+    },
+    #[error("MCAP file '{path}': a message does not encode as JSON: {source}")]
+    Encode {
+        path: String,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("MCAP file '{path}', topic '{topic}': message is not valid JSON: {source}")]
+    BadMessage {
+        path: String,
+        topic: String,
+        #[source]
+        source: serde_json::Error,
     },
 }
 

@@ -118,14 +118,14 @@ fn arr6(
     let a = v[field]
         .as_array()
         .filter(|a| a.len() == 6)
-        .ok_or_else(|| RecordError::BadMessage {
+        .ok_or_else(|| RecordError::BadField {
             path: path.into(),
             topic: topic.into(),
             message: format!("field '{field}' is not 6 numbers"),
         })?;
     let mut out = [0.0; 6];
     for (i, x) in a.iter().enumerate() {
-        out[i] = x.as_f64().ok_or_else(|| RecordError::BadMessage {
+        out[i] = x.as_f64().ok_or_else(|| RecordError::BadField {
             path: path.into(),
             topic: topic.into(),
             message: format!("{field}[{i}] is not a number"),
@@ -141,7 +141,7 @@ impl PairedRecording {
         let info_msg = msgs
             .iter()
             .find(|m| m.topic == "/paired/info")
-            .ok_or_else(|| RecordError::Mcap {
+            .ok_or_else(|| RecordError::Content {
                 path: p.clone(),
                 message: "no /paired/info: not a paired recording".into(),
             })?;
@@ -149,7 +149,7 @@ impl PairedRecording {
             serde_json::from_value(info_msg.data.clone()).map_err(|e| RecordError::BadMessage {
                 path: p.clone(),
                 topic: "/paired/info".into(),
-                message: e.to_string(),
+                source: e,
             })?;
         let hw_topic = if info.hardware == "twin" {
             "/twin/joint_state"
@@ -161,7 +161,7 @@ impl PairedRecording {
         let sim = pick("/sim/joint_state");
         let hw = pick(hw_topic);
         if cmd.len() != sim.len() || cmd.len() != hw.len() {
-            return Err(RecordError::Mcap {
+            return Err(RecordError::Content {
                 path: p,
                 message: format!(
                     "topic lengths differ: cmd {}, sim {}, hardware {}",

@@ -24,13 +24,13 @@ pub fn read_messages(
     })?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap {
         path: p.clone(),
-        message: e.to_string(),
+        source: e,
     })?;
     let mut out = Vec::new();
     for m in stream {
         let m = m.map_err(|e| RecordError::Mcap {
             path: p.clone(),
-            message: e.to_string(),
+            source: e,
         })?;
         let topic = m.channel.topic.clone();
         if let Some(t) = topics {
@@ -41,7 +41,7 @@ pub fn read_messages(
         let data = serde_json::from_slice(&m.data).map_err(|e| RecordError::BadMessage {
             path: p.clone(),
             topic: topic.clone(),
-            message: e.to_string(),
+            source: e,
         })?;
         let schema = m
             .channel

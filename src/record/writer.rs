@@ -39,7 +39,7 @@ impl McapLog {
             .create(BufWriter::new(file))
             .map_err(|e| RecordError::Mcap {
                 path: tmp.display().to_string(),
-                message: e.to_string(),
+                source: e,
             })?;
         Ok(McapLog {
             writer: Some(writer),
@@ -51,10 +51,10 @@ impl McapLog {
         })
     }
 
-    fn err(&self, e: impl std::fmt::Display) -> RecordError {
+    fn err(&self, source: mcap::McapError) -> RecordError {
         RecordError::Mcap {
             path: self.tmp.display().to_string(),
-            message: e.to_string(),
+            source,
         }
     }
 
@@ -77,7 +77,7 @@ impl McapLog {
                     .add_schema(schema_name, "jsonschema", &data)
                     .map_err(|e| RecordError::Mcap {
                         path: self.tmp.display().to_string(),
-                        message: e.to_string(),
+                        source: e,
                     })?;
                 self.schemas.insert(schema_name.to_string(), s);
                 s
@@ -88,7 +88,7 @@ impl McapLog {
             .add_channel(sid, topic, "json", &BTreeMap::new())
             .map_err(|e| RecordError::Mcap {
                 path: self.tmp.display().to_string(),
-                message: e.to_string(),
+                source: e,
             })?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
@@ -101,7 +101,10 @@ impl McapLog {
         t: f64,
         msg: &T,
     ) -> Result<(), RecordError> {
-        let data = serde_json::to_vec(msg).map_err(|e| self.err(e))?;
+        let data = serde_json::to_vec(msg).map_err(|source| RecordError::Encode {
+            path: self.tmp.display().to_string(),
+            source,
+        })?;
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id: channel,

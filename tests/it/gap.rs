@@ -15,7 +15,7 @@ fn record(dir: &Path, name: &str, effects_toml: &str, seconds: f64, seed: u64) -
 }
 
 #[test]
-fn clean_and_noise_only_recordings_yield_no_effect() {
+fn slow_clean_and_noise_only_recordings_yield_no_effect() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = Config::profile("quick").unwrap();
     for (name, fx) in [("none", ""), ("noise", "[[effect]]\nkind = \"current_noise\"\nstd = [0.03, 0.03, 0.03, 0.02, 0.02, 0.02]\nquantum = [0.001, 0.001, 0.001, 0.001, 0.001, 0.001]\n")] {
@@ -31,7 +31,7 @@ fn clean_and_noise_only_recordings_yield_no_effect() {
 }
 
 #[test]
-fn coulomb_on_two_joints_is_found_there_with_its_torque() {
+fn slow_coulomb_on_two_joints_is_found_there_with_its_torque() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = Config::profile("quick").unwrap();
     let rec = PairedRecording::load(&record(
@@ -85,7 +85,7 @@ fn coulomb_on_two_joints_is_found_there_with_its_torque() {
 }
 
 #[test]
-fn a_command_delay_is_found_with_its_length() {
+fn slow_a_command_delay_is_found_with_its_length() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = Config::profile("quick").unwrap();
     let rec = PairedRecording::load(&record(
@@ -140,7 +140,7 @@ fn noise_is_not_scored_as_an_effect() {
 }
 
 #[test]
-fn cli_prints_the_contract_json_and_writes_a_report() {
+fn slow_cli_prints_the_contract_json_and_writes_a_report() {
     let dir = tempfile::tempdir().unwrap();
     let data = record(
         dir.path(),
@@ -218,7 +218,7 @@ fn cli_prints_the_contract_json_and_writes_a_report() {
 }
 
 #[test]
-fn policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
+fn slow_policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("delay.mcap");
     let fx = dir.path().join("delay.toml");

@@ -302,7 +302,7 @@ fn kill_in_epoch_3(data: &MapperData, cfg: &calm::config::MapperSection, part: &
 /// A budget-schedule run killed mid-epoch (a panic in the progress callback after two epochs'
 /// checkpoints) resumes onto the uninterrupted run's trajectory, learning rates included.
 #[test]
-fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
+fn slow_a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
     let _serial = serial();
     let (dir, data, mut cfg) = killed_run_case();
     cfg.lr_schedule = calm::config::LrSchedule::Budget;
@@ -325,7 +325,7 @@ fn a_killed_budget_schedule_run_resumes_onto_the_same_trajectory() {
 /// loss it reports is the average's (regression guard: a resume restarting the average from
 /// the raw weights departs at the first resumed epoch).
 #[test]
-fn a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
+fn slow_a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
     let _serial = serial();
     let (dir, data, mut cfg) = killed_run_case();
     cfg.lr_schedule = calm::config::LrSchedule::Plateau;
@@ -439,7 +439,7 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
 }
 
 #[test]
-fn training_resumes_after_an_interruption_and_continues_the_same_run() {
+fn slow_training_resumes_after_an_interruption_and_continues_the_same_run() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(
@@ -566,7 +566,7 @@ fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() 
 }
 
 #[test]
-fn train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
+fn slow_train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     let dir = tempfile::tempdir().unwrap();
     let data = recording(
         dir.path(),
@@ -788,7 +788,7 @@ fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
 }
 
 #[test]
-fn time_budget_starts_no_epoch_that_would_end_past_it() {
+fn slow_time_budget_starts_no_epoch_that_would_end_past_it() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let data = twin_data(

@@ -67,7 +67,7 @@ fn deterministic_successes(ppo: &Ppo) -> usize {
 }
 
 #[test]
-fn ppo_learns_point_mass_reach_within_bounded_iterations() {
+fn slow_ppo_learns_point_mass_reach_within_bounded_iterations() {
     let _burn = super::common::burn_serial();
     // The learned criterion is a property of the policy, not of one trajectory of floats: the
     // stochastic policy succeeds in >= 80 % of its episodes with return > -16 AND the mean policy

@@ -80,7 +80,7 @@ fn teacher_observations_have_the_contract_layout() {
 }
 
 #[test]
-fn scripted_controllers_chain_reposition_grasp_lift_through_handoff_states() {
+fn slow_scripted_controllers_chain_reposition_grasp_lift_through_handoff_states() {
     let (r, rep) = scripted_states(Stage::Reposition, 16, vec![]);
     assert!(r.successes >= 14, "reposition {r:?}");
     assert_eq!(rep.len(), r.successes, "one stored state per success");
@@ -288,7 +288,7 @@ fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
 }
 
 #[test]
-fn train_teacher_checkpoints_and_resumes_where_it_stopped() {
+fn slow_train_teacher_checkpoints_and_resumes_where_it_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let config = tiny_config(dir.path());
     let out = dir.path().join("teacher");
@@ -376,7 +376,7 @@ fn shipped_teachers_load_and_solve_their_stage() {
 }
 
 #[test]
-fn killed_teacher_training_resumes_from_its_last_checkpoint() {
+fn slow_killed_teacher_training_resumes_from_its_last_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let config = tiny_config(dir.path());
     let out = dir.path().join("teacher");
