@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
 /// In-process training and seeded initialisation draw from burn's one process-wide RNG
@@ -74,4 +75,12 @@ fn simulate(path: &Path, effects_toml: &str, seconds: f64, seed: u64) {
     let mut twin = Twin::new(&free_space(&cfg), fx, seed).unwrap();
     collect(&cfg, &mut twin, seconds, seed, &mut w, |_| {}).unwrap();
     w.finish().unwrap();
+}
+
+/// Run the `calm` binary with `args` and return what it printed and its status.
+pub fn calm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_calm"))
+        .args(args)
+        .output()
+        .expect("run calm")
 }

@@ -2,6 +2,7 @@
 //! their parameters, short recordings are refused, and the CLI writes the contract's JSON and a
 //! readable report.
 
+use super::common::calm;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -227,12 +228,6 @@ fn slow_policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
         "[[effect]]\nkind = \"delay\"\nseconds = [0.025, 0.025, 0.025, 0.025, 0.025, 0.025]\n",
     )
     .unwrap();
-    let calm = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_calm"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
     let o = calm(&[
         "collect-current",
         "--effects",

@@ -5,12 +5,7 @@ use std::process::Command;
 
 use calm::record::paired::PairedRecording;
 
-fn calm(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_calm"))
-        .args(args)
-        .output()
-        .expect("run calm")
-}
+use super::common::calm;
 
 const UR3E: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),

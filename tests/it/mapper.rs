@@ -1,7 +1,7 @@
 //! Current mapper (linear baseline so far): chronological windows, training-only normalisation,
 //! the baseline recovers the drive gain, model folders are validated, streaming is decimated.
 
-use std::process::Command;
+use super::common::calm;
 
 use calm::actuator::drive_gains;
 use calm::config::Config;
@@ -95,12 +95,6 @@ fn train_and_eval_cli_and_corrupt_folders() {
         40.0,
     );
     let out = dir.path().join("linear");
-    let calm = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_calm"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
     let o = calm(&[
         "train-mapper",
         "--data",
@@ -589,12 +583,6 @@ fn slow_train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
     let cfg_path = dir.path().join("tiny.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
     let out = dir.path().join("tf");
-    let calm = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_calm"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
     let base = [
         "train-mapper",
         "--data",

@@ -6,12 +6,7 @@ use std::process::Command;
 use calm::record::read_messages;
 use calm::sim::SIM_TOPICS;
 
-fn calm(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_calm"))
-        .args(args)
-        .output()
-        .expect("run calm")
-}
+use super::common::calm;
 
 #[test]
 fn rollout_recording_has_documented_topics_and_is_read_by_python_mcap() {
