@@ -61,7 +61,7 @@ impl Config {
                 }
             })?;
         cfg.validate()
-            .map_err(|(key, message)| ConfigError::Invalid {
+            .map_err(|check::Invalid { key, message }| ConfigError::Invalid {
                 file: file.to_string(),
                 key,
                 message,
@@ -70,12 +70,22 @@ impl Config {
     }
 }
 
-/// Validation helpers: each returns `(key, message)` on failure.
+/// Validation helpers: each returns the offending key and what is wrong with it.
 pub(crate) mod check {
-    pub type V = Result<(), (String, String)>;
+    /// A value the configuration may not hold: its key path and the reason.
+    #[derive(Debug)]
+    pub struct Invalid {
+        pub key: String,
+        pub message: String,
+    }
+
+    pub type V = Result<(), Invalid>;
 
     pub fn err(key: &str, msg: impl Into<String>) -> V {
-        Err((key.to_string(), msg.into()))
+        Err(Invalid {
+            key: key.to_string(),
+            message: msg.into(),
+        })
     }
     pub fn finite(key: &str, v: &[f64]) -> V {
         match v.iter().position(|x| !x.is_finite()) {
