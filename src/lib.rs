@@ -15,6 +15,7 @@ pub mod ppo;
 pub mod record;
 pub mod report;
 pub mod robot;
+pub mod router;
 pub mod sim;
 pub mod task;
 pub mod twin;

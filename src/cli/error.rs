@@ -28,6 +28,8 @@ pub enum CalmError {
     #[error(transparent)]
     Ppo(#[from] crate::ppo::PpoError),
     #[error(transparent)]
+    Router(#[from] crate::router::RouterError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

@@ -9,6 +9,7 @@ mod gap;
 mod mapper;
 mod output;
 mod robot;
+mod route;
 mod sim;
 mod teacher;
 
@@ -48,6 +49,9 @@ pub enum Command {
     TrainTeacher(teacher::TrainArgs),
     /// Evaluate a teacher (or the scripted controller) over N episodes from its stage's reset states.
     EvalTeacher(teacher::EvalArgs),
+    /// Route the three teachers through full episodes (reposition start to lift criterion) and
+    /// report the stage progression, switches and failures.
+    Route(route::RouteArgs),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -77,6 +81,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::TrainMapper(a) => mapper::train(a),
         Command::EvalTeacher(a) => teacher::eval(a),
         Command::TrainTeacher(a) => teacher::train(a),
+        Command::Route(a) => route::run(a),
         Command::EvalMapper(a) => mapper::evaluate(a),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),

@@ -20,6 +20,7 @@ pub struct Config {
     pub ppo: PpoSection,
     pub task: TaskSection,
     pub teacher: TeacherSection,
+    pub router: RouterSection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -153,6 +154,7 @@ impl Config {
         self.ppo.validate()?;
         self.task.validate()?;
         self.teacher.validate()?;
+        self.router.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -714,6 +716,51 @@ impl TeacherSection {
         }
         check::positive("teacher.ppo_lr", &[self.ppo_lr])?;
         check::non_negative("teacher.ppo_kl_target", &[self.ppo_kl_target])?;
+        Ok(())
+    }
+}
+
+/// The privileged router (`calm route`, and the routed rollouts of demonstrations and DAgger):
+/// which teacher acts when (`router::RouterState`). Forward switches use the stages' own
+/// completion tests (`[task]`); these settings govern the backward switches and the episode.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RouterSection {
+    /// Steps a teacher acts before the router may hand control back to the earlier one
+    /// (minimum dwell; quick and paper 10 = ⅓ s).
+    pub min_dwell_steps: usize,
+    /// Consecutive steps a loss of position or grasp must persist before the hand-back (5).
+    pub lost_steps: usize,
+    /// The position counts as lost beyond this multiple of `task.region_tol_xy` and
+    /// `task.yaw_tol` (hysteresis against the reposition stage's own tolerance; 1.5).
+    pub region_hysteresis: f64,
+    /// In the lift, the grasp counts as lost below this grasp quality with the box on the
+    /// table (0.3, the lift stage's own loss threshold).
+    pub lost_grasp_quality: f64,
+    /// Policy steps of a routed episode (the three stages' `task.max_steps` together: 600).
+    pub max_steps: usize,
+}
+
+impl RouterSection {
+    fn validate(&self) -> V {
+        if self.min_dwell_steps == 0 || self.lost_steps == 0 || self.max_steps == 0 {
+            return check::err(
+                "router.min_dwell_steps",
+                "min_dwell_steps, lost_steps and max_steps must be ≥ 1",
+            );
+        }
+        if !(self.region_hysteresis >= 1.0) || !self.region_hysteresis.is_finite() {
+            return check::err(
+                "router.region_hysteresis",
+                format!("must be ≥ 1, got {}", self.region_hysteresis),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.lost_grasp_quality) {
+            return check::err(
+                "router.lost_grasp_quality",
+                format!("must be in [0, 1], got {}", self.lost_grasp_quality),
+            );
+        }
         Ok(())
     }
 }

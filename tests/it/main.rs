@@ -17,6 +17,7 @@ mod layers;
 mod mapper;
 mod point_mass;
 mod ppo;
+mod router;
 mod sim_physics;
 mod sim_record;
 mod squeeze_lift;

@@ -1,0 +1,96 @@
+//! `calm route`: the routed teachers over full episodes (the paper's Fig. 6a).
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::common::{progress, ProfileArgs};
+use super::error::{CalmError, Result};
+use super::output::emit;
+use crate::router::{route, RouteJob};
+use crate::task::teacher::{load_teacher, stage_label};
+use crate::task::{ScriptedTeacher, Stage, TeacherPolicy};
+
+#[derive(Debug, Args)]
+pub struct RouteArgs {
+    /// The reposition, grasp and lift teacher folders (`scripted` for a stage's scripted
+    /// controller). Default: the shipped models/teacher-{reposition,grasp,lift}.
+    #[arg(long, num_args = 3, value_names = ["R", "G", "L"])]
+    pub teachers: Option<Vec<String>>,
+    #[arg(long, default_value_t = 1000)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Parallel environments (the result does not depend on it).
+    #[arg(long, default_value_t = 32)]
+    pub envs: usize,
+    /// Simulation threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn teacher(
+    spec: &str,
+    stage: Stage,
+    cfg: &crate::config::Config,
+) -> Result<Box<dyn TeacherPolicy>> {
+    Ok(if spec == "scripted" {
+        Box::new(ScriptedTeacher {
+            stage,
+            cfg: cfg.clone(),
+        })
+    } else {
+        Box::new(load_teacher(&PathBuf::from(spec), stage)?)
+    })
+}
+
+pub fn run(a: RouteArgs) -> Result<()> {
+    if a.episodes == 0 || a.envs == 0 {
+        return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
+    }
+    let cfg = a.profile.load()?;
+    let specs: Vec<String> = a.teachers.clone().unwrap_or_else(|| {
+        Stage::ALL
+            .iter()
+            .map(|s| format!("models/teacher-{}", stage_label(*s)))
+            .collect()
+    });
+    let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], &cfg));
+    let (mut r, mut g, mut l) = (r?, g?, l?);
+    eprintln!(
+        "routing {} episodes with teachers {} | {} | {}",
+        a.episodes, specs[0], specs[1], specs[2]
+    );
+    let bar = progress(a.episodes as u64, "route");
+    let job = RouteJob {
+        cfg: &cfg,
+        episodes: a.episodes,
+        num_envs: a.envs,
+        seed: a.seed,
+        threads: a.threads,
+    };
+    let report = route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |k| {
+        bar.set_position(k as u64)
+    })?;
+    bar.finish_and_clear();
+    emit(a.json, &report, |r| {
+        format!(
+            "routed: {}/{} successes ({:.1} %, 95 % {:.1}–{:.1}); reached R {:.1} % G {:.1} % \
+             L {:.1} %; {:.2} switches per episode; failures {:?}",
+            r.successes,
+            r.episodes,
+            100.0 * r.success_rate,
+            100.0 * r.success_ci95[0],
+            100.0 * r.success_ci95[1],
+            100.0 * r.reached.reposition,
+            100.0 * r.reached.grasp,
+            100.0 * r.reached.lift,
+            r.switches_per_episode,
+            r.failures
+        )
+    })
+}

@@ -1,0 +1,207 @@
+//! Routed episodes on a batch of simulator environments: each environment runs one history from
+//! the reposition start distribution to the lift criterion or the time limit, with the teacher
+//! the router picks acting at every step (no resets between stages).
+
+use super::rule::{Decision, End, RouterState, Signals};
+use super::RouterError;
+use crate::config::Config;
+use crate::robot::{Joints, RobotModel};
+use crate::sim::{BatchEnv, Env};
+use crate::task::{reposition_start, task_config, Episode, Stage, TaskGeometry, TaskState};
+
+/// One finished routed episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoutedFinished {
+    pub end: End,
+    /// The stage whose teacher was acting at the end.
+    pub stage: Stage,
+    /// Stages completed: reposition, grasp, lift.
+    pub reached: [bool; 3],
+    pub switches: usize,
+    pub steps: usize,
+    pub unintended_steps: usize,
+    pub table_steps: usize,
+    pub seed: u64,
+    /// Start order of the episode in this batch (0, 1, …), for unbiased evaluation.
+    pub index: u64,
+}
+
+/// The routed episode in one environment.
+#[derive(Debug, Clone)]
+struct Routed {
+    router: RouterState,
+    /// The active stage's bookkeeping (its counters feed the teacher's observation).
+    stage: Episode,
+    unintended_steps: usize,
+    table_steps: usize,
+}
+
+impl Routed {
+    fn new(s: &TaskState) -> Self {
+        let mut stage = Episode::new(Stage::Reposition);
+        stage.start(s);
+        Routed {
+            router: RouterState::default(),
+            stage,
+            unintended_steps: 0,
+            table_steps: 0,
+        }
+    }
+
+    /// Hand the episode to `stage`'s bookkeeping from state `s`; the executed action carries
+    /// over (the teacher's previous-action channel stays continuous).
+    fn enter(&mut self, stage: Stage, s: &TaskState, last: Joints) {
+        let mut e = Episode::new(stage);
+        e.prev_action = last;
+        e.start(s);
+        self.stage = e;
+    }
+}
+
+/// A batch of routed episodes.
+pub struct RoutedBatch {
+    cfg: Config,
+    geom: TaskGeometry,
+    batch: BatchEnv,
+    episodes: Vec<Routed>,
+    states: Vec<TaskState>,
+    seeds: Vec<u64>,
+    index: Vec<u64>,
+    seed_base: u64,
+    next_episode: u64,
+    finished: Vec<RoutedFinished>,
+}
+
+impl RoutedBatch {
+    /// `num_envs` environments, episode seeds derived from `seed` (the k-th episode started is
+    /// the same whatever the batch size), `threads` simulation threads (0 = all cores).
+    pub fn new(
+        cfg: &Config,
+        num_envs: usize,
+        seed: u64,
+        threads: usize,
+    ) -> Result<Self, RouterError> {
+        let cfg = task_config(cfg);
+        let model = RobotModel::builtin(cfg.robot.model);
+        let geom = TaskGeometry::new(&cfg, &model);
+        let seeds: Vec<u64> = (0..num_envs as u64).collect();
+        let batch = BatchEnv::new(&cfg, &seeds, threads)?;
+        let mut me = RoutedBatch {
+            cfg,
+            geom,
+            batch,
+            episodes: Vec::with_capacity(num_envs),
+            states: Vec::with_capacity(num_envs),
+            seeds: vec![0; num_envs],
+            index: vec![0; num_envs],
+            seed_base: seed,
+            next_episode: 0,
+            finished: vec![],
+        };
+        for i in 0..num_envs {
+            let s = me.start(i)?;
+            me.states.push(s);
+            me.episodes.push(Routed::new(&s));
+        }
+        Ok(me)
+    }
+
+    fn start(&mut self, i: usize) -> Result<TaskState, RouterError> {
+        let k = self.next_episode;
+        self.next_episode += 1;
+        let seed = self.seed_base.wrapping_mul(1_000_003).wrapping_add(k);
+        let (p, q) = reposition_start(&self.cfg, seed);
+        let env = &mut self.batch.envs_mut()[i];
+        env.reset_with(p, &q)?;
+        self.seeds[i] = seed;
+        self.index[i] = k;
+        Ok(TaskState::read(env.world(), &self.geom))
+    }
+
+    pub fn len(&self) -> usize {
+        self.batch.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.batch.is_empty()
+    }
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    /// The active stage (whose teacher acts next) of every environment.
+    pub fn stages(&self) -> Vec<Stage> {
+        self.episodes.iter().map(|e| e.router.stage).collect()
+    }
+    /// The privileged states after the last step.
+    pub fn states(&self) -> &[TaskState] {
+        &self.states
+    }
+    pub fn envs(&self) -> &[Env] {
+        self.batch.envs()
+    }
+
+    /// Environment `i`'s observation for its active teacher (docs/CONTRACT.md §3), appended to
+    /// `out`.
+    pub fn teacher_observation(&self, i: usize, out: &mut Vec<f32>) {
+        self.episodes[i]
+            .stage
+            .observation(&self.cfg.task, &self.geom, &self.states[i], out);
+    }
+
+    /// Finished episodes since the last call.
+    pub fn take_finished(&mut self) -> Vec<RoutedFinished> {
+        std::mem::take(&mut self.finished)
+    }
+
+    /// Step every environment with its action in [-1, 1]; finished episodes are recorded and
+    /// their environments start the next episode.
+    pub fn step(&mut self, actions: &[Joints]) -> Result<(), RouterError> {
+        if let Some((i, k)) = actions
+            .iter()
+            .enumerate()
+            .find_map(|(i, a)| a.iter().position(|v| !v.is_finite()).map(|k| (i, k)))
+        {
+            return Err(RouterError::BadAction {
+                env: i,
+                index: k,
+                value: actions[i][k],
+            });
+        }
+        self.batch.step(actions)?;
+        let (task, router) = (self.cfg.task.clone(), self.cfg.router.clone());
+        for i in 0..self.len() {
+            let s = TaskState::read(self.batch.envs()[i].world(), &self.geom);
+            let a: Joints = actions[i].map(|v| v.clamp(-1.0, 1.0));
+            let ep = &mut self.episodes[i];
+            let (_, out) = ep.stage.step(&task, &a, &s);
+            ep.unintended_steps += s.unintended_contact as usize;
+            ep.table_steps += s.robot_table as usize;
+            let sig = Signals::read(&s, &task, &router);
+            self.states[i] = s;
+            match ep.router.decide(&router, out, &sig) {
+                Decision::Continue => {}
+                Decision::Restart => {
+                    let stage = ep.router.stage;
+                    ep.enter(stage, &s, a);
+                }
+                Decision::Switch(to) => ep.enter(to, &s, a),
+                Decision::End(end) => {
+                    self.finished.push(RoutedFinished {
+                        end,
+                        stage: ep.router.stage,
+                        reached: ep.router.reached,
+                        switches: ep.router.switches,
+                        steps: ep.router.steps,
+                        unintended_steps: ep.unintended_steps,
+                        table_steps: ep.table_steps,
+                        seed: self.seeds[i],
+                        index: self.index[i],
+                    });
+                    let s = self.start(i)?;
+                    self.states[i] = s;
+                    self.episodes[i] = Routed::new(&s);
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,127 @@
+//! The router: routed episodes with the shipped teachers run from the reposition start to the
+//! lift criterion in one history, and `calm route --json` reports the issue's fields.
+
+use calm::config::Config;
+use calm::router::{route, RouteJob};
+use calm::task::teacher::load_teacher;
+use calm::task::{ScriptedTeacher, Stage, TeacherPolicy};
+
+use super::common::calm;
+
+fn shipped(stage: Stage) -> Box<dyn TeacherPolicy> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!(
+        "models/teacher-{}",
+        calm::task::teacher::stage_label(stage)
+    ));
+    Box::new(load_teacher(&dir, stage).unwrap())
+}
+
+#[test]
+fn routed_shipped_teachers_lift_the_box_and_the_result_does_not_depend_on_the_batch() {
+    let cfg = Config::profile("quick").unwrap();
+    let run = |envs: usize| {
+        let [mut r, mut g, mut l] = Stage::ALL.map(shipped);
+        let job = RouteJob {
+            cfg: &cfg,
+            episodes: 12,
+            num_envs: envs,
+            seed: 3,
+            threads: 1,
+        };
+        route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |_| {}).unwrap()
+    };
+    let a = run(12);
+    assert_eq!(a.episodes, 12);
+    // The stage-wise teachers succeed 99 / 100 / 96 %: routed, most of 12 episodes lift.
+    assert!(a.successes >= 9, "{a:?}");
+    assert!(a.reached.reposition >= a.reached.grasp && a.reached.grasp >= a.reached.lift);
+    assert_eq!(a.success_rate, a.reached.lift);
+    // Every successful episode switched R → G → L at least.
+    assert!(a.switches_per_episode >= 2.0 * a.success_rate, "{a:?}");
+    let b = run(5);
+    assert_eq!(
+        a.successes, b.successes,
+        "routing depends on the number of envs"
+    );
+    assert_eq!(a.mean_episode_steps, b.mean_episode_steps);
+}
+
+#[test]
+fn scripted_controllers_route_too_and_a_nan_action_is_an_error() {
+    let cfg = Config::profile("quick").unwrap();
+    struct Nan;
+    impl TeacherPolicy for Nan {
+        fn act(&mut self, obs: &[f32], od: usize) -> Vec<f32> {
+            vec![f32::NAN; obs.len() / od * 6]
+        }
+        fn name(&self) -> String {
+            "nan".into()
+        }
+    }
+    let mut r = Nan;
+    let mut g = ScriptedTeacher {
+        stage: Stage::Grasp,
+        cfg: cfg.clone(),
+    };
+    let mut l = ScriptedTeacher {
+        stage: Stage::Lift,
+        cfg: cfg.clone(),
+    };
+    let job = RouteJob {
+        cfg: &cfg,
+        episodes: 2,
+        num_envs: 2,
+        seed: 0,
+        threads: 1,
+    };
+    let e = route(job, [&mut r, &mut g, &mut l], |_| {}).unwrap_err();
+    assert!(e.to_string().contains("not finite"), "{e}");
+}
+
+#[test]
+fn route_cli_prints_the_issue_fields() {
+    let o = calm(&[
+        "route",
+        "--episodes",
+        "4",
+        "--envs",
+        "4",
+        "--threads",
+        "1",
+        "--seed",
+        "2",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"], 4);
+    for k in ["reposition", "grasp", "lift"] {
+        assert!(v["reached"][k].is_number(), "reached.{k}");
+    }
+    for k in ["r_to_g", "g_to_l"] {
+        assert!(v["conditional"][k].is_number(), "conditional.{k}");
+    }
+    for k in [
+        "timeout_before_reposition",
+        "timeout_after_reposition",
+        "timeout_after_grasp",
+    ] {
+        assert!(v["failures"][k].is_number(), "failures.{k}");
+    }
+    assert!(v["failures"]["unsafe"].is_object());
+    assert!(v["success_rate"].is_number() && v["switches_per_episode"].is_number());
+    assert!(v["unintended_contact_episodes"].is_number());
+    // A teacher folder for the wrong stage is refused, naming it.
+    let o = calm(&[
+        "route",
+        "--teachers",
+        "models/teacher-grasp",
+        "models/teacher-grasp",
+        "models/teacher-lift",
+        "--episodes",
+        "1",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("teacher-grasp"), "{err}");
+}
