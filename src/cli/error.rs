@@ -30,6 +30,10 @@ pub enum CalmError {
     #[error(transparent)]
     Router(#[from] crate::router::RouterError),
     #[error(transparent)]
+    Demos(#[from] crate::demos::CollectDemosError),
+    #[error(transparent)]
+    DemoSet(#[from] crate::demos::DemoError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod collect;
 mod common;
+mod demos;
 mod error;
 mod gap;
 mod mapper;
@@ -52,6 +53,9 @@ pub enum Command {
     /// Route the three teachers through full episodes (reposition start to lift criterion) and
     /// report the stage progression, switches and failures.
     Route(route::RouteArgs),
+    /// Collect routed demonstrations for the student: o^D (with the mapped, nominal or effort
+    /// current), the teacher's action and the stage, successful episodes only.
+    CollectDemos(demos::CollectDemosArgs),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -82,6 +86,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::EvalTeacher(a) => teacher::eval(a),
         Command::TrainTeacher(a) => teacher::train(a),
         Command::Route(a) => route::run(a),
+        Command::CollectDemos(a) => demos::collect(a),
         Command::EvalMapper(a) => mapper::evaluate(a),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),

@@ -33,7 +33,8 @@ pub struct RouteArgs {
     pub json: bool,
 }
 
-fn teacher(
+/// A teacher for `stage`: a folder, or `scripted` for the stage's scripted controller.
+pub fn teacher(
     spec: &str,
     stage: Stage,
     cfg: &crate::config::Config,

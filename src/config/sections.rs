@@ -21,6 +21,7 @@ pub struct Config {
     pub task: TaskSection,
     pub teacher: TeacherSection,
     pub router: RouterSection,
+    pub demos: DemosSection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -155,6 +156,7 @@ impl Config {
         self.task.validate()?;
         self.teacher.validate()?;
         self.router.validate()?;
+        self.demos.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -759,6 +761,34 @@ impl RouterSection {
             return check::err(
                 "router.lost_grasp_quality",
                 format!("must be in [0, 1], got {}", self.lost_grasp_quality),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Routed demonstrations (`calm collect-demos`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DemosSection {
+    /// Successful routed episodes to keep (quick 300, paper 2,000).
+    pub episodes: usize,
+    /// Delay of the camera-like box pose estimate in policy steps (2 = 67 ms; its noise is
+    /// `randomization.noise_box_pos` / `noise_box_rot`).
+    pub pose_latency_steps: usize,
+    /// Kept episodes per chunk file: a kill loses at most the chunk being filled (50).
+    pub chunk_episodes: usize,
+}
+
+impl DemosSection {
+    fn validate(&self) -> V {
+        if self.episodes == 0 || self.chunk_episodes == 0 {
+            return check::err("demos.episodes", "episodes and chunk_episodes must be ≥ 1");
+        }
+        if self.pose_latency_steps > 30 {
+            return check::err(
+                "demos.pose_latency_steps",
+                format!("must be at most 30 (1 s), got {}", self.pose_latency_steps),
             );
         }
         Ok(())

@@ -24,6 +24,8 @@ pub struct RoutedFinished {
     pub seed: u64,
     /// Start order of the episode in this batch (0, 1, …), for unbiased evaluation.
     pub index: u64,
+    /// The environment it ran in (which has started its next episode since).
+    pub env: usize,
 }
 
 /// The routed episode in one environment.
@@ -81,6 +83,18 @@ impl RoutedBatch {
         seed: u64,
         threads: usize,
     ) -> Result<Self, RouterError> {
+        Self::starting_at(cfg, num_envs, seed, threads, 0)
+    }
+
+    /// As [`RoutedBatch::new`], the first episode started being episode `first` of the seed's
+    /// sequence (a resumed collection continues where it stopped).
+    pub fn starting_at(
+        cfg: &Config,
+        num_envs: usize,
+        seed: u64,
+        threads: usize,
+        first: u64,
+    ) -> Result<Self, RouterError> {
         let cfg = task_config(cfg);
         let model = RobotModel::builtin(cfg.robot.model);
         let geom = TaskGeometry::new(&cfg, &model);
@@ -95,7 +109,7 @@ impl RoutedBatch {
             seeds: vec![0; num_envs],
             index: vec![0; num_envs],
             seed_base: seed,
-            next_episode: 0,
+            next_episode: first,
             finished: vec![],
         };
         for i in 0..num_envs {
@@ -137,6 +151,10 @@ impl RoutedBatch {
     }
     pub fn envs(&self) -> &[Env] {
         self.batch.envs()
+    }
+    /// Episode seed and start index of the episode running in environment `i`.
+    pub fn episode_of(&self, i: usize) -> (u64, u64) {
+        (self.seeds[i], self.index[i])
     }
 
     /// Environment `i`'s observation for its active teacher (docs/CONTRACT.md §3), appended to
@@ -195,6 +213,7 @@ impl RoutedBatch {
                         table_steps: ep.table_steps,
                         seed: self.seeds[i],
                         index: self.index[i],
+                        env: i,
                     });
                     let s = self.start(i)?;
                     self.states[i] = s;

@@ -7,6 +7,7 @@ mod common;
 
 mod cli_robot;
 mod config;
+mod demos;
 mod dynamics;
 mod effects_file;
 mod fused_ops;

@@ -1,0 +1,233 @@
+//! `calm collect-demos`: routed episodes under domain randomization, each step's deployable
+//! observation o^D (with the current channel of the chosen mode streamed at 120 Hz), the
+//! router-selected teacher's action a* and the stage z; only complete successful episodes are
+//! kept, in routed order (the lowest start indices), chunk by chunk, resumable.
+
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+use super::observe::{CurrentMode, Observer};
+use super::store::RECORD;
+use super::store::{append_chunk, DemoError, DemoSettings, EpisodeEntry, EpisodeSteps, Manifest};
+use crate::config::Config;
+use crate::mapper::StreamingMapper;
+use crate::router::{act, End, RoutedBatch, RouterError};
+use crate::task::{TeacherPolicy, OBS_D};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CollectDemosError {
+    #[error(transparent)]
+    Store(#[from] DemoError),
+    #[error(transparent)]
+    Router(#[from] RouterError),
+    #[error(transparent)]
+    Mapper(#[from] crate::mapper::ModelFolderError),
+    #[error(
+        "demonstration set '{dir}' was made with other settings ({what}); continue it with the \
+         same ones or collect into another --out"
+    )]
+    OtherSettings { dir: PathBuf, what: String },
+    #[error("--current mapped needs a mapper folder")]
+    NoMapper,
+}
+
+/// What to collect.
+pub struct DemoJob<'a> {
+    pub cfg: &'a Config,
+    pub out: PathBuf,
+    /// Successful episodes to keep.
+    pub episodes: usize,
+    pub settings: DemoSettings,
+    /// The mapper folder for the mapped current.
+    pub mapper: Option<PathBuf>,
+    pub num_envs: usize,
+    pub threads: usize,
+    /// Kept episodes per chunk file (what a kill can lose at most).
+    pub chunk_episodes: usize,
+}
+
+/// How a collection ended.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DemoSummary {
+    pub out: String,
+    pub episodes: usize,
+    pub steps: usize,
+    pub stage_steps: [usize; 3],
+    /// Routed episodes judged (kept + failed) over the whole set.
+    pub routed_episodes: u64,
+    pub success_rate: f64,
+    /// Episodes kept by this run (0: the set was already complete).
+    pub new_episodes: usize,
+    pub resumed: bool,
+    pub wall_s: f64,
+}
+
+fn what_differs(a: &DemoSettings, b: &DemoSettings) -> String {
+    let mut d = vec![];
+    if a.current != b.current {
+        d.push(format!(
+            "current {} vs {}",
+            a.current.name(),
+            b.current.name()
+        ));
+    }
+    if a.mapper != b.mapper {
+        d.push(format!("mapper {:?} vs {:?}", a.mapper, b.mapper));
+    }
+    if a.teachers != b.teachers {
+        d.push(format!("teachers {:?} vs {:?}", a.teachers, b.teachers));
+    }
+    if a.profile != b.profile {
+        d.push(format!("profile {} vs {}", a.profile, b.profile));
+    }
+    if a.seed != b.seed {
+        d.push(format!("seed {} vs {}", a.seed, b.seed));
+    }
+    if a.pose_latency_steps != b.pose_latency_steps {
+        d.push("box pose latency".into());
+    }
+    d.join(", ")
+}
+
+/// The set in `out`: continued when it was made with the same settings, new when there is none.
+fn open(job: &DemoJob) -> Result<(Manifest, bool), CollectDemosError> {
+    if !job.out.join("manifest.json").exists() {
+        return Ok((Manifest::new(job.settings.clone(), job.episodes), false));
+    }
+    let mut m = Manifest::load(&job.out)?;
+    if m.settings != job.settings {
+        return Err(CollectDemosError::OtherSettings {
+            dir: job.out.clone(),
+            what: what_differs(&m.settings, &job.settings),
+        });
+    }
+    m.target_episodes = job.episodes.max(m.episodes);
+    m.complete = m.episodes >= m.target_episodes;
+    Ok((m, true))
+}
+
+fn streaming_mapper(
+    dir: Option<&Path>,
+    mode: CurrentMode,
+) -> Result<Option<Box<dyn StreamingMapper + Send>>, CollectDemosError> {
+    match (mode, dir) {
+        (CurrentMode::Mapped, Some(d)) => Ok(Some(crate::mapper::streaming(
+            crate::mapper::load_model(d)?,
+            4,
+        ))),
+        (CurrentMode::Mapped, None) => Err(CollectDemosError::NoMapper),
+        _ => Ok(None),
+    }
+}
+
+/// Collect until `job.episodes` successful episodes are kept; `on_kept(kept, target)` after
+/// each kept episode.
+pub fn collect_demos(
+    job: &DemoJob,
+    teachers: [&mut dyn TeacherPolicy; 3],
+    mut on_kept: impl FnMut(usize, usize),
+) -> Result<DemoSummary, CollectDemosError> {
+    let t0 = std::time::Instant::now();
+    let (mut m, resumed) = open(job)?;
+    let before = m.episodes;
+    let mut teachers = teachers;
+    if !m.complete {
+        let n = job.num_envs.max(1);
+        let mut batch =
+            RoutedBatch::starting_at(job.cfg, n, job.settings.seed, job.threads, m.next_index)?;
+        let mut obs: Vec<Observer> = Vec::with_capacity(n);
+        for i in 0..n {
+            let mut o = Observer::new(
+                batch.config(),
+                job.settings.current,
+                streaming_mapper(job.mapper.as_deref(), job.settings.current)?,
+                job.settings.pose_latency_steps,
+            );
+            o.start(batch.episode_of(i).0, &batch.envs()[i], &batch.states()[i]);
+            obs.push(o);
+        }
+        let mut steps: Vec<EpisodeSteps> = vec![vec![]; n];
+        // Judged episodes not yet flushed, by start index (None: failed).
+        let mut pending: BTreeMap<u64, Option<(EpisodeEntry, EpisodeSteps)>> = BTreeMap::new();
+        let mut chunk: Vec<(EpisodeEntry, EpisodeSteps)> = vec![];
+        let mut next = m.next_index;
+        let mut kept = m.episodes;
+        while kept < m.target_episodes {
+            let actions = act(&batch, &mut teachers)?;
+            let stages = batch.stages();
+            let states = batch.states();
+            obs.par_iter_mut()
+                .zip(steps.par_iter_mut())
+                .enumerate()
+                .for_each(|(i, (o, st))| {
+                    let ob = o.observe(&states[i]);
+                    let mut r = [0.0f32; RECORD];
+                    r[..OBS_D].copy_from_slice(&ob);
+                    for k in 0..6 {
+                        r[OBS_D + k] = actions[i][k].clamp(-1.0, 1.0) as f32;
+                    }
+                    r[RECORD - 1] = stages[i].index() as f32;
+                    st.push(r);
+                });
+            batch.step(&actions)?;
+            let finished = batch.take_finished();
+            let mut restarted = vec![false; n];
+            for f in finished {
+                let recs = std::mem::take(&mut steps[f.env]);
+                let keep = (f.end == End::Success).then(|| {
+                    let e = EpisodeEntry {
+                        index: f.index,
+                        seed: f.seed,
+                        steps: recs.len(),
+                        switches: f.switches,
+                    };
+                    (e, recs)
+                });
+                pending.insert(f.index, keep);
+                let i = f.env;
+                obs[i].start(batch.episode_of(i).0, &batch.envs()[i], &batch.states()[i]);
+                restarted[i] = true;
+            }
+            // The current stream (the mapper runs here, on every core).
+            let (envs, states) = (batch.envs(), batch.states());
+            obs.par_iter_mut().enumerate().for_each(|(i, o)| {
+                if !restarted[i] {
+                    o.after_step(&envs[i], &actions[i], &states[i]);
+                }
+            });
+            // Flush in routed order: the contiguous judged prefix, each full chunk written
+            // before the episodes in it are reported.
+            while kept < m.target_episodes {
+                let Some(e) = pending.remove(&next) else {
+                    break;
+                };
+                next += 1;
+                if let Some(ep) = e {
+                    chunk.push(ep);
+                    kept += 1;
+                    let done = kept >= m.target_episodes;
+                    if chunk.len() >= job.chunk_episodes.max(1) || done {
+                        append_chunk(&job.out, &mut m, std::mem::take(&mut chunk), next, done)?;
+                    }
+                    on_kept(kept, m.target_episodes);
+                }
+            }
+        }
+        if !m.complete {
+            append_chunk(&job.out, &mut m, vec![], next, true)?;
+        }
+    }
+    Ok(DemoSummary {
+        out: job.out.display().to_string(),
+        episodes: m.episodes,
+        steps: m.steps,
+        stage_steps: m.stage_steps,
+        routed_episodes: m.next_index,
+        success_rate: m.episodes as f64 / m.next_index.max(1) as f64,
+        new_episodes: m.episodes - before,
+        resumed,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}
