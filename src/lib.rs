@@ -18,5 +18,6 @@ pub mod report;
 pub mod robot;
 pub mod router;
 pub mod sim;
+pub mod student;
 pub mod task;
 pub mod twin;

@@ -34,6 +34,10 @@ pub enum CalmError {
     #[error(transparent)]
     DemoSet(#[from] crate::demos::DemoError),
     #[error(transparent)]
+    Student(#[from] crate::student::StudentError),
+    #[error(transparent)]
+    StudentEval(#[from] crate::student::StudentEvalError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

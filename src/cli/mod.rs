@@ -6,12 +6,14 @@ mod collect;
 mod common;
 mod demos;
 mod error;
+mod eval;
 mod gap;
 mod mapper;
 mod output;
 mod robot;
 mod route;
 mod sim;
+mod student;
 mod teacher;
 
 use clap::{Parser, Subcommand};
@@ -56,6 +58,11 @@ pub enum Command {
     /// Collect routed demonstrations for the student: o^D (with the mapped, nominal or effort
     /// current), the teacher's action and the stage, successful episodes only.
     CollectDemos(demos::CollectDemosArgs),
+    /// Train the stage-aware GRU student on a demonstration set (behaviour cloning).
+    TrainStudent(student::TrainStudentArgs),
+    /// Evaluate a student (or the routed teachers) over full episodes: success, stage
+    /// progression, failures.
+    Eval(eval::EvalArgs),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -87,6 +94,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::TrainTeacher(a) => teacher::train(a),
         Command::Route(a) => route::run(a),
         Command::CollectDemos(a) => demos::collect(a),
+        Command::TrainStudent(a) => student::train(a),
+        Command::Eval(a) => eval::run(a),
         Command::EvalMapper(a) => mapper::evaluate(a),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),

@@ -22,6 +22,7 @@ pub struct Config {
     pub teacher: TeacherSection,
     pub router: RouterSection,
     pub demos: DemosSection,
+    pub student: StudentSection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -157,6 +158,7 @@ impl Config {
         self.teacher.validate()?;
         self.router.validate()?;
         self.demos.validate()?;
+        self.student.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -789,6 +791,62 @@ impl DemosSection {
             return check::err(
                 "demos.pose_latency_steps",
                 format!("must be at most 30 (1 s), got {}", self.pose_latency_steps),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The stage-aware student and its behaviour cloning (`calm train-student`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StudentSection {
+    /// Per-step encoder width, GRU width and layers (paper 256, 256, 2).
+    pub encoder: usize,
+    pub hidden: usize,
+    pub layers: usize,
+    /// Hidden widths of the action head (paper [256, 256]) and the stage head (paper [128]).
+    pub action_head: Vec<usize>,
+    pub stage_head: Vec<usize>,
+    /// AdamW learning rate and weight decay (paper 3e-4).
+    pub lr: f64,
+    pub weight_decay: f64,
+    /// Batch size (paper 1,024) and epochs (paper 40).
+    pub batch: usize,
+    pub epochs: usize,
+    /// λ_z, the weight of the stage cross-entropy against the action loss.
+    pub stage_loss_weight: f64,
+    /// Fraction of the demonstration episodes held out for validation (the last ones).
+    pub val_fraction: f64,
+    /// Every n-th step of each episode is a training sample (1 = all).
+    pub train_stride: usize,
+}
+
+impl StudentSection {
+    fn validate(&self) -> V {
+        if self.encoder == 0
+            || self.hidden == 0
+            || self.layers == 0
+            || self.batch == 0
+            || self.epochs == 0
+            || self.train_stride == 0
+            || self.action_head.contains(&0)
+            || self.stage_head.contains(&0)
+        {
+            return check::err(
+                "student",
+                "sizes, batch, epochs and train_stride must be ≥ 1",
+            );
+        }
+        check::positive("student.lr", &[self.lr])?;
+        check::non_negative(
+            "student.weight_decay",
+            &[self.weight_decay, self.stage_loss_weight],
+        )?;
+        if !(self.val_fraction > 0.0 && self.val_fraction < 0.5) {
+            return check::err(
+                "student.val_fraction",
+                format!("must be in (0, 0.5), got {}", self.val_fraction),
             );
         }
         Ok(())

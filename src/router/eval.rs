@@ -151,7 +151,13 @@ pub fn act(
     Ok(actions)
 }
 
-fn report(all: &[RoutedFinished], teachers: [String; 3], seed: u64, wall_s: f64) -> RouteReport {
+/// The report of finished routed episodes (`teachers` names the policies that acted).
+pub fn report(
+    all: &[RoutedFinished],
+    teachers: [String; 3],
+    seed: u64,
+    wall_s: f64,
+) -> RouteReport {
     let n = all.len();
     let m = n.max(1) as f64;
     let successes = all.iter().filter(|f| f.end == End::Success).count();

@@ -7,7 +7,9 @@ mod eval;
 mod rule;
 
 pub use batch::{RoutedBatch, RoutedFinished};
-pub use eval::{act, route, wilson95, Conditional, Failures, Reached, RouteJob, RouteReport};
+pub use eval::{
+    act, report, route, wilson95, Conditional, Failures, Reached, RouteJob, RouteReport,
+};
 pub use rule::{Decision, End, RouterState, Signals};
 
 use crate::task::Stage;

@@ -23,6 +23,7 @@ mod sim_physics;
 mod sim_record;
 mod squeeze_lift;
 mod streaming;
+mod student;
 mod task;
 mod task_obs;
 mod twin;

@@ -1,0 +1,123 @@
+//! `calm eval`: a student (or the routed teachers) over full episodes on a hardware.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+
+use super::common::{progress, ProfileArgs};
+use super::error::{CalmError, Result};
+use super::output::emit;
+use super::route::teacher;
+use crate::router::{route, RouteJob};
+use crate::student::{evaluate_student, load_student, StudentEvalJob};
+use crate::task::teacher::stage_label;
+use crate::task::Stage;
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum HardwareArg {
+    /// The nominal simulator.
+    Sim,
+    /// The hardware twin with an effects file (measured current).
+    Twin,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A student folder (from train-student), or `routed` for the shipped teachers routed.
+    #[arg(long, default_value = "runs/student")]
+    pub policy: String,
+    #[arg(long, value_enum, default_value = "sim")]
+    pub hardware: HardwareArg,
+    /// Effects file of the twin.
+    #[arg(long)]
+    pub effects: Option<PathBuf>,
+    #[arg(long, default_value_t = 1000)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Parallel environments (the result does not depend on it).
+    #[arg(long, default_value_t = 32)]
+    pub envs: usize,
+    /// Simulation threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: EvalArgs) -> Result<()> {
+    if a.episodes == 0 || a.envs == 0 {
+        return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
+    }
+    if a.hardware == HardwareArg::Twin {
+        return Err(CalmError::arg(
+            "--hardware",
+            "twin: the student's closed loop on the twin (measured current through the Hardware \
+             trait) is not built yet; use --hardware sim",
+        ));
+    }
+    let cfg = a.profile.load()?;
+    let bar = progress(a.episodes as u64, "eval");
+    if a.policy == "routed" {
+        let specs: Vec<String> = Stage::ALL
+            .iter()
+            .map(|s| format!("models/teacher-{}", stage_label(*s)))
+            .collect();
+        let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], &cfg));
+        let (mut r, mut g, mut l) = (r?, g?, l?);
+        let job = RouteJob {
+            cfg: &cfg,
+            episodes: a.episodes,
+            num_envs: a.envs,
+            seed: a.seed,
+            threads: a.threads,
+        };
+        let rep = route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |k| {
+            bar.set_position(k as u64)
+        })?;
+        bar.finish_and_clear();
+        return emit(a.json, &rep, |r| {
+            format!(
+                "routed teachers on sim: {}/{} ({:.1} %)",
+                r.successes,
+                r.episodes,
+                100.0 * r.success_rate
+            )
+        });
+    }
+    let dir = PathBuf::from(&a.policy);
+    let (net, spec) = load_student(&dir)?;
+    eprintln!(
+        "eval: student {} (current {}) on sim, {} episodes, seed {}",
+        dir.display(),
+        spec.current.name(),
+        a.episodes,
+        a.seed
+    );
+    let job = StudentEvalJob {
+        cfg: &cfg,
+        episodes: a.episodes,
+        num_envs: a.envs,
+        seed: a.seed,
+        threads: a.threads,
+        mapper: None,
+    };
+    let rep = evaluate_student(job, &net, &spec, &a.policy, |k| bar.set_position(k as u64))?;
+    bar.finish_and_clear();
+    emit(a.json, &rep, |r| {
+        format!(
+            "student on sim: {}/{} ({:.1} %, 95 % {:.1}–{:.1}); reached R {:.1} % G {:.1} % L {:.1} %; stage head agrees {:.1} %",
+            r.report.successes,
+            r.report.episodes,
+            100.0 * r.report.success_rate,
+            100.0 * r.report.success_ci95[0],
+            100.0 * r.report.success_ci95[1],
+            100.0 * r.report.reached.reposition,
+            100.0 * r.report.reached.grasp,
+            100.0 * r.report.reached.lift,
+            100.0 * r.stage_head_accuracy.unwrap_or(f64::NAN)
+        )
+    })
+}
