@@ -7,6 +7,7 @@ pub mod actuator;
 pub mod cli;
 pub mod collect;
 pub mod config;
+pub mod dagger;
 pub mod demos;
 pub mod gap;
 pub mod hardware;

@@ -38,6 +38,8 @@ pub enum CalmError {
     #[error(transparent)]
     StudentEval(#[from] crate::student::StudentEvalError),
     #[error(transparent)]
+    Dagger(#[from] crate::dagger::DaggerError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod collect;
 mod common;
+mod dagger;
 mod demos;
 mod error;
 mod eval;
@@ -63,6 +64,8 @@ pub enum Command {
     /// Evaluate a student (or the routed teachers) over full episodes: success, stage
     /// progression, failures.
     Eval(eval::EvalArgs),
+    /// DAgger: mixed-control rounds labelled by the teachers, aggregated, the student retrained.
+    Dagger(dagger::DaggerArgs),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -96,6 +99,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::CollectDemos(a) => demos::collect(a),
         Command::TrainStudent(a) => student::train(a),
         Command::Eval(a) => eval::run(a),
+        Command::Dagger(a) => dagger::run(a),
         Command::EvalMapper(a) => mapper::evaluate(a),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),

@@ -85,6 +85,7 @@ pub fn train(a: TrainStudentArgs) -> Result<()> {
         seed: a.seed,
         checkpoint: a.out.join("checkpoint"),
         resume: a.resume,
+        init_weights: None,
     };
     let bar = progress(0, "train-student");
     let mut last = 0;

@@ -23,6 +23,7 @@ pub struct Config {
     pub router: RouterSection,
     pub demos: DemosSection,
     pub student: StudentSection,
+    pub dagger: DaggerSection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -159,6 +160,7 @@ impl Config {
         self.router.validate()?;
         self.demos.validate()?;
         self.student.validate()?;
+        self.dagger.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -847,6 +849,33 @@ impl StudentSection {
             return check::err(
                 "student.val_fraction",
                 format!("must be in (0, 0.5), got {}", self.val_fraction),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// DAgger for the student (`calm dagger`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DaggerSection {
+    /// β per round: the probability that the teacher's action is executed (paper 0.5, 0.3, 0.1).
+    pub betas: Vec<f64>,
+    /// Mixed-control routed episodes per round, every one kept with its teacher labels.
+    pub episodes_per_round: usize,
+    /// Epochs of each warm-started retraining on the aggregate.
+    pub epochs_per_round: usize,
+}
+
+impl DaggerSection {
+    fn validate(&self) -> V {
+        if self.betas.is_empty() || self.betas.iter().any(|b| !(0.0..=1.0).contains(b)) {
+            return check::err("dagger.betas", "one value in [0, 1] per round");
+        }
+        if self.episodes_per_round == 0 || self.epochs_per_round == 0 {
+            return check::err(
+                "dagger.episodes_per_round",
+                "episodes_per_round and epochs_per_round must be ≥ 1",
             );
         }
         Ok(())

@@ -193,6 +193,8 @@ pub struct StudentJob<'a> {
     pub seed: u64,
     pub checkpoint: PathBuf,
     pub resume: bool,
+    /// Start from these weights (a warm start: DAgger's retraining) instead of the seed's.
+    pub init_weights: Option<PathBuf>,
 }
 
 /// Train-and-held-out episode indices: the last `val_fraction` of the set (at least one).
@@ -266,12 +268,16 @@ pub fn train_student(
     };
     let fingerprint = serde_json::json!({"arch": job.arch, "cfg": {"lr": cfg.lr, "batch": cfg.batch,
         "weight_decay": cfg.weight_decay, "val_fraction": cfg.val_fraction, "train_stride": cfg.train_stride,
-        "stage_loss_weight": stage_weight}, "seed": job.seed, "episodes": n, "steps": job.set.manifest.steps});
+        "stage_loss_weight": stage_weight}, "seed": job.seed, "episodes": n, "steps": job.set.manifest.steps,
+        "init": job.init_weights.as_ref().map(|p| p.display().to_string())});
     let ck = Checkpoint::new(&job.checkpoint);
     let dev = crate::nn::cpu_autodiff();
     dev.seed(job.seed);
     let mut net = job.arch.init(&dev);
     let _ = net.forward(Tensor::zeros([1, HISTORY_K, OBS_D], &dev));
+    if let Some(w) = &job.init_weights {
+        net = crate::nn::read_module(net, w)?;
+    }
     let new_optim = || -> ModuleOptimizer {
         AdamWConfig::new()
             .with_epsilon(1e-8)

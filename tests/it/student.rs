@@ -74,6 +74,7 @@ fn slow_a_killed_student_training_resumes_onto_the_same_trajectory() {
         seed: 2,
         checkpoint: dir.path().join(ck),
         resume,
+        init_weights: None,
     };
     let (_, full) = train_student(job("full", false), |_, _, _, _| {}).unwrap();
     assert_eq!(full.epochs, 3);
@@ -167,4 +168,112 @@ fn slow_a_killed_student_training_resumes_onto_the_same_trajectory() {
     .unwrap();
     let e = load_student(&out).unwrap_err().to_string();
     assert!(e.contains("student folder") && e.contains("35"), "{e}");
+}
+
+#[test]
+fn slow_dagger_rounds_aggregate_teacher_labels_and_continue_where_they_stopped() {
+    let _burn = burn_serial();
+    let dir = tempfile::tempdir().unwrap();
+    let demos_dir = dir.path().join("demos");
+    let set = demos(&demos_dir);
+    let (arch, mut scfg) = tiny();
+    scfg.epochs = 1;
+    let (net, _) = train_student(
+        StudentJob {
+            set: &set,
+            arch: arch.clone(),
+            cfg: &scfg,
+            stage_head: true,
+            seed: 1,
+            checkpoint: dir.path().join("ck"),
+            resume: false,
+            init_weights: None,
+        },
+        |_, _, _, _| {},
+    )
+    .unwrap();
+    let student = dir.path().join("student");
+    let spec = StudentSpec {
+        format: STUDENT_FORMAT.into(),
+        arch,
+        stage_head: true,
+        history: HISTORY_K,
+        obs_dim: OBS_D,
+        current: CurrentMode::Nominal,
+        mapper: None,
+        obs_mean: set.manifest.obs_mean.clone(),
+        obs_std: set.manifest.obs_std.clone(),
+        demos: "demos".into(),
+    };
+    save_student(&student, &net, &spec, &serde_json::json!({})).unwrap();
+    let mut cfg = Config::profile("quick").unwrap();
+    cfg.student = scfg;
+    let out = dir.path().join("dagger");
+    let job = |betas: Vec<f64>| calm::dagger::DaggerJob {
+        cfg: &cfg,
+        demos: demos_dir.clone(),
+        student: student.clone(),
+        out: out.clone(),
+        betas,
+        episodes_per_round: 2,
+        epochs_per_round: 1,
+        seed: 0,
+        num_envs: 2,
+        threads: 1,
+    };
+    let [mut r, mut g, mut l] = Stage::ALL.map(|s| {
+        let d = Path::new(ROOT).join(format!("models/teacher-{}", stage_label(s)));
+        Box::new(load_teacher(&d, s).unwrap()) as Box<dyn TeacherPolicy>
+    });
+    let one = calm::dagger::dagger(
+        &job(vec![1.0]),
+        [r.as_mut(), g.as_mut(), l.as_mut()],
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(one.rounds.len(), 1);
+    // β = 1: the teachers act, so the round's labels are the executed actions (the o^D
+    // previous-action channel repeats them) and the episodes mostly succeed.
+    let round = DemoSet::load(&out.join("round-1")).unwrap();
+    assert_eq!(round.episodes.len(), 2, "every mixed episode is kept");
+    for e in &round.episodes {
+        for t in 1..e.obs.len() {
+            for k in 0..6 {
+                assert!((e.obs[t][28 + k] - e.actions[t - 1][k]).abs() < 1e-6);
+            }
+        }
+    }
+    assert_eq!(
+        one.rounds[0].aggregated_steps,
+        set.manifest.steps + round.manifest.steps
+    );
+    load_student(&out.join("student-1")).unwrap();
+    // A second run with two rounds keeps round 1 (data and student) and adds round 2.
+    let before = std::fs::read(out.join("student-1/weights.bpk")).unwrap();
+    let two = calm::dagger::dagger(
+        &job(vec![1.0, 0.0]),
+        [r.as_mut(), g.as_mut(), l.as_mut()],
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(two.rounds.len(), 2);
+    assert!(two.rounds[0].training.is_none(), "round 1 was redone");
+    assert_eq!(
+        std::fs::read(out.join("student-1/weights.bpk")).unwrap(),
+        before
+    );
+    assert_eq!(
+        DemoSet::load(&out.join("round-2")).unwrap().episodes.len(),
+        2
+    );
+    assert!(two.student.ends_with("student-2"));
+    // β outside [0, 1] is refused.
+    let e = calm::dagger::dagger(
+        &job(vec![1.5]),
+        [r.as_mut(), g.as_mut(), l.as_mut()],
+        |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("[0, 1]"), "{e}");
 }

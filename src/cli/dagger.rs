@@ -1,0 +1,100 @@
+//! `calm dagger`: DAgger rounds for the student.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::common::ProfileArgs;
+use super::error::{CalmError, Result};
+use super::output::emit;
+use super::route::teacher;
+use crate::dagger::{dagger, DaggerJob};
+use crate::task::teacher::stage_label;
+use crate::task::Stage;
+
+#[derive(Debug, Args)]
+pub struct DaggerArgs {
+    /// The student to start from (from train-student).
+    #[arg(long, default_value = "runs/student")]
+    pub student: PathBuf,
+    /// The demonstrations it was cloned from.
+    #[arg(long, default_value = "runs/demos")]
+    pub demos: PathBuf,
+    /// Rounds (default: as many as --beta values).
+    #[arg(long)]
+    pub rounds: Option<usize>,
+    /// β per round, comma-separated. Default: the profile's dagger.betas.
+    #[arg(long)]
+    pub beta: Option<String>,
+    /// Output folder: round-K (data) and student-K (students); the last is the result.
+    #[arg(long, default_value = "runs/dagger")]
+    pub out: PathBuf,
+    /// Mixed-control episodes per round. Default: the profile's.
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 32)]
+    pub envs: usize,
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: DaggerArgs) -> Result<()> {
+    let cfg = a.profile.load()?;
+    let betas: Vec<f64> = match &a.beta {
+        Some(t) => t
+            .split(',')
+            .map(|v| {
+                v.trim()
+                    .parse::<f64>()
+                    .map_err(|_| CalmError::arg("--beta", format!("'{v}' is not a number")))
+            })
+            .collect::<Result<_>>()?,
+        None => cfg.dagger.betas.clone(),
+    };
+    if let Some(r) = a.rounds {
+        if r != betas.len() {
+            return Err(CalmError::arg(
+                "--rounds",
+                format!("{r} rounds need {r} --beta values, got {}", betas.len()),
+            ));
+        }
+    }
+    let specs: Vec<String> = Stage::ALL
+        .iter()
+        .map(|s| format!("models/teacher-{}", stage_label(*s)))
+        .collect();
+    let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], &cfg));
+    let (mut r, mut g, mut l) = (r?, g?, l?);
+    eprintln!(
+        "dagger: student {} | demos {} | β {:?} | {} episodes per round | out {}",
+        a.student.display(),
+        a.demos.display(),
+        betas,
+        a.episodes.unwrap_or(cfg.dagger.episodes_per_round),
+        a.out.display()
+    );
+    let job = DaggerJob {
+        cfg: &cfg,
+        demos: a.demos.clone(),
+        student: a.student.clone(),
+        out: a.out.clone(),
+        betas,
+        episodes_per_round: a.episodes.unwrap_or(cfg.dagger.episodes_per_round),
+        epochs_per_round: cfg.dagger.epochs_per_round,
+        seed: a.seed,
+        num_envs: a.envs,
+        threads: a.threads,
+    };
+    let s = dagger(&job, [r.as_mut(), g.as_mut(), l.as_mut()], |m| {
+        eprintln!("{m}")
+    })?;
+    emit(a.json, &s, |s| {
+        format!("dagger: {} rounds → {}", s.rounds.len(), s.student)
+    })
+}

@@ -1,0 +1,315 @@
+//! DAgger for the student (paper § "Stage Aware Student and DAgger"): each round runs routed
+//! episodes in which a Bernoulli(β) selector executes the router-selected teacher's action or
+//! the student's, labels every visited state with the teacher's action (from its privileged
+//! observation), aggregates the rounds with the demonstrations and retrains the student from
+//! its previous weights. A round's data (`OUT/round-K`, a demonstration set holding every
+//! episode, successful or not) and its student (`OUT/student-K`) are each written whole:
+//! a killed run continues at the first missing one.
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Tensor;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::demos::{
+    append_chunk, CurrentMode, DemoError, DemoSet, EpisodeEntry, EpisodeSteps, Manifest, Observer,
+    RECORD,
+};
+use crate::robot::Joints;
+use crate::router::{act, End, RoutedBatch, RouterError};
+use crate::student::{
+    load_student, save_student, train_student, StudentError, StudentJob, StudentNet,
+    StudentOutcome, StudentSpec,
+};
+use crate::task::{ObsHistory, TeacherPolicy, HISTORY_K, OBS_D};
+
+#[derive(Debug, thiserror::Error)]
+pub enum DaggerError {
+    #[error(transparent)]
+    Router(#[from] RouterError),
+    #[error(transparent)]
+    Student(#[from] StudentError),
+    #[error(transparent)]
+    Demos(#[from] DemoError),
+    #[error(transparent)]
+    Mapper(#[from] crate::mapper::ModelFolderError),
+    #[error("dagger: {0}")]
+    Invalid(String),
+}
+
+/// What to run.
+pub struct DaggerJob<'a> {
+    pub cfg: &'a Config,
+    /// The demonstrations the student was cloned from (aggregated with every round).
+    pub demos: PathBuf,
+    /// The student to start from.
+    pub student: PathBuf,
+    pub out: PathBuf,
+    /// β per round: the probability that the teacher's action is executed.
+    pub betas: Vec<f64>,
+    pub episodes_per_round: usize,
+    pub epochs_per_round: usize,
+    pub seed: u64,
+    pub num_envs: usize,
+    pub threads: usize,
+}
+
+/// One round's record.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundSummary {
+    pub round: usize,
+    pub beta: f64,
+    pub episodes: usize,
+    pub steps: usize,
+    /// Of the round's mixed-control episodes, the fraction that reached the lift criterion.
+    pub mixed_success_rate: f64,
+    pub aggregated_steps: usize,
+    pub student: String,
+    pub training: Option<StudentOutcome>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DaggerSummary {
+    pub rounds: Vec<RoundSummary>,
+    /// The final student folder.
+    pub student: String,
+}
+
+fn student_actions(net: &StudentNet, spec: &StudentSpec, hist: &[ObsHistory]) -> Vec<Joints> {
+    let n = hist.len();
+    let mut x = Vec::with_capacity(n * HISTORY_K * OBS_D);
+    for h in hist {
+        let f = h.flatten().unwrap_or_else(|| vec![0.0; HISTORY_K * OBS_D]);
+        x.extend(f.iter().enumerate().map(|(k, v)| {
+            let c = k % OBS_D;
+            ((*v as f64 - spec.obs_mean[c]) / spec.obs_std[c]) as f32
+        }));
+    }
+    let dev = crate::nn::cpu();
+    let (a, _) = net.forward(Tensor::from_data(
+        burn::tensor::TensorData::new(x, [n, HISTORY_K, OBS_D]),
+        &dev,
+    ));
+    let a = crate::nn::to_vec(a);
+    (0..n)
+        .map(|i| std::array::from_fn(|k| a[i * 6 + k] as f64))
+        .collect()
+}
+
+/// Run `episodes` mixed-control episodes (the first ones started with `seed`) and return every
+/// one with its teacher labels, and the fraction that succeeded.
+#[allow(clippy::too_many_arguments)]
+fn rollouts(
+    cfg: &Config,
+    net: &StudentNet,
+    spec: &StudentSpec,
+    teachers: &mut [&mut dyn TeacherPolicy; 3],
+    beta: f64,
+    episodes: usize,
+    seed: u64,
+    num_envs: usize,
+    threads: usize,
+) -> Result<(Vec<(EpisodeEntry, EpisodeSteps)>, f64), DaggerError> {
+    let n = num_envs.min(episodes).max(1);
+    let mut batch = RoutedBatch::new(cfg, n, seed, threads)?;
+    let latency = cfg.demos.pose_latency_steps;
+    let mut obs = Vec::with_capacity(n);
+    let mut rngs = Vec::with_capacity(n);
+    for i in 0..n {
+        let m = match spec.current {
+            CurrentMode::Mapped => {
+                let d = spec.mapper.as_ref().ok_or_else(|| {
+                    DaggerError::Invalid("the mapped-current student names no mapper".into())
+                })?;
+                Some(crate::mapper::streaming(
+                    crate::mapper::load_model(Path::new(d))?,
+                    4,
+                ))
+            }
+            _ => None,
+        };
+        let mut o = Observer::new(batch.config(), spec.current, m, latency);
+        let (s, _) = batch.episode_of(i);
+        o.start(s, &batch.envs()[i], &batch.states()[i]);
+        obs.push(o);
+        rngs.push(ChaCha8Rng::seed_from_u64(s ^ 0xDA66_E700));
+    }
+    let mut hist = vec![ObsHistory::new(); n];
+    let mut steps: Vec<EpisodeSteps> = vec![vec![]; n];
+    let mut done: Vec<Option<(EpisodeEntry, EpisodeSteps, bool)>> = vec![None; episodes];
+    let mut count = 0;
+    while count < episodes {
+        let labels = act(&batch, teachers)?;
+        let stages = batch.stages();
+        let mut rows = Vec::with_capacity(n);
+        for i in 0..n {
+            let o = obs[i].observe(&batch.states()[i]);
+            hist[i].push(o);
+            rows.push(o);
+        }
+        let own = student_actions(net, spec, &hist);
+        let mut exec: Vec<Joints> = Vec::with_capacity(n);
+        for i in 0..n {
+            if own[i].iter().any(|v| !v.is_finite()) {
+                return Err(DaggerError::Invalid(format!(
+                    "the student's action for environment {i} is not finite"
+                )));
+            }
+            let mut r = [0.0f32; RECORD];
+            r[..OBS_D].copy_from_slice(&rows[i]);
+            for k in 0..6 {
+                r[OBS_D + k] = labels[i][k].clamp(-1.0, 1.0) as f32;
+            }
+            r[RECORD - 1] = stages[i].index() as f32;
+            steps[i].push(r);
+            exec.push(if rngs[i].random_bool(beta.clamp(0.0, 1.0)) {
+                labels[i]
+            } else {
+                own[i]
+            });
+        }
+        batch.step(&exec)?;
+        let mut restarted = vec![false; n];
+        for f in batch.take_finished() {
+            let i = f.env;
+            let recs = std::mem::take(&mut steps[i]);
+            let k = f.index as usize;
+            if k < episodes && done[k].is_none() {
+                let e = EpisodeEntry {
+                    index: f.index,
+                    seed: f.seed,
+                    steps: recs.len(),
+                    switches: f.switches,
+                };
+                done[k] = Some((e, recs, f.end == End::Success));
+                count += 1;
+            }
+            let (s, _) = batch.episode_of(i);
+            obs[i].start(s, &batch.envs()[i], &batch.states()[i]);
+            hist[i].reset();
+            rngs[i] = ChaCha8Rng::seed_from_u64(s ^ 0xDA66_E700);
+            restarted[i] = true;
+        }
+        for i in 0..n {
+            if !restarted[i] {
+                obs[i].after_step(&batch.envs()[i], &exec[i], &batch.states()[i]);
+            }
+        }
+    }
+    let all: Vec<_> = done.into_iter().flatten().collect();
+    let ok = all.iter().filter(|e| e.2).count() as f64 / all.len().max(1) as f64;
+    Ok((all.into_iter().map(|(e, s, _)| (e, s)).collect(), ok))
+}
+
+/// The demonstrations and rounds 1..=r as one set, with the demonstrations' normalisation.
+fn aggregate(demos: &DemoSet, rounds: &[DemoSet]) -> DemoSet {
+    let mut set = demos.clone();
+    for r in rounds {
+        set.episodes.extend(r.episodes.iter().cloned());
+        set.manifest.episodes += r.manifest.episodes;
+        set.manifest.steps += r.manifest.steps;
+    }
+    set
+}
+
+/// Run the rounds (continuing a killed run at the first missing round or student).
+pub fn dagger(
+    job: &DaggerJob,
+    teachers: [&mut dyn TeacherPolicy; 3],
+    mut log: impl FnMut(&str),
+) -> Result<DaggerSummary, DaggerError> {
+    if job.betas.is_empty() || job.betas.iter().any(|b| !(0.0..=1.0).contains(b)) {
+        return Err(DaggerError::Invalid(
+            "--beta needs one value in [0, 1] per round".into(),
+        ));
+    }
+    let mut teachers = teachers;
+    let demos = DemoSet::load(&job.demos)?;
+    let mut rounds: Vec<DemoSet> = vec![];
+    let mut summary = vec![];
+    let mut prev = job.student.clone();
+    for (r, &beta) in job.betas.iter().enumerate() {
+        let k = r + 1;
+        let (round_dir, student_dir) = (
+            job.out.join(format!("round-{k}")),
+            job.out.join(format!("student-{k}")),
+        );
+        let (net, spec) = load_student(&prev)?;
+        let done = Manifest::load(&round_dir)
+            .map(|m| m.complete)
+            .unwrap_or(false);
+        let mixed = if done {
+            log(&format!("round {k}: data present"));
+            None
+        } else {
+            log(&format!(
+                "round {k}: β = {beta}, {} episodes",
+                job.episodes_per_round
+            ));
+            let (eps, ok) = rollouts(
+                job.cfg,
+                &net,
+                &spec,
+                &mut teachers,
+                beta,
+                job.episodes_per_round,
+                job.seed.wrapping_add(10_000 * k as u64),
+                job.num_envs,
+                job.threads,
+            )?;
+            let _ = std::fs::remove_dir_all(&round_dir);
+            let mut settings = demos.manifest.settings.clone();
+            settings.seed = job.seed.wrapping_add(10_000 * k as u64);
+            let mut m = Manifest::new(settings, eps.len());
+            append_chunk(&round_dir, &mut m, eps, job.episodes_per_round as u64, true)?;
+            Some(ok)
+        };
+        rounds.push(DemoSet::load(&round_dir)?);
+        let set = aggregate(&demos, &rounds);
+        let training = if student_dir.join("student.json").exists() {
+            log(&format!("round {k}: student present"));
+            None
+        } else {
+            let mut cfg = job.cfg.student.clone();
+            cfg.epochs = job.epochs_per_round;
+            let sj = StudentJob {
+                set: &set,
+                arch: spec.arch.clone(),
+                cfg: &cfg,
+                stage_head: spec.stage_head,
+                seed: job.seed.wrapping_add(k as u64),
+                checkpoint: student_dir.join("checkpoint"),
+                resume: true,
+                init_weights: Some(prev.join("weights.bpk")),
+            };
+            let (best, outcome) = train_student(sj, |_, _, _, _| {})?;
+            let mut spec2 = spec.clone();
+            spec2.demos = format!("{} + {} DAgger rounds", job.demos.display(), k);
+            save_student(&student_dir, &best, &spec2, &outcome)?;
+            log(&format!(
+                "round {k}: retrained, held-out loss {:.4}",
+                outcome.best_heldout_loss
+            ));
+            Some(outcome)
+        };
+        let rs = rounds.last().map(|r| &r.manifest);
+        summary.push(RoundSummary {
+            round: k,
+            beta,
+            episodes: rs.map(|m| m.episodes).unwrap_or(0),
+            steps: rs.map(|m| m.steps).unwrap_or(0),
+            mixed_success_rate: mixed.unwrap_or(f64::NAN),
+            aggregated_steps: set.manifest.steps,
+            student: student_dir.display().to_string(),
+            training,
+        });
+        prev = student_dir;
+    }
+    Ok(DaggerSummary {
+        rounds: summary,
+        student: prev.display().to_string(),
+    })
+}
