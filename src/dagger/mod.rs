@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::config::Config;
@@ -144,12 +145,17 @@ fn rollouts(
     while count < episodes {
         let labels = act(&batch, teachers)?;
         let stages = batch.stages();
-        let mut rows = Vec::with_capacity(n);
-        for i in 0..n {
-            let o = obs[i].observe(&batch.states()[i]);
-            hist[i].push(o);
-            rows.push(o);
-        }
+        let states = batch.states();
+        let rows: Vec<[f32; OBS_D]> = obs
+            .par_iter_mut()
+            .zip(hist.par_iter_mut())
+            .enumerate()
+            .map(|(i, (o, h))| {
+                let row = o.observe(&states[i]);
+                h.push(row);
+                row
+            })
+            .collect();
         let own = student_actions(net, spec, &hist);
         let mut exec: Vec<Joints> = Vec::with_capacity(n);
         for i in 0..n {
@@ -193,11 +199,12 @@ fn rollouts(
             rngs[i] = ChaCha8Rng::seed_from_u64(s ^ 0xDA66_E700);
             restarted[i] = true;
         }
-        for i in 0..n {
+        let (envs, states) = (batch.envs(), batch.states());
+        obs.par_iter_mut().enumerate().for_each(|(i, o)| {
             if !restarted[i] {
-                obs[i].after_step(&batch.envs()[i], &exec[i], &batch.states()[i]);
+                o.after_step(&envs[i], &exec[i], &states[i]);
             }
-        }
+        });
     }
     let all: Vec<_> = done.into_iter().flatten().collect();
     let ok = all.iter().filter(|e| e.2).count() as f64 / all.len().max(1) as f64;

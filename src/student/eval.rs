@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use burn::tensor::Tensor;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::model::StudentNet;
@@ -85,9 +86,13 @@ pub fn evaluate_student(
     let (mut count, mut agree, mut judged) = (0, 0usize, 0usize);
     while count < job.episodes {
         let mut x = Vec::with_capacity(n * HISTORY_K * OBS_D);
-        for i in 0..n {
-            hist[i].push(obs[i].observe(&batch.states()[i]));
-            let h = hist[i].flatten().unwrap_or_default();
+        let states = batch.states();
+        obs.par_iter_mut()
+            .zip(hist.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (o, h))| h.push(o.observe(&states[i])));
+        for h in &hist {
+            let h = h.flatten().unwrap_or_default();
             x.extend(h.iter().enumerate().map(|(k, v)| {
                 let c = k % OBS_D;
                 ((*v as f64 - spec.obs_mean[c]) / spec.obs_std[c]) as f32
@@ -129,11 +134,12 @@ pub fn evaluate_student(
             hist[i].reset();
             restarted[i] = true;
         }
-        for i in 0..n {
+        let (envs, states) = (batch.envs(), batch.states());
+        obs.par_iter_mut().enumerate().for_each(|(i, o)| {
             if !restarted[i] {
-                obs[i].after_step(&batch.envs()[i], &actions[i], &batch.states()[i]);
+                o.after_step(&envs[i], &actions[i], &states[i]);
             }
-        }
+        });
     }
     let all: Vec<RoutedFinished> = done.into_iter().flatten().collect();
     let names = [name.to_string(), name.to_string(), name.to_string()];
