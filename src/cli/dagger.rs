@@ -7,10 +7,8 @@ use clap::Args;
 use super::common::ProfileArgs;
 use super::error::{CalmError, Result};
 use super::output::emit;
-use super::route::teacher;
+use super::route::teachers;
 use crate::dagger::{dagger, DaggerJob};
-use crate::task::teacher::stage_label;
-use crate::task::Stage;
 
 #[derive(Debug, Args)]
 pub struct DaggerArgs {
@@ -65,12 +63,7 @@ pub fn run(a: DaggerArgs) -> Result<()> {
             ));
         }
     }
-    let specs: Vec<String> = Stage::ALL
-        .iter()
-        .map(|s| format!("models/teacher-{}", stage_label(*s)))
-        .collect();
-    let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], &cfg));
-    let (mut r, mut g, mut l) = (r?, g?, l?);
+    let ([mut r, mut g, mut l], _) = teachers(None, &cfg)?;
     eprintln!(
         "dagger: student {} | demos {} | β {:?} | {} episodes per round | out {}",
         a.student.display(),

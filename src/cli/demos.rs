@@ -7,10 +7,8 @@ use clap::{Args, ValueEnum};
 use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
-use super::route::teacher;
+use super::route::teachers;
 use crate::demos::{collect_demos, CurrentMode, DemoJob, DemoSettings};
-use crate::task::teacher::stage_label;
-use crate::task::Stage;
 
 /// The shipped mapper of the mapped current: the quick Transformer on the default twin.
 pub const DEFAULT_MAPPER: &str = "models/mapper-ur7e-default-quick/transformer";
@@ -74,20 +72,13 @@ pub fn collect(a: CollectDemosArgs) -> Result<()> {
     if episodes == 0 || a.envs == 0 {
         return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
     }
-    let specs: Vec<String> = a.teachers.clone().unwrap_or_else(|| {
-        Stage::ALL
-            .iter()
-            .map(|s| format!("models/teacher-{}", stage_label(*s)))
-            .collect()
-    });
+    let ([mut r, mut g, mut l], specs) = teachers(a.teachers.as_deref(), &cfg)?;
     let current: CurrentMode = a.current.into();
     let mapper = (current == CurrentMode::Mapped).then(|| {
         a.mapper
             .clone()
             .unwrap_or_else(|| PathBuf::from(DEFAULT_MAPPER))
     });
-    let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], &cfg));
-    let (mut r, mut g, mut l) = (r?, g?, l?);
     eprintln!(
         "collect-demos: {episodes} successful episodes into {} | teachers {} {} {} | current {}{} | profile {} | seed {}",
         a.out.display(),

@@ -7,11 +7,9 @@ use clap::{Args, ValueEnum};
 use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
-use super::route::teacher;
+use super::route::teachers;
 use crate::router::{route, RouteJob};
 use crate::student::{evaluate_student, load_student, StudentEvalJob};
-use crate::task::teacher::stage_label;
-use crate::task::Stage;
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum HardwareArg {
@@ -61,12 +59,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let cfg = a.profile.load()?;
     let bar = progress(a.episodes as u64, "eval");
     if a.policy == "routed" {
-        let specs: Vec<String> = Stage::ALL
-            .iter()
-            .map(|s| format!("models/teacher-{}", stage_label(*s)))
-            .collect();
-        let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], &cfg));
-        let (mut r, mut g, mut l) = (r?, g?, l?);
+        let ([mut r, mut g, mut l], _) = teachers(None, &cfg)?;
         let job = RouteJob {
             cfg: &cfg,
             episodes: a.episodes,

@@ -49,19 +49,26 @@ pub fn teacher(
     })
 }
 
+/// The three teachers: the given folders (or `scripted`), else the shipped
+/// models/teacher-{reposition,grasp,lift}; returns them with their names.
+pub fn teachers(
+    given: Option<&[String]>,
+    cfg: &crate::config::Config,
+) -> Result<([Box<dyn TeacherPolicy>; 3], [String; 3])> {
+    let specs: [String; 3] = match given {
+        Some(g) => [g[0].clone(), g[1].clone(), g[2].clone()],
+        None => Stage::ALL.map(|s| format!("models/teacher-{}", stage_label(s))),
+    };
+    let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], cfg));
+    Ok(([r?, g?, l?], specs))
+}
+
 pub fn run(a: RouteArgs) -> Result<()> {
     if a.episodes == 0 || a.envs == 0 {
         return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
     }
     let cfg = a.profile.load()?;
-    let specs: Vec<String> = a.teachers.clone().unwrap_or_else(|| {
-        Stage::ALL
-            .iter()
-            .map(|s| format!("models/teacher-{}", stage_label(*s)))
-            .collect()
-    });
-    let [r, g, l] = [0, 1, 2].map(|k| teacher(&specs[k], Stage::ALL[k], &cfg));
-    let (mut r, mut g, mut l) = (r?, g?, l?);
+    let ([mut r, mut g, mut l], specs) = teachers(a.teachers.as_deref(), &cfg)?;
     eprintln!(
         "routing {} episodes with teachers {} | {} | {}",
         a.episodes, specs[0], specs[1], specs[2]
