@@ -49,12 +49,15 @@ pub fn teacher(
     })
 }
 
+/// The reposition, grasp and lift teachers.
+pub type Teachers = [Box<dyn TeacherPolicy>; 3];
+
 /// The three teachers: the given folders (or `scripted`), else the shipped
 /// models/teacher-{reposition,grasp,lift}; returns them with their names.
 pub fn teachers(
     given: Option<&[String]>,
     cfg: &crate::config::Config,
-) -> Result<([Box<dyn TeacherPolicy>; 3], [String; 3])> {
+) -> Result<(Teachers, [String; 3])> {
     let specs: [String; 3] = match given {
         Some(g) => [g[0].clone(), g[1].clone(), g[2].clone()],
         None => Stage::ALL.map(|s| format!("models/teacher-{}", stage_label(s))),
