@@ -35,3 +35,17 @@ pub fn progress(len: u64, what: &str) -> ProgressBar {
     bar.set_message(what.to_string());
     bar
 }
+
+/// `--seed`, `--envs`, `--threads` of the commands that run routed episodes.
+#[derive(Debug, Args, Clone)]
+pub struct BatchArgs {
+    /// Seed of the episode sequence (the k-th episode started is the same for any --envs).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Parallel environments (the result does not depend on it).
+    #[arg(long, default_value_t = 32)]
+    pub envs: usize,
+    /// Simulation threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}

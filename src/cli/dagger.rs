@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use super::common::ProfileArgs;
+use super::common::{BatchArgs, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
 use super::route::teachers;
@@ -30,12 +30,8 @@ pub struct DaggerArgs {
     /// Mixed-control episodes per round. Default: the profile's.
     #[arg(long)]
     pub episodes: Option<usize>,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    #[arg(long, default_value_t = 32)]
-    pub envs: usize,
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[command(flatten)]
+    pub batch: BatchArgs,
     #[command(flatten)]
     pub profile: ProfileArgs,
     #[arg(long)]
@@ -80,9 +76,9 @@ pub fn run(a: DaggerArgs) -> Result<()> {
         betas,
         episodes_per_round: a.episodes.unwrap_or(cfg.dagger.episodes_per_round),
         epochs_per_round: cfg.dagger.epochs_per_round,
-        seed: a.seed,
-        num_envs: a.envs,
-        threads: a.threads,
+        seed: a.batch.seed,
+        num_envs: a.batch.envs,
+        threads: a.batch.threads,
     };
     let s = dagger(&job, [r.as_mut(), g.as_mut(), l.as_mut()], |m| {
         eprintln!("{m}")

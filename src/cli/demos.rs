@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use super::common::{progress, ProfileArgs};
+use super::common::{progress, BatchArgs, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
 use super::route::teachers;
@@ -52,14 +52,8 @@ pub struct CollectDemosArgs {
     /// Default: the shipped models/teacher-{reposition,grasp,lift}.
     #[arg(long, num_args = 3, value_names = ["R", "G", "L"])]
     pub teachers: Option<Vec<String>>,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Parallel environments (the kept episodes do not depend on it).
-    #[arg(long, default_value_t = 32)]
-    pub envs: usize,
-    /// Simulation threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[command(flatten)]
+    pub batch: BatchArgs,
     #[command(flatten)]
     pub profile: ProfileArgs,
     #[arg(long)]
@@ -69,7 +63,7 @@ pub struct CollectDemosArgs {
 pub fn collect(a: CollectDemosArgs) -> Result<()> {
     let cfg = a.profile.load()?;
     let episodes = a.episodes.unwrap_or(cfg.demos.episodes);
-    if episodes == 0 || a.envs == 0 {
+    if episodes == 0 || a.batch.envs == 0 {
         return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
     }
     let ([mut r, mut g, mut l], specs) = teachers(a.teachers.as_deref(), &cfg)?;
@@ -91,7 +85,7 @@ pub fn collect(a: CollectDemosArgs) -> Result<()> {
             .map(|m| format!(" ({})", m.display()))
             .unwrap_or_default(),
         cfg.profile,
-        a.seed
+        a.batch.seed
     );
     let job = DemoJob {
         cfg: &cfg,
@@ -102,12 +96,12 @@ pub fn collect(a: CollectDemosArgs) -> Result<()> {
             mapper: mapper.as_ref().map(|m| m.display().to_string()),
             teachers: [specs[0].clone(), specs[1].clone(), specs[2].clone()],
             profile: cfg.profile.clone(),
-            seed: a.seed,
+            seed: a.batch.seed,
             pose_latency_steps: cfg.demos.pose_latency_steps,
         },
         mapper,
-        num_envs: a.envs,
-        threads: a.threads,
+        num_envs: a.batch.envs,
+        threads: a.batch.threads,
         chunk_episodes: cfg.demos.chunk_episodes,
     };
     let bar = progress(episodes as u64, "collect-demos");

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use super::common::{progress, ProfileArgs};
+use super::common::{progress, BatchArgs, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
 use super::route::teachers;
@@ -31,14 +31,8 @@ pub struct EvalArgs {
     pub effects: Option<PathBuf>,
     #[arg(long, default_value_t = 1000)]
     pub episodes: usize,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Parallel environments (the result does not depend on it).
-    #[arg(long, default_value_t = 32)]
-    pub envs: usize,
-    /// Simulation threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[command(flatten)]
+    pub batch: BatchArgs,
     #[command(flatten)]
     pub profile: ProfileArgs,
     #[arg(long)]
@@ -46,7 +40,7 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    if a.episodes == 0 || a.envs == 0 {
+    if a.episodes == 0 || a.batch.envs == 0 {
         return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
     }
     if a.hardware == HardwareArg::Twin {
@@ -63,9 +57,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let job = RouteJob {
             cfg: &cfg,
             episodes: a.episodes,
-            num_envs: a.envs,
-            seed: a.seed,
-            threads: a.threads,
+            num_envs: a.batch.envs,
+            seed: a.batch.seed,
+            threads: a.batch.threads,
         };
         let rep = route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |k| {
             bar.set_position(k as u64)
@@ -87,14 +81,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
         dir.display(),
         spec.current.name(),
         a.episodes,
-        a.seed
+        a.batch.seed
     );
     let job = StudentEvalJob {
         cfg: &cfg,
         episodes: a.episodes,
-        num_envs: a.envs,
-        seed: a.seed,
-        threads: a.threads,
+        num_envs: a.batch.envs,
+        seed: a.batch.seed,
+        threads: a.batch.threads,
         mapper: None,
     };
     let rep = evaluate_student(job, &net, &spec, &a.policy, |k| bar.set_position(k as u64))?;

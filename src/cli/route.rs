@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use super::common::{progress, ProfileArgs};
+use super::common::{progress, BatchArgs, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
 use crate::router::{route, RouteJob};
@@ -19,14 +19,8 @@ pub struct RouteArgs {
     pub teachers: Option<Vec<String>>,
     #[arg(long, default_value_t = 1000)]
     pub episodes: usize,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Parallel environments (the result does not depend on it).
-    #[arg(long, default_value_t = 32)]
-    pub envs: usize,
-    /// Simulation threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[command(flatten)]
+    pub batch: BatchArgs,
     #[command(flatten)]
     pub profile: ProfileArgs,
     #[arg(long)]
@@ -67,7 +61,7 @@ pub fn teachers(
 }
 
 pub fn run(a: RouteArgs) -> Result<()> {
-    if a.episodes == 0 || a.envs == 0 {
+    if a.episodes == 0 || a.batch.envs == 0 {
         return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
     }
     let cfg = a.profile.load()?;
@@ -80,9 +74,9 @@ pub fn run(a: RouteArgs) -> Result<()> {
     let job = RouteJob {
         cfg: &cfg,
         episodes: a.episodes,
-        num_envs: a.envs,
-        seed: a.seed,
-        threads: a.threads,
+        num_envs: a.batch.envs,
+        seed: a.batch.seed,
+        threads: a.batch.threads,
     };
     let report = route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |k| {
         bar.set_position(k as u64)

@@ -8,24 +8,22 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::config::Config;
 use crate::demos::{
-    append_chunk, CurrentMode, DemoError, DemoSet, EpisodeEntry, EpisodeSteps, Manifest, Observer,
-    RECORD,
+    append_chunk, record, DemoError, DemoSet, EpisodeEntry, EpisodeSteps, Manifest, ObservedBatch,
+    ObserverSettings,
 };
 use crate::robot::Joints;
-use crate::router::{act, End, RoutedBatch, RouterError};
+use crate::router::{act, End, RouterError};
 use crate::student::{
-    load_student, save_student, train_student, StudentError, StudentJob, StudentNet,
+    act_on, load_student, save_student, train_student, StudentError, StudentJob, StudentNet,
     StudentOutcome, StudentSpec,
 };
-use crate::task::{ObsHistory, TeacherPolicy, HISTORY_K, OBS_D};
+use crate::task::{ObsHistory, TeacherPolicy};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DaggerError {
@@ -36,7 +34,7 @@ pub enum DaggerError {
     #[error(transparent)]
     Demos(#[from] DemoError),
     #[error(transparent)]
-    Mapper(#[from] crate::mapper::ModelFolderError),
+    Observed(#[from] crate::demos::ObservedError),
     #[error("dagger: {0}")]
     Invalid(String),
 }
@@ -79,27 +77,6 @@ pub struct DaggerSummary {
     pub student: String,
 }
 
-fn student_actions(net: &StudentNet, spec: &StudentSpec, hist: &[ObsHistory]) -> Vec<Joints> {
-    let n = hist.len();
-    let mut x = Vec::with_capacity(n * HISTORY_K * OBS_D);
-    for h in hist {
-        let f = h.flatten().unwrap_or_else(|| vec![0.0; HISTORY_K * OBS_D]);
-        x.extend(f.iter().enumerate().map(|(k, v)| {
-            let c = k % OBS_D;
-            ((*v as f64 - spec.obs_mean[c]) / spec.obs_std[c]) as f32
-        }));
-    }
-    let dev = crate::nn::cpu();
-    let (a, _) = net.forward(Tensor::from_data(
-        burn::tensor::TensorData::new(x, [n, HISTORY_K, OBS_D]),
-        &dev,
-    ));
-    let a = crate::nn::to_vec(a);
-    (0..n)
-        .map(|i| std::array::from_fn(|k| a[i * 6 + k] as f64))
-        .collect()
-}
-
 /// Run `episodes` mixed-control episodes (the first ones started with `seed`) and return every
 /// one with its teacher labels, and the fraction that succeeded.
 #[allow(clippy::too_many_arguments)]
@@ -115,48 +92,28 @@ fn rollouts(
     threads: usize,
 ) -> Result<(Vec<(EpisodeEntry, EpisodeSteps)>, f64), DaggerError> {
     let n = num_envs.min(episodes).max(1);
-    let mut batch = RoutedBatch::new(cfg, n, seed, threads)?;
-    let latency = cfg.demos.pose_latency_steps;
-    let mut obs = Vec::with_capacity(n);
-    let mut rngs = Vec::with_capacity(n);
-    for i in 0..n {
-        let m = match spec.current {
-            CurrentMode::Mapped => {
-                let d = spec.mapper.as_ref().ok_or_else(|| {
-                    DaggerError::Invalid("the mapped-current student names no mapper".into())
-                })?;
-                Some(crate::mapper::streaming(
-                    crate::mapper::load_model(Path::new(d))?,
-                    4,
-                ))
-            }
-            _ => None,
-        };
-        let mut o = Observer::new(batch.config(), spec.current, m, latency);
-        let (s, _) = batch.episode_of(i);
-        o.start(s, &batch.envs()[i], &batch.states()[i]);
-        obs.push(o);
-        rngs.push(ChaCha8Rng::seed_from_u64(s ^ 0xDA66_E700));
-    }
+    let settings = ObserverSettings {
+        current: spec.current,
+        mapper: spec.mapper.as_deref().map(Path::new),
+        latency: cfg.demos.pose_latency_steps,
+    };
+    let mut ob = ObservedBatch::new(cfg, n, seed, threads, 0, settings)?;
+    let selector = |i: usize, ob: &ObservedBatch| {
+        ChaCha8Rng::seed_from_u64(ob.batch().episode_of(i).0 ^ 0xDA66_E700)
+    };
+    let mut rngs: Vec<ChaCha8Rng> = (0..n).map(|i| selector(i, &ob)).collect();
     let mut hist = vec![ObsHistory::new(); n];
     let mut steps: Vec<EpisodeSteps> = vec![vec![]; n];
     let mut done: Vec<Option<(EpisodeEntry, EpisodeSteps, bool)>> = vec![None; episodes];
     let mut count = 0;
     while count < episodes {
-        let labels = act(&batch, teachers)?;
-        let stages = batch.stages();
-        let states = batch.states();
-        let rows: Vec<[f32; OBS_D]> = obs
-            .par_iter_mut()
-            .zip(hist.par_iter_mut())
-            .enumerate()
-            .map(|(i, (o, h))| {
-                let row = o.observe(&states[i]);
-                h.push(row);
-                row
-            })
-            .collect();
-        let own = student_actions(net, spec, &hist);
+        let labels = act(ob.batch(), teachers)?;
+        let stages = ob.batch().stages();
+        for (i, o) in ob.observe().into_iter().enumerate() {
+            hist[i].push(o);
+            steps[i].push(record(&o, &labels[i], stages[i].index()));
+        }
+        let (own, _) = act_on(net, spec, &hist);
         let mut exec: Vec<Joints> = Vec::with_capacity(n);
         for i in 0..n {
             if own[i].iter().any(|v| !v.is_finite()) {
@@ -164,22 +121,13 @@ fn rollouts(
                     "the student's action for environment {i} is not finite"
                 )));
             }
-            let mut r = [0.0f32; RECORD];
-            r[..OBS_D].copy_from_slice(&rows[i]);
-            for k in 0..6 {
-                r[OBS_D + k] = labels[i][k].clamp(-1.0, 1.0) as f32;
-            }
-            r[RECORD - 1] = stages[i].index() as f32;
-            steps[i].push(r);
             exec.push(if rngs[i].random_bool(beta.clamp(0.0, 1.0)) {
                 labels[i]
             } else {
                 own[i]
             });
         }
-        batch.step(&exec)?;
-        let mut restarted = vec![false; n];
-        for f in batch.take_finished() {
+        for f in ob.step(&exec)? {
             let i = f.env;
             let recs = std::mem::take(&mut steps[i]);
             let k = f.index as usize;
@@ -193,18 +141,9 @@ fn rollouts(
                 done[k] = Some((e, recs, f.end == End::Success));
                 count += 1;
             }
-            let (s, _) = batch.episode_of(i);
-            obs[i].start(s, &batch.envs()[i], &batch.states()[i]);
             hist[i].reset();
-            rngs[i] = ChaCha8Rng::seed_from_u64(s ^ 0xDA66_E700);
-            restarted[i] = true;
+            rngs[i] = selector(i, &ob);
         }
-        let (envs, states) = (batch.envs(), batch.states());
-        obs.par_iter_mut().enumerate().for_each(|(i, o)| {
-            if !restarted[i] {
-                o.after_step(&envs[i], &exec[i], &states[i]);
-            }
-        });
     }
     let all: Vec<_> = done.into_iter().flatten().collect();
     let ok = all.iter().filter(|e| e.2).count() as f64 / all.len().max(1) as f64;

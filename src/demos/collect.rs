@@ -5,15 +5,14 @@
 
 use std::collections::BTreeMap;
 
-use rayon::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use super::observe::{CurrentMode, Observer};
+use super::observed::{ObservedBatch, ObserverSettings};
 use super::store::RECORD;
 use super::store::{append_chunk, DemoError, DemoSettings, EpisodeEntry, EpisodeSteps, Manifest};
 use crate::config::Config;
-use crate::mapper::StreamingMapper;
-use crate::router::{act, End, RoutedBatch, RouterError};
+use crate::robot::Joints;
+use crate::router::{act, End, RouterError};
 use crate::task::{TeacherPolicy, OBS_D};
 
 #[derive(Debug, thiserror::Error)]
@@ -23,14 +22,12 @@ pub enum CollectDemosError {
     #[error(transparent)]
     Router(#[from] RouterError),
     #[error(transparent)]
-    Mapper(#[from] crate::mapper::ModelFolderError),
+    Observed(#[from] super::observed::ObservedError),
     #[error(
         "demonstration set '{dir}' was made with other settings ({what}); continue it with the \
          same ones or collect into another --out"
     )]
     OtherSettings { dir: PathBuf, what: String },
-    #[error("--current mapped needs a mapper folder")]
-    NoMapper,
 }
 
 /// What to collect.
@@ -108,18 +105,15 @@ fn open(job: &DemoJob) -> Result<(Manifest, bool), CollectDemosError> {
     Ok((m, true))
 }
 
-fn streaming_mapper(
-    dir: Option<&Path>,
-    mode: CurrentMode,
-) -> Result<Option<Box<dyn StreamingMapper + Send>>, CollectDemosError> {
-    match (mode, dir) {
-        (CurrentMode::Mapped, Some(d)) => Ok(Some(crate::mapper::streaming(
-            crate::mapper::load_model(d)?,
-            4,
-        ))),
-        (CurrentMode::Mapped, None) => Err(CollectDemosError::NoMapper),
-        _ => Ok(None),
+/// One recorded step: o^D, the teacher's action (in [-1, 1]) and the stage.
+pub fn record(o: &[f32; OBS_D], action: &Joints, stage: usize) -> [f32; RECORD] {
+    let mut r = [0.0f32; RECORD];
+    r[..OBS_D].copy_from_slice(o);
+    for k in 0..6 {
+        r[OBS_D + k] = action[k].clamp(-1.0, 1.0) as f32;
     }
+    r[RECORD - 1] = stage as f32;
+    r
 }
 
 /// Collect until `job.episodes` successful episodes are kept; `on_kept(kept, target)` after
@@ -135,19 +129,19 @@ pub fn collect_demos(
     let mut teachers = teachers;
     if !m.complete {
         let n = job.num_envs.max(1);
-        let mut batch =
-            RoutedBatch::starting_at(job.cfg, n, job.settings.seed, job.threads, m.next_index)?;
-        let mut obs: Vec<Observer> = Vec::with_capacity(n);
-        for i in 0..n {
-            let mut o = Observer::new(
-                batch.config(),
-                job.settings.current,
-                streaming_mapper(job.mapper.as_deref(), job.settings.current)?,
-                job.settings.pose_latency_steps,
-            );
-            o.start(batch.episode_of(i).0, &batch.envs()[i], &batch.states()[i]);
-            obs.push(o);
-        }
+        let settings = ObserverSettings {
+            current: job.settings.current,
+            mapper: job.mapper.as_deref(),
+            latency: job.settings.pose_latency_steps,
+        };
+        let mut ob = ObservedBatch::new(
+            job.cfg,
+            n,
+            job.settings.seed,
+            job.threads,
+            m.next_index,
+            settings,
+        )?;
         let mut steps: Vec<EpisodeSteps> = vec![vec![]; n];
         // Judged episodes not yet flushed, by start index (None: failed).
         let mut pending: BTreeMap<u64, Option<(EpisodeEntry, EpisodeSteps)>> = BTreeMap::new();
@@ -155,26 +149,12 @@ pub fn collect_demos(
         let mut next = m.next_index;
         let mut kept = m.episodes;
         while kept < m.target_episodes {
-            let actions = act(&batch, &mut teachers)?;
-            let stages = batch.stages();
-            let states = batch.states();
-            obs.par_iter_mut()
-                .zip(steps.par_iter_mut())
-                .enumerate()
-                .for_each(|(i, (o, st))| {
-                    let ob = o.observe(&states[i]);
-                    let mut r = [0.0f32; RECORD];
-                    r[..OBS_D].copy_from_slice(&ob);
-                    for k in 0..6 {
-                        r[OBS_D + k] = actions[i][k].clamp(-1.0, 1.0) as f32;
-                    }
-                    r[RECORD - 1] = stages[i].index() as f32;
-                    st.push(r);
-                });
-            batch.step(&actions)?;
-            let finished = batch.take_finished();
-            let mut restarted = vec![false; n];
-            for f in finished {
+            let actions = act(ob.batch(), &mut teachers)?;
+            let stages = ob.batch().stages();
+            for (i, o) in ob.observe().into_iter().enumerate() {
+                steps[i].push(record(&o, &actions[i], stages[i].index()));
+            }
+            for f in ob.step(&actions)? {
                 let recs = std::mem::take(&mut steps[f.env]);
                 let keep = (f.end == End::Success).then(|| {
                     let e = EpisodeEntry {
@@ -186,17 +166,7 @@ pub fn collect_demos(
                     (e, recs)
                 });
                 pending.insert(f.index, keep);
-                let i = f.env;
-                obs[i].start(batch.episode_of(i).0, &batch.envs()[i], &batch.states()[i]);
-                restarted[i] = true;
             }
-            // The current stream (the mapper runs here, on every core).
-            let (envs, states) = (batch.envs(), batch.states());
-            obs.par_iter_mut().enumerate().for_each(|(i, o)| {
-                if !restarted[i] {
-                    o.after_step(&envs[i], &actions[i], &states[i]);
-                }
-            });
             // Flush in routed order: the contiguous judged prefix, each full chunk written
             // before the episodes in it are reported.
             while kept < m.target_episodes {

@@ -4,10 +4,12 @@
 
 mod collect;
 mod observe;
+mod observed;
 mod store;
 
-pub use collect::{collect_demos, CollectDemosError, DemoJob, DemoSummary};
+pub use collect::{collect_demos, record, CollectDemosError, DemoJob, DemoSummary};
 pub use observe::{CurrentMode, Observer};
+pub use observed::{ObservedBatch, ObservedError, ObserverSettings};
 pub use store::{
     append_chunk, ChunkEntry, DemoEpisode, DemoError, DemoSet, DemoSettings, EpisodeEntry,
     EpisodeSteps, Manifest, FORMAT, RECORD,

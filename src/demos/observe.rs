@@ -133,8 +133,8 @@ impl Observer {
 
     /// After a policy step: stream its physics samples, remember the action sent and the pose.
     pub fn after_step(&mut self, env: &Env, action: &Joints, s: &TaskState) {
-        for p in env.physics_samples().to_vec() {
-            self.feed(&p);
+        for p in env.physics_samples() {
+            self.feed(p);
         }
         self.prev_action = action.map(|a| a.clamp(-1.0, 1.0));
         self.poses.push_back(s.box_in_task);

@@ -44,13 +44,12 @@ pub struct Checkpoint {
 }
 
 /// The folder being written by [`Checkpoint::save`].
-pub struct CheckpointWriter<'a> {
+pub struct CheckpointWriter {
     tmp: PathBuf,
     current: Option<PathBuf>,
-    _ck: &'a Checkpoint,
 }
 
-impl CheckpointWriter<'_> {
+impl CheckpointWriter {
     /// The folder to write into (`<dir>.tmp`).
     pub fn dir(&self) -> &Path {
         &self.tmp
@@ -134,7 +133,6 @@ impl Checkpoint {
         let w = CheckpointWriter {
             tmp: tmp.clone(),
             current: self.resume_point(),
-            _ck: self,
         };
         fill(&w)?;
         let _ = std::fs::remove_dir_all(&old);

@@ -185,17 +185,17 @@ impl RoutedBatch {
             });
         }
         self.batch.step(actions)?;
-        let (task, router) = (self.cfg.task.clone(), self.cfg.router.clone());
         for i in 0..self.len() {
+            let (task, router) = (&self.cfg.task, &self.cfg.router);
             let s = TaskState::read(self.batch.envs()[i].world(), &self.geom);
             let a: Joints = actions[i].map(|v| v.clamp(-1.0, 1.0));
             let ep = &mut self.episodes[i];
-            let (_, out) = ep.stage.step(&task, &a, &s);
+            let (_, out) = ep.stage.step(task, &a, &s);
             ep.unintended_steps += s.unintended_contact as usize;
             ep.table_steps += s.robot_table as usize;
-            let sig = Signals::read(&s, &task, &router);
+            let sig = Signals::read(&s, task, router);
             self.states[i] = s;
-            match ep.router.decide(&router, out, &sig) {
+            match ep.router.decide(router, out, &sig) {
                 Decision::Continue => {}
                 Decision::Restart => {
                     let stage = ep.router.stage;

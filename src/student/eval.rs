@@ -5,15 +5,14 @@
 use std::path::PathBuf;
 
 use burn::tensor::Tensor;
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::model::StudentNet;
 use super::train::{StudentError, StudentSpec};
 use crate::config::Config;
-use crate::demos::{CurrentMode, Observer};
+use crate::demos::{CurrentMode, ObservedBatch, ObservedError, ObserverSettings};
 use crate::robot::Joints;
-use crate::router::{report, RouteReport, RoutedBatch, RoutedFinished, RouterError};
+use crate::router::{report, RouteReport, RoutedFinished, RouterError};
 use crate::task::{ObsHistory, HISTORY_K, OBS_D};
 
 #[derive(Debug, thiserror::Error)]
@@ -22,10 +21,8 @@ pub enum StudentEvalError {
     Router(#[from] RouterError),
     #[error(transparent)]
     Student(#[from] StudentError),
-    #[error(transparent)]
-    Mapper(#[from] crate::mapper::ModelFolderError),
-    #[error("the student was trained with the mapped current but names no mapper folder")]
-    NoMapper,
+    #[error("student observations: {0}")]
+    Observed(#[from] ObservedError),
     #[error("the student's action for environment {env} is not finite")]
     BadAction { env: usize },
 }
@@ -51,6 +48,33 @@ pub struct StudentReport {
     pub stage_head_accuracy: Option<f64>,
 }
 
+/// The student's actions and stage logits (`[n·3]`) for a batch of o^D histories, normalised
+/// with the student's statistics.
+pub fn act_on(
+    net: &StudentNet,
+    spec: &StudentSpec,
+    hist: &[ObsHistory],
+) -> (Vec<Joints>, Vec<f32>) {
+    let n = hist.len();
+    let mut x = Vec::with_capacity(n * HISTORY_K * OBS_D);
+    for h in hist {
+        let f = h.flatten().unwrap_or_else(|| vec![0.0; HISTORY_K * OBS_D]);
+        x.extend(f.iter().enumerate().map(|(k, v)| {
+            let c = k % OBS_D;
+            ((*v as f64 - spec.obs_mean[c]) / spec.obs_std[c]) as f32
+        }));
+    }
+    let (a, logits) = net.forward(Tensor::from_data(
+        burn::tensor::TensorData::new(x, [n, HISTORY_K, OBS_D]),
+        &crate::nn::cpu(),
+    ));
+    let a = crate::nn::to_vec(a);
+    let actions = (0..n)
+        .map(|i| std::array::from_fn(|k| a[i * 6 + k] as f64))
+        .collect();
+    (actions, crate::nn::to_vec(logits))
+}
+
 /// Run the first `episodes` episodes started with the student acting.
 pub fn evaluate_student(
     job: StudentEvalJob,
@@ -61,58 +85,31 @@ pub fn evaluate_student(
 ) -> Result<StudentReport, StudentEvalError> {
     let t0 = std::time::Instant::now();
     let n = job.num_envs.min(job.episodes).max(1);
-    let mut batch = RoutedBatch::new(job.cfg, n, job.seed, job.threads)?;
     let mapper_dir = job
         .mapper
         .clone()
         .or_else(|| spec.mapper.as_ref().map(PathBuf::from));
-    let latency = job.cfg.demos.pose_latency_steps;
-    let mut obs = Vec::with_capacity(n);
-    for i in 0..n {
-        let m = match spec.current {
-            CurrentMode::Mapped => {
-                let d = mapper_dir.as_ref().ok_or(StudentEvalError::NoMapper)?;
-                Some(crate::mapper::streaming(crate::mapper::load_model(d)?, 4))
-            }
-            _ => None,
-        };
-        let mut o = Observer::new(batch.config(), spec.current, m, latency);
-        o.start(batch.episode_of(i).0, &batch.envs()[i], &batch.states()[i]);
-        obs.push(o);
-    }
+    let settings = ObserverSettings {
+        current: spec.current,
+        mapper: mapper_dir.as_deref(),
+        latency: job.cfg.demos.pose_latency_steps,
+    };
+    let mut ob = ObservedBatch::new(job.cfg, n, job.seed, job.threads, 0, settings)?;
     let mut hist = vec![ObsHistory::new(); n];
-    let dev = crate::nn::cpu();
     let mut done: Vec<Option<RoutedFinished>> = vec![None; job.episodes];
     let (mut count, mut agree, mut judged) = (0, 0usize, 0usize);
     while count < job.episodes {
-        let mut x = Vec::with_capacity(n * HISTORY_K * OBS_D);
-        let states = batch.states();
-        obs.par_iter_mut()
-            .zip(hist.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, (o, h))| h.push(o.observe(&states[i])));
-        for h in &hist {
-            let h = h.flatten().unwrap_or_default();
-            x.extend(h.iter().enumerate().map(|(k, v)| {
-                let c = k % OBS_D;
-                ((*v as f64 - spec.obs_mean[c]) / spec.obs_std[c]) as f32
-            }));
+        for (h, o) in hist.iter_mut().zip(ob.observe()) {
+            h.push(o);
         }
-        let (a, logits) = net.forward(Tensor::from_data(
-            burn::tensor::TensorData::new(x, [n, HISTORY_K, OBS_D]),
-            &dev,
-        ));
-        let (a, lg) = (crate::nn::to_vec(a), crate::nn::to_vec(logits));
-        let stages = batch.stages();
-        let mut actions: Vec<Joints> = Vec::with_capacity(n);
+        let (actions, logits) = act_on(net, spec, &hist);
+        let stages = ob.batch().stages();
         for i in 0..n {
-            let act: Joints = std::array::from_fn(|k| a[i * 6 + k] as f64);
-            if act.iter().any(|v| !v.is_finite()) {
+            if actions[i].iter().any(|v| !v.is_finite()) {
                 return Err(StudentEvalError::BadAction { env: i });
             }
-            actions.push(act);
             if spec.stage_head {
-                let row = &lg[i * 3..i * 3 + 3];
+                let row = &logits[i * 3..i * 3 + 3];
                 let arg = (0..3)
                     .max_by(|p, q| row[*p].total_cmp(&row[*q]))
                     .unwrap_or(0);
@@ -120,26 +117,15 @@ pub fn evaluate_student(
                 judged += 1;
             }
         }
-        batch.step(&actions)?;
-        let mut restarted = vec![false; n];
-        for f in batch.take_finished() {
-            let i = f.env;
+        for f in ob.step(&actions)? {
+            hist[f.env].reset();
             let k = f.index as usize;
             if k < job.episodes && done[k].is_none() {
                 done[k] = Some(f);
                 count += 1;
                 on_episode(count);
             }
-            obs[i].start(batch.episode_of(i).0, &batch.envs()[i], &batch.states()[i]);
-            hist[i].reset();
-            restarted[i] = true;
         }
-        let (envs, states) = (batch.envs(), batch.states());
-        obs.par_iter_mut().enumerate().for_each(|(i, o)| {
-            if !restarted[i] {
-                o.after_step(&envs[i], &actions[i], &states[i]);
-            }
-        });
     }
     let all: Vec<RoutedFinished> = done.into_iter().flatten().collect();
     let names = [name.to_string(), name.to_string(), name.to_string()];

@@ -5,7 +5,7 @@ mod eval;
 mod model;
 mod train;
 
-pub use eval::{evaluate_student, StudentEvalError, StudentEvalJob, StudentReport};
+pub use eval::{act_on, evaluate_student, StudentEvalError, StudentEvalJob, StudentReport};
 pub use model::{StudentArch, StudentNet};
 pub use train::{
     load_student, save_student, split, train_student, EpochRecord, StudentError, StudentJob,
