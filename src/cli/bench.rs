@@ -17,6 +17,29 @@ pub enum BenchCmd {
     /// PPO iteration throughput for the profile's actor + critic: update samples/s,
     /// policy inference, simulator stepping, and whole iterations.
     Ppo(PpoBenchArgs),
+    /// Student behaviour-cloning throughput (sequences/s, forward + backward + AdamW at the
+    /// profile's batch, K = 30) and one deploy step's latency (frozen forward, one core).
+    Student(StudentBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct StudentBenchArgs {
+    /// Built-in profile whose student is timed (paper: 256 × 2 GRU, batch 1,024).
+    #[arg(long, default_value = "paper")]
+    pub profile: String,
+    /// A TOML config file instead of a built-in profile.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Timed training batches (after one warm-up).
+    #[arg(long, default_value_t = 3)]
+    pub batches: usize,
+    /// Timed deploy steps.
+    #[arg(long, default_value_t = 300)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -117,6 +140,36 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                     r.sim_envs,
                     r.collection_steps_per_s,
                     r.overall_steps_per_s
+                )
+            })
+        }
+        BenchCmd::Student(a) => {
+            if a.batches == 0 || a.steps == 0 {
+                return Err(CalmError::arg("--batches/--steps", "must be ≥ 1"));
+            }
+            let cfg = crate::config::Config::resolve(a.config.as_deref(), Some(&a.profile))?;
+            let arch = crate::student::StudentArch::from_section(&cfg.student);
+            let r = crate::student::bench_student(
+                &arch,
+                cfg.student.batch,
+                cfg.student.lr,
+                a.batches,
+                a.steps,
+                a.seed,
+            );
+            emit(a.json, &r, |r| {
+                format!(
+                    "student {}×{} (batch {}): train {:.0} sequences/s ({:.0} ms/batch, {} threads); \
+                     deploy step {:.3} ms mean, {:.3} ms p99 ({})",
+                    r.arch.hidden,
+                    r.arch.layers,
+                    r.batch,
+                    r.train_sequences_per_s,
+                    r.train_ms_per_batch,
+                    r.train_threads,
+                    r.deploy_ms_mean,
+                    r.deploy_ms_p99,
+                    r.deploy_isa
                 )
             })
         }

@@ -30,6 +30,13 @@ pub struct DaggerArgs {
     /// Mixed-control episodes per round. Default: the profile's.
     #[arg(long)]
     pub episodes: Option<usize>,
+    /// Training epochs per round. Default: the profile's dagger.epochs_per_round.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Closed-loop validation episodes per round's student (0: the last round is the result).
+    /// Default: the profile's dagger.select_episodes.
+    #[arg(long)]
+    pub select_episodes: Option<usize>,
     #[command(flatten)]
     pub batch: BatchArgs,
     #[command(flatten)]
@@ -75,7 +82,8 @@ pub fn run(a: DaggerArgs) -> Result<()> {
         out: a.out.clone(),
         betas,
         episodes_per_round: a.episodes.unwrap_or(cfg.dagger.episodes_per_round),
-        epochs_per_round: cfg.dagger.epochs_per_round,
+        epochs_per_round: a.epochs.unwrap_or(cfg.dagger.epochs_per_round).max(1),
+        select_episodes: a.select_episodes.unwrap_or(cfg.dagger.select_episodes),
         seed: a.batch.seed,
         num_envs: a.batch.envs,
         threads: a.batch.threads,
@@ -84,6 +92,11 @@ pub fn run(a: DaggerArgs) -> Result<()> {
         eprintln!("{m}")
     })?;
     emit(a.json, &s, |s| {
-        format!("dagger: {} rounds → {}", s.rounds.len(), s.student)
+        format!(
+            "dagger: {} rounds → {} (last round: {})",
+            s.rounds.len(),
+            s.student,
+            s.last_student
+        )
     })
 }

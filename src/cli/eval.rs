@@ -8,6 +8,7 @@ use super::common::{progress, BatchArgs, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
 use super::route::teachers;
+use crate::actuator::Effects;
 use crate::router::{route, RouteJob};
 use crate::student::{evaluate_student, load_student, StudentEvalJob};
 
@@ -19,6 +20,9 @@ pub enum HardwareArg {
     Twin,
 }
 
+/// The twin's effects when `--effects` is not given.
+pub const DEFAULT_TWIN_EFFECTS: &str = "configs/effects/ur7e-default.toml";
+
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// A student folder (from train-student), or `routed` for the shipped teachers routed.
@@ -26,7 +30,7 @@ pub struct EvalArgs {
     pub policy: String,
     #[arg(long, value_enum, default_value = "sim")]
     pub hardware: HardwareArg,
-    /// Effects file of the twin.
+    /// Effects file of the twin [default: configs/effects/ur7e-default.toml].
     #[arg(long)]
     pub effects: Option<PathBuf>,
     #[arg(long, default_value_t = 1000)]
@@ -43,14 +47,25 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if a.episodes == 0 || a.batch.envs == 0 {
         return Err(CalmError::arg("--episodes/--envs", "must be ≥ 1"));
     }
-    if a.hardware == HardwareArg::Twin {
+    if a.hardware == HardwareArg::Sim && a.effects.is_some() {
         return Err(CalmError::arg(
-            "--hardware",
-            "twin: the student's closed loop on the twin (measured current through the Hardware \
-             trait) is not built yet; use --hardware sim",
+            "--effects",
+            "applies to --hardware twin only (the nominal simulator has no effects)",
         ));
     }
     let cfg = a.profile.load()?;
+    let effects = match a.hardware {
+        HardwareArg::Sim => None,
+        HardwareArg::Twin => {
+            let p = a
+                .effects
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(DEFAULT_TWIN_EFFECTS));
+            eprintln!("eval: twin effects {}", p.display());
+            Some(Effects::load(&p)?)
+        }
+    };
+    let hw = if effects.is_some() { "twin" } else { "sim" };
     let bar = progress(a.episodes as u64, "eval");
     if a.policy == "routed" {
         let ([mut r, mut g, mut l], _) = teachers(None, &cfg)?;
@@ -60,6 +75,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             num_envs: a.batch.envs,
             seed: a.batch.seed,
             threads: a.batch.threads,
+            twin: effects.as_ref(),
         };
         let rep = route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |k| {
             bar.set_position(k as u64)
@@ -67,7 +83,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         bar.finish_and_clear();
         return emit(a.json, &rep, |r| {
             format!(
-                "routed teachers on sim: {}/{} ({:.1} %)",
+                "routed teachers on {hw}: {}/{} ({:.1} %)",
                 r.successes,
                 r.episodes,
                 100.0 * r.success_rate
@@ -77,9 +93,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let dir = PathBuf::from(&a.policy);
     let (net, spec) = load_student(&dir)?;
     eprintln!(
-        "eval: student {} (current {}) on sim, {} episodes, seed {}",
+        "eval: student {} (trained with current {}) on {hw}{}, {} episodes, seed {}",
         dir.display(),
         spec.current.name(),
+        if effects.is_some() {
+            " with its measured current"
+        } else {
+            ""
+        },
         a.episodes,
         a.batch.seed
     );
@@ -90,12 +111,13 @@ pub fn run(a: EvalArgs) -> Result<()> {
         seed: a.batch.seed,
         threads: a.batch.threads,
         mapper: None,
+        twin: effects.as_ref(),
     };
     let rep = evaluate_student(job, &net, &spec, &a.policy, |k| bar.set_position(k as u64))?;
     bar.finish_and_clear();
     emit(a.json, &rep, |r| {
         format!(
-            "student on sim: {}/{} ({:.1} %, 95 % {:.1}–{:.1}); reached R {:.1} % G {:.1} % L {:.1} %; stage head agrees {:.1} %",
+            "student on {hw}: {}/{} ({:.1} %, 95 % {:.1}–{:.1}); reached R {:.1} % G {:.1} % L {:.1} %; stage head agrees {:.1} %",
             r.report.successes,
             r.report.episodes,
             100.0 * r.report.success_rate,

@@ -77,6 +77,7 @@ pub fn run(a: RouteArgs) -> Result<()> {
         num_envs: a.batch.envs,
         seed: a.batch.seed,
         threads: a.batch.threads,
+        twin: None,
     };
     let report = route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |k| {
         bar.set_position(k as u64)

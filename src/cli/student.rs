@@ -61,13 +61,7 @@ pub fn train(a: TrainStudentArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
     let set = DemoSet::load(&a.demos)?;
     let s = &cfg.student;
-    let arch = StudentArch {
-        encoder: s.encoder,
-        hidden: s.hidden,
-        layers: s.layers,
-        action_head: s.action_head.clone(),
-        stage_head: s.stage_head.clone(),
-    };
+    let arch = StudentArch::from_section(s);
     eprintln!(
         "train-student: {} episodes ({} steps, current {}) from {} | profile {} | stage head {}",
         set.episodes.len(),

@@ -865,6 +865,10 @@ pub struct DaggerSection {
     pub episodes_per_round: usize,
     /// Epochs of each warm-started retraining on the aggregate.
     pub epochs_per_round: usize,
+    /// Closed-loop validation episodes for each round's student (0 = none): the result of
+    /// `calm dagger` is the round with the highest success on them (their seeds are disjoint
+    /// from the evaluation seeds, docs/CONTRACT.md §7).
+    pub select_episodes: usize,
 }
 
 impl DaggerSection {

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::demos::{
@@ -20,8 +20,8 @@ use crate::demos::{
 use crate::robot::Joints;
 use crate::router::{act, End, RouterError};
 use crate::student::{
-    act_on, load_student, save_student, train_student, StudentError, StudentJob, StudentNet,
-    StudentOutcome, StudentSpec,
+    act_on, evaluate_student, load_student, save_student, train_student, StudentError,
+    StudentEvalError, StudentEvalJob, StudentJob, StudentNet, StudentOutcome, StudentSpec,
 };
 use crate::task::{ObsHistory, TeacherPolicy};
 
@@ -35,6 +35,10 @@ pub enum DaggerError {
     Demos(#[from] DemoError),
     #[error(transparent)]
     Observed(#[from] crate::demos::ObservedError),
+    #[error(transparent)]
+    Eval(#[from] StudentEvalError),
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
     #[error("dagger: {0}")]
     Invalid(String),
 }
@@ -51,6 +55,9 @@ pub struct DaggerJob<'a> {
     pub betas: Vec<f64>,
     pub episodes_per_round: usize,
     pub epochs_per_round: usize,
+    /// Closed-loop validation episodes for each round's student (0: the last round is the
+    /// result).
+    pub select_episodes: usize,
     pub seed: u64,
     pub num_envs: usize,
     pub threads: usize,
@@ -68,13 +75,31 @@ pub struct RoundSummary {
     pub aggregated_steps: usize,
     pub student: String,
     pub training: Option<StudentOutcome>,
+    /// The round's student's success on the validation episodes (when selecting).
+    pub selection_success: Option<f64>,
+}
+
+/// What a round was run with (`round-K/round.json`): a resumed run must ask for the same.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+struct RoundInfo {
+    beta: f64,
+    episodes: usize,
+    seed: u64,
+}
+
+/// The seed of the selection episodes: a sequence no evaluation in the docs uses.
+pub fn selection_seed(seed: u64) -> u64 {
+    seed.wrapping_add(424_242)
 }
 
 #[derive(Debug, Clone, Serialize)]
 pub struct DaggerSummary {
     pub rounds: Vec<RoundSummary>,
-    /// The final student folder.
+    /// The resulting student folder: the round with the best validation success when
+    /// selecting, else the last.
     pub student: String,
+    /// The last round's student.
+    pub last_student: String,
 }
 
 /// Run `episodes` mixed-control episodes (the first ones started with `seed`) and return every
@@ -96,6 +121,7 @@ fn rollouts(
         current: spec.current,
         mapper: spec.mapper.as_deref().map(Path::new),
         latency: cfg.demos.pose_latency_steps,
+        twin: None,
     };
     let mut ob = ObservedBatch::new(cfg, n, seed, threads, 0, settings)?;
     let selector = |i: usize, ob: &ObservedBatch| {
@@ -184,9 +210,33 @@ pub fn dagger(
             job.out.join(format!("student-{k}")),
         );
         let (net, spec) = load_student(&prev)?;
+        let info = RoundInfo {
+            beta,
+            episodes: job.episodes_per_round,
+            seed: job.seed.wrapping_add(10_000 * k as u64),
+        };
+        let info_path = round_dir.join("round.json");
         let done = Manifest::load(&round_dir)
             .map(|m| m.complete)
             .unwrap_or(false);
+        if done {
+            if let Ok(text) = std::fs::read_to_string(&info_path) {
+                let had: RoundInfo = serde_json::from_str(&text)
+                    .map_err(|e| DaggerError::Invalid(format!("{}: {e}", info_path.display())))?;
+                if had != info {
+                    return Err(DaggerError::Invalid(format!(
+                        "{} was made with β {} and {} episodes (seed {}), this run asks for β {} \
+                         and {} episodes: use another --out or the same settings",
+                        info_path.display(),
+                        had.beta,
+                        had.episodes,
+                        had.seed,
+                        info.beta,
+                        info.episodes
+                    )));
+                }
+            }
+        }
         let mixed = if done {
             log(&format!("round {k}: data present"));
             None
@@ -211,6 +261,8 @@ pub fn dagger(
             settings.seed = job.seed.wrapping_add(10_000 * k as u64);
             let mut m = Manifest::new(settings, eps.len());
             append_chunk(&round_dir, &mut m, eps, job.episodes_per_round as u64, true)?;
+            crate::report::write_atomic(&info_path, &serde_json::to_string_pretty(&info)?)
+                .map_err(|e| DaggerError::Invalid(format!("{}: {e}", info_path.display())))?;
             Some(ok)
         };
         rounds.push(DemoSet::load(&round_dir)?);
@@ -241,6 +293,11 @@ pub fn dagger(
             ));
             Some(outcome)
         };
+        let selection_success = if job.select_episodes > 0 {
+            Some(select(job, &student_dir, &mut log)?)
+        } else {
+            None
+        };
         let rs = rounds.last().map(|r| &r.manifest);
         summary.push(RoundSummary {
             round: k,
@@ -251,11 +308,72 @@ pub fn dagger(
             aggregated_steps: set.manifest.steps,
             student: student_dir.display().to_string(),
             training,
+            selection_success,
         });
         prev = student_dir;
     }
+    let best = summary
+        .iter()
+        .filter_map(|r| r.selection_success.map(|s| (s, r)))
+        .fold(None::<(f64, &RoundSummary)>, |b, (s, r)| match b {
+            Some((bs, _)) if bs >= s => b,
+            _ => Some((s, r)),
+        })
+        .map(|(_, r)| r.student.clone())
+        .unwrap_or_else(|| prev.display().to_string());
     Ok(DaggerSummary {
         rounds: summary,
-        student: prev.display().to_string(),
+        student: best,
+        last_student: prev.display().to_string(),
     })
+}
+
+/// The closed-loop success of the student in `dir` on the selection episodes (kept in
+/// `dir/selection.json`, so a resumed run does not redo it).
+fn select(job: &DaggerJob, dir: &Path, log: &mut impl FnMut(&str)) -> Result<f64, DaggerError> {
+    #[derive(Serialize, Deserialize)]
+    struct Selection {
+        episodes: usize,
+        seed: u64,
+        success_rate: f64,
+    }
+    let path = dir.join("selection.json");
+    let seed = selection_seed(job.seed);
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        if let Ok(s) = serde_json::from_str::<Selection>(&text) {
+            if s.episodes == job.select_episodes && s.seed == seed {
+                return Ok(s.success_rate);
+            }
+        }
+    }
+    let (net, spec) = load_student(dir)?;
+    let rep = evaluate_student(
+        StudentEvalJob {
+            cfg: job.cfg,
+            episodes: job.select_episodes,
+            num_envs: job.num_envs,
+            seed,
+            threads: job.threads,
+            mapper: None,
+            twin: None,
+        },
+        &net,
+        &spec,
+        &dir.display().to_string(),
+        |_| {},
+    )?;
+    let s = Selection {
+        episodes: job.select_episodes,
+        seed,
+        success_rate: rep.report.success_rate,
+    };
+    crate::report::write_atomic(&path, &serde_json::to_string_pretty(&s)?)
+        .map_err(|e| DaggerError::Invalid(format!("{}: {e}", path.display())))?;
+    log(&format!(
+        "{}: {:.1} % on {} selection episodes (seed {seed})",
+        dir.display(),
+        100.0 * s.success_rate,
+        s.episodes
+    ));
+    Ok(s.success_rate)
 }

@@ -133,6 +133,7 @@ pub fn collect_demos(
             current: job.settings.current,
             mapper: job.mapper.as_deref(),
             latency: job.settings.pose_latency_steps,
+            twin: None,
         };
         let mut ob = ObservedBatch::new(
             job.cfg,

@@ -26,6 +26,9 @@ pub enum CurrentMode {
     Nominal,
     /// The raw simulated effort τ^sim (N·m).
     Effort,
+    /// The current the hardware measures (A): on the twin its effect models' output, on a
+    /// robot `actual_current`; on the nominal simulator the same as `nominal`.
+    Measured,
 }
 
 impl CurrentMode {
@@ -34,6 +37,7 @@ impl CurrentMode {
             CurrentMode::Mapped => "mapped",
             CurrentMode::Nominal => "nominal",
             CurrentMode::Effort => "effort",
+            CurrentMode::Measured => "measured",
         }
     }
 }
@@ -105,6 +109,7 @@ impl Observer {
             q: *w.q(),
             qd: *w.qd(),
             tau: *w.tau(),
+            current: std::array::from_fn(|j| w.tau()[j] / self.k_drive[j]),
         };
         if let Some(m) = self.mapper.as_mut() {
             m.reset();
@@ -128,6 +133,7 @@ impl Observer {
                 self.current = std::array::from_fn(|j| p.tau[j] / self.k_drive[j]);
             }
             CurrentMode::Effort => self.current = p.tau,
+            CurrentMode::Measured => self.current = p.current,
         }
     }
 

@@ -7,10 +7,12 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use super::observe::{CurrentMode, Observer};
+use crate::actuator::Effects;
 use crate::config::Config;
 use crate::robot::Joints;
 use crate::router::{RoutedBatch, RoutedFinished, RouterError};
-use crate::task::OBS_D;
+use crate::sim::Plant;
+use crate::task::{task_config, OBS_D};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ObservedError {
@@ -22,12 +24,16 @@ pub enum ObservedError {
     NoMapper,
 }
 
-/// What the observers see (current mode, mapper, box-pose latency in policy steps).
+/// What the observers see (current mode, mapper, box-pose latency in policy steps), and on
+/// what: the nominal simulator, or the hardware twin with these effects.
 #[derive(Debug, Clone, Copy)]
 pub struct ObserverSettings<'a> {
     pub current: CurrentMode,
     pub mapper: Option<&'a Path>,
     pub latency: usize,
+    /// `Some`: the environments are hardware twins with these effects (their current, read in
+    /// [`CurrentMode::Measured`], is the twin's measurement).
+    pub twin: Option<&'a Effects>,
 }
 
 pub struct ObservedBatch {
@@ -45,7 +51,12 @@ impl ObservedBatch {
         first: u64,
         o: ObserverSettings,
     ) -> Result<Self, ObservedError> {
-        let batch = RoutedBatch::starting_at(cfg, num_envs, seed, threads, first)?;
+        let task = task_config(cfg);
+        let plant = match o.twin {
+            Some(fx) => crate::twin::plant(&task, fx),
+            None => Plant::nominal(&task),
+        };
+        let batch = RoutedBatch::on_plant(&plant, num_envs, seed, threads, first)?;
         let mut obs = Vec::with_capacity(num_envs);
         for i in 0..num_envs {
             let mapper = match (o.current, o.mapper) {

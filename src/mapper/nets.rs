@@ -10,8 +10,9 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::dataset::X_DIM;
-use super::frozen::{Dense, FrozenBlock, FrozenCore, FrozenNet, Norm};
+use super::frozen::{FrozenBlock, FrozenCore, FrozenNet};
 use super::kind::{InvalidModel, LearnedKind};
+use crate::nn::host::{dense, Norm};
 use crate::nn::{causal_softmax, elu, gelu, FusedGru, FusedGruConfig};
 
 /// Architecture of a learned mapper (stored in `model.json`).
@@ -277,17 +278,6 @@ impl Net {
         self.skip_bias = Param::from_tensor(crate::nn::tensor3(bias.to_vec(), [1, 1, 6], &dev));
         self
     }
-}
-
-fn dense(l: &Linear) -> Dense {
-    let w = l.weight.val();
-    let [d_in, d_out] = w.dims();
-    Dense::new(
-        crate::nn::to_vec(w),
-        l.bias.as_ref().map(|b| crate::nn::to_vec(b.val())),
-        d_in,
-        d_out,
-    )
 }
 
 fn norm(l: &LayerNorm) -> Norm {

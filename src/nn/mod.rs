@@ -8,6 +8,7 @@ mod checkpoint;
 mod ema;
 pub mod fused;
 mod gru;
+pub mod host;
 mod io;
 mod parallel;
 

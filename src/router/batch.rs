@@ -5,8 +5,8 @@
 use super::rule::{Decision, End, RouterState, Signals};
 use super::RouterError;
 use crate::config::Config;
-use crate::robot::{Joints, RobotModel};
-use crate::sim::{BatchEnv, Env};
+use crate::robot::Joints;
+use crate::sim::{BatchEnv, Env, Plant};
 use crate::task::{reposition_start, task_config, Episode, Stage, TaskGeometry, TaskState};
 
 /// One finished routed episode.
@@ -95,11 +95,29 @@ impl RoutedBatch {
         threads: usize,
         first: u64,
     ) -> Result<Self, RouterError> {
-        let cfg = task_config(cfg);
-        let model = RobotModel::builtin(cfg.robot.model);
-        let geom = TaskGeometry::new(&cfg, &model);
+        Self::on_plant(
+            &Plant::nominal(&task_config(cfg)),
+            num_envs,
+            seed,
+            threads,
+            first,
+        )
+    }
+
+    /// As [`RoutedBatch::starting_at`] on `plant` (whose configuration must already be the
+    /// task's, [`task_config`]): the nominal simulator or a hardware twin. The episodes (box,
+    /// start pose, randomization) are the same on either; only the arm's physics differ.
+    pub fn on_plant(
+        plant: &Plant,
+        num_envs: usize,
+        seed: u64,
+        threads: usize,
+        first: u64,
+    ) -> Result<Self, RouterError> {
+        let cfg = plant.cfg.clone();
+        let geom = TaskGeometry::new(&cfg, &plant.model);
         let seeds: Vec<u64> = (0..num_envs as u64).collect();
-        let batch = BatchEnv::new(&cfg, &seeds, threads)?;
+        let batch = BatchEnv::with_plant(plant, &seeds, threads)?;
         let mut me = RoutedBatch {
             cfg,
             geom,

@@ -8,9 +8,11 @@ use serde::Serialize;
 use super::batch::{RoutedBatch, RoutedFinished};
 use super::rule::End;
 use super::RouterError;
+use crate::actuator::Effects;
 use crate::config::Config;
 use crate::robot::Joints;
-use crate::task::{Stage, TeacherPolicy};
+use crate::sim::Plant;
+use crate::task::{task_config, Stage, TeacherPolicy};
 
 /// What to evaluate the routed teachers on.
 #[derive(Debug, Clone)]
@@ -22,6 +24,8 @@ pub struct RouteJob<'a> {
     pub seed: u64,
     /// Simulation threads (0 = all cores).
     pub threads: usize,
+    /// `Some`: run on the hardware twin with these effects instead of the nominal simulator.
+    pub twin: Option<&'a Effects>,
 }
 
 /// Fractions of episodes that completed each stage.
@@ -97,7 +101,12 @@ pub fn route(
     let names: [String; 3] = std::array::from_fn(|k| teachers[k].name());
     let mut teachers = teachers;
     let n = job.num_envs.min(job.episodes).max(1);
-    let mut batch = RoutedBatch::new(job.cfg, n, job.seed, job.threads)?;
+    let task = task_config(job.cfg);
+    let plant = match job.twin {
+        Some(fx) => crate::twin::plant(&task, fx),
+        None => Plant::nominal(&task),
+    };
+    let mut batch = RoutedBatch::on_plant(&plant, n, job.seed, job.threads, 0)?;
     let mut done: Vec<Option<RoutedFinished>> = vec![None; job.episodes];
     let mut count = 0;
     while count < job.episodes {

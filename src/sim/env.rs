@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
+use super::actuation::{Actuation, Plant};
 use super::contact::BoxContacts;
 use super::params::EpisodeParams;
 use super::world::SimWorld;
@@ -22,6 +23,9 @@ pub struct PhysicsSample {
     pub q: Joints,
     pub qd: Joints,
     pub tau: Joints,
+    /// The motor current the hardware measures (A): τ^sim / k_drive on the nominal simulator,
+    /// the actuation's measurement on a twin.
+    pub current: Joints,
 }
 
 /// What a policy step returns: the state after its last physics step.
@@ -100,6 +104,8 @@ pub struct Env {
     last_action: Joints,
     steps: u64,
     physics: Vec<PhysicsSample>,
+    actuation: Option<Box<dyn Actuation>>,
+    k_drive: Joints,
 }
 
 impl Env {
@@ -115,7 +121,26 @@ impl Env {
         model: &RobotModel,
         params: EpisodeParams,
     ) -> Result<Self, SimError> {
-        let world = SimWorld::new(cfg, model, params)?;
+        Self::build(cfg, model, params, None)
+    }
+
+    /// An env of `plant` (the nominal simulator or a twin) with these episode parameters.
+    pub fn with_plant(plant: &Plant, params: EpisodeParams) -> Result<Self, SimError> {
+        let act = plant.actuation.as_ref().map(|make| make());
+        Self::build(&plant.cfg, &plant.model, params, act)
+    }
+
+    fn build(
+        cfg: &Config,
+        model: &RobotModel,
+        mut params: EpisodeParams,
+        mut actuation: Option<Box<dyn Actuation>>,
+    ) -> Result<Self, SimError> {
+        let q0 = cfg.sim.home_q;
+        if let Some(a) = actuation.as_mut() {
+            a.start(&mut params, &q0);
+        }
+        let world = SimWorld::new_at(cfg, model, params, &q0)?;
         let decimation = cfg.sim.decimation();
         Ok(Env {
             cfg: cfg.clone(),
@@ -125,7 +150,14 @@ impl Env {
             last_action: [0.0; DOF],
             steps: 0,
             physics: Vec::with_capacity(decimation),
+            actuation,
+            k_drive: crate::actuator::drive_gains(cfg.robot.model),
         })
+    }
+
+    /// Whether actuator effects run between the command and the engine (a twin).
+    pub fn is_actuated(&self) -> bool {
+        self.actuation.is_some()
     }
 
     /// Start a new episode: parameters drawn from `seed`, scene rebuilt (cheaper than cloning).
@@ -145,7 +177,10 @@ impl Env {
     }
 
     /// Start an episode with these parameters and the arm at rest at `q0`.
-    pub fn reset_with(&mut self, params: EpisodeParams, q0: &Joints) -> Result<(), SimError> {
+    pub fn reset_with(&mut self, mut params: EpisodeParams, q0: &Joints) -> Result<(), SimError> {
+        if let Some(a) = self.actuation.as_mut() {
+            a.start(&mut params, q0);
+        }
         self.world = SimWorld::new_at(&self.cfg, &self.model, params.clone(), q0)?;
         self.pending.clear();
         self.last_action = [0.0; DOF];
@@ -195,15 +230,36 @@ impl Env {
         for k in 1..=n {
             let frac = k as f64 / n as f64;
             let tq: Joints = std::array::from_fn(|i| start[i] + frac * s * exec[i]);
-            self.world.set_joint_targets(&tq, &qd_ff);
-            self.world.step();
+            let current = match self.actuation.as_mut() {
+                Some(act) => {
+                    act.drive(&mut self.world, &tq, &qd_ff);
+                    self.world.step();
+                    act.measure(&self.world)
+                }
+                None => {
+                    self.world.set_joint_targets(&tq, &qd_ff);
+                    self.world.step();
+                    let tau = self.world.tau();
+                    std::array::from_fn(|j| tau[j] / self.k_drive[j])
+                }
+            };
+            let (target_q, target_qd) = if self.actuation.is_some() {
+                // The command as sent, not the link-side target the effects made of it.
+                let lim = &self.model.joints;
+                let tq: Joints =
+                    std::array::from_fn(|j| tq[j].clamp(lim[j].limits.lower, lim[j].limits.upper));
+                (tq, qd_ff)
+            } else {
+                (*self.world.target_q(), *self.world.target_qd())
+            };
             self.physics.push(PhysicsSample {
                 time: self.world.time(),
-                target_q: *self.world.target_q(),
-                target_qd: *self.world.target_qd(),
+                target_q,
+                target_qd,
                 q: *self.world.q(),
                 qd: *self.world.qd(),
                 tau: *self.world.tau(),
+                current,
             });
         }
         self.last_action = exec;
@@ -256,14 +312,19 @@ pub struct BatchEnv {
 impl BatchEnv {
     /// `threads` = 0 uses rayon's default (all cores).
     pub fn new(cfg: &Config, seeds: &[u64], threads: usize) -> Result<Self, SimError> {
+        Self::with_plant(&Plant::nominal(cfg), seeds, threads)
+    }
+
+    /// A batch of `plant`'s environments (the nominal simulator or a twin).
+    pub fn with_plant(plant: &Plant, seeds: &[u64], threads: usize) -> Result<Self, SimError> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()?;
-        let model = RobotModel::builtin(cfg.robot.model);
+        let cfg = &plant.cfg;
         let envs = pool.install(|| {
             seeds
                 .par_iter()
-                .map(|s| Env::with_params(cfg, &model, EpisodeParams::draw(cfg, *s)))
+                .map(|s| Env::with_plant(plant, EpisodeParams::draw(cfg, *s)))
                 .collect::<Result<Vec<_>, _>>()
         })?;
         Ok(BatchEnv { envs, pool })

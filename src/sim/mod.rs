@@ -2,6 +2,7 @@
 //! under a 30 Hz policy interface, domain randomization and a batch of parallel envs. It knows
 //! nothing of stages or rewards (that is `task`).
 
+mod actuation;
 pub mod bench;
 mod contact;
 mod convert;
@@ -12,6 +13,7 @@ mod rollout;
 mod scripted;
 mod world;
 
+pub use actuation::{Actuation, ActuationFactory, Plant};
 pub use contact::{BoxContacts, ContactForce, Region};
 pub use convert::{iso_from_rapier, iso_to_rapier};
 pub use env::{BatchEnv, Env, PhysicsSample, SimSnapshot, StepOut};

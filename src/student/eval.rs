@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use super::model::StudentNet;
 use super::train::{StudentError, StudentSpec};
+use crate::actuator::Effects;
 use crate::config::Config;
 use crate::demos::{CurrentMode, ObservedBatch, ObservedError, ObserverSettings};
 use crate::robot::Joints;
@@ -36,6 +37,9 @@ pub struct StudentEvalJob<'a> {
     pub threads: usize,
     /// Overrides the mapper folder the student names (mapped current).
     pub mapper: Option<PathBuf>,
+    /// `Some`: run on the hardware twin with these effects; the student then receives the
+    /// twin's measured current (never the mapper), normalised with its own statistics.
+    pub twin: Option<&'a Effects>,
 }
 
 /// `calm eval --policy STUDENT --json`: the routed report, plus how often the stage head
@@ -44,7 +48,12 @@ pub struct StudentEvalJob<'a> {
 pub struct StudentReport {
     #[serde(flatten)]
     pub report: RouteReport,
+    /// The current channel the student was trained with.
     pub current: CurrentMode,
+    /// The current channel it received here (`measured` on the twin).
+    pub current_given: CurrentMode,
+    /// "sim" or "twin".
+    pub hardware: String,
     pub stage_head_accuracy: Option<f64>,
 }
 
@@ -89,10 +98,16 @@ pub fn evaluate_student(
         .mapper
         .clone()
         .or_else(|| spec.mapper.as_ref().map(PathBuf::from));
+    let given = if job.twin.is_some() {
+        CurrentMode::Measured
+    } else {
+        spec.current
+    };
     let settings = ObserverSettings {
-        current: spec.current,
+        current: given,
         mapper: mapper_dir.as_deref(),
         latency: job.cfg.demos.pose_latency_steps,
+        twin: job.twin,
     };
     let mut ob = ObservedBatch::new(job.cfg, n, job.seed, job.threads, 0, settings)?;
     let mut hist = vec![ObsHistory::new(); n];
@@ -132,6 +147,8 @@ pub fn evaluate_student(
     Ok(StudentReport {
         report: report(&all, names, job.seed, t0.elapsed().as_secs_f64()),
         current: spec.current,
+        current_given: given,
+        hardware: if job.twin.is_some() { "twin" } else { "sim" }.into(),
         stage_head_accuracy: spec.stage_head.then(|| agree as f64 / judged.max(1) as f64),
     })
 }

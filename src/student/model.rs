@@ -27,6 +27,17 @@ pub struct StudentArch {
 }
 
 impl StudentArch {
+    /// The sizes of a config's `[student]` section.
+    pub fn from_section(s: &crate::config::StudentSection) -> Self {
+        StudentArch {
+            encoder: s.encoder,
+            hidden: s.hidden,
+            layers: s.layers,
+            action_head: s.action_head.clone(),
+            stage_head: s.stage_head.clone(),
+        }
+    }
+
     pub fn validate(&self) -> Result<(), super::StudentError> {
         if self.encoder == 0
             || self.hidden == 0
@@ -70,7 +81,29 @@ pub struct StudentNet {
     stage_out: Linear,
 }
 
+/// The student's layers, borrowed (for freezing).
+pub(crate) struct Parts<'a> {
+    pub encoder: &'a Linear,
+    pub act: &'a [Linear],
+    pub act_out: &'a Linear,
+    pub stage: &'a [Linear],
+    pub stage_out: &'a Linear,
+}
+
 impl StudentNet {
+    pub(crate) fn gru(&self) -> &FusedGru {
+        &self.gru
+    }
+    pub(crate) fn parts(&self) -> Parts<'_> {
+        Parts {
+            encoder: &self.encoder,
+            act: &self.act,
+            act_out: &self.act_out,
+            stage: &self.stage,
+            stage_out: &self.stage_out,
+        }
+    }
+
     /// `x` [B, K, 34] normalised histories → (actions [B, 6] in (−1, 1), stage logits [B, 3]).
     pub fn forward(&self, x: Tensor<3>) -> (Tensor<2>, Tensor<2>) {
         let [b, k, c] = x.dims();

@@ -119,7 +119,7 @@ impl Windows {
 }
 
 /// The loss of a batch: stage-weighted action MSE plus `stage_weight` × cross-entropy.
-fn loss(
+pub(super) fn loss(
     net: &StudentNet,
     x: Tensor<3>,
     y: Tensor<2>,

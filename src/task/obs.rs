@@ -106,6 +106,8 @@ impl Default for ObsHistory {
     }
 }
 
+static ZERO_ROW: [f32; OBS_D] = [0.0; OBS_D];
+
 impl ObsHistory {
     pub fn new() -> Self {
         ObsHistory {
@@ -127,6 +129,17 @@ impl ObsHistory {
             self.rows[self.head] = o;
             self.head = (self.head + 1) % HISTORY_K;
         }
+    }
+    /// The K rows, oldest first (zeros before the first push); no allocation.
+    pub fn oldest_first(&self) -> impl Iterator<Item = &[f32; OBS_D]> + '_ {
+        let zero: &[f32; OBS_D] = &ZERO_ROW;
+        (0..HISTORY_K).map(move |i| {
+            if self.filled {
+                &self.rows[(self.head + i) % HISTORY_K]
+            } else {
+                zero
+            }
+        })
     }
     /// `[K · 34]`, oldest first; `None` before the first push.
     pub fn flatten(&self) -> Option<Vec<f32>> {

@@ -13,6 +13,8 @@
 //! - measured current: `torque_constant` (I = τ_motor / (k_drive·scale)), `current_lag`
 //!   (first-order lag), `current_noise` (white noise, then quantisation).
 
+use std::sync::Arc;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -24,7 +26,7 @@ use crate::actuator::{drive_gains, EffectKind as K, Effects};
 use crate::config::Config;
 use crate::hardware::{CheckedCommand, Hardware, HardwareError, HardwareState};
 use crate::robot::{Joints, Payload, RobotModel, DOF};
-use crate::sim::{EpisodeParams, SimError, SimWorld};
+use crate::sim::{Actuation, EpisodeParams, Plant, SimError, SimWorld};
 
 /// Per-joint effect parameters resolved from an effects file.
 #[derive(Debug, Clone, PartialEq)]
@@ -94,83 +96,81 @@ pub fn twin_config(cfg: &Config, effects: &Effects) -> Config {
     c
 }
 
-pub struct Twin {
-    world: SimWorld,
+/// The twin's actuator effects around the engine, for any scene: the free-space [`Twin`]
+/// behind `Hardware`, and the task environments of `calm eval --hardware twin`.
+#[derive(Clone)]
+pub struct TwinActuation {
     fx: Resolved,
     k_drive: Joints,
+    kp_scale: Joints,
+    kd_scale: Joints,
     delay_q: Vec<DelayLine>,
     delay_qd: Vec<DelayLine>,
     backlash: Vec<Backlash>,
     lag: Vec<FirstOrderLag>,
     rng: ChaCha8Rng,
-    effects: Effects,
     dt: f64,
 }
 
-impl Twin {
-    /// A twin of `cfg`'s robot and scene with `effects`, its noise seeded by `seed`.
-    pub fn new(cfg: &Config, effects: Effects, seed: u64) -> Result<Self, SimError> {
-        let base = RobotModel::builtin(cfg.robot.model);
-        let model = twin_model(&base, &effects);
-        let tcfg = twin_config(cfg, &effects);
-        let mut params = EpisodeParams::nominal(&tcfg, seed);
-        let kp = effects.per_joint(K::ControllerGains, "kp_scale", 1.0);
-        let kd = effects.per_joint(K::ControllerGains, "kd_scale", 1.0);
-        for j in 0..DOF {
-            params.kp[j] *= kp[j];
-            params.kd[j] *= kd[j];
-        }
-        let world = SimWorld::new(&tcfg, &model, params)?;
-        let fx = resolve(&effects);
+impl TwinActuation {
+    /// The effects of `effects` on `cfg`'s robot, their states at rest at `q0`, noise from `seed`.
+    pub fn new(cfg: &Config, effects: &Effects, q0: &Joints, seed: u64) -> Self {
+        let fx = resolve(effects);
         let dt = cfg.sim.dt();
-        let q0 = cfg.sim.home_q;
-        Ok(Twin {
+        let mut a = TwinActuation {
             k_drive: drive_gains(cfg.robot.model),
-            delay_q: (0..DOF)
-                .map(|j| DelayLine::new(fx.delay[j], dt, q0[j]))
-                .collect(),
-            delay_qd: (0..DOF)
-                .map(|j| DelayLine::new(fx.delay[j], dt, 0.0))
-                .collect(),
-            backlash: (0..DOF)
-                .map(|j| Backlash::new(fx.backlash[j], q0[j]))
-                .collect(),
-            lag: (0..DOF)
-                .map(|j| FirstOrderLag::new(fx.lag[j], dt))
-                .collect(),
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7475_7769_6e00),
-            world,
+            kp_scale: effects.per_joint(K::ControllerGains, "kp_scale", 1.0),
+            kd_scale: effects.per_joint(K::ControllerGains, "kd_scale", 1.0),
+            delay_q: vec![],
+            delay_qd: vec![],
+            backlash: vec![],
+            lag: vec![],
+            rng: ChaCha8Rng::seed_from_u64(0),
             fx,
-            effects,
             dt,
-        })
+        };
+        a.reset(q0, seed);
+        a
     }
 
-    pub fn world(&self) -> &SimWorld {
-        &self.world
+    fn reset(&mut self, q0: &Joints, seed: u64) {
+        let (fx, dt) = (&self.fx, self.dt);
+        self.delay_q = (0..DOF)
+            .map(|j| DelayLine::new(fx.delay[j], dt, q0[j]))
+            .collect();
+        self.delay_qd = (0..DOF)
+            .map(|j| DelayLine::new(fx.delay[j], dt, 0.0))
+            .collect();
+        self.backlash = (0..DOF)
+            .map(|j| Backlash::new(fx.backlash[j], q0[j]))
+            .collect();
+        self.lag = (0..DOF)
+            .map(|j| FirstOrderLag::new(fx.lag[j], dt))
+            .collect();
+        self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7475_7769_6e00);
     }
-    pub fn effects(&self) -> &Effects {
-        &self.effects
-    }
-    pub fn drive_gains(&self) -> &Joints {
-        &self.k_drive
+
+    /// The twin's own PD gains from the episode's.
+    fn scale_gains(&self, params: &mut EpisodeParams) {
+        for j in 0..DOF {
+            params.kp[j] *= self.kp_scale[j];
+            params.kd[j] *= self.kd_scale[j];
+        }
     }
 }
 
-impl Hardware for Twin {
-    fn name(&self) -> &str {
-        "twin"
-    }
-    fn period(&self) -> f64 {
-        self.dt
+impl Actuation for TwinActuation {
+    fn start(&mut self, params: &mut EpisodeParams, q0: &Joints) {
+        self.scale_gains(params);
+        self.reset(q0, params.seed);
     }
 
-    fn apply(&mut self, cmd: &CheckedCommand) -> Result<HardwareState, HardwareError> {
+    fn drive(&mut self, world: &mut SimWorld, q: &Joints, qd: &Joints) {
         let mut tq = [0.0; DOF];
         let mut tqd = [0.0; DOF];
         for j in 0..DOF {
-            let qc = self.delay_q[j].push(cmd.q[j]);
-            let qdc = self.delay_qd[j].push(cmd.qd[j]);
+            let qc = self.delay_q[j].push(q[j]);
+            let qdc = self.delay_qd[j].push(qd[j]);
             let (ql, engaged) = if self.fx.backlash[j] > 0.0 {
                 self.backlash[j].update(qc)
             } else {
@@ -179,22 +179,24 @@ impl Hardware for Twin {
             tq[j] = ql;
             tqd[j] = if engaged { qdc } else { 0.0 };
         }
-        self.world.set_joint_targets(&tq, &tqd);
-        let q = *self.world.q();
-        let qd = *self.world.qd();
-        let tau_prev = *self.world.tau();
+        world.set_joint_targets(&tq, &tqd);
+        let q = *world.q();
+        let qd = *world.qd();
+        let tau_prev = *world.tau();
         let dry: Joints = std::array::from_fn(|j| {
             let s = self.fx.stribeck[j]
                 .map(|(st, sc, v)| stribeck_magnitude(qd[j], st, sc, v))
                 .unwrap_or(0.0);
             self.fx.coulomb[j] + s + self.fx.load[j] * tau_prev[j].abs()
         });
-        self.world.set_dry_friction(&dry);
+        world.set_dry_friction(&dry);
         let dist: Joints =
             std::array::from_fn(|j| ripple(q[j], self.fx.ripple[j].0, self.fx.ripple[j].1));
-        self.world.set_disturbance(&dist);
-        self.world.step();
-        let tau = *self.world.tau();
+        world.set_disturbance(&dist);
+    }
+
+    fn measure(&mut self, world: &SimWorld) -> Joints {
+        let tau = *world.tau();
         let mut current = [0.0; DOF];
         for j in 0..DOF {
             let raw = tau[j] / (self.k_drive[j] * self.fx.kt_scale[j]);
@@ -207,6 +209,78 @@ impl Hardware for Twin {
             };
             current[j] = quantize(noisy, quantum);
         }
+        current
+    }
+}
+
+/// The twin of `cfg`'s robot with `effects` as a [`Plant`]: environments built from it run the
+/// task scene (table, box, randomization) with the twin's body parameters, gains and actuator
+/// effects, and measure the twin's current.
+pub fn plant(cfg: &Config, effects: &Effects) -> Plant {
+    let base = RobotModel::builtin(cfg.robot.model);
+    let model = twin_model(&base, effects);
+    let tcfg = twin_config(cfg, effects);
+    let (c, fx) = (tcfg.clone(), effects.clone());
+    Plant {
+        cfg: tcfg,
+        model,
+        actuation: Some(Arc::new(move || {
+            Box::new(TwinActuation::new(&c, &fx, &c.sim.home_q, 0)) as Box<dyn Actuation>
+        })),
+        name: "twin".into(),
+    }
+}
+
+/// The twin behind the `Hardware` trait, in the scene of `cfg` (free space for current
+/// collection and gap replays).
+pub struct Twin {
+    world: SimWorld,
+    act: TwinActuation,
+    effects: Effects,
+    dt: f64,
+}
+
+impl Twin {
+    /// A twin of `cfg`'s robot and scene with `effects`, its noise seeded by `seed`.
+    pub fn new(cfg: &Config, effects: Effects, seed: u64) -> Result<Self, SimError> {
+        let base = RobotModel::builtin(cfg.robot.model);
+        let model = twin_model(&base, &effects);
+        let tcfg = twin_config(cfg, &effects);
+        let mut params = EpisodeParams::nominal(&tcfg, seed);
+        let act = TwinActuation::new(cfg, &effects, &cfg.sim.home_q, seed);
+        act.scale_gains(&mut params);
+        let world = SimWorld::new(&tcfg, &model, params)?;
+        Ok(Twin {
+            world,
+            act,
+            effects,
+            dt: cfg.sim.dt(),
+        })
+    }
+
+    pub fn world(&self) -> &SimWorld {
+        &self.world
+    }
+    pub fn effects(&self) -> &Effects {
+        &self.effects
+    }
+    pub fn drive_gains(&self) -> &Joints {
+        &self.act.k_drive
+    }
+}
+
+impl Hardware for Twin {
+    fn name(&self) -> &str {
+        "twin"
+    }
+    fn period(&self) -> f64 {
+        self.dt
+    }
+
+    fn apply(&mut self, cmd: &CheckedCommand) -> Result<HardwareState, HardwareError> {
+        self.act.drive(&mut self.world, &cmd.q, &cmd.qd);
+        self.world.step();
+        let current = self.act.measure(&self.world);
         Ok(HardwareState {
             time: self.world.time(),
             q: *self.world.q(),

@@ -27,6 +27,7 @@ fn routed_shipped_teachers_lift_the_box_and_the_result_does_not_depend_on_the_ba
             num_envs: envs,
             seed: 3,
             threads: 1,
+            twin: None,
         };
         route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |_| {}).unwrap()
     };
@@ -73,6 +74,7 @@ fn scripted_controllers_route_too_and_a_nan_action_is_an_error() {
         num_envs: 2,
         seed: 0,
         threads: 1,
+        twin: None,
     };
     let e = route(job, [&mut r, &mut g, &mut l], |_| {}).unwrap_err();
     assert!(e.to_string().contains("not finite"), "{e}");

@@ -229,3 +229,65 @@ fn anchor_lag_takes_positions_relative_to_an_earlier_row() {
     // The anchor row's own q^sim is zero.
     assert!((0..6).all(|j| out[(H - 5) * X_DIM + 12 + j].abs() < 1e-6));
 }
+
+/// The frozen student (deploy path) gives burn's actions and stage logits on the same history,
+/// and allocates nothing per step.
+#[test]
+fn the_frozen_student_matches_burn_and_allocates_nothing_per_step() {
+    use calm::demos::CurrentMode;
+    use calm::student::{act_on, StudentArch, StudentSpec, STUDENT_FORMAT};
+    use calm::task::{ObsHistory, HISTORY_K, OBS_D};
+    let dev = calm::nn::cpu();
+    for (layers, hidden) in [(1, 16), (2, 40)] {
+        let arch = StudentArch {
+            encoder: 24,
+            hidden,
+            layers,
+            action_head: vec![20, 17],
+            stage_head: vec![12],
+        };
+        let net = arch.init(&dev);
+        let spec = StudentSpec {
+            format: STUDENT_FORMAT.into(),
+            arch,
+            stage_head: true,
+            history: HISTORY_K,
+            obs_dim: OBS_D,
+            current: CurrentMode::Measured,
+            mapper: None,
+            obs_mean: (0..OBS_D).map(|c| 0.1 * c as f64).collect(),
+            obs_std: (0..OBS_D).map(|c| 0.5 + 0.05 * c as f64).collect(),
+            demos: "test".into(),
+        };
+        let mut frozen = net.to_frozen(&spec);
+        let mut hist = ObsHistory::new();
+        let row = |k: usize| -> [f32; OBS_D] {
+            std::array::from_fn(|c| ((k * 7 + c * 3) as f32 * 0.37).sin() * (1.0 + c as f32 * 0.1))
+        };
+        for k in 0..HISTORY_K + 5 {
+            hist.push(row(k));
+        }
+        let want = act_on(&net, &spec, std::slice::from_ref(&hist));
+        let got = frozen.step(&hist);
+        for j in 0..6 {
+            assert!(
+                (got.action[j] - want.0[0][j]).abs() < 1e-4,
+                "{got:?} vs {want:?}"
+            );
+        }
+        for j in 0..3 {
+            assert!(
+                (got.stage_logits[j] - want.1[j]).abs() < 1e-4,
+                "{got:?} vs {want:?}"
+            );
+        }
+        let (n, _) = allocations(|| {
+            for k in 0..16 {
+                hist.push(row(100 + k));
+                let s = frozen.step(&hist);
+                assert!(s.action.iter().all(|v| v.is_finite() && v.abs() < 1.0));
+            }
+        });
+        assert_eq!(n, 0, "{n} allocations in 16 frozen student steps");
+    }
+}

@@ -150,16 +150,38 @@ fn slow_a_killed_student_training_resumes_onto_the_same_trajectory() {
     }
     assert!(v["reached"]["lift"].is_number() && v["conditional"]["r_to_g"].is_number());
     assert!(v["failures"]["unsafe"].is_object());
-    // The twin closed loop is refused with the reason, not faked.
+    assert_eq!(v["hardware"], "sim");
+    // On the twin the student gets the twin's measured current, whatever it was trained with.
     let o = calm(&[
         "eval",
         "--policy",
         out.to_str().unwrap(),
         "--hardware",
         "twin",
+        "--episodes",
+        "2",
+        "--envs",
+        "2",
+        "--threads",
+        "1",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(t["hardware"], "twin");
+    assert_eq!(t["current"], "nominal");
+    assert_eq!(t["current_given"], "measured");
+    assert_eq!(t["episodes"], 2);
+    // --effects without a twin is a mistake, said before anything runs.
+    let o = calm(&[
+        "eval",
+        "--policy",
+        out.to_str().unwrap(),
+        "--effects",
+        "configs/effects/none.toml",
     ]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("not built yet"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--effects"));
     let text = std::fs::read_to_string(out.join("student.json")).unwrap();
     std::fs::write(
         out.join("student.json"),
@@ -217,6 +239,7 @@ fn slow_dagger_rounds_aggregate_teacher_labels_and_continue_where_they_stopped()
         betas,
         episodes_per_round: 2,
         epochs_per_round: 1,
+        select_episodes: 2,
         seed: 0,
         num_envs: 2,
         threads: 1,
@@ -266,7 +289,28 @@ fn slow_dagger_rounds_aggregate_teacher_labels_and_continue_where_they_stopped()
         DemoSet::load(&out.join("round-2")).unwrap().episodes.len(),
         2
     );
-    assert!(two.student.ends_with("student-2"));
+    assert!(two.last_student.ends_with("student-2"));
+    // The result is the round whose student did best on the selection episodes.
+    let scores: Vec<f64> = two
+        .rounds
+        .iter()
+        .map(|r| r.selection_success.unwrap())
+        .collect();
+    let best = if scores[0] >= scores[1] { 1 } else { 2 };
+    assert!(
+        two.student.ends_with(&format!("student-{best}")),
+        "{scores:?} {}",
+        two.student
+    );
+    // Resuming with another β for a finished round is refused, naming the round's file.
+    let e = calm::dagger::dagger(
+        &job(vec![0.5, 0.0]),
+        [r.as_mut(), g.as_mut(), l.as_mut()],
+        |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("round-1/round.json") && e.contains("β 1"), "{e}");
     // β outside [0, 1] is refused.
     let e = calm::dagger::dagger(
         &job(vec![1.5]),

@@ -299,3 +299,71 @@ fn current_noise_has_the_configured_std_and_quantum() {
         );
     }
 }
+
+/// The same episode stepped on the nominal simulator and on a twin plant.
+fn task_pair(
+    fx: &Effects,
+    steps: usize,
+) -> (Vec<calm::sim::PhysicsSample>, Vec<calm::sim::PhysicsSample>) {
+    use calm::sim::{Env, Plant};
+    let cfg = Config::profile("quick").unwrap();
+    let params = EpisodeParams::draw(&cfg, 11);
+    let mut sim = Env::with_plant(&Plant::nominal(&cfg), params.clone()).unwrap();
+    let mut tw = Env::with_plant(&calm::twin::plant(&cfg, fx), params).unwrap();
+    assert!(!sim.is_actuated() && tw.is_actuated());
+    let (mut a, mut b) = (vec![], vec![]);
+    for k in 0..steps {
+        let act: [f64; 6] = std::array::from_fn(|j| 0.5 * ((k as f64) * 0.2 + j as f64).sin());
+        sim.step(&act).unwrap();
+        tw.step(&act).unwrap();
+        a.extend_from_slice(sim.physics_samples());
+        b.extend_from_slice(tw.physics_samples());
+    }
+    (a, b)
+}
+
+#[test]
+fn a_twin_plant_with_no_effects_runs_the_task_scene_exactly_as_the_simulator() {
+    let (sim, tw) = task_pair(&effects("none"), 40);
+    let k = drive_gains(ModelName::Ur7e);
+    for (p, q) in sim.iter().zip(&tw) {
+        for j in 0..6 {
+            assert!(
+                (p.q[j] - q.q[j]).abs() < 1e-12,
+                "q{j}: {} vs {}",
+                p.q[j],
+                q.q[j]
+            );
+            assert!((p.current[j] - p.tau[j] / k[j]).abs() < 1e-12);
+            assert!((p.current[j] - q.current[j]).abs() < 1e-9);
+            assert_eq!(p.target_q[j], q.target_q[j]);
+        }
+    }
+}
+
+#[test]
+fn a_twin_plant_measures_the_current_through_its_effects() {
+    // Torque constant: the measured current is τ / (k·scale) while the motion is unchanged.
+    let fx = effects("torque_constant");
+    let scale = fx.per_joint(EffectKind::TorqueConstant, "scale", 1.0);
+    let (_, tw) = task_pair(&fx, 40);
+    let k = drive_gains(ModelName::Ur7e);
+    for q in &tw {
+        for j in 0..6 {
+            assert!((q.current[j] - q.tau[j] / (k[j] * scale[j])).abs() < 1e-9);
+        }
+    }
+    // Delay: the twin's joints follow the same commands later than the simulator's.
+    let (sim, tw) = task_pair(&effects("delay"), 40);
+    let moved = |s: &[calm::sim::PhysicsSample]| {
+        s.iter()
+            .position(|p| (p.q[0] - s[0].q[0]).abs() > 1e-3)
+            .unwrap()
+    };
+    assert!(
+        moved(&tw) > moved(&sim),
+        "{} vs {}",
+        moved(&tw),
+        moved(&sim)
+    );
+}

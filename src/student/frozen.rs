@@ -1,0 +1,198 @@
+//! The student without burn, for the deploy loop and `calm bench student`: the weights copied
+//! out once into flat buffers, o^D normalised with the student's statistics, and the forward of
+//! one K-step history over scratch sized once — no allocation per step, the calling thread
+//! only. The maths is [`StudentNet::forward`]'s (ELU encoder and heads, PyTorch-order GRU,
+//! tanh actions); a test checks the two agree.
+
+use super::model::StudentNet;
+use super::train::StudentSpec;
+use crate::nn::host::{elu, gru_layer, has_avx2, tanh, Dense, Isa};
+use crate::task::{ObsHistory, OBS_D};
+
+/// One frozen student for histories of `history` steps.
+#[derive(Debug, Clone)]
+pub struct FrozenStudent {
+    encoder: Dense,
+    ih: Vec<Dense>,
+    hh: Vec<Dense>,
+    act: Vec<Dense>,
+    act_out: Dense,
+    stage: Vec<Dense>,
+    stage_out: Dense,
+    mean: [f64; OBS_D],
+    inv_std: [f64; OBS_D],
+    history: usize,
+    s: Scratch,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    x: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    proj: Vec<f32>,
+    hproj: Vec<f32>,
+    h: Vec<f32>,
+    u: Vec<f32>,
+    v: Vec<f32>,
+}
+
+/// What one deploy step gives: the action in (−1, 1) and the stage logits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StudentStep {
+    pub action: [f64; 6],
+    pub stage_logits: [f32; 3],
+}
+
+impl StudentNet {
+    /// The student as a burn-free [`FrozenStudent`] with `spec`'s normalisation.
+    pub fn to_frozen(&self, spec: &StudentSpec) -> FrozenStudent {
+        let d = crate::nn::host::dense;
+        let (ih, hh) = self.gru().linears();
+        let parts = self.parts();
+        FrozenStudent::new(
+            d(parts.encoder),
+            ih.iter().map(d).collect(),
+            hh.iter().map(d).collect(),
+            (parts.act.iter().map(d).collect(), d(parts.act_out)),
+            (parts.stage.iter().map(d).collect(), d(parts.stage_out)),
+            spec,
+        )
+    }
+}
+
+impl FrozenStudent {
+    fn new(
+        encoder: Dense,
+        ih: Vec<Dense>,
+        hh: Vec<Dense>,
+        act: (Vec<Dense>, Dense),
+        stage: (Vec<Dense>, Dense),
+        spec: &StudentSpec,
+    ) -> Self {
+        let t = spec.history;
+        let hidden = hh.first().map(|l| l.d_in).unwrap_or(encoder.d_out);
+        let widest_seq = encoder.d_out.max(hidden);
+        let head_w = act
+            .0
+            .iter()
+            .chain(&stage.0)
+            .map(|l| l.d_out)
+            .chain([hidden, 6])
+            .max()
+            .unwrap_or(hidden);
+        let s = Scratch {
+            x: vec![0.0; t * OBS_D],
+            a: vec![0.0; t * widest_seq],
+            b: vec![0.0; t * widest_seq],
+            proj: vec![0.0; t * 3 * hidden],
+            hproj: vec![0.0; 3 * hidden],
+            h: vec![0.0; hidden],
+            u: vec![0.0; head_w],
+            v: vec![0.0; head_w],
+        };
+        FrozenStudent {
+            encoder,
+            ih,
+            hh,
+            act: act.0,
+            act_out: act.1,
+            stage: stage.0,
+            stage_out: stage.1,
+            mean: std::array::from_fn(|c| spec.obs_mean[c]),
+            inv_std: std::array::from_fn(|c| 1.0 / spec.obs_std[c]),
+            history: t,
+            s,
+        }
+    }
+
+    pub fn history(&self) -> usize {
+        self.history
+    }
+
+    /// The student's step on `hist` (raw o^D rows, oldest first; an empty history reads as
+    /// zeros, as in training). Allocates nothing.
+    pub fn step(&mut self, hist: &ObsHistory) -> StudentStep {
+        let t = self.history;
+        for (i, row) in hist.oldest_first().enumerate().take(t) {
+            for c in 0..OBS_D {
+                self.s.x[i * OBS_D + c] = ((row[c] as f64 - self.mean[c]) * self.inv_std[c]) as f32;
+            }
+        }
+        self.forward_normalised()
+    }
+
+    /// The forward of the normalised history in `s.x`, on AVX2 + FMA where the CPU has them.
+    fn forward_normalised(&mut self) -> StudentStep {
+        match crate::nn::host::isa() {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU has AVX2 and FMA, the features the function is compiled for
+            // (checked by the guard).
+            Isa::Avx512 | Isa::Avx2 if has_avx2() => unsafe { self.forward_avx2() },
+            _ => self.forward_impl::<16, 4>(),
+        }
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2 and FMA (`has_avx2()`); the body is safe code compiled for them.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn forward_avx2(&mut self) -> StudentStep {
+        self.forward_impl::<16, 4>()
+    }
+
+    #[inline(always)]
+    fn forward_impl<const TC: usize, const RB: usize>(&mut self) -> StudentStep {
+        let t = self.history;
+        let s = &mut self.s;
+        // Encoder on every step at once: a = ELU(x·W + b), [t, encoder].
+        self.encoder.forward::<TC, RB>(&s.x, t, &mut s.a);
+        for v in &mut s.a[..t * self.encoder.d_out] {
+            *v = elu(*v);
+        }
+        let mut width = self.encoder.d_out;
+        for (wi, wh) in self.ih.iter().zip(&self.hh) {
+            gru_layer::<TC, RB>(
+                wi,
+                wh,
+                &s.a,
+                t,
+                &mut s.proj,
+                &mut s.hproj,
+                &mut s.h,
+                &mut s.b,
+            );
+            std::mem::swap(&mut s.a, &mut s.b);
+            width = wh.d_in;
+        }
+        let last = &s.a[(t - 1) * width..t * width];
+        let head =
+            |layers: &[Dense], out: &Dense, u: &mut Vec<f32>, v: &mut Vec<f32>, y: &mut [f32]| {
+                u[..width].copy_from_slice(last);
+                let mut w = width;
+                for l in layers {
+                    l.forward::<TC, RB>(&u[..w], 1, v);
+                    for x in &mut v[..l.d_out] {
+                        *x = elu(*x);
+                    }
+                    std::mem::swap(u, v);
+                    w = l.d_out;
+                }
+                out.forward::<TC, RB>(&u[..w], 1, y);
+            };
+        let mut a = [0.0f32; 6];
+        head(&self.act, &self.act_out, &mut s.u, &mut s.v, &mut a);
+        let mut stage_logits = [0.0f32; 3];
+        head(
+            &self.stage,
+            &self.stage_out,
+            &mut s.u,
+            &mut s.v,
+            &mut stage_logits,
+        );
+        StudentStep {
+            action: a.map(|v| tanh(v) as f64),
+            stage_logits,
+        }
+    }
+}
