@@ -18,6 +18,7 @@ pub mod record;
 pub mod report;
 pub mod robot;
 pub mod router;
+pub mod rtde;
 pub mod sim;
 pub mod student;
 pub mod task;

@@ -19,6 +19,7 @@ mod mapper;
 mod point_mass;
 mod ppo;
 mod router;
+mod rtde;
 mod sim_physics;
 mod sim_record;
 mod squeeze_lift;
