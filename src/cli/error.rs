@@ -40,6 +40,10 @@ pub enum CalmError {
     #[error(transparent)]
     Dagger(#[from] crate::dagger::DaggerError),
     #[error(transparent)]
+    Deploy(#[from] crate::deploy::DeployError),
+    #[error(transparent)]
+    Serve(#[from] crate::serve::ServeError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

@@ -6,6 +6,7 @@ mod collect;
 mod common;
 mod dagger;
 mod demos;
+mod deploy;
 mod error;
 mod eval;
 mod gap;
@@ -66,6 +67,11 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// DAgger: mixed-control rounds labelled by the teachers, aggregated, the student retrained.
     Dagger(dagger::DaggerArgs),
+    /// The hardware twin served as a UR controller (RTDE, script port, dashboard, box pose).
+    #[command(subcommand)]
+    Twin(deploy::TwinCmd),
+    /// Run the student on a UR robot (or a served twin) through RTDE, with the safety layer.
+    Deploy(deploy::DeployArgs),
     /// Benchmarks (`--json` prints one object).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -100,6 +106,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::TrainStudent(a) => student::train(a),
         Command::Eval(a) => eval::run(a),
         Command::Dagger(a) => dagger::run(a),
+        Command::Twin(cmd) => deploy::twin(cmd),
+        Command::Deploy(a) => deploy::run(a),
         Command::EvalMapper(a) => mapper::evaluate(a),
         Command::CollectCurrent(a) => collect::run_collect(a),
         Command::ImportRtdeCsv(a) => collect::run_import(a),

@@ -24,6 +24,7 @@ pub struct Config {
     pub demos: DemosSection,
     pub student: StudentSection,
     pub dagger: DaggerSection,
+    pub safety: SafetySection,
 }
 
 /// Paired current collection (`calm collect-current`): random Cartesian waypoints joined by
@@ -161,6 +162,7 @@ impl Config {
         self.demos.validate()?;
         self.student.validate()?;
         self.dagger.validate()?;
+        self.safety.validate()?;
         check::finite("robot.mount_xyz", &self.robot.mount_xyz)?;
         check::finite("robot.mount_rpy", &self.robot.mount_rpy)?;
         Ok(())
@@ -880,6 +882,54 @@ impl DaggerSection {
             return check::err(
                 "dagger.episodes_per_round",
                 "episodes_per_round and epochs_per_round must be ≥ 1",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The deploy safety layer (`calm deploy`), checked before every command sent to a robot and
+/// independent of the policy: a target outside these limits is never sent; the episode ends
+/// with a controlled stop and a logged reason instead.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySection {
+    /// Margin inside the robot model's joint position limits (rad).
+    pub position_margin: f64,
+    /// Largest commanded joint speed (rad/s): bounds the target step per control cycle.
+    pub max_joint_speed: f64,
+    /// Per-joint motor current limit (A); a measured current above it stops the episode.
+    pub max_current: [f64; 6],
+    /// The flange (TCP) and the elbow must stay inside this box, robot base frame (m).
+    pub workspace_min: [f64; 3],
+    pub workspace_max: [f64; 3],
+    /// A box pose older than this (s) stops the episode.
+    pub pose_max_age: f64,
+    /// A robot state older than this (s) stops the episode.
+    pub read_timeout: f64,
+    /// Episode time limit (s).
+    pub episode_seconds: f64,
+}
+
+impl SafetySection {
+    fn validate(&self) -> V {
+        check::non_negative("safety.position_margin", &[self.position_margin])?;
+        check::positive(
+            "safety.max_joint_speed",
+            &[
+                self.max_joint_speed,
+                self.pose_max_age,
+                self.read_timeout,
+                self.episode_seconds,
+            ],
+        )?;
+        check::positive("safety.max_current", &self.max_current)?;
+        check::finite("safety.workspace_min", &self.workspace_min)?;
+        check::finite("safety.workspace_max", &self.workspace_max)?;
+        if (0..3).any(|i| self.workspace_min[i] >= self.workspace_max[i]) {
+            return check::err(
+                "safety.workspace_min",
+                "each minimum must be below its maximum",
             );
         }
         Ok(())

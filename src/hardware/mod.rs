@@ -6,11 +6,14 @@
 //! [`CheckedCommand`], which only [`CheckedCommand::new`] makes (every value finite), and the
 //! provided [`Hardware::exchange`] is the one entry callers use. [`JointLimiter`] wraps any
 //! hardware and clamps commands into the joint limits before they reach it (the shape of
-//! openrr's `arci` joint-position limiter).
+//! openrr's `arci` joint-position limiter). The box pose of a deployment comes from a
+//! [`BoxPoseSource`] (the UDP/JSON tracker stream, [`UdpPoseSource`]).
 
 mod limiter;
+mod pose;
 
 pub use limiter::JointLimiter;
+pub use pose::{BoxPoseSource, PoseMessage, UdpPoseSource};
 
 use crate::robot::Joints;
 

@@ -179,7 +179,9 @@ impl RtdeClient {
         match self.reply(code::SETUP_INPUTS)? {
             Packet::SetupInputsReply { recipe, types } => {
                 if recipe == 0 {
-                    return Err(RtdeError::Refused(format!("input recipe {names:?}: {types:?}")));
+                    return Err(RtdeError::Refused(format!(
+                        "input recipe {names:?}: {types:?}"
+                    )));
                 }
                 Recipe::from_reply(recipe, &names, &types)
             }
@@ -225,7 +227,10 @@ impl RtdeClient {
         loop {
             while let Some((c, payload)) = self.framer.next_frame()? {
                 match self.decode(c, &payload)? {
-                    Some(Packet::Data { recipe: id, payload }) => {
+                    Some(Packet::Data {
+                        recipe: id,
+                        payload,
+                    }) => {
                         if self.version >= 2 && id != recipe.id {
                             return Err(RtdeError::Protocol(format!(
                                 "data package for recipe {id}, expected {}",
@@ -235,9 +240,7 @@ impl RtdeClient {
                         count += 1;
                         newest = Some(payload);
                     }
-                    Some(p) => {
-                        return Err(RtdeError::Protocol(format!("unexpected packet {p:?}")))
-                    }
+                    Some(p) => return Err(RtdeError::Protocol(format!("unexpected packet {p:?}"))),
                     None => {}
                 }
             }

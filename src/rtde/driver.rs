@@ -108,8 +108,9 @@ impl UrDriver {
             cfg,
         };
         d.read()?;
-        // The target starts where the arm is, before any program follows it.
-        let q = d.state.q;
+        // The target starts where the controller holds the arm (its target, not the measured
+        // position, which sags under gravity), before any program follows it.
+        let q = d.status.target_q;
         d.write(&q)?;
         if d.cfg.send_program {
             d.send_program()?;

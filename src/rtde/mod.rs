@@ -9,7 +9,7 @@ mod driver;
 mod packet;
 mod recipe;
 mod script;
-mod server;
+pub mod server;
 mod types;
 
 pub use client::{RtdeClient, StateFrame};

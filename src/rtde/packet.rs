@@ -181,7 +181,12 @@ impl Packet {
     }
 
     /// Decode a payload of type `code` sent in `dir` under protocol `version`.
-    pub fn decode(code: u8, payload: &[u8], dir: Direction, version: u16) -> Result<Packet, RtdeError> {
+    pub fn decode(
+        code: u8,
+        payload: &[u8],
+        dir: Direction,
+        version: u16,
+    ) -> Result<Packet, RtdeError> {
         use code::*;
         use Direction::*;
         let mut r = Reader::new(payload);

@@ -77,7 +77,10 @@ impl Recipe {
             )));
         }
         let mut r = Reader::new(payload);
-        self.kinds.iter().map(|k| Value::decode(*k, &mut r)).collect()
+        self.kinds
+            .iter()
+            .map(|k| Value::decode(*k, &mut r))
+            .collect()
     }
 
     /// Encode `values` (one per field, of the field's kind).

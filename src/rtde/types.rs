@@ -120,8 +120,12 @@ impl Value {
             Value::Uint64(v) => out.extend_from_slice(&v.to_be_bytes()),
             Value::Int32(v) => out.extend_from_slice(&v.to_be_bytes()),
             Value::Double(v) => out.extend_from_slice(&v.to_be_bytes()),
-            Value::Vector3d(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
-            Value::Vector6d(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
+            Value::Vector3d(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
+            Value::Vector6d(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
             Value::Vector6Int32(v) => v
                 .iter()
                 .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
@@ -252,30 +256,67 @@ impl<'a> Reader<'a> {
 pub fn output_kind(name: &str) -> Option<Kind> {
     use Kind::*;
     let k = match name {
-        "timestamp" | "actual_execution_time" | "speed_scaling" | "target_speed_fraction"
-        | "actual_momentum" | "actual_main_voltage" | "actual_robot_voltage"
-        | "actual_robot_current" | "standard_analog_input0" | "standard_analog_input1"
-        | "standard_analog_output0" | "standard_analog_output1" | "io_current"
-        | "euromap67_24V_voltage" | "euromap67_24V_current" | "tool_analog_input0"
-        | "tool_analog_input1" | "tool_output_current" | "tool_temperature"
-        | "tcp_force_scalar" | "payload" => Double,
-        "target_q" | "target_qd" | "target_qdd" | "target_current" | "target_moment"
-        | "actual_q" | "actual_qd" | "actual_current" | "joint_control_output"
-        | "actual_TCP_pose" | "actual_TCP_speed" | "actual_TCP_force" | "target_TCP_pose"
-        | "target_TCP_speed" | "joint_temperatures" | "actual_joint_voltage"
-        | "ft_raw_wrench" | "payload_inertia" | "actual_current_as_torque"
-        | "actual_current_window" | "joint_position_deviation_ratio" => Vector6d,
+        "timestamp"
+        | "actual_execution_time"
+        | "speed_scaling"
+        | "target_speed_fraction"
+        | "actual_momentum"
+        | "actual_main_voltage"
+        | "actual_robot_voltage"
+        | "actual_robot_current"
+        | "standard_analog_input0"
+        | "standard_analog_input1"
+        | "standard_analog_output0"
+        | "standard_analog_output1"
+        | "io_current"
+        | "euromap67_24V_voltage"
+        | "euromap67_24V_current"
+        | "tool_analog_input0"
+        | "tool_analog_input1"
+        | "tool_output_current"
+        | "tool_temperature"
+        | "tcp_force_scalar"
+        | "payload" => Double,
+        "target_q"
+        | "target_qd"
+        | "target_qdd"
+        | "target_current"
+        | "target_moment"
+        | "actual_q"
+        | "actual_qd"
+        | "actual_current"
+        | "joint_control_output"
+        | "actual_TCP_pose"
+        | "actual_TCP_speed"
+        | "actual_TCP_force"
+        | "target_TCP_pose"
+        | "target_TCP_speed"
+        | "joint_temperatures"
+        | "actual_joint_voltage"
+        | "ft_raw_wrench"
+        | "payload_inertia"
+        | "actual_current_as_torque"
+        | "actual_current_window"
+        | "joint_position_deviation_ratio" => Vector6d,
         "actual_tool_accelerometer" | "elbow_position" | "elbow_velocity" | "payload_cog" => {
             Vector3d
         }
         "actual_digital_input_bits" | "actual_digital_output_bits" => Uint64,
         "robot_mode" | "safety_mode" | "safety_status" | "tool_output_voltage" => Int32,
         "joint_mode" => Vector6Int32,
-        "runtime_state" | "robot_status_bits" | "safety_status_bits" | "analog_io_types"
-        | "euromap67_input_bits" | "euromap67_output_bits" | "tool_mode"
-        | "tool_analog_input_types" | "output_bit_registers0_to_31"
-        | "output_bit_registers32_to_63" | "input_bit_registers0_to_31"
-        | "input_bit_registers32_to_63" | "script_control_line" => Uint32,
+        "runtime_state"
+        | "robot_status_bits"
+        | "safety_status_bits"
+        | "analog_io_types"
+        | "euromap67_input_bits"
+        | "euromap67_output_bits"
+        | "tool_mode"
+        | "tool_analog_input_types"
+        | "output_bit_registers0_to_31"
+        | "output_bit_registers32_to_63"
+        | "input_bit_registers0_to_31"
+        | "input_bit_registers32_to_63"
+        | "script_control_line" => Uint32,
         "tool_output_mode" | "tool_digital_output0_mode" | "tool_digital_output1_mode" => Uint8,
         _ => return register_kind(name, &["output_", "input_"]),
     };
@@ -289,9 +330,7 @@ pub fn input_kind(name: &str) -> Option<Kind> {
         "speed_slider_mask" | "input_bit_registers0_to_31" | "input_bit_registers32_to_63" => {
             Uint32
         }
-        "speed_slider_fraction" | "standard_analog_output_0" | "standard_analog_output_1" => {
-            Double
-        }
+        "speed_slider_fraction" | "standard_analog_output_0" | "standard_analog_output_1" => Double,
         "standard_digital_output_mask"
         | "standard_digital_output"
         | "configurable_digital_output_mask"

@@ -258,6 +258,28 @@ impl Twin {
         })
     }
 
+    /// A twin in the scene of one episode (box, frictions, gains of `params`, the twin's own
+    /// gain scaling applied on top) with the arm at rest at `q0`; noise from `params.seed`.
+    pub fn in_scene(
+        cfg: &Config,
+        effects: Effects,
+        mut params: EpisodeParams,
+        q0: &Joints,
+    ) -> Result<Self, SimError> {
+        let base = RobotModel::builtin(cfg.robot.model);
+        let model = twin_model(&base, &effects);
+        let tcfg = twin_config(cfg, &effects);
+        let mut act = TwinActuation::new(cfg, &effects, q0, params.seed);
+        act.start(&mut params, q0);
+        let world = SimWorld::new_at(&tcfg, &model, params, q0)?;
+        Ok(Twin {
+            world,
+            act,
+            effects,
+            dt: cfg.sim.dt(),
+        })
+    }
+
     pub fn world(&self) -> &SimWorld {
         &self.world
     }

@@ -102,10 +102,9 @@ fn as_v1(p: &Packet) -> Packet {
             level,
         },
         // Protocol 1's output packages have no recipe id.
-        Packet::Data { payload, recipe } if recipe != 1 || payload.len() == 200 => Packet::Data {
-            recipe: 0,
-            payload,
-        },
+        Packet::Data { payload, recipe } if recipe != 1 || payload.len() == 200 => {
+            Packet::Data { recipe: 0, payload }
+        }
         other => other,
     }
 }
@@ -142,10 +141,16 @@ fn every_packet_round_trips_through_any_split_of_the_stream() {
 
 #[test]
 fn values_round_trip_through_a_recipe_and_a_wrong_size_is_refused() {
-    let names: Vec<String> = ["timestamp", "actual_q", "robot_mode", "joint_mode", "elbow_position"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let names: Vec<String> = [
+        "timestamp",
+        "actual_q",
+        "robot_mode",
+        "joint_mode",
+        "elbow_position",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     let types = answer(Side::Output, &names);
     let r = Recipe::from_reply(1, &names, &types).unwrap();
     let v = vec![
@@ -164,7 +169,10 @@ fn values_round_trip_through_a_recipe_and_a_wrong_size_is_refused() {
     let e = Recipe::from_reply(1, &bad, &answer(Side::Output, &bad))
         .unwrap_err()
         .to_string();
-    assert!(e.contains("no_such_thing") && e.contains("NOT_FOUND"), "{e}");
+    assert!(
+        e.contains("no_such_thing") && e.contains("NOT_FOUND"),
+        "{e}"
+    );
     assert_eq!(output_kind("output_double_register_47"), Some(Kind::Double));
     assert_eq!(output_kind("output_double_register_48"), None);
     assert_eq!(output_kind("input_int_register_07"), None);
@@ -248,7 +256,10 @@ fn a_million_random_packets_make_no_side_panic() {
             }
         }
     }
-    assert!(frames > 250_000 && errors > 100_000, "{frames} frames, {errors} errors");
+    assert!(
+        frames > 250_000 && errors > 100_000,
+        "{frames} frames, {errors} errors"
+    );
 }
 
 /// A controller whose outputs are a counter and whose inputs are kept.
@@ -298,7 +309,9 @@ fn client_and_server_agree_on_loopback() {
     assert_eq!(c.negotiate().unwrap(), 2);
     assert_eq!(c.controller_version().unwrap()[0], 5);
     // An unknown output is refused by name.
-    let e = c.setup_outputs(&["timestamp", "warp_drive"], 500.0).unwrap_err();
+    let e = c
+        .setup_outputs(&["timestamp", "warp_drive"], 500.0)
+        .unwrap_err();
     assert!(e.to_string().contains("warp_drive"), "{e}");
     c.setup_outputs(&["timestamp", "actual_q"], 500.0).unwrap();
     let inputs = c
@@ -316,9 +329,15 @@ fn client_and_server_agree_on_loopback() {
         let f = c.recv_newest(T).unwrap();
         stamps.push(f.values[0].as_f64().unwrap());
     }
-    assert!(stamps.windows(2).all(|w| w[1] > w[0]), "timestamps increase");
+    assert!(
+        stamps.windows(2).all(|w| w[1] > w[0]),
+        "timestamps increase"
+    );
     let rate = *fake.t.lock().unwrap() / 0.002 / t0.elapsed().as_secs_f64();
-    assert!(rate > 250.0 && rate < 700.0, "{rate:.0} packages/s at 500 Hz");
+    assert!(
+        rate > 250.0 && rate < 700.0,
+        "{rate:.0} packages/s at 500 Hz"
+    );
     c.send_inputs(&inputs, &[Value::Double(0.25), Value::Int32(9)])
         .unwrap();
     let deadline = Instant::now() + T;

@@ -1,0 +1,369 @@
+//! The served twin's controller state: the twin in its episode scene, the input registers,
+//! calm's servo program (watchdog, protective stop on an impossible target step) and the
+//! output variables RTDE reads.
+
+use std::sync::Mutex;
+
+use nalgebra::Isometry3;
+
+use crate::actuator::Effects;
+use crate::config::Config;
+use crate::hardware::{Hardware, JointCommand};
+use crate::robot::{Joints, RobotModel, DOF};
+use crate::rtde::server::Log;
+use crate::rtde::{Controller, Kind, ServoProgram, Value};
+use crate::sim::SimError;
+use crate::task::{reposition_start, task_config, TaskGeometry, TaskState};
+use crate::twin::Twin;
+
+/// UR `robot_mode` / `safety_mode` / `runtime_state` values the twin uses.
+pub mod modes {
+    pub const ROBOT_POWER_OFF: i32 = 3;
+    pub const ROBOT_IDLE: i32 = 5;
+    pub const ROBOT_RUNNING: i32 = 7;
+    pub const SAFETY_NORMAL: i32 = 1;
+    pub const SAFETY_PROTECTIVE_STOP: i32 = 3;
+    pub const RUNTIME_STOPPED: u32 = 1;
+    pub const RUNTIME_PLAYING: u32 = 2;
+}
+use modes::*;
+
+/// Controller seconds since the twin was served.
+pub type ControllerTime = f64;
+
+const CYCLE: f64 = 0.002;
+
+struct Program {
+    p: ServoProgram,
+    last_watchdog: i32,
+    stale: u32,
+}
+
+struct Inner {
+    cfg: Config,
+    effects: Effects,
+    model: RobotModel,
+    geom: TaskGeometry,
+    twin: Twin,
+    episode: u64,
+    box_size: [f64; 3],
+    doubles: [f64; 48],
+    ints: [i32; 48],
+    program: Option<Program>,
+    target: Joints,
+    phys_target: Joints,
+    time: f64,
+    robot_mode: i32,
+    safety_mode: i32,
+    /// Largest joint target change per 2 ms cycle before a protective stop (rad).
+    max_step: Joints,
+    q: Joints,
+    qd: Joints,
+    current: Joints,
+}
+
+/// The served twin (one lock; the 500 Hz loop, RTDE clients, the dashboard and the pose
+/// stream share it).
+pub struct TwinController {
+    inner: Mutex<Inner>,
+    log: Log,
+}
+
+impl TwinController {
+    pub fn new(cfg: &Config, effects: Effects, seed: u64, log: Log) -> Result<Self, SimError> {
+        let cfg = task_config(cfg);
+        let model = RobotModel::builtin(cfg.robot.model);
+        let geom = TaskGeometry::new(&cfg, &model);
+        let (p, q0) = reposition_start(&cfg, seed);
+        let box_size = p.box_size;
+        let twin = Twin::in_scene(&cfg, effects.clone(), p, &q0)?;
+        // A UR stops when a servo target asks for more than its joint speed limits allow.
+        let max_step = std::array::from_fn(|j| 1.5 * model.joints[j].limits.velocity * CYCLE);
+        Ok(TwinController {
+            inner: Mutex::new(Inner {
+                cfg,
+                effects,
+                geom,
+                twin,
+                episode: seed,
+                box_size,
+                doubles: [0.0; 48],
+                ints: [0; 48],
+                program: None,
+                target: q0,
+                phys_target: q0,
+                time: 0.0,
+                robot_mode: ROBOT_RUNNING,
+                safety_mode: SAFETY_NORMAL,
+                max_step,
+                q: q0,
+                qd: [0.0; DOF],
+                current: [0.0; DOF],
+                model,
+            }),
+            log,
+        })
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Start episode `seed` (box and arm from the reposition start distribution); returns the
+    /// box size (m), as a person who measured it would give it.
+    pub fn new_episode(&self, seed: u64) -> Result<[f64; 3], SimError> {
+        let mut g = self.lock();
+        let (p, q0) = reposition_start(&g.cfg, seed);
+        let size = p.box_size;
+        g.twin = Twin::in_scene(&g.cfg, g.effects.clone(), p, &q0)?;
+        g.episode = seed;
+        g.box_size = size;
+        g.target = q0;
+        g.phys_target = q0;
+        g.q = q0;
+        g.qd = [0.0; DOF];
+        g.program = None;
+        g.safety_mode = SAFETY_NORMAL;
+        (self.log)(format!("twin: episode {seed} (box {size:?} m)"));
+        Ok(size)
+    }
+
+    /// calm's program arrived on the script port.
+    pub fn run_program(&self, p: ServoProgram) {
+        let mut g = self.lock();
+        if g.robot_mode != ROBOT_RUNNING || g.safety_mode != SAFETY_NORMAL {
+            (self.log)(format!(
+                "script: not started (robot mode {}, safety mode {})",
+                g.robot_mode, g.safety_mode
+            ));
+            return;
+        }
+        let w = g.ints[p.watchdog_register];
+        g.program = Some(Program {
+            p,
+            last_watchdog: w,
+            stale: 0,
+        });
+    }
+
+    /// Stop the program (dashboard `stop`, watchdog, protective stop): the arm holds where it is.
+    fn halt(g: &mut Inner, log: &Log, why: &str) {
+        if g.program.take().is_some() {
+            log(format!("twin: program stopped: {why}"));
+        }
+        g.target = g.q;
+    }
+
+    /// One 2 ms controller cycle.
+    pub fn tick(&self) {
+        let mut g = self.lock();
+        let g = &mut *g;
+        g.time += CYCLE;
+        if let Some(pr) = g.program.as_mut() {
+            let w = g.ints[pr.p.watchdog_register];
+            if w != pr.last_watchdog {
+                pr.last_watchdog = w;
+                pr.stale = 0;
+            } else {
+                pr.stale += 1;
+            }
+            let stale = pr.stale >= pr.p.watchdog_cycles;
+            let base = pr.p.target_register;
+            let want: Joints = std::array::from_fn(|j| g.doubles[base + j]);
+            if stale {
+                Self::halt(g, &self.log, "watchdog: the client stopped updating");
+            } else if want.iter().any(|v| !v.is_finite()) {
+                g.safety_mode = SAFETY_PROTECTIVE_STOP;
+                Self::halt(g, &self.log, "protective stop: non-finite target");
+            } else if let Some(j) =
+                (0..DOF).find(|&j| (want[j] - g.target[j]).abs() > g.max_step[j])
+            {
+                g.safety_mode = SAFETY_PROTECTIVE_STOP;
+                let msg = format!(
+                    "protective stop: joint {j} target step {:.4} rad in 2 ms exceeds {:.4}",
+                    (want[j] - g.target[j]).abs(),
+                    g.max_step[j]
+                );
+                Self::halt(g, &self.log, &msg);
+            } else {
+                let lim = &g.model.joints;
+                g.target = std::array::from_fn(|j| {
+                    want[j].clamp(lim[j].limits.lower, lim[j].limits.upper)
+                });
+            }
+        }
+        // Physics at its own rate: every step whose end the controller clock has passed.
+        let dt = g.twin.period();
+        while g.twin.world().time() + dt <= g.time + 1e-9 {
+            let qd: Joints = std::array::from_fn(|j| (g.target[j] - g.phys_target[j]) / dt);
+            g.phys_target = g.target;
+            match g.twin.exchange(&JointCommand { q: g.target, qd }) {
+                Ok(s) => {
+                    g.q = s.q;
+                    g.qd = s.qd;
+                    g.current = s.current;
+                }
+                Err(e) => {
+                    g.safety_mode = SAFETY_PROTECTIVE_STOP;
+                    let msg = format!("protective stop: {e}");
+                    Self::halt(g, &self.log, &msg);
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Dashboard: power and brakes, stop, unlock the protective stop.
+    pub fn dashboard(&self, cmd: &str) -> String {
+        let mut g = self.lock();
+        let g = &mut *g;
+        let mode_name = |m: i32| match m {
+            ROBOT_POWER_OFF => "POWER_OFF",
+            ROBOT_IDLE => "IDLE",
+            ROBOT_RUNNING => "RUNNING",
+            _ => "UNKNOWN",
+        };
+        match cmd {
+            "robotmode" => format!("Robotmode: {}", mode_name(g.robot_mode)),
+            "safetystatus" | "safetymode" => match g.safety_mode {
+                SAFETY_NORMAL => "Safetystatus: NORMAL".into(),
+                SAFETY_PROTECTIVE_STOP => "Safetystatus: PROTECTIVE_STOP".into(),
+                m => format!("Safetystatus: {m}"),
+            },
+            "programState" => {
+                if g.program.is_some() {
+                    "PLAYING calm_servo".into()
+                } else {
+                    "STOPPED calm_servo".into()
+                }
+            }
+            "running" => format!("Program running: {}", g.program.is_some()),
+            "power on" => {
+                if g.robot_mode == ROBOT_POWER_OFF {
+                    g.robot_mode = ROBOT_IDLE;
+                }
+                "Powering on".into()
+            }
+            "power off" => {
+                Self::halt(g, &self.log, "power off");
+                g.robot_mode = ROBOT_POWER_OFF;
+                "Powering off".into()
+            }
+            "brake release" => {
+                if g.robot_mode == ROBOT_IDLE {
+                    g.robot_mode = ROBOT_RUNNING;
+                }
+                "Brake releasing".into()
+            }
+            "stop" => {
+                Self::halt(g, &self.log, "dashboard stop");
+                "Stopped".into()
+            }
+            "unlock protective stop" => {
+                g.safety_mode = SAFETY_NORMAL;
+                "Protective stop releasing".into()
+            }
+            "calm version" => format!("calm twin {}", env!("CARGO_PKG_VERSION")),
+            _ => format!("Could not understand: '{cmd}'"),
+        }
+    }
+
+    /// The box pose in the task frame now, and its size.
+    pub fn box_in_task(&self) -> (ControllerTime, Isometry3<f64>, [f64; 3]) {
+        let g = self.lock();
+        let s = TaskState::read(g.twin.world(), &g.geom);
+        (g.time, s.box_in_task, g.box_size)
+    }
+
+    /// Whether calm's program is running.
+    pub fn program_running(&self) -> bool {
+        self.lock().program.is_some()
+    }
+
+    /// The twin's joint state now (for tests that compare RTDE's answer).
+    pub fn joint_state(&self) -> (Joints, Joints) {
+        let g = self.lock();
+        (g.q, g.current)
+    }
+
+    pub fn episode(&self) -> u64 {
+        self.lock().episode
+    }
+}
+
+fn rotvec(iso: &Isometry3<f64>) -> [f64; 6] {
+    let t = iso.translation.vector;
+    let r = iso.rotation.scaled_axis();
+    [t.x, t.y, t.z, r.x, r.y, r.z]
+}
+
+impl Controller for TwinController {
+    fn outputs(&self, names: &[String], kinds: &[Kind], out: &mut Vec<Value>) {
+        let g = self.lock();
+        for (n, k) in names.iter().zip(kinds) {
+            let v = match n.as_str() {
+                "timestamp" => Value::Double(g.time),
+                "actual_q" => Value::Vector6d(g.q),
+                "actual_qd" => Value::Vector6d(g.qd),
+                "actual_current" => Value::Vector6d(g.current),
+                "target_q" => Value::Vector6d(g.target),
+                "target_qd" => Value::Vector6d(std::array::from_fn(|j| {
+                    (g.target[j] - g.phys_target[j]) / CYCLE
+                })),
+                "actual_TCP_pose" => Value::Vector6d(rotvec(&g.model.flange_pose(&g.q))),
+                "target_TCP_pose" => Value::Vector6d(rotvec(&g.model.flange_pose(&g.target))),
+                "elbow_position" => {
+                    let e = g.model.body_poses(&g.q)[3].translation.vector;
+                    Value::Vector3d([e.x, e.y, e.z])
+                }
+                "robot_mode" => Value::Int32(g.robot_mode),
+                "safety_mode" | "safety_status" => Value::Int32(g.safety_mode),
+                "runtime_state" => Value::Uint32(if g.program.is_some() {
+                    RUNTIME_PLAYING
+                } else {
+                    RUNTIME_STOPPED
+                }),
+                "joint_mode" => Value::Vector6Int32([255; 6]),
+                "speed_scaling" | "target_speed_fraction" => Value::Double(1.0),
+                _ => {
+                    let reg = |prefix: &str| {
+                        n.strip_prefix(prefix)
+                            .and_then(|i| i.parse::<usize>().ok())
+                            .filter(|i| *i < 48)
+                    };
+                    if let Some(i) = reg("input_double_register_") {
+                        Value::Double(g.doubles[i])
+                    } else if let Some(i) = reg("input_int_register_") {
+                        Value::Int32(g.ints[i])
+                    } else {
+                        // Not modelled by the twin (temperatures, voltages, I/O): zero.
+                        Value::zero(*k)
+                    }
+                }
+            };
+            out.push(if v.kind() == *k { v } else { Value::zero(*k) });
+        }
+    }
+
+    fn input(&self, name: &str, value: Value) {
+        let mut g = self.lock();
+        let reg = |prefix: &str| {
+            name.strip_prefix(prefix)
+                .and_then(|i| i.parse::<usize>().ok())
+                .filter(|i| *i < 48)
+        };
+        match value {
+            Value::Double(v) => {
+                if let Some(i) = reg("input_double_register_") {
+                    g.doubles[i] = v;
+                }
+            }
+            Value::Int32(v) => {
+                if let Some(i) = reg("input_int_register_") {
+                    g.ints[i] = v;
+                }
+            }
+            _ => {}
+        }
+    }
+}
