@@ -20,6 +20,20 @@ pub enum BenchCmd {
     /// Student behaviour-cloning throughput (sequences/s, forward + backward + AdamW at the
     /// profile's batch, K = 30) and one deploy step's latency (frozen forward, one core).
     Student(StudentBenchArgs),
+    /// The 500 Hz RTDE driver loop against the served twin on loopback: period, jitter and
+    /// write-to-state round trip.
+    Rtde(RtdeBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RtdeBenchArgs {
+    #[command(flatten)]
+    pub profile: ProfileArgs,
+    /// Seconds of the loop to time.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -140,6 +154,21 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                     r.sim_envs,
                     r.collection_steps_per_s,
                     r.overall_steps_per_s
+                )
+            })
+        }
+        BenchCmd::Rtde(a) => {
+            if !(a.seconds > 0.0 && a.seconds <= 600.0) {
+                return Err(CalmError::arg("--seconds", "in (0, 600]"));
+            }
+            let cfg = a.profile.load()?;
+            let r = crate::serve::bench::bench_rtde(&cfg, a.seconds)?;
+            emit(a.json, &r, |r| {
+                format!(
+                    "rtde 500 Hz loop on loopback: period {:.3} ms mean, p99 {:.3} ms, jitter p99 {:.3} ms; \
+                     round trip p50 {:.3} ms, p99 {:.3} ms ({} cycles, {} packages skipped)",
+                    r.period_mean_ms, r.period_p99_ms, r.jitter_p99_ms, r.round_trip_p50_ms,
+                    r.round_trip_p99_ms, r.cycles, r.skipped
                 )
             })
         }

@@ -82,7 +82,8 @@ pub fn twin(cmd: TwinCmd) -> Result<()> {
             return Err(CalmError::arg(name, "must be ≥ 0"));
         }
     }
-    if !(0.0..=1.0).contains(&a.pose_dropout) || !(a.pose_hz > 0.0 && a.pose_hz <= 1000.0) {
+    let rate_ok = a.pose_hz > 0.0 && a.pose_hz <= 1000.0;
+    if !(0.0..=1.0).contains(&a.pose_dropout) || !rate_ok {
         return Err(CalmError::arg(
             "--pose-dropout/--pose-hz",
             "dropout in [0, 1], rate in (0, 1000] Hz",
@@ -135,7 +136,7 @@ pub struct DeployArgs {
     /// The robot's IP address (names are not looked up); 127.0.0.1 for a served twin.
     #[arg(long)]
     pub robot: String,
-    /// The student folder [default: models/student-quick, else runs/dagger's result].
+    /// The student folder [default: models/student-quick, the shipped one].
     #[arg(long)]
     pub policy: Option<PathBuf>,
     #[arg(long, default_value_t = 1)]
@@ -174,14 +175,9 @@ pub struct DeployArgs {
     pub json: bool,
 }
 
-/// The shipped student, else the most recent DAgger result.
+/// The shipped student.
 pub fn default_policy() -> PathBuf {
-    let shipped = PathBuf::from("models/student-quick");
-    if shipped.join("student.json").exists() {
-        shipped
-    } else {
-        PathBuf::from("runs/dagger/student-3")
-    }
+    PathBuf::from("models/student-quick")
 }
 
 /// Ask on the terminal; `false` unless the answer is "yes".
@@ -223,8 +219,10 @@ pub fn run(a: DeployArgs) -> Result<()> {
     }
     let mut policy = net.to_frozen(&spec);
     let mut pose = UdpPoseSource::bind(SocketAddr::new(
+        // A served twin on loopback sends the stream to its own address; a cell's tracker
+        // may send from anywhere.
         if host.is_loopback() {
-            IpAddr::V4(Ipv4Addr::LOCALHOST)
+            host
         } else {
             IpAddr::V4(Ipv4Addr::UNSPECIFIED)
         },

@@ -112,6 +112,13 @@ impl UrDriver {
         // position, which sags under gravity), before any program follows it.
         let q = d.status.target_q;
         d.write(&q)?;
+        // The program reads the registers as soon as it starts; RTDE inputs and the script
+        // travel on different connections, so let the target settle in the registers first
+        // (20 ms of writes), or the program could start from a stale target.
+        for _ in 0..10 {
+            d.write(&q)?;
+            d.read()?;
+        }
         if d.cfg.send_program {
             d.send_program()?;
         }

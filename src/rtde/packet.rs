@@ -79,11 +79,13 @@ pub enum Packet {
     },
 }
 
+/// Comma-separated names; empty entries (a trailing comma, as SDU's ur_rtde sends) are dropped,
+/// as a UR controller does.
 fn names(text: &str) -> Vec<String> {
-    if text.is_empty() {
-        return vec![];
-    }
-    text.split(',').map(|s| s.trim().to_string()).collect()
+    text.split(',')
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect()
 }
 
 impl Packet {

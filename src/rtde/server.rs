@@ -218,7 +218,15 @@ impl Connection {
                         (Some(_), true) => next_out.saturating_duration_since(Instant::now()),
                         _ => Duration::from_millis(2),
                     };
-                    std::thread::sleep(nap.min(Duration::from_micros(250)));
+                    // Sleep most of the wait, then yield through the last 200 µs: the thread
+                    // timer overshoots by tens of µs, which would show as period jitter.
+                    if nap > Duration::from_micros(300) {
+                        std::thread::sleep(
+                            (nap - Duration::from_micros(200)).min(Duration::from_millis(1)),
+                        );
+                    } else {
+                        std::thread::yield_now();
+                    }
                 }
                 Err(e) => return format!("read failed: {e}"),
             }
@@ -275,6 +283,15 @@ impl Connection {
             }
             Packet::SetupOutputs { frequency, names } => {
                 let types = answer(Side::Output, &names);
+                let unknown: Vec<&String> = names
+                    .iter()
+                    .zip(&types)
+                    .filter(|(_, t)| *t == "NOT_FOUND")
+                    .map(|(n, _)| n)
+                    .collect();
+                if !unknown.is_empty() {
+                    (self.cfg.log)(format!("rtde: unknown outputs asked for: {unknown:?}"));
+                }
                 let f = frequency.unwrap_or(125.0);
                 // Protocol 1 numbers no output recipe (its packages carry no id).
                 let id = if self.version >= 2 { 1 } else { 0 };

@@ -5,12 +5,13 @@
 //! and dropouts (the tracker a real cell would have). Physics stays at the simulator's rate
 //! (120 Hz) inside the 500 Hz controller loop, in real time.
 
+pub mod bench;
 mod dashboard;
 mod pose;
 mod state;
 
 pub use pose::PoseStreamConfig;
-pub use state::{ControllerTime, TwinController};
+pub use state::{modes, ControllerTime, Halt, TwinController};
 
 use std::net::{IpAddr, SocketAddr, TcpListener, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -32,11 +32,23 @@ use modes::*;
 pub type ControllerTime = f64;
 
 const CYCLE: f64 = 0.002;
+/// Cycles over which a servo target's speed is judged (10 ms).
+const SPEED_WINDOW: usize = 5;
 
 struct Program {
     p: ServoProgram,
     last_watchdog: i32,
     stale: u32,
+    /// Controller time of the last watchdog change.
+    changed_at: f64,
+}
+
+/// A program stop: when (controller time), why, and when the watchdog last changed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Halt {
+    pub time: f64,
+    pub reason: String,
+    pub watchdog_changed_at: f64,
 }
 
 struct Inner {
@@ -46,9 +58,9 @@ struct Inner {
     geom: TaskGeometry,
     twin: Twin,
     episode: u64,
+    /// Controller time at which the episode's scene was built (the twin's clock starts at 0).
+    episode_t0: f64,
     box_size: [f64; 3],
-    doubles: [f64; 48],
-    ints: [i32; 48],
     program: Option<Program>,
     target: Joints,
     phys_target: Joints,
@@ -57,15 +69,44 @@ struct Inner {
     safety_mode: i32,
     /// Largest joint target change per 2 ms cycle before a protective stop (rad).
     max_step: Joints,
+    /// The targets of the last [`SPEED_WINDOW`] cycles, oldest first (the speed check's base).
+    recent: std::collections::VecDeque<Joints>,
     q: Joints,
     qd: Joints,
     current: Joints,
+    halts: Vec<Halt>,
 }
 
-/// The served twin (one lock; the 500 Hz loop, RTDE clients, the dashboard and the pose
-/// stream share it).
+/// The input registers clients write.
+struct Registers {
+    doubles: [f64; 48],
+    ints: [i32; 48],
+}
+
+/// What RTDE reads, published after every controller cycle, so a client's package never waits
+/// on a physics step (the physics holds only the twin's own lock).
+#[derive(Clone, Copy)]
+struct Snapshot {
+    time: f64,
+    q: Joints,
+    qd: Joints,
+    current: Joints,
+    target: Joints,
+    target_qd: Joints,
+    robot_mode: i32,
+    safety_mode: i32,
+    running: bool,
+    tcp: [f64; 6],
+    target_tcp: [f64; 6],
+    elbow: [f64; 3],
+}
+
+/// The served twin: the 500 Hz loop, RTDE clients, the dashboard and the pose stream share it
+/// through three locks (the twin, the registers, the published outputs).
 pub struct TwinController {
     inner: Mutex<Inner>,
+    regs: Mutex<Registers>,
+    snap: Mutex<Snapshot>,
     log: Log,
 }
 
@@ -78,7 +119,11 @@ impl TwinController {
         let box_size = p.box_size;
         let twin = Twin::in_scene(&cfg, effects.clone(), p, &q0)?;
         // A UR stops when a servo target asks for more than its joint speed limits allow.
-        let max_step = std::array::from_fn(|j| 1.5 * model.joints[j].limits.velocity * CYCLE);
+        // A UR stops when a servo target asks for more than its joint speed limits allow; judged
+        // over a few cycles, so a client whose writes bunch up (network jitter) is not stopped.
+        let max_step = std::array::from_fn(|j| {
+            1.5 * model.joints[j].limits.velocity * CYCLE * SPEED_WINDOW as f64
+        });
         Ok(TwinController {
             inner: Mutex::new(Inner {
                 cfg,
@@ -86,9 +131,8 @@ impl TwinController {
                 geom,
                 twin,
                 episode: seed,
+                episode_t0: 0.0,
                 box_size,
-                doubles: [0.0; 48],
-                ints: [0; 48],
                 program: None,
                 target: q0,
                 phys_target: q0,
@@ -96,13 +140,57 @@ impl TwinController {
                 robot_mode: ROBOT_RUNNING,
                 safety_mode: SAFETY_NORMAL,
                 max_step,
+                recent: std::collections::VecDeque::new(),
                 q: q0,
                 qd: [0.0; DOF],
                 current: [0.0; DOF],
                 model,
+                halts: vec![],
+            }),
+            regs: Mutex::new(Registers {
+                doubles: [0.0; 48],
+                ints: [0; 48],
+            }),
+            snap: Mutex::new(Snapshot {
+                time: 0.0,
+                q: q0,
+                qd: [0.0; DOF],
+                current: [0.0; DOF],
+                target: q0,
+                target_qd: [0.0; DOF],
+                robot_mode: ROBOT_RUNNING,
+                safety_mode: SAFETY_NORMAL,
+                running: false,
+                tcp: [0.0; 6],
+                target_tcp: [0.0; 6],
+                elbow: [0.0; 3],
             }),
             log,
         })
+    }
+
+    /// Publish the outputs of `g`.
+    fn publish(&self, g: &Inner) {
+        let e = g.model.body_poses(&g.q)[3].translation.vector;
+        let s = Snapshot {
+            time: g.time,
+            q: g.q,
+            qd: g.qd,
+            current: g.current,
+            target: g.target,
+            target_qd: std::array::from_fn(|j| (g.target[j] - g.phys_target[j]) / CYCLE),
+            robot_mode: g.robot_mode,
+            safety_mode: g.safety_mode,
+            running: g.program.is_some(),
+            tcp: rotvec(&g.model.flange_pose(&g.q)),
+            target_tcp: rotvec(&g.model.flange_pose(&g.target)),
+            elbow: [e.x, e.y, e.z],
+        };
+        *self.snap.lock().unwrap_or_else(|e| e.into_inner()) = s;
+    }
+
+    fn registers(&self) -> std::sync::MutexGuard<'_, Registers> {
+        self.regs.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
@@ -117,6 +205,8 @@ impl TwinController {
         let size = p.box_size;
         g.twin = Twin::in_scene(&g.cfg, g.effects.clone(), p, &q0)?;
         g.episode = seed;
+        g.episode_t0 = g.time;
+        g.recent.clear();
         g.box_size = size;
         g.target = q0;
         g.phys_target = q0;
@@ -124,6 +214,7 @@ impl TwinController {
         g.qd = [0.0; DOF];
         g.program = None;
         g.safety_mode = SAFETY_NORMAL;
+        self.publish(&g);
         (self.log)(format!("twin: episode {seed} (box {size:?} m)"));
         Ok(size)
     }
@@ -138,50 +229,64 @@ impl TwinController {
             ));
             return;
         }
-        let w = g.ints[p.watchdog_register];
+        let w = self.registers().ints[p.watchdog_register];
+        let changed_at = g.time;
         g.program = Some(Program {
             p,
             last_watchdog: w,
             stale: 0,
+            changed_at,
         });
     }
 
     /// Stop the program (dashboard `stop`, watchdog, protective stop): the arm holds where it is.
     fn halt(g: &mut Inner, log: &Log, why: &str) {
-        if g.program.take().is_some() {
+        if let Some(p) = g.program.take() {
             log(format!("twin: program stopped: {why}"));
+            g.halts.push(Halt {
+                time: g.time,
+                reason: why.to_string(),
+                watchdog_changed_at: p.changed_at,
+            });
         }
         g.target = g.q;
     }
 
     /// One 2 ms controller cycle.
     pub fn tick(&self) {
-        let mut g = self.lock();
-        let g = &mut *g;
+        let (doubles, ints) = {
+            let r = self.registers();
+            (r.doubles, r.ints)
+        };
+        let mut guard = self.lock();
+        let g = &mut *guard;
         g.time += CYCLE;
         if let Some(pr) = g.program.as_mut() {
-            let w = g.ints[pr.p.watchdog_register];
+            let w = ints[pr.p.watchdog_register];
             if w != pr.last_watchdog {
                 pr.last_watchdog = w;
                 pr.stale = 0;
+                pr.changed_at = g.time;
             } else {
                 pr.stale += 1;
             }
             let stale = pr.stale >= pr.p.watchdog_cycles;
             let base = pr.p.target_register;
-            let want: Joints = std::array::from_fn(|j| g.doubles[base + j]);
+            let want: Joints = std::array::from_fn(|j| doubles[base + j]);
             if stale {
                 Self::halt(g, &self.log, "watchdog: the client stopped updating");
             } else if want.iter().any(|v| !v.is_finite()) {
                 g.safety_mode = SAFETY_PROTECTIVE_STOP;
                 Self::halt(g, &self.log, "protective stop: non-finite target");
-            } else if let Some(j) =
-                (0..DOF).find(|&j| (want[j] - g.target[j]).abs() > g.max_step[j])
-            {
+            } else if let Some(j) = (0..DOF).find(|&j| {
+                let base = g.recent.front().unwrap_or(&g.target)[j];
+                (want[j] - base).abs() > g.max_step[j]
+            }) {
                 g.safety_mode = SAFETY_PROTECTIVE_STOP;
                 let msg = format!(
-                    "protective stop: joint {j} target step {:.4} rad in 2 ms exceeds {:.4}",
-                    (want[j] - g.target[j]).abs(),
+                    "protective stop: joint {j} target moved {:.4} rad in {} ms, more than {:.4}",
+                    (want[j] - g.recent.front().unwrap_or(&g.target)[j]).abs(),
+                    2 * SPEED_WINDOW,
                     g.max_step[j]
                 );
                 Self::halt(g, &self.log, &msg);
@@ -192,9 +297,13 @@ impl TwinController {
                 });
             }
         }
+        g.recent.push_back(g.target);
+        while g.recent.len() > SPEED_WINDOW {
+            g.recent.pop_front();
+        }
         // Physics at its own rate: every step whose end the controller clock has passed.
         let dt = g.twin.period();
-        while g.twin.world().time() + dt <= g.time + 1e-9 {
+        while g.episode_t0 + g.twin.world().time() + dt <= g.time + 1e-9 {
             let qd: Joints = std::array::from_fn(|j| (g.target[j] - g.phys_target[j]) / dt);
             g.phys_target = g.target;
             match g.twin.exchange(&JointCommand { q: g.target, qd }) {
@@ -211,12 +320,18 @@ impl TwinController {
                 }
             }
         }
+        self.publish(g);
     }
 
     /// Dashboard: power and brakes, stop, unlock the protective stop.
     pub fn dashboard(&self, cmd: &str) -> String {
-        let mut g = self.lock();
-        let g = &mut *g;
+        let mut guard = self.lock();
+        let reply = Self::dashboard_on(&mut guard, &self.log, cmd);
+        self.publish(&guard);
+        reply
+    }
+
+    fn dashboard_on(g: &mut Inner, log: &Log, cmd: &str) -> String {
         let mode_name = |m: i32| match m {
             ROBOT_POWER_OFF => "POWER_OFF",
             ROBOT_IDLE => "IDLE",
@@ -245,7 +360,7 @@ impl TwinController {
                 "Powering on".into()
             }
             "power off" => {
-                Self::halt(g, &self.log, "power off");
+                Self::halt(g, log, "power off");
                 g.robot_mode = ROBOT_POWER_OFF;
                 "Powering off".into()
             }
@@ -256,7 +371,7 @@ impl TwinController {
                 "Brake releasing".into()
             }
             "stop" => {
-                Self::halt(g, &self.log, "dashboard stop");
+                Self::halt(g, log, "dashboard stop");
                 "Stopped".into()
             }
             "unlock protective stop" => {
@@ -286,6 +401,11 @@ impl TwinController {
         (g.q, g.current)
     }
 
+    /// Every program stop so far.
+    pub fn halts(&self) -> Vec<Halt> {
+        self.lock().halts.clone()
+    }
+
     pub fn episode(&self) -> u64 {
         self.lock().episode
     }
@@ -299,7 +419,11 @@ fn rotvec(iso: &Isometry3<f64>) -> [f64; 6] {
 
 impl Controller for TwinController {
     fn outputs(&self, names: &[String], kinds: &[Kind], out: &mut Vec<Value>) {
-        let g = self.lock();
+        let g = *self.snap.lock().unwrap_or_else(|e| e.into_inner());
+        let (doubles, ints) = {
+            let r = self.registers();
+            (r.doubles, r.ints)
+        };
         for (n, k) in names.iter().zip(kinds) {
             let v = match n.as_str() {
                 "timestamp" => Value::Double(g.time),
@@ -307,18 +431,13 @@ impl Controller for TwinController {
                 "actual_qd" => Value::Vector6d(g.qd),
                 "actual_current" => Value::Vector6d(g.current),
                 "target_q" => Value::Vector6d(g.target),
-                "target_qd" => Value::Vector6d(std::array::from_fn(|j| {
-                    (g.target[j] - g.phys_target[j]) / CYCLE
-                })),
-                "actual_TCP_pose" => Value::Vector6d(rotvec(&g.model.flange_pose(&g.q))),
-                "target_TCP_pose" => Value::Vector6d(rotvec(&g.model.flange_pose(&g.target))),
-                "elbow_position" => {
-                    let e = g.model.body_poses(&g.q)[3].translation.vector;
-                    Value::Vector3d([e.x, e.y, e.z])
-                }
+                "target_qd" => Value::Vector6d(g.target_qd),
+                "actual_TCP_pose" => Value::Vector6d(g.tcp),
+                "target_TCP_pose" => Value::Vector6d(g.target_tcp),
+                "elbow_position" => Value::Vector3d(g.elbow),
                 "robot_mode" => Value::Int32(g.robot_mode),
                 "safety_mode" | "safety_status" => Value::Int32(g.safety_mode),
-                "runtime_state" => Value::Uint32(if g.program.is_some() {
+                "runtime_state" => Value::Uint32(if g.running {
                     RUNTIME_PLAYING
                 } else {
                     RUNTIME_STOPPED
@@ -332,9 +451,9 @@ impl Controller for TwinController {
                             .filter(|i| *i < 48)
                     };
                     if let Some(i) = reg("input_double_register_") {
-                        Value::Double(g.doubles[i])
+                        Value::Double(doubles[i])
                     } else if let Some(i) = reg("input_int_register_") {
-                        Value::Int32(g.ints[i])
+                        Value::Int32(ints[i])
                     } else {
                         // Not modelled by the twin (temperatures, voltages, I/O): zero.
                         Value::zero(*k)
@@ -346,7 +465,7 @@ impl Controller for TwinController {
     }
 
     fn input(&self, name: &str, value: Value) {
-        let mut g = self.lock();
+        let mut g = self.registers();
         let reg = |prefix: &str| {
             name.strip_prefix(prefix)
                 .and_then(|i| i.parse::<usize>().ok())

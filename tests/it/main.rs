@@ -8,6 +8,7 @@ mod common;
 mod cli_robot;
 mod config;
 mod demos;
+mod deploy;
 mod dynamics;
 mod effects_file;
 mod fused_ops;

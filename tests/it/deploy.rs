@@ -1,0 +1,297 @@
+//! Deploy: the safety layer never emits a target outside its limits (random, adversarial and
+//! NaN policy outputs); robot addresses are decided before any socket opens; the served twin
+//! answers the driver with its own state, stops the arm within the watchdog when the connection
+//! dies, is read by SDU's ur_rtde client, and `deploy` completes an episode on it with a
+//! readable MCAP log. Every socket here is on 127.0.0.0/8.
+
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use calm::actuator::Effects;
+use calm::config::Config;
+use calm::deploy::{needs_confirmation, parse_host, SafetyLayer, Stop};
+use calm::hardware::{Hardware, JointCommand, UdpPoseSource};
+use calm::robot::RobotModel;
+use calm::rtde::{DriverConfig, ServoProgram, UrDriver};
+use calm::serve::{PoseStreamConfig, ServeConfig, ServedTwin};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+#[test]
+fn no_policy_output_makes_the_safety_layer_emit_a_target_outside_its_limits() {
+    let cfg = Config::profile("quick").unwrap();
+    let model = RobotModel::builtin(cfg.robot.model);
+    let q0 = cfg.sim.home_q;
+    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    let (mut emitted, mut refused) = (0usize, 0usize);
+    for run in 0..200 {
+        let mut s = SafetyLayer::new(&cfg.safety, &model, 0.002, &q0).unwrap();
+        for _ in 0..500 {
+            let prev = *s.last();
+            let want: [f64; 6] = std::array::from_fn(|j| match run % 4 {
+                // Random targets anywhere, far outside the limits included.
+                0 => rng.random_range(-20.0..20.0),
+                // Adversarial: a huge step in one direction.
+                1 => prev[j] + if j % 2 == 0 { 1e6 } else { -1e6 },
+                // Small random walks (the normal case).
+                2 => prev[j] + rng.random_range(-0.01..0.01),
+                // NaN and infinities mixed in.
+                _ => [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 0.3][rng.random_range(0..4)],
+            });
+            match s.check(&want) {
+                Ok(t) => {
+                    assert!(s.admissible(&prev, &t), "run {run}: {t:?} from {prev:?}");
+                    emitted += 1;
+                }
+                Err(stop) => {
+                    assert_eq!(*s.last(), prev, "a refused target changes nothing");
+                    if want.iter().any(|v| !v.is_finite()) {
+                        assert!(matches!(stop, Stop::BadAction { .. }), "{stop}");
+                    }
+                    refused += 1;
+                }
+            }
+        }
+    }
+    assert!(
+        emitted > 10_000 && refused > 1_000,
+        "{emitted} emitted, {refused} refused"
+    );
+    // A start outside the limits is refused before anything moves.
+    let mut bad = q0;
+    bad[2] = 100.0;
+    assert!(matches!(
+        SafetyLayer::new(&cfg.safety, &model, 0.002, &bad),
+        Err(Stop::JointLimit { joint: 2, .. })
+    ));
+    // Measured current over its limit stops.
+    let s = SafetyLayer::new(&cfg.safety, &model, 0.002, &q0).unwrap();
+    let mut i = [0.0; 6];
+    i[1] = cfg.safety.max_current[1] + 0.1;
+    assert!(matches!(
+        s.check_current(&i),
+        Err(Stop::Current { joint: 1, .. })
+    ));
+}
+
+#[test]
+fn robot_addresses_are_decided_before_any_socket_opens() {
+    // These are decisions on text only: nothing here connects anywhere.
+    let ip = parse_host("192.168.1.10").unwrap();
+    assert!(needs_confirmation(ip));
+    assert!(needs_confirmation(parse_host("10.0.0.2").unwrap()));
+    assert!(!needs_confirmation(parse_host("127.0.0.1").unwrap()));
+    assert!(!needs_confirmation(parse_host("localhost").unwrap()));
+    assert!(!needs_confirmation(parse_host("::1").unwrap()));
+    assert!(!needs_confirmation(parse_host("[::1]").unwrap()));
+    let e = parse_host("ur7e.local").unwrap_err();
+    assert!(e.contains("not an IP address"), "{e}");
+    assert!(parse_host("").is_err());
+    // The CLI refuses a bad address and a bad box size before connecting.
+    let o = super::common::calm(&["deploy", "--robot", "robot.example"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not an IP address"));
+    let o = super::common::calm(&[
+        "deploy",
+        "--robot",
+        "127.0.0.1",
+        "--box-size",
+        "0.3,nan,0.2",
+    ]);
+    assert!(!o.status.success());
+}
+
+fn loopback(last: u8) -> IpAddr {
+    IpAddr::V4(Ipv4Addr::new(127, 0, 0, last))
+}
+
+fn serve(ip: IpAddr, rtde_port: u16, pose: Option<SocketAddr>) -> ServedTwin {
+    let cfg = Config::profile("quick").unwrap();
+    let fx = Effects::load(&std::path::Path::new(ROOT).join("configs/effects/ur7e-default.toml"))
+        .unwrap();
+    ServedTwin::start(
+        &cfg,
+        fx,
+        ServeConfig {
+            bind: ip,
+            rtde_port,
+            script_port: 0,
+            dashboard_port: 0,
+            pose: PoseStreamConfig {
+                target: pose,
+                ..PoseStreamConfig::default()
+            },
+            seed: 3,
+        },
+        Arc::new(|_| {}),
+    )
+    .unwrap()
+}
+
+fn driver(tw: &ServedTwin) -> UrDriver {
+    UrDriver::connect(DriverConfig {
+        rtde: tw.rtde_addr(),
+        script: tw.script_addr(),
+        frequency: 500.0,
+        read_timeout: Duration::from_millis(200),
+        connect_timeout: Duration::from_secs(2),
+        program: ServoProgram::default(),
+        send_program: true,
+    })
+    .unwrap()
+}
+
+#[test]
+fn the_driver_reads_the_twin_and_a_dropped_connection_stops_the_arm_within_the_watchdog() {
+    let tw = serve(loopback(1), 0, None);
+    let mut d = driver(&tw);
+    let t0 = Instant::now();
+    while !tw.controller().program_running() {
+        d.watch().unwrap();
+        assert!(
+            t0.elapsed() < Duration::from_secs(2),
+            "the program never started"
+        );
+    }
+    // The state over RTDE is the twin's.
+    let s = d.watch().unwrap();
+    let (q, _) = tw.controller().joint_state();
+    for j in 0..6 {
+        assert!(
+            (s.q[j] - q[j]).abs() < 5e-3,
+            "joint {j}: {} vs {}",
+            s.q[j],
+            q[j]
+        );
+    }
+    assert_eq!(d.status().robot_mode, 7);
+    assert_eq!(d.status().safety_mode, 1);
+    // Move a little through the Hardware trait.
+    let mut target = d.status().target_q;
+    for _ in 0..100 {
+        target[0] += 0.001;
+        d.exchange(&JointCommand {
+            q: target,
+            qd: [0.0; 6],
+        })
+        .unwrap();
+    }
+    assert!((d.status().target_q[0] - target[0]).abs() < 2e-3);
+    // The connection dies mid-motion: the watchdog (25 cycles of 2 ms) stops the arm.
+    d.close();
+    let t0 = Instant::now();
+    while tw.controller().halts().is_empty() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(2),
+            "the arm was never stopped"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let h = &tw.controller().halts()[0];
+    assert!(h.reason.contains("watchdog"), "{h:?}");
+    let after = h.time - h.watchdog_changed_at;
+    assert!(
+        after <= 0.050 + 1e-9,
+        "stopped {after:.3} s (controller time) after the last update"
+    );
+}
+
+/// SDU's ur_rtde (PyPI `ur-rtde`) reads the twin: `actual_q` and `actual_current` match the
+/// twin's state, and it disconnects cleanly. The client's port is fixed at 30004, so the twin
+/// binds 127.0.0.3. Python: `CALM_PYTHON` or `python3` (CI installs ur-rtde).
+#[test]
+fn sdu_ur_rtde_reads_the_twin() {
+    let tw = serve(loopback(3), 30004, None);
+    let py = std::env::var("CALM_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = r#"
+import json, time, rtde_receive
+r = rtde_receive.RTDEReceiveInterface("127.0.0.3", 500.0)
+time.sleep(0.3)
+out = {"q": r.getActualQ(), "i": r.getActualCurrent(), "t": r.getTimestamp(),
+       "mode": r.getRobotMode(), "safety": r.getSafetyMode()}
+r.disconnect()
+print(json.dumps(out))
+"#;
+    // Let the arm settle under gravity first.
+    std::thread::sleep(Duration::from_millis(1500));
+    let (q_before, i_before) = tw.controller().joint_state();
+    let o = std::process::Command::new(&py)
+        .args(["-c", script])
+        .output()
+        .expect("python runs");
+    assert!(
+        o.status.success(),
+        "ur_rtde client failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let (q, i) = tw.controller().joint_state();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for j in 0..6 {
+        let qj = v["q"][j].as_f64().unwrap();
+        let ij = v["i"][j].as_f64().unwrap();
+        // The arm rests: ur_rtde's reading lies between the twin's states before and after.
+        let (lo, hi) = (q_before[j].min(q[j]), q_before[j].max(q[j]));
+        assert!(
+            qj >= lo - 5e-4 && qj <= hi + 5e-4,
+            "q{j}: {qj} vs [{lo}, {hi}]"
+        );
+        // Current the same way, with the twin's measurement noise as slack.
+        let (lo, hi) = (i_before[j].min(i[j]), i_before[j].max(i[j]));
+        assert!(
+            ij >= lo - 0.1 && ij <= hi + 0.1,
+            "i{j}: {ij} vs [{lo}, {hi}]"
+        );
+    }
+    assert!(v["t"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["mode"], 7);
+    assert_eq!(v["safety"], 1);
+}
+
+/// `calm twin serve` + `calm deploy --robot 127.0.0.x` complete an episode with the shipped
+/// student, and the MCAP log reads back with its topics.
+#[test]
+fn slow_deploy_completes_an_episode_on_the_served_twin() {
+    let pose = UdpPoseSource::bind(SocketAddr::new(loopback(4), 0)).unwrap();
+    let pose_addr = pose.local_addr().unwrap();
+    drop(pose);
+    let tw = serve(loopback(4), 0, Some(pose_addr));
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("deploy.mcap");
+    let port = |a: SocketAddr| a.port().to_string();
+    let o = super::common::calm(&[
+        "deploy",
+        "--robot",
+        "127.0.0.4",
+        "--rtde-port",
+        &port(tw.rtde_addr()),
+        "--script-port",
+        &port(tw.script_addr()),
+        "--dashboard-port",
+        &port(tw.dashboard_addr()),
+        "--box-pose-port",
+        &pose_addr.port().to_string(),
+        "--seconds",
+        "12",
+        "--log",
+        log.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"], 1);
+    assert_eq!(v["robot"], "calm twin");
+    let ep = &v["per_episode"][0];
+    assert!(ep["policy_steps"].as_u64().unwrap() > 30, "{v}");
+    // It ended by success or the time limit, not by a safety stop.
+    assert!(ep["stop"].is_null(), "{v}");
+    assert!(v["loop"]["period_mean_ms"].as_f64().unwrap() > 30.0);
+    let msgs = calm::record::read_messages(&log, None).unwrap();
+    for t in calm::deploy::TOPICS {
+        if t != "/deploy/events" || ep["success"] == true {
+            assert!(msgs.iter().any(|m| m.topic == t), "{t} missing");
+        }
+    }
+}
