@@ -10,7 +10,6 @@ use clap::{Args, Subcommand};
 use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
-use crate::actuator::Effects;
 use crate::deploy::{deploy, needs_confirmation, parse_host, DeployJob, Peer};
 use crate::hardware::UdpPoseSource;
 use crate::serve::{PoseStreamConfig, ServeConfig, ServedTwin};
@@ -90,11 +89,7 @@ pub fn twin(cmd: TwinCmd) -> Result<()> {
         ));
     }
     let cfg = a.profile.load()?;
-    let path = a
-        .effects
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(super::eval::DEFAULT_TWIN_EFFECTS));
-    let effects = Effects::load(&path)?;
+    let (path, effects) = super::eval::twin_effects(a.effects.as_deref())?;
     let sc = ServeConfig {
         bind,
         rtde_port: a.rtde_port,

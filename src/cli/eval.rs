@@ -23,6 +23,13 @@ pub enum HardwareArg {
 /// The twin's effects when `--effects` is not given.
 pub const DEFAULT_TWIN_EFFECTS: &str = "configs/effects/ur7e-default.toml";
 
+/// The twin's effects file (`--effects`, else [`DEFAULT_TWIN_EFFECTS`]) and its effects.
+pub fn twin_effects(given: Option<&std::path::Path>) -> Result<(PathBuf, Effects)> {
+    let p = given.map_or_else(|| PathBuf::from(DEFAULT_TWIN_EFFECTS), PathBuf::from);
+    let fx = Effects::load(&p)?;
+    Ok((p, fx))
+}
+
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// A student folder (from train-student), or `routed` for the shipped teachers routed.
@@ -57,12 +64,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let effects = match a.hardware {
         HardwareArg::Sim => None,
         HardwareArg::Twin => {
-            let p = a
-                .effects
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(DEFAULT_TWIN_EFFECTS));
+            let (p, fx) = twin_effects(a.effects.as_deref())?;
             eprintln!("eval: twin effects {}", p.display());
-            Some(Effects::load(&p)?)
+            Some(fx)
         }
     };
     let hw = if effects.is_some() { "twin" } else { "sim" };

@@ -10,9 +10,8 @@ use super::observe::{CurrentMode, Observer};
 use crate::actuator::Effects;
 use crate::config::Config;
 use crate::robot::Joints;
-use crate::router::{RoutedBatch, RoutedFinished, RouterError};
-use crate::sim::Plant;
-use crate::task::{task_config, OBS_D};
+use crate::router::{task_plant, RoutedBatch, RoutedFinished, RouterError};
+use crate::task::OBS_D;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ObservedError {
@@ -51,11 +50,7 @@ impl ObservedBatch {
         first: u64,
         o: ObserverSettings,
     ) -> Result<Self, ObservedError> {
-        let task = task_config(cfg);
-        let plant = match o.twin {
-            Some(fx) => crate::twin::plant(&task, fx),
-            None => Plant::nominal(&task),
-        };
+        let plant = task_plant(cfg, o.twin);
         let batch = RoutedBatch::on_plant(&plant, num_envs, seed, threads, first)?;
         let mut obs = Vec::with_capacity(num_envs);
         for i in 0..num_envs {

@@ -153,10 +153,7 @@ pub fn deploy(
     let mut periods: Vec<f64> = outcomes.iter().flat_map(|o| o.periods_ms.clone()).collect();
     periods.sort_by(f64::total_cmp);
     let mean = periods.iter().sum::<f64>() / periods.len().max(1) as f64;
-    let p99 = periods
-        .get(((periods.len().max(1) - 1) as f64 * 0.99).round() as usize)
-        .copied()
-        .unwrap_or(f64::NAN);
+    let p99 = crate::report::percentile(&periods, 0.99);
     Ok(DeploySummary {
         episodes: outcomes.len(),
         successes: outcomes.iter().filter(|o| o.success).count(),

@@ -9,6 +9,16 @@ use crate::robot::Joints;
 use crate::sim::{BatchEnv, Env, Plant};
 use crate::task::{reposition_start, task_config, Episode, Stage, TaskGeometry, TaskState};
 
+/// What routed episodes run on: the task configuration of `cfg` on the nominal simulator, or on
+/// the hardware twin with `twin`'s effects.
+pub fn task_plant(cfg: &Config, twin: Option<&crate::actuator::Effects>) -> Plant {
+    let task = task_config(cfg);
+    match twin {
+        Some(fx) => crate::twin::plant(&task, fx),
+        None => Plant::nominal(&task),
+    }
+}
+
 /// One finished routed episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RoutedFinished {

@@ -5,14 +5,13 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::batch::{RoutedBatch, RoutedFinished};
+use super::batch::{task_plant, RoutedBatch, RoutedFinished};
 use super::rule::End;
 use super::RouterError;
 use crate::actuator::Effects;
 use crate::config::Config;
 use crate::robot::Joints;
-use crate::sim::Plant;
-use crate::task::{task_config, Stage, TeacherPolicy};
+use crate::task::{Stage, TeacherPolicy};
 
 /// What to evaluate the routed teachers on.
 #[derive(Debug, Clone)]
@@ -101,11 +100,7 @@ pub fn route(
     let names: [String; 3] = std::array::from_fn(|k| teachers[k].name());
     let mut teachers = teachers;
     let n = job.num_envs.min(job.episodes).max(1);
-    let task = task_config(job.cfg);
-    let plant = match job.twin {
-        Some(fx) => crate::twin::plant(&task, fx),
-        None => Plant::nominal(&task),
-    };
+    let plant = task_plant(job.cfg, job.twin);
     let mut batch = RoutedBatch::on_plant(&plant, n, job.seed, job.threads, 0)?;
     let mut done: Vec<Option<RoutedFinished>> = vec![None; job.episodes];
     let mut count = 0;

@@ -6,7 +6,7 @@ mod batch;
 mod eval;
 mod rule;
 
-pub use batch::{RoutedBatch, RoutedFinished};
+pub use batch::{task_plant, RoutedBatch, RoutedFinished};
 pub use eval::{
     act, report, route, wilson95, Conditional, Failures, Reached, RouteJob, RouteReport,
 };

@@ -24,7 +24,8 @@ pub struct RtdeClient {
     stream: TcpStream,
     framer: Framer,
     version: u16,
-    outputs: Option<Recipe>,
+    /// Shared, so each read decodes with it without a copy.
+    outputs: Option<std::sync::Arc<Recipe>>,
     timeout: Duration,
     /// Text messages the controller sent (`source: message`), oldest first.
     pub messages: Vec<String>,
@@ -49,7 +50,7 @@ impl RtdeClient {
         self.version
     }
     pub fn outputs(&self) -> Option<&Recipe> {
-        self.outputs.as_ref()
+        self.outputs.as_deref()
     }
 
     fn send(&mut self, p: &Packet) -> Result<(), RtdeError> {
@@ -163,7 +164,7 @@ impl RtdeClient {
         match self.reply(code::SETUP_OUTPUTS)? {
             Packet::SetupOutputsReply { recipe, types } => {
                 let r = Recipe::from_reply(recipe.unwrap_or(0), &names, &types)?;
-                self.outputs = Some(r.clone());
+                self.outputs = Some(std::sync::Arc::new(r.clone()));
                 Ok(r)
             }
             p => Err(RtdeError::Protocol(format!("unexpected reply {p:?}"))),

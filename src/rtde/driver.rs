@@ -138,8 +138,7 @@ impl UrDriver {
         self.watchdog = self.watchdog.wrapping_add(1);
         let mut v: Vec<Value> = q.iter().map(|x| Value::Double(*x)).collect();
         v.push(Value::Int32(self.watchdog));
-        let inputs = self.inputs.clone();
-        self.client.send_inputs(&inputs, &v)
+        self.client.send_inputs(&self.inputs, &v)
     }
 
     /// The newest output package.

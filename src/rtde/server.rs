@@ -136,7 +136,8 @@ struct Connection {
     claims: Claims,
     claimed: Vec<String>,
     version: u16,
-    outputs: Option<(Recipe, Duration)>,
+    /// Shared, so each package reads it without a copy of its names.
+    outputs: Option<(Arc<Recipe>, Duration)>,
     inputs: Vec<Recipe>,
     started: bool,
     values: Vec<Value>,
@@ -237,7 +238,7 @@ impl Connection {
                 if let Some((recipe, period)) = &self.outputs {
                     let now = Instant::now();
                     if now >= next_out {
-                        let (recipe, period) = (recipe.clone(), *period);
+                        let (recipe, period) = (Arc::clone(recipe), *period);
                         self.values.clear();
                         self.controller
                             .outputs(&recipe.names, &recipe.kinds, &mut self.values);
@@ -297,7 +298,7 @@ impl Connection {
                 let id = if self.version >= 2 { 1 } else { 0 };
                 self.outputs = Recipe::from_reply(id, &names, &types)
                     .ok()
-                    .map(|r| (r, Duration::from_secs_f64(1.0 / f)));
+                    .map(|r| (Arc::new(r), Duration::from_secs_f64(1.0 / f)));
                 self.send(&Packet::SetupOutputsReply {
                     recipe: Some(id),
                     types,

@@ -29,13 +29,6 @@ pub struct RtdeBench {
     pub skipped: usize,
 }
 
-fn pct(v: &[f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
 pub fn bench_rtde(cfg: &Config, seconds: f64) -> Result<RtdeBench, ServeError> {
     let tw = ServedTwin::start(
         cfg,
@@ -104,11 +97,11 @@ pub fn bench_rtde(cfg: &Config, seconds: f64) -> Result<RtdeBench, ServeError> {
         seconds,
         cycles: periods.len(),
         period_mean_ms: mean,
-        period_p50_ms: pct(&ps, 0.5),
-        period_p99_ms: pct(&ps, 0.99),
-        jitter_p99_ms: pct(&jit, 0.99),
-        round_trip_p50_ms: pct(&trips, 0.5),
-        round_trip_p99_ms: pct(&trips, 0.99),
+        period_p50_ms: crate::report::percentile(&ps, 0.5),
+        period_p99_ms: crate::report::percentile(&ps, 0.99),
+        jitter_p99_ms: crate::report::percentile(&jit, 0.99),
+        round_trip_p50_ms: crate::report::percentile(&trips, 0.5),
+        round_trip_p99_ms: crate::report::percentile(&trips, 0.99),
         skipped,
     })
 }

@@ -411,6 +411,13 @@ impl TwinController {
     }
 }
 
+/// N of `<prefix>N` for a register 0–47.
+fn register_index(name: &str, prefix: &str) -> Option<usize> {
+    name.strip_prefix(prefix)
+        .and_then(|i| i.parse::<usize>().ok())
+        .filter(|i| *i < 48)
+}
+
 fn rotvec(iso: &Isometry3<f64>) -> [f64; 6] {
     let t = iso.translation.vector;
     let r = iso.rotation.scaled_axis();
@@ -445,11 +452,7 @@ impl Controller for TwinController {
                 "joint_mode" => Value::Vector6Int32([255; 6]),
                 "speed_scaling" | "target_speed_fraction" => Value::Double(1.0),
                 _ => {
-                    let reg = |prefix: &str| {
-                        n.strip_prefix(prefix)
-                            .and_then(|i| i.parse::<usize>().ok())
-                            .filter(|i| *i < 48)
-                    };
+                    let reg = |prefix| register_index(n, prefix);
                     if let Some(i) = reg("input_double_register_") {
                         Value::Double(doubles[i])
                     } else if let Some(i) = reg("input_int_register_") {
@@ -466,11 +469,7 @@ impl Controller for TwinController {
 
     fn input(&self, name: &str, value: Value) {
         let mut g = self.registers();
-        let reg = |prefix: &str| {
-            name.strip_prefix(prefix)
-                .and_then(|i| i.parse::<usize>().ok())
-                .filter(|i| *i < 48)
-        };
+        let reg = |prefix| register_index(name, prefix);
         match value {
             Value::Double(v) => {
                 if let Some(i) = reg("input_double_register_") {

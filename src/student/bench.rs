@@ -36,14 +36,6 @@ pub struct StudentBench {
     pub deploy_isa: String,
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i]
-}
-
 /// Time `batches` training batches of `batch` sequences (after one warm-up) and `steps` deploy
 /// steps of `arch`.
 pub fn bench_student(
@@ -131,8 +123,8 @@ pub fn bench_student(
         train_ms_per_batch: 1e3 * train_s / batches.max(1) as f64,
         deploy_steps: steps,
         deploy_ms_mean: mean,
-        deploy_ms_p50: percentile(&times, 0.5),
-        deploy_ms_p99: percentile(&times, 0.99),
+        deploy_ms_p50: crate::report::percentile(&times, 0.5),
+        deploy_ms_p99: crate::report::percentile(&times, 0.99),
         deploy_isa: format!("{:?}", crate::nn::host::isa()).to_lowercase(),
     }
 }

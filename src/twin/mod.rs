@@ -243,19 +243,12 @@ pub struct Twin {
 impl Twin {
     /// A twin of `cfg`'s robot and scene with `effects`, its noise seeded by `seed`.
     pub fn new(cfg: &Config, effects: Effects, seed: u64) -> Result<Self, SimError> {
-        let base = RobotModel::builtin(cfg.robot.model);
-        let model = twin_model(&base, &effects);
-        let tcfg = twin_config(cfg, &effects);
-        let mut params = EpisodeParams::nominal(&tcfg, seed);
-        let act = TwinActuation::new(cfg, &effects, &cfg.sim.home_q, seed);
-        act.scale_gains(&mut params);
-        let world = SimWorld::new(&tcfg, &model, params)?;
-        Ok(Twin {
-            world,
-            act,
+        Self::in_scene(
+            cfg,
             effects,
-            dt: cfg.sim.dt(),
-        })
+            EpisodeParams::nominal(cfg, seed),
+            &cfg.sim.home_q,
+        )
     }
 
     /// A twin in the scene of one episode (box, frictions, gains of `params`, the twin's own
