@@ -8,6 +8,7 @@ pub mod cli;
 pub mod collect;
 pub mod config;
 pub mod dagger;
+pub mod demo;
 pub mod demos;
 pub mod deploy;
 pub mod gap;

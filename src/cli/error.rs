@@ -44,6 +44,8 @@ pub enum CalmError {
     #[error(transparent)]
     Serve(#[from] crate::serve::ServeError),
     #[error(transparent)]
+    Demo(#[from] crate::demo::DemoError),
+    #[error(transparent)]
     Plot(#[from] crate::report::PlotError),
     #[error("JSON output: {0}")]
     Json(#[from] serde_json::Error),

@@ -5,6 +5,7 @@ mod bench;
 mod collect;
 mod common;
 mod dagger;
+mod demo;
 mod demos;
 mod deploy;
 mod error;
@@ -32,6 +33,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The main job on the built-in twin in a few minutes: serve the twin on loopback, deploy the
+    /// shipped student on it over RTDE, write runs/demo/ (MCAP for Foxglove, report.md, figures).
+    Demo(demo::DemoArgs),
     /// Robot models: info, forward/inverse kinematics, inverse dynamics.
     #[command(subcommand)]
     Robot(robot::RobotCmd),
@@ -94,6 +98,7 @@ pub struct ConfigArgs {
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Demo(a) => demo::run(a),
         Command::Robot(cmd) => robot::run(cmd),
         Command::Sim(cmd) => sim::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),

@@ -149,6 +149,12 @@ impl Observer {
         }
     }
 
+    /// The current channel now, before noise (A for mapped, nominal and measured; N·m for
+    /// effort).
+    pub fn current(&self) -> Joints {
+        self.current
+    }
+
     fn gauss(&mut self, std: f64) -> f64 {
         if std > 0.0 && self.noise.enabled {
             Normal::new(0.0, std)

@@ -1,5 +1,6 @@
 //! The deployment's MCAP log (opens in Foxglove): robot state, o^D, the action and target, the
-//! stage head's belief, the box pose (a `foxglove.PoseInFrame` in the task frame) and every
+//! stage head's belief, the box pose (a `foxglove.PoseInFrame` in the task frame), a 3D scene of
+//! the measured arm, the table and the tracked box (`foxglove.SceneUpdate`, world frame) and every
 //! safety event with its reason. Written whole at the end of the run (atomic), also when an
 //! episode ended on a lost connection.
 
@@ -8,38 +9,76 @@ use std::path::{Path, PathBuf};
 use nalgebra::Isometry3;
 use serde_json::json;
 
+use crate::config::Config;
 use crate::hardware::HardwareState;
-use crate::record::foxglove::{pose_in_frame, pose_in_frame_schema};
+use crate::record::foxglove::{pose_in_frame, pose_in_frame_schema, scene_update_schema};
 use crate::record::{McapLog, RecordError};
+use crate::robot::RobotModel;
 use crate::rtde::UrStatus;
+use crate::sim::{mount_pose, scene_update, table_pose, SceneView};
+use crate::task::TaskGeometry;
+
+/// The fixed parts of the 3D scene: the arm's model and mount, the table, the task frame.
+pub struct DeployScene {
+    model: RobotModel,
+    mount: Isometry3<f64>,
+    table: (Isometry3<f64>, [f64; 3]),
+    task: Isometry3<f64>,
+    task_origin_xy: [f64; 2],
+}
+
+impl DeployScene {
+    /// The cell as the config describes it (the robot's mount, the table, the task frame).
+    pub fn new(cfg: &Config) -> Self {
+        let model = RobotModel::builtin(cfg.robot.model);
+        let task = TaskGeometry::new(cfg, &model).task;
+        DeployScene {
+            mount: mount_pose(cfg),
+            table: (table_pose(cfg), cfg.scene.table_size),
+            task,
+            task_origin_xy: cfg.scene.task_origin_xy,
+            model,
+        }
+    }
+}
 
 pub struct DeployLog {
     mcap: McapLog,
     episode: usize,
+    scene: DeployScene,
+    box_size: [f64; 3],
 }
 
 fn object_schema() -> serde_json::Value {
     json!({"type": "object"})
 }
 
-pub const TOPICS: [&str; 5] = [
+pub const TOPICS: [&str; 6] = [
     "/robot/state",
     "/deploy/observation",
     "/deploy/action",
     "/deploy/events",
     "/box/pose",
+    "/deploy/scene",
 ];
 
 impl DeployLog {
-    pub fn create(path: &Path) -> Result<Self, RecordError> {
+    pub fn create(path: &Path, scene: DeployScene) -> Result<Self, RecordError> {
         Ok(DeployLog {
             mcap: McapLog::create(path)?,
             episode: 0,
+            scene,
+            box_size: [0.0; 3],
         })
     }
 
-    pub fn set_episode(&mut self, k: usize) {
+    /// Start episode `k` with its measured box (logged as an `episode` event).
+    pub fn start_episode(&mut self, k: usize, t: f64, box_size: [f64; 3]) {
         self.episode = k;
+        self.box_size = box_size;
+        let v = json!({"t": t, "episode": k, "event": "episode", "reason": "episode start",
+                       "box_size": box_size});
+        self.put("/deploy/events", "calm.Event", &object_schema(), t, v);
     }
 
     fn put(
@@ -73,6 +112,7 @@ impl DeployLog {
         stage_logits: &[f32; 3],
         box_pose: &Isometry3<f64>,
         pose_age: f64,
+        box_bottom: f64,
     ) {
         let e = self.episode;
         let s = object_schema();
@@ -91,7 +131,8 @@ impl DeployLog {
             "calm.Observation",
             &s,
             t,
-            json!({"t": t, "episode": e, "o": obs, "box_pose_age": pose_age}),
+            json!({"t": t, "episode": e, "o": obs, "box_pose_age": pose_age,
+                   "box_bottom": box_bottom}),
         );
         let stage = (0..3)
             .max_by(|a, b| stage_logits[*a].total_cmp(&stage_logits[*b]))
@@ -112,9 +153,168 @@ impl DeployLog {
             t,
             pose_in_frame(t, "task", box_pose),
         );
+        let arm = self.scene.model.collider_poses(&self.scene.mount, &st.q);
+        let scene = scene_update(
+            t,
+            &SceneView {
+                arm: &arm,
+                table: self.scene.table,
+                box_pose: self.scene.task * box_pose,
+                box_size: self.box_size,
+                task_origin_xy: self.scene.task_origin_xy,
+            },
+        );
+        self.put(
+            "/deploy/scene",
+            "foxglove.SceneUpdate",
+            &scene_update_schema(),
+            t,
+            scene,
+        );
     }
 
     pub fn finish(self) -> Result<PathBuf, RecordError> {
         self.mcap.finish()
     }
+}
+
+/// One policy step read back from a deploy log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoggedStep {
+    /// Controller time (s).
+    pub t: f64,
+    pub q: [f64; 6],
+    /// Measured motor current (A).
+    pub current: [f64; 6],
+    pub target_q: [f64; 6],
+    /// The action sent (clipped policy output).
+    pub action: [f64; 6],
+    pub stage_logits: [f64; 3],
+    /// The box's lowest corner above the table (m).
+    pub box_bottom: f64,
+}
+
+/// A logged event (safety stop, success, timeout, episode start).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoggedEvent {
+    pub t: f64,
+    pub key: String,
+    pub reason: String,
+}
+
+/// One episode of a deploy log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoggedEpisode {
+    pub index: usize,
+    pub box_size: [f64; 3],
+    pub steps: Vec<LoggedStep>,
+    pub events: Vec<LoggedEvent>,
+}
+
+#[derive(serde::Deserialize)]
+struct StateMsg {
+    t: f64,
+    episode: usize,
+    q: [f64; 6],
+    current: [f64; 6],
+    target_q: [f64; 6],
+}
+
+#[derive(serde::Deserialize)]
+struct ObsMsg {
+    episode: usize,
+    #[serde(default)]
+    box_bottom: Option<f64>,
+}
+
+#[derive(serde::Deserialize)]
+struct ActionMsg {
+    episode: usize,
+    action: [f64; 6],
+    stage_logits: [f64; 3],
+}
+
+#[derive(serde::Deserialize)]
+struct EventMsg {
+    t: f64,
+    episode: usize,
+    event: String,
+    reason: String,
+    #[serde(default)]
+    box_size: Option<[f64; 3]>,
+}
+
+/// Read a deploy log back, episode by episode (the steps in the order they were written).
+pub fn read_log(path: &Path) -> Result<Vec<LoggedEpisode>, RecordError> {
+    let msgs = crate::record::read_messages(
+        path,
+        Some(&[
+            "/robot/state",
+            "/deploy/observation",
+            "/deploy/action",
+            "/deploy/events",
+        ]),
+    )?;
+    let bad = |topic: &str, e: serde_json::Error| RecordError::BadMessage {
+        path: path.display().to_string(),
+        topic: topic.to_string(),
+        source: e,
+    };
+    let mut eps: Vec<LoggedEpisode> = vec![];
+    fn episode(eps: &mut Vec<LoggedEpisode>, k: usize) -> &mut LoggedEpisode {
+        if let Some(i) = eps.iter().position(|e| e.index == k) {
+            return &mut eps[i];
+        }
+        eps.push(LoggedEpisode {
+            index: k,
+            box_size: [0.0; 3],
+            steps: vec![],
+            events: vec![],
+        });
+        eps.last_mut().expect("just pushed")
+    }
+    for m in msgs {
+        let topic = m.topic.as_str();
+        match topic {
+            "/robot/state" => {
+                let s: StateMsg = serde_json::from_value(m.data).map_err(|e| bad(topic, e))?;
+                episode(&mut eps, s.episode).steps.push(LoggedStep {
+                    t: s.t,
+                    q: s.q,
+                    current: s.current,
+                    target_q: s.target_q,
+                    action: [0.0; 6],
+                    stage_logits: [0.0; 3],
+                    box_bottom: f64::NAN,
+                });
+            }
+            "/deploy/observation" => {
+                let o: ObsMsg = serde_json::from_value(m.data).map_err(|e| bad(topic, e))?;
+                if let Some(s) = episode(&mut eps, o.episode).steps.last_mut() {
+                    s.box_bottom = o.box_bottom.unwrap_or(f64::NAN);
+                }
+            }
+            "/deploy/action" => {
+                let a: ActionMsg = serde_json::from_value(m.data).map_err(|e| bad(topic, e))?;
+                if let Some(s) = episode(&mut eps, a.episode).steps.last_mut() {
+                    s.action = a.action;
+                    s.stage_logits = a.stage_logits;
+                }
+            }
+            _ => {
+                let ev: EventMsg = serde_json::from_value(m.data).map_err(|e| bad(topic, e))?;
+                let e = episode(&mut eps, ev.episode);
+                if let Some(b) = ev.box_size {
+                    e.box_size = b;
+                }
+                e.events.push(LoggedEvent {
+                    t: ev.t,
+                    key: ev.event,
+                    reason: ev.reason,
+                });
+            }
+        }
+    }
+    eps.sort_by_key(|e| e.index);
+    Ok(eps)
 }

@@ -8,7 +8,7 @@ mod run;
 mod safety;
 mod target;
 
-pub use log::{DeployLog, TOPICS};
+pub use log::{read_log, DeployLog, DeployScene, LoggedEpisode, LoggedEvent, LoggedStep, TOPICS};
 pub use run::{box_bottom, run_episode, EpisodeJob, EpisodeOutcome};
 pub use safety::{SafetyLayer, Stop};
 pub use target::{dashboard_command, needs_confirmation, parse_host, Peer};
@@ -93,11 +93,10 @@ pub fn deploy(
             "--box-size is required on a robot (only the calm twin reports its box)".into(),
         ));
     }
-    let mut log = DeployLog::create(&job.log)?;
+    let mut log = DeployLog::create(&job.log, DeployScene::new(job.cfg))?;
     let mut outcomes = vec![];
     let mut stops: BTreeMap<String, usize> = BTreeMap::new();
     for k in 0..job.episodes {
-        log.set_episode(k);
         let size = match job.box_size {
             Some(s) => s,
             None => {
@@ -133,6 +132,7 @@ pub fn deploy(
         {
             driver.watch()?;
         }
+        log.start_episode(k, driver.status().timestamp, size);
         let ej = EpisodeJob {
             cfg: job.cfg,
             model: &model,

@@ -178,6 +178,7 @@ pub fn run_episode(
                 &step.stage_logits,
                 &bp,
                 age,
+                bottom,
             );
             out.policy_steps += 1;
             next_tick += t_policy;

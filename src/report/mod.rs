@@ -122,6 +122,38 @@ pub fn line_panels_x(
     panels: &[Panel],
     ylabel: &str,
 ) -> Result<(), PlotError> {
+    let xy: Vec<XyPanel> = panels
+        .iter()
+        .map(|(name, series)| {
+            let s = series
+                .iter()
+                .map(|(n, v)| {
+                    (
+                        n.clone(),
+                        t.iter().copied().zip(v.iter().copied()).collect(),
+                    )
+                })
+                .collect();
+            (name.clone(), s)
+        })
+        .collect();
+    xy_panels(path, title, xlabel, &xy, ylabel)
+}
+
+/// A named line of (x, y) points.
+pub type XySeries = (String, Vec<(f64, f64)>);
+/// A titled panel of (x, y) lines; each panel has its own x range.
+pub type XyPanel = (String, Vec<XySeries>);
+
+/// A grid of line plots (two columns), each panel with its own x range and several named lines.
+/// Non-finite points are left out.
+pub fn xy_panels(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    panels: &[XyPanel],
+    ylabel: &str,
+) -> Result<(), PlotError> {
     let rows = panels.len().div_ceil(2).max(1);
     let root = BitMapBackend::new(path, (1400, 300 * rows as u32 + 40)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(path, e))?;
@@ -129,29 +161,25 @@ pub fn line_panels_x(
         .titled(title, ("sans-serif", 24))
         .map_err(|e| perr(path, e))?;
     let areas = root.split_evenly((rows, 2));
-    let (t0, t1) = (
-        t.first().copied().unwrap_or(0.0),
-        t.last()
-            .copied()
-            .unwrap_or(1.0)
-            .max(t.first().copied().unwrap_or(0.0) + 1e-6),
-    );
     // Panels that repeat the first one's series share its legend, drawn once; a panel with a
     // legend gets headroom above its data so the legend covers none of it.
-    let names =
-        |series: &[(String, Vec<f64>)]| series.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
+    let names = |series: &[XySeries]| series.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
     let first = panels.first().map(|(_, s)| names(s)).unwrap_or_default();
     for (pi, (area, (name, series))) in areas.iter().zip(panels).enumerate() {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
         for (_, v) in series {
-            for x in v.iter().filter(|x| x.is_finite()) {
-                lo = lo.min(*x);
-                hi = hi.max(*x);
+            for (x, y) in v.iter().filter(|(x, y)| x.is_finite() && y.is_finite()) {
+                lo = lo.min(*y);
+                hi = hi.max(*y);
+                x0 = x0.min(*x);
+                x1 = x1.max(*x);
             }
         }
         if !(lo.is_finite() && hi.is_finite()) {
             continue;
         }
+        let x1 = x1.max(x0 + 1e-6);
         let legend = pi == 0 || names(series) != first;
         let pad = ((hi - lo) * 0.08).max(1e-6);
         let top = if legend {
@@ -164,7 +192,7 @@ pub fn line_panels_x(
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(60)
-            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + top))
+            .build_cartesian_2d(x0..x1, (lo - pad)..(hi + top))
             .map_err(|e| perr(path, e))?;
         chart
             .configure_mesh()
@@ -176,7 +204,9 @@ pub fn line_panels_x(
             let color = PALETTE[si % PALETTE.len()];
             chart
                 .draw_series(LineSeries::new(
-                    t.iter().copied().zip(v.iter().copied()),
+                    v.iter()
+                        .copied()
+                        .filter(|(x, y)| x.is_finite() && y.is_finite()),
                     color.stroke_width(if si == 0 { 2 } else { 1 }),
                 ))
                 .map_err(|e| perr(path, e))?

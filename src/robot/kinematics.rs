@@ -15,6 +15,19 @@ impl RobotModel {
         out
     }
 
+    /// Every collision shape with its pose, for an arm whose base is at `base` (visualisation).
+    pub fn collider_poses(
+        &self,
+        base: &Isometry3<f64>,
+        q: &Joints,
+    ) -> Vec<(String, super::Shape, Isometry3<f64>)> {
+        let poses = self.body_poses(q);
+        self.colliders
+            .iter()
+            .map(|(b, c)| (c.name.clone(), c.shape, base * poses[*b] * c.origin))
+            .collect()
+    }
+
     /// Pose of every URDF link frame, in chain order.
     pub fn link_poses(&self, q: &Joints) -> Vec<(String, Isometry3<f64>)> {
         let bodies = self.body_poses(q);

@@ -18,10 +18,10 @@ pub use contact::{BoxContacts, ContactForce, Region};
 pub use convert::{iso_from_rapier, iso_to_rapier};
 pub use env::{BatchEnv, Env, PhysicsSample, SimSnapshot, StepOut};
 pub use params::{uniform, EpisodeParams};
-pub use recorder::{SimRecorder, SIM_TOPICS};
+pub use recorder::{scene_update, SceneView, SimRecorder, SIM_TOPICS};
 pub use rollout::{rollout, RolloutJob, RolloutSummary};
 pub use scripted::{Scripted, ScriptedKind};
-pub use world::SimWorld;
+pub use world::{mount_pose, table_pose, SimWorld};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {

@@ -9,7 +9,7 @@ use serde_json::json;
 use super::env::Env;
 use crate::record::foxglove::{self, Entity};
 use crate::record::{ChannelId, McapLog, RecordError};
-use crate::robot::{quat_wxyz, Shape};
+use crate::robot::Shape;
 
 /// Every topic a simulator recording has, with its schema name.
 pub const SIM_TOPICS: [(&str, &str); 8] = [
@@ -150,42 +150,64 @@ impl SimRecorder {
     }
 }
 
-/// The Foxglove scene: robot link shapes (designated regions highlighted), table, box.
-fn scene(env: &Env, t: f64) -> serde_json::Value {
-    let w = env.world();
+/// What a Foxglove 3D scene shows, in the world frame.
+pub struct SceneView<'a> {
+    /// Arm collision shapes with their world poses.
+    pub arm: &'a [(String, Shape, Isometry3<f64>)],
+    /// Table slab centre and full extent (m).
+    pub table: (Isometry3<f64>, [f64; 3]),
+    /// Box centre and edge lengths (m).
+    pub box_pose: Isometry3<f64>,
+    pub box_size: [f64; 3],
+    /// Task frame origin (drawn as a small disc on the table top).
+    pub task_origin_xy: [f64; 2],
+}
+
+/// A `foxglove.SceneUpdate` at `t`: the arm (designated grasp regions highlighted), table, box
+/// and task origin.
+pub fn scene_update(t: f64, v: &SceneView) -> serde_json::Value {
     let mut robot = Entity::default();
-    for (name, shape, pose) in w.arm_shapes() {
+    for (name, shape, pose) in v.arm {
         let designated = name.starts_with("upper_arm") || name.starts_with("wrist_3");
         let c = if designated { REGION } else { ARM };
-        match shape {
-            Shape::Cylinder { radius, length } => robot.cylinder(&pose, radius, length, c),
-            Shape::Capsule { radius, length } => robot.capsule(&pose, radius, length, c),
-            Shape::Sphere { radius } => robot.sphere(&pose, radius, c),
-            Shape::Box { size } => robot.cube(&pose, size, c),
+        match *shape {
+            Shape::Cylinder { radius, length } => robot.cylinder(pose, radius, length, c),
+            Shape::Capsule { radius, length } => robot.capsule(pose, radius, length, c),
+            Shape::Sphere { radius } => robot.sphere(pose, radius, c),
+            Shape::Box { size } => robot.cube(pose, size, c),
         }
     }
-    let (tpose, he) = w.table();
     let mut table = Entity::default();
-    table.cube(&tpose, [2.0 * he.x, 2.0 * he.y, 2.0 * he.z], TABLE);
+    table.cube(&v.table.0, v.table.1, TABLE);
     let mut bx = Entity::default();
-    bx.cube(&w.box_pose(), w.params().box_size, BOX);
-    // The task frame origin as a small marker on the table top.
-    let cfg = env.config();
+    bx.cube(&v.box_pose, v.box_size, BOX);
     let mut task = Entity::default();
     let origin = Isometry3::from_parts(
-        Translation3::new(
-            cfg.scene.task_origin_xy[0],
-            cfg.scene.task_origin_xy[1],
-            0.001,
-        ),
+        Translation3::new(v.task_origin_xy[0], v.task_origin_xy[1], 0.001),
         UnitQuaternion::identity(),
     );
     task.cylinder(&origin, 0.02, 0.002, [0.2, 0.8, 0.3, 0.8]);
-    let _ = quat_wxyz;
     foxglove::scene_update(vec![
         robot.into_json(t, "world", "robot"),
         table.into_json(t, "world", "table"),
         bx.into_json(t, "world", "box"),
         task.into_json(t, "world", "task_origin"),
     ])
+}
+
+/// The simulator's scene now.
+fn scene(env: &Env, t: f64) -> serde_json::Value {
+    let w = env.world();
+    let arm = w.arm_shapes();
+    let (tpose, he) = w.table();
+    scene_update(
+        t,
+        &SceneView {
+            arm: &arm,
+            table: (tpose, [2.0 * he.x, 2.0 * he.y, 2.0 * he.z]),
+            box_pose: w.box_pose(),
+            box_size: w.params().box_size,
+            task_origin_xy: env.config().scene.task_origin_xy,
+        },
+    )
 }

@@ -62,8 +62,8 @@ fn physics_world(cfg: &Config) -> PhysicsWorld {
     world
 }
 
-/// The robot base in the world.
-fn mount_pose(cfg: &Config) -> Isometry3<f64> {
+/// The robot base in the world (`robot.mount_xyz`, `robot.mount_rpy`).
+pub fn mount_pose(cfg: &Config) -> Isometry3<f64> {
     let [x, y, z] = cfg.robot.mount_xyz;
     let [r, p, yaw] = cfg.robot.mount_rpy;
     Isometry3::from_parts(
@@ -196,13 +196,22 @@ struct Table {
     tilt: UnitQuaternion<f64>,
 }
 
+/// The table slab's centre in the world: its top at world z = 0, tilted about x through the top
+/// centre (`scene.table_center_xy`, `scene.table_tilt`, `scene.table_size`).
+pub fn table_pose(cfg: &Config) -> Isometry3<f64> {
+    let s = &cfg.scene;
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), s.table_tilt);
+    let top_centre = Vector3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0);
+    Isometry3::from_parts(Translation3::from(top_centre), tilt)
+        * Isometry3::translation(0.0, 0.0, -s.table_size[2] / 2.0)
+}
+
 /// A fixed slab whose top is at world z = 0 (tilted about x through the top centre).
 fn add_table(world: &mut PhysicsWorld, cfg: &Config, params: &EpisodeParams) -> Table {
     let s = &cfg.scene;
     let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), s.table_tilt);
     let top_centre = Vector3::new(s.table_center_xy[0], s.table_center_xy[1], 0.0);
-    let table_pose = Isometry3::from_parts(Translation3::from(top_centre), tilt)
-        * Isometry3::translation(0.0, 0.0, -s.table_size[2] / 2.0);
+    let table_pose = table_pose(cfg);
     let table_body = world.bodies.insert(
         RigidBodyBuilder::fixed()
             .pose(iso_to_rapier(&table_pose))

@@ -7,6 +7,7 @@ mod common;
 
 mod cli_robot;
 mod config;
+mod demo;
 mod demos;
 mod deploy;
 mod dynamics;

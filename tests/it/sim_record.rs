@@ -128,3 +128,23 @@ fn bench_sim_prints_one_json_object() {
     let phys = v["physics_steps_per_s"].as_f64().unwrap();
     assert!((phys / pol - 4.0).abs() < 1e-9);
 }
+
+/// The deploy log's 3D scene places the arm by forward kinematics from the measured joints:
+/// at the same joints it is where the simulator's bodies are.
+#[test]
+fn forward_kinematics_places_the_colliders_where_the_simulator_has_them() {
+    let cfg = calm::config::Config::profile("quick").unwrap();
+    let model = calm::robot::RobotModel::builtin(cfg.robot.model);
+    let env = calm::sim::Env::new(&cfg, 3).unwrap();
+    let q = *env.world().q();
+    let fk = model.collider_poses(&calm::sim::mount_pose(&cfg), &q);
+    let sim = env.world().arm_shapes();
+    assert_eq!(fk.len(), sim.len());
+    for ((n1, s1, p1), (n2, s2, p2)) in fk.iter().zip(&sim) {
+        assert_eq!(n1, n2);
+        assert_eq!(s1, s2);
+        let d = (p1.translation.vector - p2.translation.vector).norm();
+        let a = p1.rotation.angle_to(&p2.rotation);
+        assert!(d < 1e-4 && a < 1e-4, "{n1}: {d} m, {a} rad");
+    }
+}
