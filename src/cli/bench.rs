@@ -32,6 +32,9 @@ pub struct RtdeBenchArgs {
     /// Seconds of the loop to time.
     #[arg(long, default_value_t = 5.0)]
     pub seconds: f64,
+    /// Time the loops at normal priority (without SCHED_FIFO).
+    #[arg(long)]
+    pub no_realtime: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -162,13 +165,14 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 return Err(CalmError::arg("--seconds", "in (0, 600]"));
             }
             let cfg = a.profile.load()?;
-            let r = crate::serve::bench::bench_rtde(&cfg, a.seconds)?;
+            let r = crate::serve::bench::bench_rtde(&cfg, a.seconds, !a.no_realtime)?;
             emit(a.json, &r, |r| {
                 format!(
                     "rtde 500 Hz loop on loopback: period {:.3} ms mean, p99 {:.3} ms, jitter p99 {:.3} ms; \
-                     round trip p50 {:.3} ms, p99 {:.3} ms ({} cycles, {} packages skipped)",
+                     round trip p50 {:.3} ms, p99 {:.3} ms ({} cycles, {} packages skipped, {})",
                     r.period_mean_ms, r.period_p99_ms, r.jitter_p99_ms, r.round_trip_p50_ms,
-                    r.round_trip_p99_ms, r.cycles, r.skipped
+                    r.round_trip_p99_ms, r.cycles, r.skipped,
+                    if r.realtime { "real-time priority" } else { "normal priority" }
                 )
             })
         }

@@ -55,6 +55,9 @@ pub struct ServeArgs {
     /// Stop after this many seconds (default: run until interrupted).
     #[arg(long)]
     pub seconds: Option<f64>,
+    /// Do not ask for real-time (SCHED_FIFO) priority for the 500 Hz loop.
+    #[arg(long)]
+    pub no_realtime: bool,
     #[command(flatten)]
     pub profile: ProfileArgs,
 }
@@ -105,6 +108,7 @@ pub fn twin(cmd: TwinCmd) -> Result<()> {
             seed: a.seed,
         },
         seed: a.seed,
+        realtime: !a.no_realtime,
     };
     let mut served = ServedTwin::start(&cfg, effects, sc, Arc::new(|s| eprintln!("{s}")))?;
     eprintln!(
@@ -164,6 +168,9 @@ pub struct DeployArgs {
     /// MCAP log of the run.
     #[arg(long, default_value = "runs/deploy/deploy.mcap")]
     pub log: PathBuf,
+    /// Do not ask for real-time (SCHED_FIFO) priority for the 500 Hz driver loop.
+    #[arg(long)]
+    pub no_realtime: bool,
     #[command(flatten)]
     pub profile: ProfileArgs,
     #[arg(long)]
@@ -256,6 +263,7 @@ pub fn run(a: DeployArgs) -> Result<()> {
         seconds,
         seed: a.seed,
         log: a.log.clone(),
+        realtime: !a.no_realtime,
     };
     let bar = progress(a.episodes as u64, "deploy");
     let s = deploy(&job, &mut policy, &mut pose, |k, o| {

@@ -109,6 +109,7 @@ pub fn run_demo(
                 ..PoseStreamConfig::default()
             },
             seed: job.seed,
+            realtime: true,
         },
         Arc::new(move |s| sink.lock().unwrap_or_else(|e| e.into_inner()).push(s)),
     )?;
@@ -127,6 +128,7 @@ pub fn run_demo(
         seconds: job.seconds,
         seed: job.seed,
         log: deploy_log.clone(),
+        realtime: true,
     };
     let deployed = deploy(&dj, &mut policy, &mut pose, progress);
     served.stop();

@@ -55,6 +55,8 @@ pub struct DeployJob<'a> {
     /// Seed of the first twin episode (the k-th is seed + k).
     pub seed: u64,
     pub log: PathBuf,
+    /// Run the 500 Hz driver loop under `SCHED_FIFO` when the system allows it.
+    pub realtime: bool,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -73,6 +75,8 @@ pub struct DeploySummary {
     pub loop_: LoopTiming,
     pub robot: String,
     pub dry_run: bool,
+    /// Whether the driver loop ran under real-time (FIFO) priority.
+    pub realtime: bool,
     pub log: String,
     pub per_episode: Vec<EpisodeOutcome>,
 }
@@ -94,6 +98,19 @@ pub fn deploy(
         ));
     }
     let mut log = DeployLog::create(&job.log, DeployScene::new(job.cfg))?;
+    // The policy loop runs in this thread on top of the 500 Hz driver; normal scheduling comes
+    // back when the episodes are done.
+    let rt = job
+        .realtime
+        .then(|| crate::rtde::realtime(crate::rtde::CLIENT_PRIORITY));
+    if let Some(Err(e)) = &rt {
+        log.event(
+            0.0,
+            "no_realtime",
+            &format!("the driver loop runs at normal priority: {e}"),
+        );
+    }
+    let realtime = matches!(rt, Some(Ok(_)));
     let mut outcomes = vec![];
     let mut stops: BTreeMap<String, usize> = BTreeMap::new();
     for k in 0..job.episodes {
@@ -149,6 +166,7 @@ pub fn deploy(
         progress(k + 1, &o);
         outcomes.push(o);
     }
+    drop(rt);
     let path = log.finish()?;
     let mut periods: Vec<f64> = outcomes.iter().flat_map(|o| o.periods_ms.clone()).collect();
     periods.sort_by(f64::total_cmp);
@@ -164,6 +182,7 @@ pub fn deploy(
         },
         robot: if twin { "calm twin" } else { "UR controller" }.into(),
         dry_run: job.dry_run,
+        realtime,
         log: path.display().to_string(),
         per_episode: outcomes,
     })

@@ -7,6 +7,7 @@
 mod client;
 mod driver;
 mod packet;
+mod realtime;
 mod recipe;
 mod script;
 pub mod server;
@@ -15,6 +16,9 @@ mod types;
 pub use client::{RtdeClient, StateFrame};
 pub use driver::{DriverConfig, UrDriver, UrStatus, OUTPUTS};
 pub use packet::{code, Direction, Framer, Packet, HEADER, MAX_PACKET};
+pub use realtime::{
+    realtime, RealtimeGuard, CLIENT_PRIORITY, CONTROLLER_PRIORITY, SERVER_PRIORITY,
+};
 pub use recipe::{answer, Recipe, Side};
 pub use script::{parse_servo_program, servo_program, ServoProgram};
 pub use server::{Controller, RtdeServer, ServerConfig};

@@ -43,6 +43,9 @@ pub struct ServerConfig {
     /// A write that cannot complete in this time drops the client (a reader that stalls).
     pub write_timeout: Duration,
     pub log: Log,
+    /// Run each connection's thread under `SCHED_FIFO` at this priority (`None`: normal
+    /// priority); a refusal is logged and the connection runs at normal priority.
+    pub realtime: Option<i32>,
 }
 
 impl Default for ServerConfig {
@@ -52,6 +55,7 @@ impl Default for ServerConfig {
             idle_timeout: Duration::from_secs(30),
             write_timeout: Duration::from_millis(200),
             log: Arc::new(|s| eprintln!("{s}")),
+            realtime: Some(super::SERVER_PRIORITY),
         }
     }
 }
@@ -87,8 +91,18 @@ impl RtdeServer {
                         std::thread::spawn(move || {
                             let log = cfg.log.clone();
                             log(format!("rtde: client {peer} connected"));
+                            let _rt = cfg.realtime.and_then(|p| match super::realtime(p) {
+                                Ok(g) => Some(g),
+                                Err(e) => {
+                                    log(format!(
+                                        "rtde: no real-time priority for {peer} ({e}); its \
+                                         packages may jitter under load"
+                                    ));
+                                    None
+                                }
+                            });
                             let mut conn = Connection::new(stream, c, cfg, claims);
-                            let why = conn.run(&st);
+                            let why = conn.run(&st, _rt.is_some());
                             conn.release();
                             log(format!("rtde: client {peer} disconnected: {why}"));
                         });
@@ -180,7 +194,7 @@ impl Connection {
     }
 
     /// Serve until the peer leaves, misbehaves or the server stops; returns why.
-    fn run(&mut self, stop: &AtomicBool) -> String {
+    fn run(&mut self, stop: &AtomicBool, realtime: bool) -> String {
         // Reads never block (socket timeouts are as coarse as the kernel's tick); the loop
         // sleeps with the finer thread timer instead.
         if let Err(e) = self
@@ -220,8 +234,11 @@ impl Connection {
                         _ => Duration::from_millis(2),
                     };
                     // Sleep most of the wait, then yield through the last 200 µs: the thread
-                    // timer overshoots by tens of µs, which would show as period jitter.
-                    if nap > Duration::from_micros(300) {
+                    // timer overshoots by tens of µs, which would show as period jitter. A
+                    // real-time thread's timer has no slack: it sleeps the whole wait.
+                    if realtime {
+                        std::thread::sleep(nap.min(Duration::from_millis(1)));
+                    } else if nap > Duration::from_micros(300) {
                         std::thread::sleep(
                             (nap - Duration::from_micros(200)).min(Duration::from_millis(1)),
                         );

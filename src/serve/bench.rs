@@ -27,9 +27,11 @@ pub struct RtdeBench {
     pub round_trip_p99_ms: f64,
     /// Packages the driver dropped for a newer one.
     pub skipped: usize,
+    /// Whether the loops ran under real-time (FIFO) priority (`rtde::realtime`).
+    pub realtime: bool,
 }
 
-pub fn bench_rtde(cfg: &Config, seconds: f64) -> Result<RtdeBench, ServeError> {
+pub fn bench_rtde(cfg: &Config, seconds: f64, realtime: bool) -> Result<RtdeBench, ServeError> {
     let tw = ServedTwin::start(
         cfg,
         Effects::none(),
@@ -40,6 +42,7 @@ pub fn bench_rtde(cfg: &Config, seconds: f64) -> Result<RtdeBench, ServeError> {
             dashboard_port: 0,
             pose: PoseStreamConfig::default(),
             seed: 0,
+            realtime,
         },
         Arc::new(|_| {}),
     )?;
@@ -52,6 +55,9 @@ pub fn bench_rtde(cfg: &Config, seconds: f64) -> Result<RtdeBench, ServeError> {
         program: ServoProgram::default(),
         send_program: true,
     })?;
+    let rt = realtime
+        .then(|| crate::rtde::realtime(crate::rtde::CLIENT_PRIORITY).ok())
+        .flatten();
     let t0 = Instant::now();
     while !tw.controller().program_running() && t0.elapsed() < Duration::from_secs(2) {
         d.watch()?;
@@ -103,5 +109,6 @@ pub fn bench_rtde(cfg: &Config, seconds: f64) -> Result<RtdeBench, ServeError> {
         round_trip_p50_ms: crate::report::percentile(&trips, 0.5),
         round_trip_p99_ms: crate::report::percentile(&trips, 0.99),
         skipped,
+        realtime: rt.is_some(),
     })
 }

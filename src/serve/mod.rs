@@ -34,6 +34,9 @@ pub struct ServeConfig {
     pub pose: PoseStreamConfig,
     /// Seed of the first episode (the dashboard's `calm episode SEED` starts another).
     pub seed: u64,
+    /// Run the 500 Hz controller loop and the RTDE connections under `SCHED_FIFO`
+    /// (`rtde::realtime`) when the system allows it; a refusal is logged.
+    pub realtime: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -81,6 +84,7 @@ impl ServedTwin {
             controller.clone(),
             ServerConfig {
                 log: log.clone(),
+                realtime: sc.realtime.then_some(crate::rtde::SERVER_PRIORITY),
                 ..ServerConfig::default()
             },
         )?;
@@ -90,8 +94,19 @@ impl ServedTwin {
         let mut threads = vec![];
         // The 500 Hz controller loop.
         {
-            let (c, st) = (controller.clone(), stop.clone());
+            let (c, st, log, rt) = (controller.clone(), stop.clone(), log.clone(), sc.realtime);
             threads.push(std::thread::spawn(move || {
+                let _rt = rt
+                    .then(|| crate::rtde::realtime(crate::rtde::CONTROLLER_PRIORITY))
+                    .and_then(|r| {
+                        r.map_err(|e| {
+                            log(format!(
+                                "twin serve: no real-time priority for the 500 Hz loop ({e}); \
+                                 it may jitter under load"
+                            ))
+                        })
+                        .ok()
+                    });
                 let period = Duration::from_micros(2000);
                 let t0 = Instant::now();
                 let mut k: u32 = 0;
