@@ -15,6 +15,7 @@ pub mod gap;
 pub mod hardware;
 pub mod mapper;
 pub mod nn;
+pub mod pipeline;
 pub mod ppo;
 pub mod record;
 pub mod report;

@@ -37,6 +37,11 @@ pub struct DaggerArgs {
     /// Default: the profile's dagger.select_episodes.
     #[arg(long)]
     pub select_episodes: Option<usize>,
+    /// Run the rounds and the selection on the simulator plus these actuator effects (e.g. the
+    /// `effects.toml` of `calm gap diagnose`), the student observing that plant's measured
+    /// current: fine-tuning toward the hardware the effects describe.
+    #[arg(long)]
+    pub effects: Option<PathBuf>,
     #[command(flatten)]
     pub batch: BatchArgs,
     #[command(flatten)]
@@ -67,12 +72,20 @@ pub fn run(a: DaggerArgs) -> Result<()> {
         }
     }
     let ([mut r, mut g, mut l], _) = teachers(None, &cfg)?;
+    let effects = match &a.effects {
+        Some(p) => Some((p.clone(), crate::actuator::Effects::load(p)?)),
+        None => None,
+    };
     eprintln!(
-        "dagger: student {} | demos {} | β {:?} | {} episodes per round | out {}",
+        "dagger: student {} | demos {} | β {:?} | {} episodes per round | on {} | out {}",
         a.student.display(),
         a.demos.display(),
         betas,
         a.episodes.unwrap_or(cfg.dagger.episodes_per_round),
+        effects.as_ref().map_or_else(
+            || "the nominal simulator".to_string(),
+            |(p, _)| format!("the simulator plus the effects of {}", p.display())
+        ),
         a.out.display()
     );
     let job = DaggerJob {
@@ -87,6 +100,9 @@ pub fn run(a: DaggerArgs) -> Result<()> {
         seed: a.batch.seed,
         num_envs: a.batch.envs,
         threads: a.batch.threads,
+        twin: effects
+            .as_ref()
+            .map(|(p, fx)| (fx, p.display().to_string())),
     };
     let s = dagger(&job, [r.as_mut(), g.as_mut(), l.as_mut()], |m| {
         eprintln!("{m}")

@@ -12,10 +12,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::actuator::Effects;
 use crate::config::Config;
 use crate::demos::{
-    append_chunk, record, DemoError, DemoSet, EpisodeEntry, EpisodeSteps, Manifest, ObservedBatch,
-    ObserverSettings,
+    append_chunk, record, CurrentMode, DemoError, DemoSet, EpisodeEntry, EpisodeSteps, Manifest,
+    ObservedBatch, ObserverSettings,
 };
 use crate::robot::Joints;
 use crate::router::{act, End, RouterError};
@@ -61,6 +62,11 @@ pub struct DaggerJob<'a> {
     pub seed: u64,
     pub num_envs: usize,
     pub threads: usize,
+    /// `Some((effects, name))`: the rounds and the selection run on the simulator plus these
+    /// actuator effects (a twin plant, e.g. the gap diagnosis' identified effects), and the
+    /// student observes that plant's measured current instead of its training channel — the
+    /// fine-tuning that closes a task-level sim-to-real gap. `None`: the nominal simulator.
+    pub twin: Option<(&'a Effects, String)>,
 }
 
 /// One round's record.
@@ -85,6 +91,13 @@ struct RoundInfo {
     beta: f64,
     episodes: usize,
     seed: u64,
+    /// `sim`, or `twin:` and the effects' name.
+    #[serde(default = "nominal_plant")]
+    plant: String,
+}
+
+fn nominal_plant() -> String {
+    "sim".into()
 }
 
 /// The seed of the selection episodes: a sequence no evaluation in the docs uses.
@@ -115,13 +128,18 @@ fn rollouts(
     seed: u64,
     num_envs: usize,
     threads: usize,
+    twin: Option<&Effects>,
 ) -> Result<(Vec<(EpisodeEntry, EpisodeSteps)>, f64), DaggerError> {
     let n = num_envs.min(episodes).max(1);
     let settings = ObserverSettings {
-        current: spec.current,
+        current: if twin.is_some() {
+            CurrentMode::Measured
+        } else {
+            spec.current
+        },
         mapper: spec.mapper.as_deref().map(Path::new),
         latency: cfg.demos.pose_latency_steps,
-        twin: None,
+        twin,
     };
     let mut ob = ObservedBatch::new(cfg, n, seed, threads, 0, settings)?;
     let selector = |i: usize, ob: &ObservedBatch| {
@@ -214,6 +232,10 @@ pub fn dagger(
             beta,
             episodes: job.episodes_per_round,
             seed: job.seed.wrapping_add(10_000 * k as u64),
+            plant: job
+                .twin
+                .as_ref()
+                .map_or_else(nominal_plant, |(_, n)| format!("twin:{n}")),
         };
         let info_path = round_dir.join("round.json");
         let done = Manifest::load(&round_dir)
@@ -225,14 +247,16 @@ pub fn dagger(
                     .map_err(|e| DaggerError::Invalid(format!("{}: {e}", info_path.display())))?;
                 if had != info {
                     return Err(DaggerError::Invalid(format!(
-                        "{} was made with β {} and {} episodes (seed {}), this run asks for β {} \
-                         and {} episodes: use another --out or the same settings",
+                        "{} was made with β {} and {} episodes (seed {}) on {}, this run asks for \
+                         β {} and {} episodes on {}: use another --out or the same settings",
                         info_path.display(),
                         had.beta,
                         had.episodes,
                         had.seed,
+                        had.plant,
                         info.beta,
-                        info.episodes
+                        info.episodes,
+                        info.plant
                     )));
                 }
             }
@@ -255,6 +279,7 @@ pub fn dagger(
                 job.seed.wrapping_add(10_000 * k as u64),
                 job.num_envs,
                 job.threads,
+                job.twin.as_ref().map(|(fx, _)| *fx),
             )?;
             let _ = std::fs::remove_dir_all(&round_dir);
             let mut settings = demos.manifest.settings.clone();
@@ -336,12 +361,18 @@ fn select(job: &DaggerJob, dir: &Path, log: &mut impl FnMut(&str)) -> Result<f64
         episodes: usize,
         seed: u64,
         success_rate: f64,
+        #[serde(default = "nominal_plant")]
+        plant: String,
     }
+    let plant = job
+        .twin
+        .as_ref()
+        .map_or_else(nominal_plant, |(_, n)| format!("twin:{n}"));
     let path = dir.join("selection.json");
     let seed = selection_seed(job.seed);
     if let Ok(text) = std::fs::read_to_string(&path) {
         if let Ok(s) = serde_json::from_str::<Selection>(&text) {
-            if s.episodes == job.select_episodes && s.seed == seed {
+            if s.episodes == job.select_episodes && s.seed == seed && s.plant == plant {
                 return Ok(s.success_rate);
             }
         }
@@ -355,7 +386,7 @@ fn select(job: &DaggerJob, dir: &Path, log: &mut impl FnMut(&str)) -> Result<f64
             seed,
             threads: job.threads,
             mapper: None,
-            twin: None,
+            twin: job.twin.as_ref().map(|(fx, _)| *fx),
         },
         &net,
         &spec,
@@ -366,6 +397,7 @@ fn select(job: &DaggerJob, dir: &Path, log: &mut impl FnMut(&str)) -> Result<f64
         episodes: job.select_episodes,
         seed,
         success_rate: rep.report.success_rate,
+        plant,
     };
     crate::report::write_atomic(&path, &serde_json::to_string_pretty(&s)?)
         .map_err(|e| DaggerError::Invalid(format!("{}: {e}", path.display())))?;

@@ -429,3 +429,46 @@ fn slow_a_connection_killed_mid_episode_ends_it_with_a_readable_log() {
         eps[0].events
     );
 }
+
+/// Without a box pose stream the episode stops at its first policy step with `stale_pose`,
+/// before any target is sent.
+#[test]
+fn slow_a_missing_box_pose_stops_the_episode() {
+    let pose = UdpPoseSource::bind(SocketAddr::new(loopback(7), 0)).unwrap();
+    let pose_addr = pose.local_addr().unwrap();
+    drop(pose);
+    // The twin streams no pose at all.
+    let tw = serve(loopback(7), 0, None);
+    let (q_before, _) = tw.controller().joint_state();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("nopose.mcap");
+    let port = |a: SocketAddr| a.port().to_string();
+    let o = super::common::calm(&[
+        "deploy",
+        "--robot",
+        "127.0.0.7",
+        "--rtde-port",
+        &port(tw.rtde_addr()),
+        "--script-port",
+        &port(tw.script_addr()),
+        "--dashboard-port",
+        &port(tw.dashboard_addr()),
+        "--box-pose-port",
+        &pose_addr.port().to_string(),
+        "--seconds",
+        "5",
+        "--log",
+        log.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["stops"]["stale_pose"], 1, "{v}");
+    assert_eq!(v["per_episode"][0]["policy_steps"], 0, "{v}");
+    let (q_after, _) = tw.controller().joint_state();
+    for j in 0..6 {
+        assert!((q_after[j] - q_before[j]).abs() < 0.05);
+    }
+    let eps = calm::deploy::read_log(&log).unwrap();
+    assert!(eps[0].events.iter().any(|e| e.key == "stale_pose"));
+}

@@ -273,6 +273,50 @@ fn slow_policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
         "{p}"
     );
 
+    // A student folder: the task-level gap, the same episode seeds on the three plants.
+    let report = dir.path().join("report");
+    let student = concat!(env!("CARGO_MANIFEST_DIR"), "/models/student-quick");
+    let o = calm(&[
+        "gap",
+        "diagnose",
+        "--data",
+        data.to_str().unwrap(),
+        "--policy",
+        student,
+        "--episodes",
+        "4",
+        "--envs",
+        "4",
+        "--report",
+        report.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let g = &v["task_gap"];
+    for side in ["nominal", "identified_effects", "hardware"] {
+        assert_eq!(g[side]["episodes"], 4, "{side}: {g}");
+        let r = g[side]["success_rate"].as_f64().unwrap();
+        let ci = g[side]["ci95"].as_array().unwrap();
+        assert!(
+            ci[0].as_f64().unwrap() <= r && r <= ci[1].as_f64().unwrap(),
+            "{g}"
+        );
+    }
+    let rate = |s: &str| g[s]["success_rate"].as_f64().unwrap();
+    assert!((g["gap"].as_f64().unwrap() - (rate("nominal") - rate("hardware"))).abs() < 1e-12);
+    assert!(g["gap_significant"].is_boolean());
+    assert!(g["note"].as_str().unwrap().len() > 20);
+    let md = std::fs::read_to_string(report.join("task_gap.md")).unwrap();
+    assert!(
+        md.contains("| student | nominal sim |") && md.contains("student-quick"),
+        "{md}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("task_gap.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["task_gap"], *g);
+
     let bad = dir.path().join("nopolicy");
     std::fs::create_dir_all(&bad).unwrap();
     let o = calm(&[

@@ -243,6 +243,7 @@ fn slow_dagger_rounds_aggregate_teacher_labels_and_continue_where_they_stopped()
         seed: 0,
         num_envs: 2,
         threads: 1,
+        twin: None,
     };
     let [mut r, mut g, mut l] = Stage::ALL.map(|s| {
         let d = Path::new(ROOT).join(format!("models/teacher-{}", stage_label(s)));
@@ -320,4 +321,27 @@ fn slow_dagger_rounds_aggregate_teacher_labels_and_continue_where_they_stopped()
     .unwrap_err()
     .to_string();
     assert!(e.contains("[0, 1]"), "{e}");
+    // On the simulator plus actuator effects (closing a task-level gap): the rounds record
+    // their plant, and a run on another plant does not resume them.
+    let fx =
+        calm::actuator::Effects::load(&Path::new(ROOT).join("configs/effects/ur7e-default.toml"))
+            .unwrap();
+    let on_twin = calm::dagger::DaggerJob {
+        twin: Some((&fx, "ur7e-default".into())),
+        ..job(vec![1.0])
+    };
+    let e = calm::dagger::dagger(&on_twin, [r.as_mut(), g.as_mut(), l.as_mut()], |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("twin:ur7e-default"), "{e}");
+    let out2 = dir.path().join("dagger-twin");
+    let on_twin = calm::dagger::DaggerJob {
+        out: out2.clone(),
+        ..on_twin
+    };
+    calm::dagger::dagger(&on_twin, [r.as_mut(), g.as_mut(), l.as_mut()], |_| {}).unwrap();
+    let info = std::fs::read_to_string(out2.join("round-1/round.json")).unwrap();
+    assert!(info.contains("twin:ur7e-default"), "{info}");
+    let sel = std::fs::read_to_string(out2.join("student-1/selection.json")).unwrap();
+    assert!(sel.contains("twin:ur7e-default"), "{sel}");
 }
