@@ -42,6 +42,10 @@ pub struct DaggerArgs {
     /// current: fine-tuning toward the hardware the effects describe.
     #[arg(long)]
     pub effects: Option<PathBuf>,
+    /// An earlier DAgger output folder whose round-K data is aggregated too (fine-tuning a
+    /// student of that run into a new --out).
+    #[arg(long)]
+    pub prior_rounds: Option<PathBuf>,
     #[command(flatten)]
     pub batch: BatchArgs,
     #[command(flatten)]
@@ -103,6 +107,12 @@ pub fn run(a: DaggerArgs) -> Result<()> {
         twin: effects
             .as_ref()
             .map(|(p, fx)| (fx, p.display().to_string())),
+        prior_rounds: a
+            .prior_rounds
+            .as_deref()
+            .map(crate::dagger::round_folders)
+            .transpose()?
+            .unwrap_or_default(),
     };
     let s = dagger(&job, [r.as_mut(), g.as_mut(), l.as_mut()], |m| {
         eprintln!("{m}")

@@ -65,6 +65,12 @@ fn student_gap(
             epochs_per_round: cfg.dagger.epochs_per_round,
             select_episodes: cfg.dagger.select_episodes,
             identified_name: format!("identified from {}", a.data.display()),
+            prior_rounds: a
+                .prior_rounds
+                .as_deref()
+                .map(crate::dagger::round_folders)
+                .transpose()?
+                .unwrap_or_default(),
         };
         Some(close_task_gap(
             &cj,
@@ -116,6 +122,10 @@ pub struct DiagnoseArgs {
     /// The demonstrations the student was cloned from (for --close-loop).
     #[arg(long, default_value = "runs/demos")]
     pub demos: PathBuf,
+    /// The DAgger output folder the student came from: its rounds are aggregated too (for
+    /// --close-loop).
+    #[arg(long)]
+    pub prior_rounds: Option<PathBuf>,
     /// β per fine-tuning round (for --close-loop).
     #[arg(long, default_value = "0.3,0.1,0")]
     pub close_beta: String,

@@ -67,6 +67,9 @@ pub struct DaggerJob<'a> {
     /// student observes that plant's measured current instead of its training channel — the
     /// fine-tuning that closes a task-level sim-to-real gap. `None`: the nominal simulator.
     pub twin: Option<(&'a Effects, String)>,
+    /// Round folders of an earlier run (e.g. the student's own DAgger lineage), aggregated with
+    /// the demonstrations and this run's rounds: fine-tuning keeps what those rounds taught.
+    pub prior_rounds: Vec<PathBuf>,
 }
 
 /// One round's record.
@@ -98,6 +101,32 @@ struct RoundInfo {
 
 fn nominal_plant() -> String {
     "sim".into()
+}
+
+/// The complete `round-K` folders of a DAgger output folder, in round order.
+pub fn round_folders(out: &Path) -> Result<Vec<PathBuf>, DaggerError> {
+    let mut found: Vec<(usize, PathBuf)> = vec![];
+    let entries = std::fs::read_dir(out)
+        .map_err(|e| DaggerError::Invalid(format!("{}: {e}", out.display())))?;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if let Some(k) = name.strip_prefix("round-").and_then(|k| k.parse().ok()) {
+            if Manifest::load(&e.path())
+                .map(|m| m.complete)
+                .unwrap_or(false)
+            {
+                found.push((k, e.path()));
+            }
+        }
+    }
+    if found.is_empty() {
+        return Err(DaggerError::Invalid(format!(
+            "{} holds no complete round-K folder",
+            out.display()
+        )));
+    }
+    found.sort();
+    Ok(found.into_iter().map(|(_, p)| p).collect())
 }
 
 /// The seed of the selection episodes: a sequence no evaluation in the docs uses.
@@ -218,7 +247,18 @@ pub fn dagger(
     }
     let mut teachers = teachers;
     let demos = DemoSet::load(&job.demos)?;
-    let mut rounds: Vec<DemoSet> = vec![];
+    let mut rounds: Vec<DemoSet> = job
+        .prior_rounds
+        .iter()
+        .map(|d| DemoSet::load(d))
+        .collect::<Result<_, _>>()?;
+    if !job.prior_rounds.is_empty() {
+        log(&format!(
+            "aggregating {} earlier rounds ({} episodes) with the demonstrations",
+            rounds.len(),
+            rounds.iter().map(|r| r.episodes.len()).sum::<usize>()
+        ));
+    }
     let mut summary = vec![];
     let mut prev = job.student.clone();
     for (r, &beta) in job.betas.iter().enumerate() {

@@ -188,6 +188,8 @@ pub struct CloseGapJob<'a> {
     pub select_episodes: usize,
     /// Name of the identified effects (recorded with the rounds).
     pub identified_name: String,
+    /// Round folders of the student's own DAgger run, aggregated too.
+    pub prior_rounds: Vec<PathBuf>,
 }
 
 /// The fine-tuned student beside the original, on the hardware and on the identified effects.
@@ -224,6 +226,7 @@ pub fn close_task_gap(
             num_envs: g.num_envs,
             threads: g.threads,
             twin: Some((g.identified, job.identified_name.clone())),
+            prior_rounds: job.prior_rounds.clone(),
         },
         teachers,
         &mut progress,

@@ -244,6 +244,7 @@ fn slow_dagger_rounds_aggregate_teacher_labels_and_continue_where_they_stopped()
         num_envs: 2,
         threads: 1,
         twin: None,
+        prior_rounds: vec![],
     };
     let [mut r, mut g, mut l] = Stage::ALL.map(|s| {
         let d = Path::new(ROOT).join(format!("models/teacher-{}", stage_label(s)));
