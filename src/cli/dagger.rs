@@ -46,6 +46,9 @@ pub struct DaggerArgs {
     /// student of that run into a new --out).
     #[arg(long)]
     pub prior_rounds: Option<PathBuf>,
+    /// Teacher folders (reposition grasp lift) that label the rounds [default: the shipped ones].
+    #[arg(long, num_args = 3)]
+    pub teachers: Option<Vec<String>>,
     #[command(flatten)]
     pub batch: BatchArgs,
     #[command(flatten)]
@@ -75,7 +78,7 @@ pub fn run(a: DaggerArgs) -> Result<()> {
             ));
         }
     }
-    let ([mut r, mut g, mut l], _) = teachers(None, &cfg)?;
+    let ([mut r, mut g, mut l], _) = teachers(a.teachers.as_deref(), &cfg)?;
     let effects = match &a.effects {
         Some(p) => Some((p.clone(), crate::actuator::Effects::load(p)?)),
         None => None,

@@ -55,7 +55,7 @@ fn student_gap(
                 .as_ref()
                 .map_or_else(|| PathBuf::from("runs/gap-close"), |r| r.join("close-loop"))
         });
-        let ([mut r, mut g, mut l], _) = super::route::teachers(None, cfg)?;
+        let ([mut r, mut g, mut l], _) = super::route::teachers(a.teachers.as_deref(), cfg)?;
         let cj = CloseGapJob {
             gap: &job,
             demos: a.demos.clone(),
@@ -126,6 +126,10 @@ pub struct DiagnoseArgs {
     /// --close-loop).
     #[arg(long)]
     pub prior_rounds: Option<PathBuf>,
+    /// Teacher folders (reposition grasp lift) that label the fine-tuning rounds [default: the
+    /// shipped ones] (for --close-loop).
+    #[arg(long, num_args = 3, value_names = ["R", "G", "L"])]
+    pub teachers: Option<Vec<String>>,
     /// β per fine-tuning round (for --close-loop).
     #[arg(long, default_value = "0.3,0.1,0")]
     pub close_beta: String,

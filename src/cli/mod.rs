@@ -13,6 +13,7 @@ mod eval;
 mod gap;
 mod mapper;
 mod output;
+mod pipeline;
 mod robot;
 mod route;
 mod sim;
@@ -36,6 +37,10 @@ pub enum Command {
     /// The main job on the built-in twin in a few minutes: serve the twin on loopback, deploy the
     /// shipped student on it over RTDE, write runs/demo/ (MCAP for Foxglove, report.md, figures).
     Demo(demo::DemoArgs),
+    /// The whole method chained (collect-current → mappers → teachers → route → demos → student →
+    /// DAgger → evaluations → deployment on the twin → gap diagnosis), skipping finished steps
+    /// and resuming killed ones; a results report at the end.
+    Pipeline(pipeline::PipelineArgs),
     /// Robot models: info, forward/inverse kinematics, inverse dynamics.
     #[command(subcommand)]
     Robot(robot::RobotCmd),
@@ -99,6 +104,7 @@ pub struct ConfigArgs {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Demo(a) => demo::run(a),
+        Command::Pipeline(a) => pipeline::run(a),
         Command::Robot(cmd) => robot::run(cmd),
         Command::Sim(cmd) => sim::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),

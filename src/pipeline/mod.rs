@@ -1,9 +1,16 @@
-//! The method end to end: the task-level sim-to-real gap of a student (`task_gap`: its success
-//! on the nominal simulator, on the simulator plus the gap diagnosis' identified effects and on
-//! the recording's twin, and the DAgger fine-tuning on the identified effects that closes it).
+//! The method end to end: `calm pipeline` (`steps`: the chain of calm's own commands; `run`:
+//! running it with skip and resume; `report`: the results report) and the task-level sim-to-real
+//! gap of a student (`task_gap`: its success on the nominal simulator, on the simulator plus the
+//! gap diagnosis' identified effects and on the recording's twin, and the DAgger fine-tuning on
+//! the identified effects that closes it).
 
+mod report;
+mod run;
+mod steps;
 mod task_gap;
 
+pub use run::{run_pipeline, PipelineJob, PipelineSummary, Progress, StepRecord};
+pub use steps::{selected_student, Plan, Step, TeacherSource};
 pub use task_gap::{
     close_task_gap, task_gap, write_task_gap, CloseGapJob, ClosedGap, Success, TaskGap, TaskGapJob,
 };

@@ -18,6 +18,7 @@ mod import_rtde;
 mod kinematics;
 mod layers;
 mod mapper;
+mod pipeline;
 mod point_mass;
 mod ppo;
 mod router;

@@ -1,0 +1,176 @@
+//! The pipeline's report (`report.md`, `report.json`, figures) from the steps' JSON summaries:
+//! the current-alignment table and Fig. 5, the routed stage progression (Fig. 6a), the student
+//! ablations (Fig. 6b), the twin deployment and the gap diagnosis with the task-level gap.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+use super::run::StepRecord;
+use super::PipelineError;
+use crate::report::{grouped_bars, write_atomic};
+
+fn find<'a>(outputs: &'a [(String, Value)], name: &str) -> Option<&'a Value> {
+    outputs.iter().find(|(n, _)| n == name).map(|(_, v)| v)
+}
+
+fn pct(v: &Value) -> String {
+    v.as_f64()
+        .map(|x| format!("{:.1} %", 100.0 * x))
+        .unwrap_or_else(|| "–".into())
+}
+
+fn ci(v: &Value) -> String {
+    match (v[0].as_f64(), v[1].as_f64()) {
+        (Some(a), Some(b)) => format!("{:.1}–{:.1} %", 100.0 * a, 100.0 * b),
+        _ => "–".into(),
+    }
+}
+
+fn plot_err(e: crate::report::PlotError) -> PipelineError {
+    PipelineError::Invalid(e.to_string())
+}
+
+/// Write the report into `OUT/report/`; returns the Markdown's path.
+pub fn write_pipeline_report(
+    out: &Path,
+    outputs: &[(String, Value)],
+    records: &[StepRecord],
+) -> Result<PathBuf, PipelineError> {
+    let dir = out.join("report");
+    std::fs::create_dir_all(&dir).map_err(|source| PipelineError::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let mut md = String::from("# calm pipeline report\n\n");
+    md += &format!("Output folder `{}`. Steps:\n\n| step | status | wall (s) | expected (s) | command |\n|---|---|---|---|---|\n", out.display());
+    for r in records {
+        md += &format!(
+            "| {} | {} | {:.0} | {:.0} | `{}` |\n",
+            r.name, r.status, r.seconds, r.estimate_s, r.command
+        );
+    }
+    // Current alignment (Fig. 5).
+    if let Some(m) = find(outputs, "eval-mapper") {
+        md += "\n## Current alignment (held-out 20 % of the paired recording)\n\n| model | MAE (A) | RMSE (A) | × linear |\n|---|---|---|---|\n";
+        let lin = m["models"]["linear"]["mae"].as_f64().unwrap_or(f64::NAN);
+        for k in ["linear", "mlp", "gru", "transformer"] {
+            let v = &m["models"][k];
+            if let Some(mae) = v["mae"].as_f64() {
+                md += &format!(
+                    "| {k} | {mae:.4} | {:.4} | {:.3} |\n",
+                    v["rmse"].as_f64().unwrap_or(f64::NAN),
+                    mae / lin
+                );
+            }
+        }
+        md += "\n![fig5a](mapper/fig5a.png)\n\n![fig5b](mapper/fig5b.png)\n";
+    }
+    // Routed teachers (Fig. 6a).
+    if let Some(r) = find(outputs, "route") {
+        md += &format!(
+            "\n## The routed teachers (Fig. 6a)\n\n{} episodes: success {} ({}); reached reposition {}, grasp {}, lift {}; conditional R→G {}, G→L {}.\n\n![fig6a](fig6a.png)\n",
+            r["episodes"],
+            pct(&r["success_rate"]),
+            ci(&r["success_ci95"]),
+            pct(&r["reached"]["reposition"]),
+            pct(&r["reached"]["grasp"]),
+            pct(&r["reached"]["lift"]),
+            pct(&r["conditional"]["r_to_g"]),
+            pct(&r["conditional"]["g_to_l"])
+        );
+        let stages = ["reposition", "grasp", "lift"];
+        let vals: Vec<f64> = stages
+            .iter()
+            .map(|s| r["reached"][s].as_f64().unwrap_or(0.0))
+            .collect();
+        grouped_bars(
+            &dir.join("fig6a.png"),
+            "Routed teachers: stage reached",
+            "fraction of episodes",
+            &stages.map(String::from),
+            &[("routed teachers".into(), vals)],
+        )
+        .map_err(plot_err)?;
+    }
+    // The student ablations (Fig. 6b).
+    let rows = [
+        ("routed teachers", "route"),
+        ("action-only BC", "eval-bc-action-only"),
+        ("stage-aware BC", "eval-bc-stage-aware"),
+        ("stage-aware BC + DAgger", "eval-sim"),
+    ];
+    let present: Vec<(&str, &Value)> = rows
+        .iter()
+        .filter_map(|(label, step)| find(outputs, step).map(|v| (*label, v)))
+        .collect();
+    if !present.is_empty() {
+        md += "\n## The student ablations (Fig. 6b, simulator)\n\n| policy | episodes | success | 95 % |\n|---|---|---|---|\n";
+        for (label, v) in &present {
+            md += &format!(
+                "| {label} | {} | {} | {} |\n",
+                v["episodes"],
+                pct(&v["success_rate"]),
+                ci(&v["success_ci95"])
+            );
+        }
+        md += "\n![fig6b](fig6b.png)\n";
+        let cats: Vec<String> = present.iter().map(|(l, _)| l.to_string()).collect();
+        let vals: Vec<f64> = present
+            .iter()
+            .map(|(_, v)| v["success_rate"].as_f64().unwrap_or(0.0))
+            .collect();
+        grouped_bars(
+            &dir.join("fig6b.png"),
+            "Success in simulation",
+            "success rate",
+            &cats,
+            &[("success".into(), vals)],
+        )
+        .map_err(plot_err)?;
+    }
+    // The twin.
+    if let Some(t) = find(outputs, "eval-twin") {
+        md += &format!(
+            "\n## On the hardware twin\n\nMeasured current, {} episodes: success {} ({}).\n",
+            t["episodes"],
+            pct(&t["success_rate"]),
+            ci(&t["success_ci95"])
+        );
+    }
+    if let Some(d) = find(outputs, "deploy-twin") {
+        md += &format!(
+            "Over RTDE on the served twin (`calm demo`): {}/{} lifted; stops {}; current MAE mapped {:.3} A vs nominal {:.3} A; report `{}`.\n",
+            d["successes"], d["episodes"], d["stops"], d["current_mae_mapped"].as_f64().unwrap_or(f64::NAN),
+            d["current_mae_nominal"].as_f64().unwrap_or(f64::NAN), d["report"].as_str().unwrap_or("")
+        );
+    }
+    // The gap diagnosis.
+    if let Some(g) = find(outputs, "gap-diagnose") {
+        md += &format!(
+            "\n## Sim-to-real gap diagnosis\n\nHeld-out current MAE {:.4} → {:.4} A with the identified effects ({} found; `gap/summary.md`).\n",
+            g["shrink"]["current_mae_before"].as_f64().unwrap_or(f64::NAN),
+            g["shrink"]["current_mae_after"].as_f64().unwrap_or(f64::NAN),
+            g["effects"].as_array().map_or(0, |a| a.len())
+        );
+        if let Some(n) = g["task_gap"]["note"].as_str() {
+            md += &format!("\nTask level: {n} (`gap/task_gap.md`).\n");
+        }
+        if let Some(n) = g["closed"]["after"]["note"].as_str() {
+            md += &format!("After fine-tuning on the identified effects: {n}.\n");
+        }
+    }
+    let json: serde_json::Map<String, Value> = outputs.iter().cloned().collect();
+    let jp = dir.join("report.json");
+    write_atomic(
+        &jp,
+        &serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )
+    .map_err(|source| PipelineError::Io { path: jp, source })?;
+    let p = dir.join("report.md");
+    write_atomic(&p, &md).map_err(|source| PipelineError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    Ok(p)
+}
