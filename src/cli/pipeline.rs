@@ -19,7 +19,8 @@ pub struct PipelineArgs {
     /// Output folder [default: runs/pipeline-PROFILE].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Train the three teachers (hours) instead of reusing the shipped models/teacher-*.
+    /// Train the three teachers (about 2 min each in the quick profile here) instead of reusing
+    /// the shipped models/teacher-*.
     #[arg(long)]
     pub train_teachers: bool,
     /// Effects file of the hardware twin [default: configs/effects/ur7e-default.toml].

@@ -102,9 +102,9 @@ impl Plan<'_> {
         }];
         let kinds = [
             ("linear", 5.0),
-            ("mlp", 30.0),
-            ("gru", 300.0),
-            ("transformer", 1250.0),
+            ("mlp", 170.0),
+            ("gru", 1200.0),
+            ("transformer", 1200.0),
         ];
         for (k, est) in kinds {
             let dir = o.join("mapper").join(k);
@@ -177,7 +177,7 @@ impl Plan<'_> {
                     name: format!("train-teacher-{stage}"),
                     args: with(a),
                     artefact: Some(dir.clone()),
-                    estimate_s: 3.0 * 3600.0,
+                    estimate_s: 150.0,
                 });
                 st.push(Step {
                     name: format!("eval-teacher-{stage}"),
