@@ -57,6 +57,14 @@ pub struct DaggerArgs {
     pub json: bool,
 }
 
+/// The complete round folders of an earlier DAgger output folder (none when not given).
+pub fn prior_rounds(dir: Option<&std::path::Path>) -> Result<Vec<PathBuf>> {
+    Ok(dir
+        .map(crate::dagger::round_folders)
+        .transpose()?
+        .unwrap_or_default())
+}
+
 pub fn run(a: DaggerArgs) -> Result<()> {
     let cfg = a.profile.load()?;
     let betas: Vec<f64> = match &a.beta {
@@ -110,12 +118,7 @@ pub fn run(a: DaggerArgs) -> Result<()> {
         twin: effects
             .as_ref()
             .map(|(p, fx)| (fx, p.display().to_string())),
-        prior_rounds: a
-            .prior_rounds
-            .as_deref()
-            .map(crate::dagger::round_folders)
-            .transpose()?
-            .unwrap_or_default(),
+        prior_rounds: prior_rounds(a.prior_rounds.as_deref())?,
     };
     let s = dagger(&job, [r.as_mut(), g.as_mut(), l.as_mut()], |m| {
         eprintln!("{m}")

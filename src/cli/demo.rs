@@ -77,16 +77,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let bar = progress(a.episodes as u64, "demo");
     let s = run_demo(&job, |k, o| {
         bar.set_position(k as u64);
-        bar.println(format!(
-            "episode {k}: {} after {:.1} s (box bottom up to {:.3} m){}",
-            if o.success { "lifted" } else { "not lifted" },
-            o.seconds,
-            o.max_box_bottom,
-            o.stop
-                .as_ref()
-                .map(|s| format!(" (stopped: {s})"))
-                .unwrap_or_default()
-        ));
+        bar.println(super::deploy::episode_line(k, o));
     })?;
     bar.finish_and_clear();
     emit(a.json, &s, |s| {

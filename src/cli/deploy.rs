@@ -177,6 +177,20 @@ pub struct DeployArgs {
     pub json: bool,
 }
 
+/// One line per finished episode (deploy and demo).
+pub fn episode_line(k: usize, o: &crate::deploy::EpisodeOutcome) -> String {
+    format!(
+        "episode {k}: {} after {:.1} s (box bottom up to {:.3} m){}",
+        if o.success { "lifted" } else { "not lifted" },
+        o.seconds,
+        o.max_box_bottom,
+        o.stop
+            .as_ref()
+            .map(|s| format!(" (stopped: {s})"))
+            .unwrap_or_default()
+    )
+}
+
 /// The shipped student.
 pub fn default_policy() -> PathBuf {
     PathBuf::from("models/student-quick")
@@ -268,15 +282,7 @@ pub fn run(a: DeployArgs) -> Result<()> {
     let bar = progress(a.episodes as u64, "deploy");
     let s = deploy(&job, &mut policy, &mut pose, |k, o| {
         bar.set_position(k as u64);
-        bar.println(format!(
-            "episode {k}: {} after {:.1} s{}",
-            if o.success { "success" } else { "no success" },
-            o.seconds,
-            o.stop
-                .as_ref()
-                .map(|s| format!(" (stopped: {s})"))
-                .unwrap_or_default()
-        ));
+        bar.println(episode_line(k, o));
     })?;
     bar.finish_and_clear();
     emit(a.json, &s, |s| {

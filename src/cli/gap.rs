@@ -65,12 +65,7 @@ fn student_gap(
             epochs_per_round: cfg.dagger.epochs_per_round,
             select_episodes: cfg.dagger.select_episodes,
             identified_name: format!("identified from {}", a.data.display()),
-            prior_rounds: a
-                .prior_rounds
-                .as_deref()
-                .map(crate::dagger::round_folders)
-                .transpose()?
-                .unwrap_or_default(),
+            prior_rounds: super::dagger::prior_rounds(a.prior_rounds.as_deref())?,
         };
         Some(close_task_gap(
             &cj,

@@ -132,6 +132,44 @@ fn serve(ip: IpAddr, rtde_port: u16, pose: Option<SocketAddr>) -> ServedTwin {
     .unwrap()
 }
 
+/// `calm deploy` arguments against the served twin `tw` on `127.0.0.<last>`, the box pose on
+/// `pose`, `seconds` per episode, the log at `log`, then `extra`; with `--json`.
+fn deploy_args(
+    tw: &ServedTwin,
+    last: u8,
+    pose: SocketAddr,
+    seconds: &str,
+    log: &std::path::Path,
+    extra: &[&str],
+) -> Vec<String> {
+    let port = |a: SocketAddr| a.port().to_string();
+    let mut a: Vec<String> = vec![
+        "deploy".into(),
+        "--robot".into(),
+        format!("127.0.0.{last}"),
+        "--rtde-port".into(),
+        port(tw.rtde_addr()),
+        "--script-port".into(),
+        port(tw.script_addr()),
+        "--dashboard-port".into(),
+        port(tw.dashboard_addr()),
+        "--box-pose-port".into(),
+        pose.port().to_string(),
+        "--seconds".into(),
+        seconds.into(),
+        "--log".into(),
+        log.display().to_string(),
+        "--json".into(),
+    ];
+    a.extend(extra.iter().map(|x| x.to_string()));
+    a
+}
+
+fn calm_deploy(args: &[String]) -> std::process::Output {
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    super::common::calm(&a)
+}
+
 fn driver(tw: &ServedTwin) -> UrDriver {
     UrDriver::connect(DriverConfig {
         rtde: tw.rtde_addr(),
@@ -261,25 +299,7 @@ fn slow_deploy_completes_an_episode_on_the_served_twin() {
     let tw = serve(loopback(4), 0, Some(pose_addr));
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("deploy.mcap");
-    let port = |a: SocketAddr| a.port().to_string();
-    let o = super::common::calm(&[
-        "deploy",
-        "--robot",
-        "127.0.0.4",
-        "--rtde-port",
-        &port(tw.rtde_addr()),
-        "--script-port",
-        &port(tw.script_addr()),
-        "--dashboard-port",
-        &port(tw.dashboard_addr()),
-        "--box-pose-port",
-        &pose_addr.port().to_string(),
-        "--seconds",
-        "12",
-        "--log",
-        log.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = calm_deploy(&deploy_args(&tw, 4, pose_addr, "12", &log, &[]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["episodes"], 1);
@@ -311,26 +331,7 @@ fn slow_dry_run_streams_observations_and_actions_without_moving_the_arm() {
     let (q_before, _) = tw.controller().joint_state();
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("dry.mcap");
-    let port = |a: SocketAddr| a.port().to_string();
-    let o = super::common::calm(&[
-        "deploy",
-        "--robot",
-        "127.0.0.5",
-        "--dry-run",
-        "--rtde-port",
-        &port(tw.rtde_addr()),
-        "--script-port",
-        &port(tw.script_addr()),
-        "--dashboard-port",
-        &port(tw.dashboard_addr()),
-        "--box-pose-port",
-        &pose_addr.port().to_string(),
-        "--seconds",
-        "3",
-        "--log",
-        log.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = calm_deploy(&deploy_args(&tw, 5, pose_addr, "3", &log, &["--dry-run"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["dry_run"], true);
@@ -377,26 +378,8 @@ fn slow_a_connection_killed_mid_episode_ends_it_with_a_readable_log() {
     let mut tw = serve(loopback(6), 0, Some(pose_addr));
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("killed.mcap");
-    let port = |a: SocketAddr| a.port().to_string();
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_calm"))
-        .args([
-            "deploy",
-            "--robot",
-            "127.0.0.6",
-            "--rtde-port",
-            &port(tw.rtde_addr()),
-            "--script-port",
-            &port(tw.script_addr()),
-            "--dashboard-port",
-            &port(tw.dashboard_addr()),
-            "--box-pose-port",
-            &pose_addr.port().to_string(),
-            "--seconds",
-            "30",
-            "--log",
-            log.to_str().unwrap(),
-            "--json",
-        ])
+        .args(deploy_args(&tw, 6, pose_addr, "30", &log, &[]))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -442,25 +425,7 @@ fn slow_a_missing_box_pose_stops_the_episode() {
     let (q_before, _) = tw.controller().joint_state();
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("nopose.mcap");
-    let port = |a: SocketAddr| a.port().to_string();
-    let o = super::common::calm(&[
-        "deploy",
-        "--robot",
-        "127.0.0.7",
-        "--rtde-port",
-        &port(tw.rtde_addr()),
-        "--script-port",
-        &port(tw.script_addr()),
-        "--dashboard-port",
-        &port(tw.dashboard_addr()),
-        "--box-pose-port",
-        &pose_addr.port().to_string(),
-        "--seconds",
-        "5",
-        "--log",
-        log.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = calm_deploy(&deploy_args(&tw, 7, pose_addr, "5", &log, &[]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["stops"]["stale_pose"], 1, "{v}");
