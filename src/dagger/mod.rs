@@ -138,8 +138,10 @@ pub fn selection_seed(seed: u64) -> u64 {
 pub struct DaggerSummary {
     pub rounds: Vec<RoundSummary>,
     /// The resulting student folder: the round with the best validation success when
-    /// selecting, else the last.
+    /// selecting — or the starting student, when no round beats it there — else the last.
     pub student: String,
+    /// The starting student's success on the same validation episodes (when selecting).
+    pub start_selection_success: Option<f64>,
     /// The last round's student.
     pub last_student: String,
 }
@@ -359,7 +361,12 @@ pub fn dagger(
             Some(outcome)
         };
         let selection_success = if job.select_episodes > 0 {
-            Some(select(job, &student_dir, &mut log)?)
+            Some(select(
+                job,
+                &student_dir,
+                &student_dir.join("selection.json"),
+                &mut log,
+            )?)
         } else {
             None
         };
@@ -383,19 +390,49 @@ pub fn dagger(
         .fold(None::<(f64, &RoundSummary)>, |b, (s, r)| match b {
             Some((bs, _)) if bs >= s => b,
             _ => Some((s, r)),
-        })
-        .map(|(_, r)| r.student.clone())
-        .unwrap_or_else(|| prev.display().to_string());
+        });
+    // The starting student is a candidate too: rounds that retrain a good student can make it
+    // worse (closed-loop success swings by ±15 points between rounds at the quick size).
+    let start = if job.select_episodes > 0 {
+        Some(select(
+            job,
+            &job.student,
+            &job.out.join("start-selection.json"),
+            &mut log,
+        )?)
+    } else {
+        None
+    };
+    let student = match (best, start) {
+        (Some((bs, _)), Some(ss)) if ss > bs => {
+            log(&format!(
+                "no round beats the starting student on the selection episodes ({:.1} % vs {:.1} %): \
+                 keeping {}",
+                100.0 * ss,
+                100.0 * bs,
+                job.student.display()
+            ));
+            job.student.display().to_string()
+        }
+        (Some((_, r)), _) => r.student.clone(),
+        (None, _) => prev.display().to_string(),
+    };
     Ok(DaggerSummary {
         rounds: summary,
-        student: best,
+        student,
+        start_selection_success: start,
         last_student: prev.display().to_string(),
     })
 }
 
-/// The closed-loop success of the student in `dir` on the selection episodes (kept in
-/// `dir/selection.json`, so a resumed run does not redo it).
-fn select(job: &DaggerJob, dir: &Path, log: &mut impl FnMut(&str)) -> Result<f64, DaggerError> {
+/// The closed-loop success of the student in `dir` on the selection episodes (kept in `cache`,
+/// so a resumed run does not redo it).
+fn select(
+    job: &DaggerJob,
+    dir: &Path,
+    cache: &Path,
+    log: &mut impl FnMut(&str),
+) -> Result<f64, DaggerError> {
     #[derive(Serialize, Deserialize)]
     struct Selection {
         episodes: usize,
@@ -408,7 +445,7 @@ fn select(job: &DaggerJob, dir: &Path, log: &mut impl FnMut(&str)) -> Result<f64
         .twin
         .as_ref()
         .map_or_else(nominal_plant, |(_, n)| format!("twin:{n}"));
-    let path = dir.join("selection.json");
+    let path = cache.to_path_buf();
     let seed = selection_seed(job.seed);
     if let Ok(text) = std::fs::read_to_string(&path) {
         if let Ok(s) = serde_json::from_str::<Selection>(&text) {

@@ -79,19 +79,22 @@ fn io(path: &Path, source: std::io::Error) -> PipelineError {
 }
 
 /// Run one step: `exe args --json`, stdout to its summary, stderr to `logs/STEP.err`.
-fn run_step(job: &PipelineJob, step: &Step) -> Result<Value, PipelineError> {
+fn run_step(job: &PipelineJob, step: &Step, lock: &Lock) -> Result<Value, PipelineError> {
     let out = job.plan.out;
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).map_err(|e| io(&logs, e))?;
     let err_path = logs.join(format!("{}.err", step.name));
     let err = std::fs::File::create(&err_path).map_err(|e| io(&err_path, e))?;
-    let o = Command::new(&job.exe)
+    let child = Command::new(&job.exe)
         .args(&step.args)
         .arg("--json")
         .stdin(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(err)
-        .output()
+        .spawn()
         .map_err(|e| io(&job.exe, e))?;
+    lock.step(child.id())?;
+    let o = child.wait_with_output().map_err(|e| io(&job.exe, e))?;
     if !o.status.success() {
         let tail = std::fs::read_to_string(&err_path).unwrap_or_default();
         let tail: Vec<&str> = tail.lines().rev().take(5).collect();
@@ -121,6 +124,46 @@ fn run_step(job: &PipelineJob, step: &Step) -> Result<Value, PipelineError> {
     Ok(v)
 }
 
+/// `OUT/pipeline.lock` while a pipeline runs on OUT: a second one (or a restart while the first,
+/// or its orphaned step, still runs) is refused instead of racing it.
+struct Lock(PathBuf);
+
+impl Lock {
+    fn take(out: &Path) -> Result<Self, PipelineError> {
+        let path = out.join("pipeline.lock");
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            // The pipeline's pid, then its running step's.
+            let alive = text
+                .split_whitespace()
+                .filter_map(|t| t.parse::<u32>().ok())
+                .any(|pid| Path::new(&format!("/proc/{pid}")).exists());
+            if alive {
+                return Err(PipelineError::Invalid(format!(
+                    "another pipeline (pid {}) runs on {}; stop it first or remove {}",
+                    text.trim(),
+                    out.display(),
+                    path.display()
+                )));
+            }
+        }
+        crate::report::write_atomic(&path, &std::process::id().to_string())
+            .map_err(|e| io(&path, e))?;
+        Ok(Lock(path))
+    }
+
+    /// Record the running step's pid beside the pipeline's.
+    fn step(&self, child: u32) -> Result<(), PipelineError> {
+        let text = format!("{} {child}", std::process::id());
+        crate::report::write_atomic(&self.0, &text).map_err(|e| io(&self.0, e))
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
 /// Run (or continue) the pipeline; returns every step's record and the report's path.
 pub fn run_pipeline(
     job: &PipelineJob,
@@ -129,6 +172,7 @@ pub fn run_pipeline(
     let wall = Instant::now();
     let out = job.plan.out;
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let lock = Lock::take(out)?;
     let mut outputs: Vec<(String, Value)> = vec![];
     let mut records: Vec<StepRecord> = vec![];
     let mut index = 0;
@@ -166,7 +210,7 @@ pub fn run_pipeline(
                     estimate_s: step.estimate_s,
                     remaining_s: remaining(&outputs, index),
                 });
-                (run_step(job, &step)?, "done")
+                (run_step(job, &step, &lock)?, "done")
             }
         };
         let rec = StepRecord {

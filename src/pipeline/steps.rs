@@ -288,15 +288,11 @@ impl Plan<'_> {
             estimate_s: 480.0 * rounds,
         });
         // The steps below use the student DAgger selected.
-        let Some(best) = selected_student(outputs) else {
-            st.push(Step {
-                name: s("eval-sim"),
-                args: vec![],
-                artefact: None,
-                estimate_s: 510.0,
-            });
-            return st;
-        };
+        // Until DAgger has run they are listed (for the count and the time estimate) without
+        // arguments.
+        let known = selected_student(outputs);
+        let after = st.len();
+        let best = known.clone().unwrap_or_default();
         st.push(Step {
             name: s("eval-sim"),
             args: with(vec![
@@ -375,6 +371,11 @@ impl Plan<'_> {
             artefact: Some(o.join("gap").join("task_gap.md")),
             estimate_s: 2400.0,
         });
+        if known.is_none() {
+            for step in &mut st[after..] {
+                step.args.clear();
+            }
+        }
         st
     }
 }

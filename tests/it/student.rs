@@ -299,11 +299,18 @@ fn slow_dagger_rounds_aggregate_teacher_labels_and_continue_where_they_stopped()
         .map(|r| r.selection_success.unwrap())
         .collect();
     let best = if scores[0] >= scores[1] { 1 } else { 2 };
-    assert!(
-        two.student.ends_with(&format!("student-{best}")),
-        "{scores:?} {}",
-        two.student
-    );
+    // …unless the starting student beats every round there.
+    let start = two.start_selection_success.unwrap();
+    if start > scores[0].max(scores[1]) {
+        assert_eq!(two.student, student.display().to_string());
+    } else {
+        assert!(
+            two.student.ends_with(&format!("student-{best}")),
+            "{scores:?} {}",
+            two.student
+        );
+    }
+    assert!(out.join("start-selection.json").is_file());
     // Resuming with another β for a finished round is refused, naming the round's file.
     let e = calm::dagger::dagger(
         &job(vec![0.5, 0.0]),
