@@ -201,6 +201,8 @@ pub struct ClosedGap {
     /// (hardware after − hardware before) / (nominal before − hardware before): how far the
     /// twin success moved toward the sim success (`None` without a significant gap).
     pub closed_fraction: Option<f64>,
+    /// No fine-tuning round beat the starting student on the selection episodes: it is kept.
+    pub kept_start: bool,
 }
 
 /// DAgger from the student on the simulator plus the identified effects, then the task gap of
@@ -246,6 +248,7 @@ pub fn close_task_gap(
         _ => None,
     };
     Ok(ClosedGap {
+        kept_start: Path::new(&s.student) == g.student,
         student: s.student,
         before,
         after,
@@ -299,8 +302,14 @@ pub fn write_task_gap(
     if let Some(c) = closed {
         md += &format!(
             "\n## Closing the loop\n\nDAgger from the student on the simulator plus the \
-             identified effects → `{}`:\n\n{}",
+             identified effects → `{}`{}:\n\n{}",
             c.student,
+            if c.kept_start {
+                " (no fine-tuning round beat the starting student on the selection episodes of \
+                 the identified plant: it is kept)"
+            } else {
+                ""
+            },
             c.after.markdown()
         );
         md += &match c.closed_fraction {
