@@ -235,9 +235,17 @@ impl Connection {
                     };
                     // Sleep most of the wait, then yield through the last 200 µs: the thread
                     // timer overshoots by tens of µs, which would show as period jitter. A
-                    // real-time thread's timer has no slack: it sleeps the whole wait.
+                    // real-time thread sleeps until 150 µs before and spins the rest without a
+                    // system call (it holds its core for that long; normal threads cannot
+                    // take it from it, so the send is on time even on a loaded machine).
                     if realtime {
-                        std::thread::sleep(nap.min(Duration::from_millis(1)));
+                        if nap > Duration::from_micros(250) {
+                            std::thread::sleep(
+                                (nap - Duration::from_micros(150)).min(Duration::from_millis(1)),
+                            );
+                        } else {
+                            std::hint::spin_loop();
+                        }
                     } else if nap > Duration::from_micros(300) {
                         std::thread::sleep(
                             (nap - Duration::from_micros(200)).min(Duration::from_millis(1)),
