@@ -16,7 +16,7 @@ use crate::actuator::Effects;
 use crate::config::Config;
 use crate::dagger::{dagger, DaggerJob};
 use crate::router::wilson95;
-use crate::student::{evaluate_student, load_student, StudentEvalJob};
+use crate::student::{evaluate_student, load_student, StudentEvalJob, StudentNet, StudentSpec};
 use crate::task::TeacherPolicy;
 
 /// A success count with its Wilson 95 % interval.
@@ -85,11 +85,11 @@ pub struct TaskGap {
 
 fn eval_on(
     job: &TaskGapJob,
+    (net, spec): (&StudentNet, &StudentSpec),
     twin: Option<&Effects>,
     mut progress: impl FnMut(&str),
     what: &str,
 ) -> Result<Success, PipelineError> {
-    let (net, spec) = load_student(job.student)?;
     progress(&format!("task gap: {} episodes on {what}", job.episodes));
     let r = evaluate_student(
         StudentEvalJob {
@@ -101,8 +101,8 @@ fn eval_on(
             mapper: None,
             twin,
         },
-        &net,
-        &spec,
+        net,
+        spec,
         &job.student.display().to_string(),
         |_| {},
     )?;
@@ -119,9 +119,12 @@ pub fn task_gap(
             "the task gap needs ≥ 1 episode".into(),
         ));
     }
-    let nominal = eval_on(job, None, &mut progress, "the nominal simulator")?;
+    let (net, spec) = load_student(job.student)?;
+    let student = (&net, &spec);
+    let nominal = eval_on(job, student, None, &mut progress, "the nominal simulator")?;
     let identified_effects = eval_on(
         job,
+        student,
         Some(job.identified),
         &mut progress,
         "the simulator plus the identified effects",
@@ -129,6 +132,7 @@ pub fn task_gap(
     let hardware = match job.hardware {
         Some(fx) => Some(eval_on(
             job,
+            student,
             Some(fx),
             &mut progress,
             "the recording's twin",
