@@ -8,16 +8,27 @@ use serde_json::json;
 use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::{emit, pretty};
+use super::route::teachers;
 use crate::actuator::{drive_gains, Effects};
-use crate::collect::{collect, free_space, import::import_rtde};
+use crate::collect::{collect, free_space, import::import_rtde, Excitation};
 use crate::record::paired::{PairedInfo, PairedWriter};
 use crate::robot::ModelName;
+use crate::router::{command_streams, RouteJob};
 use crate::twin::Twin;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum HardwareKind {
     /// The hardware twin: the simulator plus the effects of --effects.
     Twin,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
+pub enum ExcitationKind {
+    /// Random flange waypoints, slow and fast segments, pauses and long holds ([collect]).
+    Random,
+    /// The routed teachers' commanded joint streams (the task's own motions), replayed in free
+    /// space through the nominal simulator and the hardware.
+    Task,
 }
 
 #[derive(Debug, Args)]
@@ -33,8 +44,21 @@ pub struct CollectArgs {
     /// Minutes of data to record (at 120 Hz).
     #[arg(long, default_value_t = 1.0)]
     pub minutes: f64,
+    /// Seed of the trajectory (and of the routed episodes with --excitation task) and of the
+    /// twin's noise. Seeds 9000–9999 are reserved for the mapper test set (docs/MAPPER.md).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// What commands the arm: random waypoints, or the task's routed teachers.
+    #[arg(long, value_enum, default_value = "random")]
+    pub excitation: ExcitationKind,
+    /// With --excitation task: the reposition, grasp and lift teacher folders (`scripted` for a
+    /// stage's scripted controller). Default: the shipped models/teacher-*.
+    #[arg(long, num_args = 3, value_names = ["R", "G", "L"])]
+    pub teachers: Option<Vec<String>>,
+    /// With --excitation task: routed episodes to record (default: one per 8 s of data; they
+    /// are cycled if the recording outlasts them).
+    #[arg(long)]
+    pub task_episodes: Option<usize>,
     /// Output paired MCAP file (written atomically).
     #[arg(long)]
     pub out: PathBuf,
@@ -76,6 +100,35 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
         None => String::new(),
     };
     let HardwareKind::Twin = a.hardware;
+    let seconds = a.minutes * 60.0;
+    let excitation = match a.excitation {
+        ExcitationKind::Random => Excitation::Random,
+        ExcitationKind::Task => {
+            let episodes = a
+                .task_episodes
+                .unwrap_or((seconds / 8.0).ceil() as usize)
+                .max(1);
+            let ([mut r, mut g, mut l], specs) = teachers(a.teachers.as_deref(), &cfg)?;
+            eprintln!(
+                "task excitation: routing {episodes} episodes (seed {}) with teachers {} | {} | {}",
+                a.seed, specs[0], specs[1], specs[2]
+            );
+            let bar = progress(episodes as u64, "route (task excitation)");
+            let job = RouteJob {
+                cfg: &cfg,
+                episodes,
+                num_envs: 32.min(episodes),
+                seed: a.seed,
+                threads: 0,
+                twin: None,
+            };
+            let streams = command_streams(job, [&mut *r, &mut *g, &mut *l], |n| {
+                bar.set_position(n as u64)
+            })?;
+            bar.finish_and_clear();
+            Excitation::Streams(streams)
+        }
+    };
     let mut twin = Twin::new(&free_space(&cfg), effects, a.seed)?;
     let info = PairedInfo {
         model: cfg.robot.model.as_str().into(),
@@ -84,6 +137,7 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
         k_drive: drive_gains(cfg.robot.model),
         effects_toml,
         seed: a.seed,
+        excitation: excitation.name().into(),
         source: a
             .effects
             .as_ref()
@@ -91,9 +145,8 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
             .unwrap_or_else(|| "<none>".into()),
     };
     let mut w = PairedWriter::create(&a.out, &info)?;
-    let seconds = a.minutes * 60.0;
     let bar = progress(seconds.round() as u64, "collect-current (s of data)");
-    let summary = collect(&cfg, &mut twin, seconds, a.seed, &mut w, |n| {
+    let summary = collect(&cfg, &mut twin, seconds, a.seed, &excitation, &mut w, |n| {
         bar.inc(n / 120)
     })?;
     bar.finish_and_clear();

@@ -2,15 +2,13 @@
 
 use std::path::PathBuf;
 
-use std::collections::BTreeMap;
-
 use clap::{Args, ValueEnum};
 use serde_json::json;
 
 use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::{emit, pretty};
-use crate::mapper::{self, eval, load_model, FitJob, Kind, MapperData, Provenance};
+use crate::mapper::{self, eval, load_model, FitJob, Kind, MapperData, Provenance, TRAIN_FRACTION};
 use crate::record::paired::PairedRecording;
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
@@ -27,9 +25,11 @@ pub enum MapperKind {
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Paired MCAP recording.
-    #[arg(long)]
-    pub data: PathBuf,
+    /// Paired MCAP recordings (one or more): each is split chronologically, its first 80 % for
+    /// training and its last 20 % for validation (early stopping, the learning rate); windows
+    /// never cross recordings. Recordings made with a mapper test-set seed are refused.
+    #[arg(long, num_args = 1.., required = true)]
+    pub data: Vec<PathBuf>,
     #[arg(long, value_enum, default_value = "linear")]
     pub model: MapperKind,
     #[command(flatten)]
@@ -55,8 +55,13 @@ pub struct TrainArgs {
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
+    /// Paired MCAP recordings; each is reported on its own and the mean over them.
+    #[arg(long, num_args = 1.., required = true)]
+    pub data: Vec<PathBuf>,
+    /// Evaluate each recording whole (test recordings no model was trained or tuned on, e.g.
+    /// the mapper test set, docs/MAPPER.md) instead of its held-out last 20 %.
     #[arg(long)]
-    pub data: PathBuf,
+    pub whole: bool,
     /// One or more model folders.
     #[arg(long, num_args = 1.., required = true)]
     pub models: Vec<PathBuf>,
@@ -93,8 +98,18 @@ pub fn train(a: TrainArgs) -> Result<()> {
         cfg.mapper.max_epochs = e.max(1);
     }
     let mc = &cfg.mapper;
-    let rec = PairedRecording::load(&a.data)?;
-    let data = MapperData::from_recording(&rec);
+    let recs = a
+        .data
+        .iter()
+        .map(|p| PairedRecording::load(p))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    for (p, r) in a.data.iter().zip(&recs) {
+        if let Some(why) = mapper::test_set_clash(&r.info) {
+            return Err(CalmError::arg("--data", format!("{}: {why}", p.display())));
+        }
+    }
+    let data = MapperData::from_recordings(&recs.iter().collect::<Vec<_>>(), TRAIN_FRACTION)
+        .map_err(|e| CalmError::arg("--data", e.to_string()))?;
     if data.len() < 10 * (mc.history + mc.horizon) {
         return Err(CalmError::arg(
             "--data",
@@ -115,7 +130,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
         out: a.out.clone(),
         resume: a.resume,
         provenance: Provenance {
-            data: a.data.display().to_string(),
+            data: a.data.iter().map(|p| p.display().to_string()).collect(),
             profile: cfg.profile.clone(),
             config: a.profile.config.as_ref().map(|c| c.display().to_string()),
             seed: a.seed,
@@ -147,8 +162,14 @@ pub fn train(a: TrainArgs) -> Result<()> {
 }
 
 pub fn evaluate(a: EvalArgs) -> Result<()> {
-    let rec = PairedRecording::load(&a.data)?;
-    let data = MapperData::from_recording(&rec);
+    let recs = a
+        .data
+        .iter()
+        .map(|p| PairedRecording::load(p))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let fraction = if a.whole { 0.0 } else { TRAIN_FRACTION };
+    let data = MapperData::from_recordings(&recs.iter().collect::<Vec<_>>(), fraction)
+        .map_err(|e| CalmError::arg("--data", e.to_string()))?;
     let mut models = Vec::new();
     for dir in &a.models {
         let m = load_model(dir)?;
@@ -158,23 +179,23 @@ pub fn evaluate(a: EvalArgs) -> Result<()> {
             .unwrap_or_else(|| m.name().to_string());
         models.push((name, m));
     }
-    let metrics: Vec<(String, mapper::Metrics)> = models
-        .iter()
-        .map(|(name, m)| (name.clone(), eval::evaluate(m, &data, a.stride)))
-        .collect();
+    let names: Vec<&str> = a.data.iter().map(|p| p.to_str().unwrap_or("?")).collect();
+    let report = eval::evaluate_recordings(&models, &data, &names, a.stride);
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| CalmError::io(dir.display().to_string(), e))?;
         eval::plot(
             &models,
-            &metrics,
+            &report.pooled,
             &data,
             &dir.join("fig5a.png"),
             &dir.join("fig5b.png"),
         )?;
     }
-    let samples = metrics.last().map(|(_, m)| m.windows).unwrap_or(0);
-    let by_name: BTreeMap<&str, &mapper::Metrics> =
-        metrics.iter().map(|(n, m)| (n.as_str(), m)).collect();
-    let v = json!({"samples": samples, "models": by_name});
-    emit(a.json, &v, pretty)
+    let v = serde_json::to_value(&report)?;
+    emit(a.json, &v, |v| {
+        if a.data.len() == 1 {
+            return pretty(v);
+        }
+        report.table()
+    })
 }

@@ -175,6 +175,7 @@ pub fn import_rtde(
         effects_toml: String::new(),
         seed: 0,
         source: path.display().to_string(),
+        excitation: "robot".into(),
     };
     let mut w = PairedWriter::create(out, &info)?;
     let dt = c.sim.dt();

@@ -27,6 +27,8 @@ pub enum CollectError {
     NoWaypoint,
     #[error(transparent)]
     Import(#[from] import::ImportError),
+    #[error("task excitation has no (non-empty) command stream to play")]
+    NoStream,
 }
 
 /// The collection scene: the arm in free space (the table and box moved out of reach, so the
@@ -82,6 +84,81 @@ pub(crate) fn paired_sample(
     }
 }
 
+/// One commanded joint stream at the physics rate: (q, q̇) per sample.
+pub type CommandStream = Vec<(Joints, Joints)>;
+
+/// Where the commanded stream of a paired recording comes from.
+#[derive(Debug, Clone)]
+pub enum Excitation {
+    /// Random flange waypoints joined by quintic segments ([`trajectory`]).
+    Random,
+    /// Recorded command streams (the routed teachers' episodes, `router::command_streams`):
+    /// each is reached from where the previous one ended by a slow quintic move and a 0.5 s
+    /// pause, then played sample by sample; they are cycled when the recording is longer.
+    Streams(Vec<CommandStream>),
+}
+
+impl Excitation {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Excitation::Random => "random",
+            Excitation::Streams(_) => "task",
+        }
+    }
+}
+
+/// The commanded samples, chunk by chunk.
+enum Source<'a> {
+    Random(Box<WaypointGenerator<'a>>),
+    Streams {
+        streams: &'a [CommandStream],
+        next: usize,
+        current: Joints,
+        vmax: Joints,
+        accel_max: f64,
+    },
+}
+
+impl Source<'_> {
+    /// The next chunk of commands at `dt`.
+    fn next_chunk(&mut self, dt: f64) -> Result<Vec<(Joints, Joints)>, CollectError> {
+        match self {
+            Source::Random(gen) => {
+                let seg = gen.next_segment().ok_or(CollectError::NoWaypoint)?;
+                let steps = (seg.total() / dt).ceil() as u64;
+                Ok((1..=steps).map(|k| seg.sample(k as f64 * dt)).collect())
+            }
+            Source::Streams {
+                streams,
+                next,
+                current,
+                vmax,
+                accel_max,
+            } => {
+                let stream = streams
+                    .get(*next % streams.len().max(1))
+                    .filter(|s| !s.is_empty())
+                    .ok_or(CollectError::NoStream)?;
+                *next += 1;
+                let start = stream[0].0;
+                let dq: Joints = std::array::from_fn(|j| start[j] - current[j]);
+                let seg = trajectory::Segment {
+                    q0: *current,
+                    q1: start,
+                    duration: trajectory::min_duration(&dq, vmax, *accel_max),
+                    dwell: 0.5,
+                };
+                let steps = (seg.total() / dt).ceil() as u64;
+                let mut out: Vec<(Joints, Joints)> =
+                    (1..=steps).map(|k| seg.sample(k as f64 * dt)).collect();
+                out.extend_from_slice(stream);
+                *current = stream[stream.len() - 1].0;
+                Ok(out)
+            }
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct CollectSummary {
     pub samples: usize,
@@ -91,16 +168,23 @@ pub struct CollectSummary {
     pub rejected_waypoints: u64,
     pub hardware: String,
     pub seed: u64,
+    /// "random" or "task".
+    pub excitation: &'static str,
+    /// Command streams played (task excitation).
+    pub streams: u64,
     pub current_abs_mean: [f64; 6],
     pub q_gap_mae: [f64; 6],
 }
 
-/// Drive `sim` (nominal) and `hw` with the same commands for `seconds`, writing every sample.
+/// Drive `sim` (nominal) and `hw` with the same commands (from `excitation`) for `seconds`,
+/// writing every sample.
+#[allow(clippy::too_many_arguments)]
 pub fn collect(
     cfg: &Config,
     hw: &mut dyn Hardware,
     seconds: f64,
     seed: u64,
+    excitation: &Excitation,
     writer: &mut PairedWriter,
     mut progress: impl FnMut(u64),
 ) -> Result<CollectSummary, CollectError> {
@@ -109,22 +193,36 @@ pub fn collect(
     let model = RobotModel::builtin(cfg.robot.model);
     let mut sim = SimWorld::new(&scfg, &model, EpisodeParams::nominal(&scfg, seed))?;
     let mount = *sim.mount();
-    let mut gen = WaypointGenerator::new(&model, &cfg.collect, mount, cfg.sim.home_q, seed);
+    let mut source = match excitation {
+        Excitation::Random => Source::Random(Box::new(WaypointGenerator::new(
+            &model,
+            &cfg.collect,
+            mount,
+            cfg.sim.home_q,
+            seed,
+        ))),
+        Excitation::Streams(streams) => Source::Streams {
+            streams,
+            next: 0,
+            current: cfg.sim.home_q,
+            // Moves between streams at a quarter of the velocity limits.
+            vmax: std::array::from_fn(|j| 0.25 * model.joints[j].limits.velocity),
+            accel_max: cfg.collect.accel_max,
+        },
+    };
     let dt = cfg.sim.dt();
     let n_total = (seconds / dt).round() as u64;
     let mut n = 0u64;
-    let mut waypoints = 0u64;
+    let mut chunks = 0u64;
     let mut cur_abs = [0.0; 6];
     let mut q_gap = [0.0; 6];
     while n < n_total {
-        let seg = gen.next_segment().ok_or(CollectError::NoWaypoint)?;
-        waypoints += 1;
-        let steps = (seg.total() / dt).ceil() as u64;
-        for k in 1..=steps {
+        let chunk = source.next_chunk(dt)?;
+        chunks += 1;
+        for (q, qd) in chunk {
             if n >= n_total {
                 break;
             }
-            let (q, qd) = seg.sample(k as f64 * dt);
             sim.set_joint_targets(&q, &qd);
             sim.step();
             let st = hw.exchange(&JointCommand { q, qd })?;
@@ -141,12 +239,18 @@ pub fn collect(
         }
     }
     let nn = n.max(1) as f64;
+    let (waypoints, rejected, streams) = match &source {
+        Source::Random(gen) => (chunks, gen.rejected, 0),
+        Source::Streams { .. } => (0, 0, chunks),
+    };
     Ok(CollectSummary {
         samples: n as usize,
         data_seconds: n as f64 * dt,
         wall_s: start.elapsed().as_secs_f64(),
         waypoints,
-        rejected_waypoints: gen.rejected,
+        rejected_waypoints: rejected,
+        excitation: excitation.name(),
+        streams,
         hardware: hw.name().to_string(),
         seed,
         current_abs_mean: cur_abs.map(|v| v / nn),

@@ -161,10 +161,17 @@ impl<'a> WaypointGenerator<'a> {
                 .random_range(self.cfg.speed_fraction[0]..=self.cfg.speed_fraction[1]);
             let vmax: Joints = std::array::from_fn(|j| self.model.joints[j].limits.velocity * frac);
             let duration = min_duration(&dq, &vmax, self.cfg.accel_max);
-            let dwell = if self.cfg.dwell[1] > self.cfg.dwell[0] {
-                self.rng.random_range(self.cfg.dwell[0]..self.cfg.dwell[1])
+            let long = self.cfg.long_dwell_probability > 0.0
+                && self.rng.random_bool(self.cfg.long_dwell_probability);
+            let range = if long {
+                self.cfg.long_dwell
             } else {
-                self.cfg.dwell[0]
+                self.cfg.dwell
+            };
+            let dwell = if range[1] > range[0] {
+                self.rng.random_range(range[0]..range[1])
+            } else {
+                range[0]
             };
             let seg = Segment {
                 q0: self.current,

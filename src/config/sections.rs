@@ -45,6 +45,17 @@ pub struct CollectSection {
     pub dwell: [f64; 2],
     /// Every collision shape stays this far above the table top (m).
     pub table_clearance: f64,
+    /// Probability that a waypoint's pause is a long hold instead (default 0: none), so the
+    /// recording holds still poses for seconds, as a squeeze does.
+    #[serde(default)]
+    pub long_dwell_probability: f64,
+    /// Length of a long hold, drawn uniformly (s; default [2, 6]).
+    #[serde(default = "default_long_dwell")]
+    pub long_dwell: [f64; 2],
+}
+
+fn default_long_dwell() -> [f64; 2] {
+    [2.0, 6.0]
 }
 
 /// Which arm, and where it is mounted in the world.
@@ -308,7 +319,35 @@ impl CollectSection {
         check::range("collect.dwell", &self.dwell)?;
         check::non_negative("collect.dwell", &self.dwell)?;
         check::non_negative("collect.table_clearance", &[self.table_clearance])?;
+        check::non_negative(
+            "collect.long_dwell_probability",
+            &[self.long_dwell_probability],
+        )?;
+        if self.long_dwell_probability > 1.0 {
+            return check::err("collect.long_dwell_probability", "must not exceed 1");
+        }
+        check::range("collect.long_dwell", &self.long_dwell)?;
+        check::non_negative("collect.long_dwell", &self.long_dwell)?;
         Ok(())
+    }
+}
+
+impl MapperSection {
+    /// The training stride on `windows` training windows ([`MapperSection::epoch_windows`]).
+    pub fn train_stride_for(&self, windows: usize) -> usize {
+        capped_stride(self.train_stride, self.epoch_windows, windows)
+    }
+    /// The held-out stride on `windows` held-out windows ([`MapperSection::eval_windows`]).
+    pub fn eval_stride_for(&self, windows: usize) -> usize {
+        capped_stride(self.eval_stride, self.eval_windows, windows)
+    }
+}
+
+fn capped_stride(stride: usize, cap: Option<usize>, windows: usize) -> usize {
+    let stride = stride.max(1);
+    match cap {
+        Some(c) if c > 0 => stride.max(windows.div_ceil(c)),
+        _ => stride,
     }
 }
 
@@ -351,6 +390,15 @@ pub struct MapperSection {
     pub train_stride: usize,
     /// Every `eval_stride`-th held-out window enters the per-epoch held-out loss.
     pub eval_stride: usize,
+    /// An epoch visits at most about this many training windows: on more data the stride
+    /// grows (every k-th window, k = max(train_stride, ⌈windows / epoch_windows⌉)), so an
+    /// epoch — the unit of early stopping and of the learning-rate schedule — means the same
+    /// amount of training whatever the data (default: no cap).
+    #[serde(default)]
+    pub epoch_windows: Option<usize>,
+    /// Likewise at most about this many held-out windows per held-out loss (default: no cap).
+    #[serde(default)]
+    pub eval_windows: Option<usize>,
     /// Wall-clock budget: no epoch starts that would end past it (judged by the longest epoch
     /// so far); the last checkpoint stays for `--resume`.
     pub max_minutes: f64,

@@ -138,10 +138,19 @@ pub fn run_bench(
             effects_toml: String::new(),
             seed: s,
             source: "gap bench (scenario withheld)".into(),
+            excitation: "random".into(),
         };
         let mut w = PairedWriter::create(&out, &info)?;
         let mut twin = Twin::new(&free_space(cfg), truth.clone(), s)?;
-        collect(cfg, &mut twin, minutes * 60.0, s, &mut w, |_| {})?;
+        collect(
+            cfg,
+            &mut twin,
+            minutes * 60.0,
+            s,
+            &crate::collect::Excitation::Random,
+            &mut w,
+            |_| {},
+        )?;
         w.finish()?;
         let rec = PairedRecording::load(&out)?;
         let d = diagnose(&rec, cfg)?;

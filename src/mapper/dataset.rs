@@ -129,19 +129,66 @@ impl Normalization {
     }
 }
 
+/// One recording inside a [`MapperData`]: samples `start..end`, of which `start..train_end` may
+/// be trained on (and give the normalisation) and `train_end..end` are held out. No window
+/// crosses a part's boundaries or its split.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Part {
+    pub start: usize,
+    pub train_end: usize,
+    pub end: usize,
+}
+
+/// Recordings that cannot be joined into one dataset.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DataError {
+    #[error("no recording given")]
+    Empty,
+    #[error("recording {index} is sampled at {got} Hz, the first at {want} Hz")]
+    Rate { index: usize, got: f64, want: f64 },
+}
+
 pub struct MapperData {
     pub x: Vec<[f64; X_DIM]>,
     pub y: Vec<[f64; 6]>,
-    pub train_end: usize,
+    /// The recordings, in order, each split chronologically.
+    pub parts: Vec<Part>,
     pub rate_hz: f64,
 }
 
+/// The training fraction of each recording (its first 80 %).
+pub const TRAIN_FRACTION: f64 = 0.8;
+
 impl MapperData {
+    /// One recording, its first 80 % for training and the last 20 % held out.
     pub fn from_recording(rec: &PairedRecording) -> Self {
-        let x = rec
-            .samples
-            .iter()
-            .map(|s| {
+        Self::from_recordings(&[rec], TRAIN_FRACTION).expect("one recording")
+    }
+
+    /// Recordings joined in order, each split at `train_fraction` (1: train on all of it, 0:
+    /// hold all of it out — a test recording).
+    pub fn from_recordings(
+        recs: &[&PairedRecording],
+        train_fraction: f64,
+    ) -> Result<Self, DataError> {
+        let first = recs.first().ok_or(DataError::Empty)?;
+        let rate_hz = first.info.rate_hz;
+        let mut data = MapperData {
+            x: vec![],
+            y: vec![],
+            parts: vec![],
+            rate_hz,
+        };
+        for (index, rec) in recs.iter().enumerate() {
+            if (rec.info.rate_hz - rate_hz).abs() > 1e-9 {
+                return Err(DataError::Rate {
+                    index,
+                    got: rec.info.rate_hz,
+                    want: rate_hz,
+                });
+            }
+            let start = data.x.len();
+            data.x.extend(rec.samples.iter().map(|s| {
                 let mut v = [0.0; X_DIM];
                 for (k, part) in [s.cmd_q, s.cmd_qd, s.sim_q, s.sim_qd, s.sim_tau]
                     .iter()
@@ -150,16 +197,16 @@ impl MapperData {
                     v[6 * k..6 * k + 6].copy_from_slice(part);
                 }
                 v
-            })
-            .collect::<Vec<_>>();
-        let y = rec.samples.iter().map(|s| s.hw_current).collect();
-        let n = rec.samples.len();
-        MapperData {
-            x,
-            y,
-            train_end: (n as f64 * 0.8) as usize,
-            rate_hz: rec.info.rate_hz,
+            }));
+            data.y.extend(rec.samples.iter().map(|s| s.hw_current));
+            let n = rec.samples.len();
+            data.parts.push(Part {
+                start,
+                train_end: start + (n as f64 * train_fraction.clamp(0.0, 1.0)) as usize,
+                end: start + n,
+            });
         }
+        Ok(data)
     }
 
     pub fn len(&self) -> usize {
@@ -169,20 +216,56 @@ impl MapperData {
         self.x.is_empty()
     }
 
-    /// Window end indices t (inputs t−H+1..=t, targets t..t+F) inside the training part.
+    /// Samples in the training parts.
+    pub fn train_len(&self) -> usize {
+        self.parts.iter().map(|p| p.train_end - p.start).sum()
+    }
+
+    /// Indices of every training sample, part by part.
+    pub fn train_samples(&self) -> impl Iterator<Item = usize> + '_ {
+        self.parts.iter().flat_map(|p| p.start..p.train_end)
+    }
+
+    /// Window end indices t (inputs t−H+1..=t, targets t..t+F) inside a training part.
     pub fn train_windows(&self, h: usize, f: usize, stride: usize) -> Vec<usize> {
-        (h.saturating_sub(1)..self.train_end.saturating_sub(f.saturating_sub(1)))
-            .step_by(stride.max(1))
-            .filter(|t| t + f <= self.train_end)
+        self.windows(h, f, stride, |p| (p.start, p.train_end))
+    }
+
+    /// Window end indices entirely inside a held-out part.
+    pub fn held_windows(&self, h: usize, f: usize, stride: usize) -> Vec<usize> {
+        self.windows(h, f, stride, |p| (p.train_end, p.end))
+    }
+
+    /// The held-out windows of part `k` only.
+    pub fn held_windows_of(&self, k: usize, h: usize, f: usize, stride: usize) -> Vec<usize> {
+        let p = &self.parts[k];
+        Self::range_windows(p.train_end, p.end, h, f, stride)
+    }
+
+    fn windows(
+        &self,
+        h: usize,
+        f: usize,
+        stride: usize,
+        range: impl Fn(&Part) -> (usize, usize),
+    ) -> Vec<usize> {
+        self.parts
+            .iter()
+            .flat_map(|p| {
+                let (a, b) = range(p);
+                Self::range_windows(a, b, h, f, stride)
+            })
             .collect()
     }
 
-    /// Window end indices entirely inside the held-out part.
-    pub fn held_windows(&self, h: usize, f: usize, stride: usize) -> Vec<usize> {
-        let start = self.train_end + h - 1;
-        (start..self.len().saturating_sub(f - 1))
-            .step_by(stride.max(1))
-            .collect()
+    /// Window ends t with inputs and targets inside `a..b`: t − H + 1 ≥ a and t + F ≤ b.
+    fn range_windows(a: usize, b: usize, h: usize, f: usize, stride: usize) -> Vec<usize> {
+        let first = a + h.saturating_sub(1);
+        let last = b.saturating_sub(f.max(1)); // t + F ≤ b
+        if first > last {
+            return vec![];
+        }
+        (first..=last).step_by(stride.max(1)).collect()
     }
 
     /// Statistics of the training part; velocity channels asinh-encoded with `velocity_scale`
@@ -213,10 +296,10 @@ impl MapperData {
             y_mean: vec![],
             y_std: vec![],
         };
-        let n = self.train_end.max(1) as f64;
+        let n = self.train_len().max(1) as f64;
         let mut xm = vec![0.0; X_DIM];
         let mut ym = vec![0.0; 6];
-        for k in 0..self.train_end {
+        for k in self.train_samples() {
             for c in 0..X_DIM {
                 xm[c] += enc.encode(c, self.x[k][c]) / n;
             }
@@ -226,7 +309,7 @@ impl MapperData {
         }
         let mut xs = vec![0.0; X_DIM];
         let mut ys = vec![0.0; 6];
-        for k in 0..self.train_end {
+        for k in self.train_samples() {
             for c in 0..X_DIM {
                 xs[c] += (enc.encode(c, self.x[k][c]) - xm[c]).powi(2) / n;
             }

@@ -1,12 +1,14 @@
 //! Held-out evaluation of mapper models (A): MAE/RMSE on the first forecast step, per joint, and
 //! the MAE over the whole horizon; and the paper's Fig. 5-style figure.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use super::dataset::MapperData;
 use super::folder::MapperModel;
+use super::kind::Kind;
 use super::train::TrainOutcome;
 
 /// Held-out metrics of one model (A).
@@ -24,33 +26,217 @@ pub struct Metrics {
     pub windows: usize,
 }
 
-pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Metrics {
-    let (h, f) = model.windows();
-    let wins = data.held_windows(h, f, stride);
-    let (mut ae, mut se, mut hz) = ([0.0; 6], [0.0; 6], 0.0);
-    let all = model.forecast_batch(&data.x, &wins);
-    for (&t, fc) in wins.iter().zip(&all) {
-        for j in 0..6 {
-            let e = fc[0][j] - data.y[t][j];
-            ae[j] += e.abs();
-            se[j] += e * e;
-        }
-        for (k, p) in fc.iter().enumerate() {
+/// Error sums over windows, pooled across recordings before they become [`Metrics`].
+#[derive(Debug, Clone, Default)]
+struct Sums {
+    ae: [f64; 6],
+    se: [f64; 6],
+    horizon_ae: f64,
+    horizon_terms: f64,
+    windows: usize,
+}
+
+impl Sums {
+    fn of(model: &MapperModel, data: &MapperData, wins: &[usize]) -> Sums {
+        let mut s = Sums::default();
+        let all = model.forecast_batch(&data.x, wins);
+        for (&t, fc) in wins.iter().zip(&all) {
             for j in 0..6 {
-                hz += (p[j] - data.y[t + k][j]).abs();
+                let e = fc[0][j] - data.y[t][j];
+                s.ae[j] += e.abs();
+                s.se[j] += e * e;
             }
+            for (k, p) in fc.iter().enumerate() {
+                for j in 0..6 {
+                    s.horizon_ae += (p[j] - data.y[t + k][j]).abs();
+                }
+            }
+            s.horizon_terms += 6.0 * fc.len() as f64;
+        }
+        s.windows = wins.len();
+        s
+    }
+
+    fn add(&mut self, o: &Sums) {
+        for j in 0..6 {
+            self.ae[j] += o.ae[j];
+            self.se[j] += o.se[j];
+        }
+        self.horizon_ae += o.horizon_ae;
+        self.horizon_terms += o.horizon_terms;
+        self.windows += o.windows;
+    }
+
+    fn metrics(&self) -> Metrics {
+        let n = self.windows.max(1) as f64;
+        let mae_j: Vec<f64> = self.ae.iter().map(|v| v / n).collect();
+        let rmse_j: Vec<f64> = self.se.iter().map(|v| (v / n).sqrt()).collect();
+        Metrics {
+            mae: mae_j.iter().sum::<f64>() / 6.0,
+            rmse: (self.se.iter().sum::<f64>() / (6.0 * n)).sqrt(),
+            mae_per_joint: mae_j,
+            rmse_per_joint: rmse_j,
+            horizon_mae: self.horizon_ae / self.horizon_terms.max(1.0),
+            windows: self.windows,
         }
     }
-    let n = wins.len().max(1) as f64;
-    let mae_j: Vec<f64> = ae.iter().map(|v| v / n).collect();
-    let rmse_j: Vec<f64> = se.iter().map(|v| (v / n).sqrt()).collect();
-    Metrics {
-        mae: mae_j.iter().sum::<f64>() / 6.0,
-        rmse: (se.iter().sum::<f64>() / (6.0 * n)).sqrt(),
-        mae_per_joint: mae_j,
-        rmse_per_joint: rmse_j,
-        horizon_mae: hz / (n * 6.0 * f as f64),
-        windows: wins.len(),
+}
+
+/// Metrics of `model` on every `stride`-th held-out window of `data` (all its recordings).
+pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Metrics {
+    let (h, f) = model.windows();
+    Sums::of(model, data, &data.held_windows(h, f, stride)).metrics()
+}
+
+/// One recording's evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordingEval {
+    pub data: String,
+    /// Windows evaluated (of the first model).
+    pub windows: usize,
+    pub models: BTreeMap<String, Metrics>,
+    /// Each model's first-step MAE over the linear baseline's (when one was evaluated).
+    pub ratio_to_linear: BTreeMap<String, f64>,
+}
+
+/// A model over several recordings.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeanEval {
+    /// Mean over recordings of the first-step MAE.
+    pub mae: f64,
+    /// Mean and largest over recordings of the MAE / linear MAE ratio.
+    pub ratio_to_linear: Option<f64>,
+    pub max_ratio_to_linear: Option<f64>,
+}
+
+/// `eval-mapper`'s report: metrics pooled over all windows (`samples`, `models`), per
+/// recording, and the mean over recordings.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub samples: usize,
+    pub models: BTreeMap<String, Metrics>,
+    pub recordings: Vec<RecordingEval>,
+    pub mean: BTreeMap<String, MeanEval>,
+    /// The pooled metrics in the models' order (for plots).
+    #[serde(skip)]
+    pub pooled: Vec<(String, Metrics)>,
+}
+
+impl EvalReport {
+    /// A plain-text table: MAE per recording and model, the mean, and × linear.
+    pub fn table(&self) -> String {
+        let names: Vec<&String> = self.pooled.iter().map(|(n, _)| n).collect();
+        let mut out = format!("{:<40}", "recording (MAE, A)");
+        for n in &names {
+            out += &format!(" {n:>12}");
+        }
+        out.push('\n');
+        for r in &self.recordings {
+            out += &format!("{:<40}", r.data);
+            for n in &names {
+                out += &format!(" {:>12.4}", r.models[*n].mae);
+            }
+            out.push('\n');
+        }
+        out += &format!("{:<40}", "mean");
+        for n in &names {
+            out += &format!(" {:>12.4}", self.mean[*n].mae);
+        }
+        out.push('\n');
+        out += &format!("{:<40}", "mean × linear (worst)");
+        for n in &names {
+            let m = &self.mean[*n];
+            match (m.ratio_to_linear, m.max_ratio_to_linear) {
+                (Some(r), Some(w)) => out += &format!(" {:>5.3} ({:.3})", r, w),
+                _ => out += &format!(" {:>12}", "-"),
+            }
+        }
+        out
+    }
+}
+
+/// Every model on every recording of `data` (its held-out parts), named by `names`.
+pub fn evaluate_recordings(
+    models: &[(String, MapperModel)],
+    data: &MapperData,
+    names: &[&str],
+    stride: usize,
+) -> EvalReport {
+    let sums: Vec<Vec<Sums>> = models
+        .iter()
+        .map(|(_, m)| {
+            let (h, f) = m.windows();
+            (0..data.parts.len())
+                .map(|k| Sums::of(m, data, &data.held_windows_of(k, h, f, stride)))
+                .collect()
+        })
+        .collect();
+    let linear = models.iter().position(|(_, m)| m.kind() == Kind::Linear);
+    let recordings: Vec<RecordingEval> = (0..data.parts.len())
+        .map(|k| {
+            let ms: BTreeMap<String, Metrics> = models
+                .iter()
+                .zip(&sums)
+                .map(|((n, _), s)| (n.clone(), s[k].metrics()))
+                .collect();
+            let ratio = linear
+                .map(|l| {
+                    let lin = sums[l][k].metrics().mae;
+                    ms.iter().map(|(n, m)| (n.clone(), m.mae / lin)).collect()
+                })
+                .unwrap_or_default();
+            RecordingEval {
+                data: names.get(k).map(|s| s.to_string()).unwrap_or_default(),
+                windows: sums.first().map(|s| s[k].windows).unwrap_or(0),
+                models: ms,
+                ratio_to_linear: ratio,
+            }
+        })
+        .collect();
+    let pooled: Vec<(String, Metrics)> = models
+        .iter()
+        .zip(&sums)
+        .map(|((n, _), s)| {
+            let mut all = Sums::default();
+            for p in s {
+                all.add(p);
+            }
+            (n.clone(), all.metrics())
+        })
+        .collect();
+    let nr = recordings.len().max(1) as f64;
+    let mean = models
+        .iter()
+        .map(|(n, _)| {
+            let mae = recordings.iter().map(|r| r.models[n].mae).sum::<f64>() / nr;
+            let ratios: Vec<f64> = recordings
+                .iter()
+                .filter_map(|r| r.ratio_to_linear.get(n).copied())
+                .collect();
+            let (ratio, worst) = if ratios.is_empty() {
+                (None, None)
+            } else {
+                (
+                    Some(ratios.iter().sum::<f64>() / ratios.len() as f64),
+                    Some(ratios.iter().copied().fold(f64::MIN, f64::max)),
+                )
+            };
+            (
+                n.clone(),
+                MeanEval {
+                    mae,
+                    ratio_to_linear: ratio,
+                    max_ratio_to_linear: worst,
+                },
+            )
+        })
+        .collect();
+    EvalReport {
+        samples: pooled.last().map(|(_, m)| m.windows).unwrap_or(0),
+        models: pooled.iter().cloned().collect(),
+        recordings,
+        mean,
+        pooled,
     }
 }
 
@@ -63,8 +249,10 @@ pub fn plot(
     path_a: &Path,
     path_b: &Path,
 ) -> Result<(), crate::report::PlotError> {
-    let start = data.train_end + 240;
-    let end = (start + (15.0 * data.rate_hz) as usize).min(data.len());
+    // 15 s from 2 s into the first recording's held-out part.
+    let part = &data.parts[0];
+    let start = (part.train_end + 240).min(part.end);
+    let end = (start + (15.0 * data.rate_hz) as usize).min(part.end);
     let t: Vec<f64> = (start..end).map(|k| k as f64 / data.rate_hz).collect();
     let k_scale: Vec<f64> = (0..6)
         .map(|j| {

@@ -41,8 +41,8 @@ pub struct FitJob<'a> {
 /// The origin of a model, recorded beside its metrics.
 #[derive(Debug, Clone, Serialize)]
 pub struct Provenance {
-    /// The paired recording.
-    pub data: String,
+    /// The paired recordings.
+    pub data: Vec<String>,
     /// The profile name (`quick`, `paper`, or the config file's own).
     pub profile: String,
     /// The config file, when one was given.

@@ -16,9 +16,9 @@ impl LinearMapper {
         let mut slope = [0.0; 6];
         let mut offset = [0.0; 6];
         for j in 0..6 {
-            let n = data.train_end.max(1) as f64;
+            let n = data.train_len().max(1) as f64;
             let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-            for k in 0..data.train_end {
+            for k in data.train_samples() {
                 let x = data.x[k][24 + j];
                 let y = data.y[k][j];
                 sx += x;

@@ -14,9 +14,10 @@ mod kind;
 mod linear;
 pub mod nets;
 mod streaming;
+mod test_set;
 pub mod train;
 
-pub use dataset::{MapperData, Normalization, X_DIM};
+pub use dataset::{DataError, MapperData, Normalization, Part, TRAIN_FRACTION, X_DIM};
 pub use eval::Metrics;
 pub use fit::{fit, FitError, FitJob, FolderMetrics, Provenance};
 pub use folder::{load_model, save_model, MapperModel, ModelFolderError, ModelSpec};
@@ -25,4 +26,5 @@ pub use kind::{InvalidModel, Kind, LearnedKind, UnknownKind};
 pub use linear::LinearMapper;
 pub use nets::Recipe;
 pub use streaming::{streaming, StreamingLinear, StreamingMapper, StreamingNet};
+pub use test_set::{test_set_clash, TEST_SEEDS};
 pub use train::{StopReason, TrainError, TrainJob, TrainOutcome};

@@ -192,7 +192,8 @@ fn scalar(t: Tensor<1>) -> f64 {
 /// Held-out loss of a frozen network (every `stride`-th held-out window).
 fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &MapperSection) -> f64 {
     let dev = crate::nn::cpu();
-    let wins = data.held_windows(cfg.history, cfg.horizon, cfg.eval_stride);
+    let all = data.held_windows(cfg.history, cfg.horizon, 1).len();
+    let wins = data.held_windows(cfg.history, cfg.horizon, cfg.eval_stride_for(all));
     let (mut sum, mut n) = (0.0, 0usize);
     for chunk in wins.chunks(256) {
         let pred = net.forward(windows_tensor(&data.x, chunk, cfg.history, norm, &dev));
@@ -308,6 +309,12 @@ fn fingerprint(job: &TrainJob) -> Fingerprint {
                 "lr_schedule".into(),
                 serde_json::to_value(job.schedule).unwrap_or_default(),
             );
+        }
+        // Window caps: unset leaves older fingerprints as they were.
+        for k in ["epoch_windows", "eval_windows"] {
+            if m.get(k).is_some_and(|v| v.is_null()) {
+                m.remove(k);
+            }
         }
         // Likewise weight averaging: off leaves older fingerprints as they were.
         if cfg.ema_decay == 0.0 {
@@ -477,7 +484,7 @@ impl<'a> Session<'a> {
         }
         let mut rng =
             ChaCha8Rng::seed_from_u64(job.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
-        let stride = cfg.train_stride.max(1);
+        let stride = cfg.train_stride_for(train_wins.len());
         let offset = rng.random_range(0..stride);
         let mut wins: Vec<usize> = train_wins
             .iter()

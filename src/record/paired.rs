@@ -25,6 +25,10 @@ pub struct PairedInfo {
     pub effects_toml: String,
     pub seed: u64,
     pub source: String,
+    /// What commanded the arm: "random" (waypoints), "task" (routed teachers), "robot" (an
+    /// imported real recording); empty in recordings that predate it.
+    #[serde(default)]
+    pub excitation: String,
 }
 
 /// One synchronized sample.

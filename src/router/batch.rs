@@ -4,6 +4,7 @@
 
 use super::rule::{Decision, End, RouterState, Signals};
 use super::RouterError;
+use crate::collect::CommandStream;
 use crate::config::Config;
 use crate::robot::Joints;
 use crate::sim::{BatchEnv, Env, Plant};
@@ -82,6 +83,10 @@ pub struct RoutedBatch {
     seed_base: u64,
     next_episode: u64,
     finished: Vec<RoutedFinished>,
+    /// With [`RoutedBatch::record_commands`]: each environment's commanded (q, q̇) at the
+    /// physics rate so far, and the streams of finished episodes (start index, stream).
+    commands: Option<Vec<CommandStream>>,
+    finished_commands: Vec<(u64, CommandStream)>,
 }
 
 impl RoutedBatch {
@@ -139,6 +144,8 @@ impl RoutedBatch {
             seed_base: seed,
             next_episode: first,
             finished: vec![],
+            commands: None,
+            finished_commands: vec![],
         };
         for i in 0..num_envs {
             let s = me.start(i)?;
@@ -198,6 +205,18 @@ impl RoutedBatch {
         std::mem::take(&mut self.finished)
     }
 
+    /// Keep the commanded joint stream (PD target and velocity feed-forward at the physics
+    /// rate) of every episode from the next step on; [`RoutedBatch::take_commands`] hands
+    /// over those of finished episodes.
+    pub fn record_commands(&mut self) {
+        self.commands = Some(vec![vec![]; self.len()]);
+    }
+
+    /// The command streams of episodes finished since the last call, with their start index.
+    pub fn take_commands(&mut self) -> Vec<(u64, CommandStream)> {
+        std::mem::take(&mut self.finished_commands)
+    }
+
     /// Step every environment with its action in [-1, 1]; finished episodes are recorded and
     /// their environments start the next episode.
     pub fn step(&mut self, actions: &[Joints]) -> Result<(), RouterError> {
@@ -213,6 +232,15 @@ impl RoutedBatch {
             });
         }
         self.batch.step(actions)?;
+        if let Some(c) = self.commands.as_mut() {
+            for (buf, env) in c.iter_mut().zip(self.batch.envs()) {
+                buf.extend(
+                    env.physics_samples()
+                        .iter()
+                        .map(|p| (p.target_q, p.target_qd)),
+                );
+            }
+        }
         for i in 0..self.len() {
             let (task, router) = (&self.cfg.task, &self.cfg.router);
             let s = TaskState::read(self.batch.envs()[i].world(), &self.geom);
@@ -243,6 +271,10 @@ impl RoutedBatch {
                         index: self.index[i],
                         env: i,
                     });
+                    if let Some(c) = self.commands.as_mut() {
+                        self.finished_commands
+                            .push((self.index[i], std::mem::take(&mut c[i])));
+                    }
                     let s = self.start(i)?;
                     self.states[i] = s;
                     self.episodes[i] = Routed::new(&s);

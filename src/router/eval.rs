@@ -9,6 +9,7 @@ use super::batch::{task_plant, RoutedBatch, RoutedFinished};
 use super::rule::End;
 use super::RouterError;
 use crate::actuator::Effects;
+use crate::collect::CommandStream;
 use crate::config::Config;
 use crate::robot::Joints;
 use crate::task::{Stage, TeacherPolicy};
@@ -118,6 +119,36 @@ pub fn route(
     }
     let all: Vec<RoutedFinished> = done.into_iter().flatten().collect();
     Ok(report(&all, names, job.seed, t0.elapsed().as_secs_f64()))
+}
+
+/// The commanded joint streams of the first `episodes` routed episodes (in start order, every
+/// episode whatever its end): the task's own motions — slow approaches, pushes against the box,
+/// squeezes held through the lift — for the mapper's task excitation.
+pub fn command_streams(
+    job: RouteJob,
+    teachers: [&mut dyn TeacherPolicy; 3],
+    mut on_episode: impl FnMut(usize),
+) -> Result<Vec<CommandStream>, RouterError> {
+    let mut teachers = teachers;
+    let n = job.num_envs.min(job.episodes).max(1);
+    let plant = task_plant(job.cfg, job.twin);
+    let mut batch = RoutedBatch::on_plant(&plant, n, job.seed, job.threads, 0)?;
+    batch.record_commands();
+    let mut done: Vec<Option<CommandStream>> = vec![None; job.episodes];
+    let mut count = 0;
+    while count < job.episodes {
+        let actions = act(&batch, &mut teachers)?;
+        batch.step(&actions)?;
+        for (k, stream) in batch.take_commands() {
+            let k = k as usize;
+            if k < job.episodes && done[k].is_none() {
+                done[k] = Some(stream);
+                count += 1;
+                on_episode(count);
+            }
+        }
+    }
+    Ok(done.into_iter().flatten().collect())
 }
 
 /// Every environment's action from its active teacher (one batched call per teacher).

@@ -70,10 +70,20 @@ fn simulate(path: &Path, effects_toml: &str, seconds: f64, seed: u64) {
         effects_toml: String::new(),
         seed,
         source: "test".into(),
+        excitation: "random".into(),
     };
     let mut w = PairedWriter::create(path, &info).unwrap();
     let mut twin = Twin::new(&free_space(&cfg), fx, seed).unwrap();
-    collect(&cfg, &mut twin, seconds, seed, &mut w, |_| {}).unwrap();
+    collect(
+        &cfg,
+        &mut twin,
+        seconds,
+        seed,
+        &calm::collect::Excitation::Random,
+        &mut w,
+        |_| {},
+    )
+    .unwrap();
     w.finish().unwrap();
 }
 

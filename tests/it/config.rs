@@ -131,3 +131,17 @@ fn not_toml_is_a_parse_error() {
     assert!(matches!(e, ConfigError::Parse { .. }));
     assert!(e.to_string().contains("broken.toml"));
 }
+
+/// The epoch cap keeps an epoch near `epoch_windows` on more data and leaves small data alone.
+#[test]
+fn the_mapper_epoch_cap_grows_the_stride_with_the_data() {
+    let cfg = calm::config::Config::profile("quick").unwrap().mapper;
+    assert_eq!(cfg.train_stride_for(57_421), 4);
+    assert_eq!(cfg.train_stride_for(1_000), 4);
+    let big = 575_000;
+    let k = cfg.train_stride_for(big);
+    assert!(big / k <= 14_400 && big / (k - 1) > 14_400, "stride {k}");
+    assert_eq!(cfg.eval_stride_for(14_221), 4);
+    let paper = calm::config::Config::profile("paper").unwrap().mapper;
+    assert_eq!(paper.train_stride_for(big), paper.train_stride);
+}

@@ -22,15 +22,22 @@ fn recording(dir: &std::path::Path, fx: &str, seconds: f64) -> std::path::PathBu
 fn windows_never_cross_the_chronological_split() {
     let dir = tempfile::tempdir().unwrap();
     let d = twin_data(dir.path(), "", 20.0);
-    assert_eq!(d.train_end, (d.len() as f64 * 0.8) as usize);
+    let train_end = d.parts[0].train_end;
+    assert_eq!(train_end, (d.len() as f64 * 0.8) as usize);
     let (h, f) = (120, 60);
     let tr = d.train_windows(h, f, 1);
     let he = d.held_windows(h, f, 1);
     assert!(!tr.is_empty() && !he.is_empty());
-    assert!(tr.iter().all(|&t| t + 1 >= h && t + f <= d.train_end));
+    assert!(tr.iter().all(|&t| t + 1 >= h && t + f <= train_end));
     assert!(he
         .iter()
-        .all(|&t| t + 1 - h >= d.train_end && t + f <= d.len()));
+        .all(|&t| t + 1 - h >= train_end && t + f <= d.len()));
+    // Every admissible window is there: the first and last of each part.
+    assert_eq!((tr[0], *tr.last().unwrap()), (h - 1, train_end - f));
+    assert_eq!(
+        (he[0], *he.last().unwrap()),
+        (train_end + h - 1, d.len() - f)
+    );
 }
 
 #[test]
@@ -38,7 +45,7 @@ fn normalization_comes_from_the_training_part_only() {
     let dir = tempfile::tempdir().unwrap();
     let mut d = twin_data(dir.path(), "", 20.0);
     let n0 = d.normalization(Some(0.001), Some(120));
-    let end = d.train_end;
+    let end = d.parts[0].train_end;
     for k in end..d.len() {
         d.x[k] = [1e6; X_DIM];
         d.y[k] = [1e6; 6];
@@ -670,7 +677,7 @@ fn relative_encoding_ignores_where_on_the_trajectory_the_motion_happened() {
     let abs = data.normalization(Some(0.0005), None);
     assert!(rel.relative_positions && !abs.relative_positions);
     // The same window moved elsewhere in joint space (q^cmd and q^sim of a joint by one offset).
-    let t = data.train_end - 10;
+    let t = data.parts[0].train_end - 10;
     let window = &data.x[t + 1 - h..=t];
     let shift = [0.3, -0.2, 0.15, 0.5, -0.4, 1.0];
     let moved: Vec<[f64; X_DIM]> = window
@@ -835,4 +842,199 @@ fn mirror_augmented_training_runs_and_forecasts_finite_currents() {
         .flatten()
         .flatten()
         .all(|v| v.is_finite()));
+}
+
+#[test]
+fn several_recordings_keep_their_own_splits_and_pool_the_training_statistics() {
+    use calm::mapper::DataError;
+    let dir = tempfile::tempdir().unwrap();
+    let load = |name: &str, seconds: f64, seed: u64| {
+        PairedRecording::load(&super::common::twin_recording(
+            dir.path(),
+            name,
+            "",
+            seconds,
+            seed,
+        ))
+        .unwrap()
+    };
+    let (a, mut b) = (load("a", 20.0, 2), load("b", 10.0, 3));
+    let d = MapperData::from_recordings(&[&a, &b], 0.8).unwrap();
+    assert_eq!(d.len(), a.samples.len() + b.samples.len());
+    assert_eq!(d.parts.len(), 2);
+    assert_eq!(d.parts[1].start, a.samples.len());
+    let (h, f) = (120, 60);
+    let inside = |t: usize, lo: usize, hi: usize| t + 1 >= lo + h && t + f <= hi;
+    let tr = d.train_windows(h, f, 1);
+    assert!(tr
+        .iter()
+        .all(|&t| d.parts.iter().any(|p| inside(t, p.start, p.train_end))));
+    let he = d.held_windows(h, f, 1);
+    assert!(he
+        .iter()
+        .all(|&t| d.parts.iter().any(|p| inside(t, p.train_end, p.end))));
+    // Both recordings contribute windows, and the per-recording held-out windows partition them.
+    assert!(tr.iter().any(|&t| t < d.parts[1].start) && tr.iter().any(|&t| t > d.parts[1].start));
+    let per: Vec<usize> = (0..2).flat_map(|k| d.held_windows_of(k, h, f, 1)).collect();
+    assert_eq!(per, he);
+    // The normalisation pools the training parts, and only them.
+    let n = d.normalization(None, None);
+    let train: Vec<usize> = d.train_samples().collect();
+    let mean = train.iter().map(|&k| d.y[k][1]).sum::<f64>() / train.len() as f64;
+    assert!((n.y_mean[1] - mean).abs() < 1e-9 * mean.abs().max(1.0));
+    assert_eq!(train.len(), d.train_len());
+    // A test recording is held out whole.
+    let t = MapperData::from_recordings(&[&b], 0.0).unwrap();
+    assert!(t.train_windows(h, f, 1).is_empty());
+    assert_eq!(t.held_windows(h, f, 1).len(), b.samples.len() + 2 - h - f);
+    // Recordings at different rates do not join.
+    b.info.rate_hz = 100.0;
+    assert!(matches!(
+        MapperData::from_recordings(&[&a, &b], 0.8),
+        Err(DataError::Rate { index: 1, .. })
+    ));
+    assert!(matches!(
+        MapperData::from_recordings(&[], 0.8),
+        Err(DataError::Empty)
+    ));
+}
+
+/// The test set cannot be trained on, and `eval-mapper` reports each recording (held out
+/// whole with `--whole`) and the mean over them.
+#[test]
+fn test_set_recordings_are_refused_for_training_and_reported_one_by_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let train = super::common::twin_recording(p, "train", "", 20.0, 2);
+    let test_a = super::common::twin_recording(p, "test-a", "", 10.0, 9001);
+    let test_b = super::common::twin_recording(p, "test-b", "", 10.0, 9002);
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let refused = p.join("refused");
+    let out = calm(&[
+        "train-mapper",
+        "--data",
+        &s(&train),
+        &s(&test_a),
+        "--model",
+        "linear",
+        "--out",
+        &s(&refused),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("9001") && err.contains("test set"), "{err}");
+    assert!(!refused.exists(), "a refused run wrote its folder");
+    let lin = p.join("linear");
+    let out = calm(&[
+        "train-mapper",
+        "--data",
+        &s(&train),
+        "--model",
+        "linear",
+        "--out",
+        &s(&lin),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = calm(&[
+        "eval-mapper",
+        "--whole",
+        "--data",
+        &s(&test_a),
+        &s(&test_b),
+        "--models",
+        &s(&lin),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let recs = v["recordings"].as_array().unwrap();
+    assert_eq!(recs.len(), 2);
+    let maes: Vec<f64> = recs
+        .iter()
+        .map(|r| r["models"]["linear"]["mae"].as_f64().unwrap())
+        .collect();
+    assert!(maes.iter().all(|m| *m > 0.0 && m.is_finite()));
+    let mean = v["mean"]["linear"]["mae"].as_f64().unwrap();
+    assert!((mean - (maes[0] + maes[1]) / 2.0).abs() < 1e-12);
+    assert_eq!(v["mean"]["linear"]["ratio_to_linear"].as_f64(), Some(1.0));
+    // Whole recordings: every window of 10 s (H = 120, F = 60 in the quick profile).
+    let n = 1200 + 2 - 120 - 60;
+    assert_eq!(recs[0]["windows"].as_u64(), Some(n as u64));
+    assert_eq!(v["samples"].as_u64(), Some(2 * n as u64));
+}
+
+/// Task excitation plays each command stream sample by sample after a move to its start, and
+/// cycles the streams when the recording outlasts them.
+#[test]
+fn task_excitation_plays_its_streams_verbatim_after_a_move_to_their_start() {
+    use calm::collect::{collect, free_space, CollectError, Excitation};
+    use calm::record::paired::{PairedInfo, PairedWriter};
+    let cfg = Config::profile("quick").unwrap();
+    let home = cfg.sim.home_q;
+    let stream: Vec<([f64; 6], [f64; 6])> = (0..240)
+        .map(|k| {
+            let mut q = home;
+            q[0] += 0.2 + 0.001 * k as f64;
+            q[1] -= 0.0005 * k as f64;
+            (q, [0.12, -0.06, 0.0, 0.0, 0.0, 0.0])
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("task.mcap");
+    let info = PairedInfo {
+        model: "ur7e".into(),
+        hardware: "twin".into(),
+        rate_hz: 120.0,
+        k_drive: drive_gains(ModelName::Ur7e),
+        effects_toml: String::new(),
+        seed: 1,
+        source: "test".into(),
+        excitation: "task".into(),
+    };
+    let fx = calm::actuator::Effects::none();
+    let mut twin = calm::twin::Twin::new(&free_space(&cfg), fx.clone(), 1).unwrap();
+    let mut w = PairedWriter::create(&path, &info).unwrap();
+    let ex = Excitation::Streams(vec![stream.clone()]);
+    let sum = collect(&cfg, &mut twin, 8.0, 1, &ex, &mut w, |_| {}).unwrap();
+    w.finish().unwrap();
+    assert_eq!((sum.excitation, sum.waypoints), ("task", 0));
+    assert!(sum.streams >= 2, "{sum:?}");
+    let rec = PairedRecording::load(&path).unwrap();
+    assert_eq!(rec.info.excitation, "task");
+    let starts: Vec<usize> = (0..rec.samples.len())
+        .filter(|&i| (rec.samples[i].cmd_q, rec.samples[i].cmd_qd) == stream[0])
+        .collect();
+    assert!(starts.len() >= 2, "the stream was not cycled: {starts:?}");
+    for &i in &starts {
+        for (k, (q, qd)) in stream.iter().enumerate().take(rec.samples.len() - i) {
+            assert_eq!(
+                (rec.samples[i + k].cmd_q, rec.samples[i + k].cmd_qd),
+                (*q, *qd)
+            );
+        }
+    }
+    // The move to the start is continuous from home.
+    let first = &rec.samples[0].cmd_q;
+    assert!((0..6).all(|j| (first[j] - home[j]).abs() < 0.01));
+    // No stream to play is an error, not an empty recording.
+    let mut w = PairedWriter::create(&dir.path().join("empty.mcap"), &info).unwrap();
+    let r = collect(
+        &cfg,
+        &mut twin,
+        1.0,
+        1,
+        &Excitation::Streams(vec![]),
+        &mut w,
+        |_| {},
+    );
+    assert!(matches!(r, Err(CollectError::NoStream)));
 }

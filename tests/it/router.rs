@@ -127,3 +127,57 @@ fn route_cli_prints_the_issue_fields() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("teacher-grasp"), "{err}");
 }
+
+/// Task excitation's command streams: one per routed episode in start order, each the
+/// episode's PD targets at the physics rate (4 per policy step), starting where the arm
+/// started and independent of the batch size.
+#[test]
+fn command_streams_are_the_routed_episodes_physics_rate_targets() {
+    use calm::router::command_streams;
+    let cfg = Config::profile("quick").unwrap();
+    let run = |envs: usize| {
+        let [mut r, mut g, mut l] = Stage::ALL.map(shipped);
+        let job = RouteJob {
+            cfg: &cfg,
+            episodes: 3,
+            num_envs: envs,
+            seed: 5,
+            threads: 1,
+            twin: None,
+        };
+        command_streams(job, [r.as_mut(), g.as_mut(), l.as_mut()], |_| {}).unwrap()
+    };
+    let a = run(3);
+    assert_eq!(a.len(), 3);
+    let dec = cfg.sim.decimation();
+    for (k, s) in a.iter().enumerate() {
+        assert!(
+            s.len() >= dec && s.len() % dec == 0,
+            "stream {k}: {}",
+            s.len()
+        );
+        assert!(s
+            .iter()
+            .all(|(q, qd)| q.iter().chain(qd).all(|v| v.is_finite())));
+        // Consecutive targets move by at most the action clip over one physics step.
+        let max_step = cfg.sim.action_scale * cfg.sim.action_clip / dec as f64 + 1e-9;
+        for w in s.windows(2) {
+            for j in 0..6 {
+                assert!(
+                    (w[1].0[j] - w[0].0[j]).abs() <= max_step,
+                    "stream {k} joint {j}"
+                );
+            }
+        }
+        // The first target is one interpolated step from the episode's start pose.
+        let seed = 5u64.wrapping_mul(1_000_003).wrapping_add(k as u64);
+        let (_, q0) = calm::task::reposition_start(&calm::task::task_config(&cfg), seed);
+        for j in 0..6 {
+            assert!(
+                (s[0].0[j] - q0[j]).abs() <= max_step + 1e-6,
+                "stream {k} joint {j}"
+            );
+        }
+    }
+    assert_eq!(a, run(2), "streams depend on the batch size");
+}

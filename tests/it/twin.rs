@@ -86,10 +86,20 @@ fn with_no_effects_twin_current_is_exactly_tau_sim_over_k_drive() {
         effects_toml: String::new(),
         seed: 5,
         source: "none".into(),
+        excitation: "random".into(),
     };
     let mut w = PairedWriter::create(&path, &info).unwrap();
     let mut tw = Twin::new(&free_space(&cfg), effects("none"), 5).unwrap();
-    let s = collect(&cfg, &mut tw, 20.0, 5, &mut w, |_| {}).unwrap();
+    let s = collect(
+        &cfg,
+        &mut tw,
+        20.0,
+        5,
+        &calm::collect::Excitation::Random,
+        &mut w,
+        |_| {},
+    )
+    .unwrap();
     w.finish().unwrap();
     assert_eq!(s.samples, 2400);
     let rec = PairedRecording::load(&path).unwrap();
