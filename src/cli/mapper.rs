@@ -8,6 +8,7 @@ use serde_json::json;
 use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::{emit, pretty};
+use crate::config::LrSchedule;
 use crate::mapper::{self, eval, load_model, FitJob, Kind, MapperData, Provenance, TRAIN_FRACTION};
 use crate::record::paired::PairedRecording;
 
@@ -21,6 +22,12 @@ pub enum MapperKind {
     Gru,
     /// The paper's causal Transformer, forecast from the final token.
     Transformer,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
+pub enum ScheduleArg {
+    Plateau,
+    Budget,
 }
 
 #[derive(Debug, Args)]
@@ -49,6 +56,11 @@ pub struct TrainArgs {
     /// Override the profile's epoch limit.
     #[arg(long)]
     pub max_epochs: Option<usize>,
+    /// Override the learning-rate schedule (every model's): `plateau` halves it after every
+    /// second epoch without a better held-out loss; `budget` decays it linearly to zero over
+    /// the epochs the time budget holds (for runs the budget ends, as on hours of data).
+    #[arg(long, value_enum)]
+    pub lr_schedule: Option<ScheduleArg>,
     #[arg(long)]
     pub json: bool,
 }
@@ -96,6 +108,18 @@ pub fn train(a: TrainArgs) -> Result<()> {
     }
     if let Some(e) = a.max_epochs {
         cfg.mapper.max_epochs = e.max(1);
+    }
+    if let Some(sch) = a.lr_schedule {
+        let m = &mut cfg.mapper;
+        m.lr_schedule = match sch {
+            ScheduleArg::Plateau => LrSchedule::Plateau,
+            ScheduleArg::Budget => LrSchedule::Budget,
+        };
+        (
+            m.mlp.lr_schedule,
+            m.gru.lr_schedule,
+            m.transformer.lr_schedule,
+        ) = (None, None, None);
     }
     let mc = &cfg.mapper;
     let recs = a

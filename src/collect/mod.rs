@@ -233,7 +233,7 @@ pub fn collect(
                 q_gap[j] += (st.q[j] - s.sim_q[j]).abs();
             }
             writer.write(&s)?;
-            if n % 120 == 0 {
+            if n.is_multiple_of(120) {
                 progress(120);
             }
         }

@@ -517,7 +517,11 @@ impl MapperSection {
                 );
             }
         }
-        if self.transformer.d_model % self.transformer.heads != 0 {
+        if !self
+            .transformer
+            .d_model
+            .is_multiple_of(self.transformer.heads)
+        {
             return check::err(
                 "mapper.transformer.heads",
                 format!("must divide d_model = {}", self.transformer.d_model),

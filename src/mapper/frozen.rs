@@ -24,6 +24,8 @@ pub struct FrozenBlock {
     pub heads: usize,
 }
 
+// Built once per model and never moved in a loop: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum FrozenCore {
     Mlp {
@@ -125,14 +127,26 @@ impl FrozenNet {
                     .unwrap_or(widest);
             }
         }
+        // Attention keeps one head's transposed keys and values ([`attend`]).
+        let kt_len = match &core {
+            FrozenCore::Transformer { embed, blocks, .. } => blocks
+                .iter()
+                .map(|b| {
+                    let dk = embed.d_out / b.heads;
+                    dk * t.next_multiple_of(16) + t * dk.next_multiple_of(16)
+                })
+                .max()
+                .unwrap_or(0),
+            _ => 0,
+        };
         let scratch = Scratch {
             a: vec![0.0; widest],
             b: vec![0.0; widest],
             c: vec![0.0; widest],
             d: vec![0.0; widest],
             e: vec![0.0; widest],
-            scores: vec![0.0; t],
-            kt: vec![0.0; widest],
+            scores: vec![0.0; 8 * t.next_multiple_of(16)],
+            kt: vec![0.0; widest.max(kt_len)],
         };
         FrozenNet {
             core,
@@ -179,7 +193,8 @@ impl FrozenNet {
         self.forward_impl::<16, 4>(window)
     }
 
-    /// One 16-wide register per tile row, 8 rows: 8 accumulators.
+    /// The packed-panel kernels: tiles of 8 rows × 32 columns (16 accumulators), matrix-vector
+    /// products four panels at a time.
     ///
     /// # Safety
     /// The CPU must support AVX-512F/VL, AVX2 and FMA (`has_avx512()`); the body is safe code
@@ -187,7 +202,7 @@ impl FrozenNet {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
     unsafe fn forward_avx512(&mut self, window: &[f32]) -> [f32; 6] {
-        self.forward_impl::<16, 8>(window)
+        self.forward_impl::<{ crate::nn::host::PANEL_TILE }, 8>(window)
     }
 
     #[inline(always)]
@@ -278,6 +293,44 @@ fn block_forward<const TC: usize, const RB: usize>(
     // ctx (b) [queries, d]: query i is token q0 + i and sees tokens 0..=q0 + i. Per head, K
     // transposed (kt [dk, t]) so each query's scores are dk contiguous multiply-adds over keys.
     let q0 = t - queries;
+    if TC == crate::nn::host::PANEL_TILE {
+        attention_blocked::<RB>(s, hd, q0, t, queries, d, dk, scale);
+    } else {
+        attention_rowwise(s, hd, q0, t, queries, d, dk, scale);
+    }
+    // x (d) = z[q0..] + ctx·W_o + b_o.
+    blk.out.forward::<TC, RB>(&s.b, queries, &mut s.d);
+    for (o, z) in s.d[..queries * d].iter_mut().zip(&s.a[q0 * d..t * d]) {
+        *o += z;
+    }
+    // z (a) = x + FFN(LN2(x)).
+    blk.ln2.forward(&s.d, queries, &mut s.b);
+    blk.ff1.forward::<TC, RB>(&s.b, queries, &mut s.e);
+    let f = blk.ff1.d_out;
+    for v in &mut s.e[..queries * f] {
+        *v = gelu(*v);
+    }
+    blk.ff2.forward::<TC, RB>(&s.e, queries, &mut s.a);
+    for (z, x) in s.a[..queries * d].iter_mut().zip(&s.d[..queries * d]) {
+        *z += x;
+    }
+}
+
+/// Causal attention of every head for the last `queries` of `t` tokens (qkv in `s.c`, context
+/// into `s.b`), one query at a time: per head K transposed (kt `[dk, t]`) so each query's
+/// scores are dk contiguous multiply-adds over keys. The form for 16 vector registers.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn attention_rowwise(
+    s: &mut Scratch,
+    hd: usize,
+    q0: usize,
+    t: usize,
+    queries: usize,
+    d: usize,
+    dk: usize,
+    scale: f32,
+) {
     let w3 = 3 * d;
     for h in 0..hd {
         for j in 0..t {
@@ -314,21 +367,136 @@ fn block_forward<const TC: usize, const RB: usize>(
             }
         }
     }
-    // x (d) = z[q0..] + ctx·W_o + b_o.
-    blk.out.forward::<TC, RB>(&s.b, queries, &mut s.d);
-    for (o, z) in s.d[..queries * d].iter_mut().zip(&s.a[q0 * d..t * d]) {
-        *o += z;
+}
+
+/// The same in blocks of up to RB queries ([`attend`]): with 32 vector registers (AVX-512)
+/// the block's scores and contexts stay in registers (paper Transformer 2.5 → 1.9 ms per
+/// inference with both cores loaded); with 16 it was slower than [`attention_rowwise`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn attention_blocked<const RB: usize>(
+    s: &mut Scratch,
+    hd: usize,
+    q0: usize,
+    t: usize,
+    queries: usize,
+    d: usize,
+    dk: usize,
+    scale: f32,
+) {
+    let w3 = 3 * d;
+    // Keys padded to whole 16-lane blocks; padded keys are masked like future ones.
+    let tp = t.next_multiple_of(16);
+    let dkp = dk.next_multiple_of(16);
+    for h in 0..hd {
+        let (kt, vh) = s.kt.split_at_mut(dk * tp);
+        for j in 0..t {
+            for c in 0..dk {
+                kt[c * tp + j] = s.c[j * w3 + d + h * dk + c];
+            }
+            vh[j * dkp..j * dkp + dk]
+                .copy_from_slice(&s.c[j * w3 + 2 * d + h * dk..j * w3 + 2 * d + (h + 1) * dk]);
+            vh[j * dkp + dk..(j + 1) * dkp].fill(0.0);
+        }
+        for c in 0..dk {
+            kt[c * tp + t..(c + 1) * tp].fill(0.0);
+        }
+        let mut i0 = 0;
+        while i0 < queries {
+            let qb = RB.min(queries - i0);
+            match qb {
+                8 => attend::<8>(s, h, i0, q0, t, d, dk, scale),
+                7 => attend::<7>(s, h, i0, q0, t, d, dk, scale),
+                6 => attend::<6>(s, h, i0, q0, t, d, dk, scale),
+                5 => attend::<5>(s, h, i0, q0, t, d, dk, scale),
+                4 => attend::<4>(s, h, i0, q0, t, d, dk, scale),
+                3 => attend::<3>(s, h, i0, q0, t, d, dk, scale),
+                2 => attend::<2>(s, h, i0, q0, t, d, dk, scale),
+                _ => attend::<1>(s, h, i0, q0, t, d, dk, scale),
+            }
+            i0 += qb;
+        }
     }
-    // z (a) = x + FFN(LN2(x)).
-    blk.ln2.forward(&s.d, queries, &mut s.b);
-    blk.ff1.forward::<TC, RB>(&s.b, queries, &mut s.e);
-    let f = blk.ff1.d_out;
-    for v in &mut s.e[..queries * f] {
-        *v = gelu(*v);
+}
+
+/// Causal attention of head `h` for the Q queries i0..i0+Q (tokens q0 + i), into
+/// `s.b[i·d + h·dk ..]`: scores over 16-key blocks with the Q queries in registers, a masked
+/// softmax, then the values weighted with Q independent accumulators per 16 lanes. `s.kt`
+/// holds the head's keys transposed (`[dk, tp]`, tp = t rounded up to 16, zero-padded)
+/// followed by its values (`[t, dkp]`, dkp = dk rounded up to 16, zero-padded).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn attend<const Q: usize>(
+    s: &mut Scratch,
+    h: usize,
+    i0: usize,
+    q0: usize,
+    t: usize,
+    d: usize,
+    dk: usize,
+    scale: f32,
+) {
+    let tp = t.next_multiple_of(16);
+    let dkp = dk.next_multiple_of(16);
+    let w3 = 3 * d;
+    let (kt, vh) = s.kt.split_at(dk * tp);
+    // Keys the last query of the block sees, rounded up to a block of 16.
+    let n = (q0 + i0 + Q).min(t);
+    let nb = n.next_multiple_of(16);
+    let q: [&[f32]; Q] = std::array::from_fn(|r| {
+        let ti = q0 + i0 + r;
+        &s.c[ti * w3 + h * dk..ti * w3 + (h + 1) * dk]
+    });
+    let sc = &mut s.scores[..Q * tp];
+    let mut jb = 0;
+    while jb < nb {
+        let mut acc = [[0.0f32; 16]; Q];
+        for c in 0..dk {
+            let kv: &[f32; 16] = kt[c * tp + jb..c * tp + jb + 16].try_into().expect("block");
+            for r in 0..Q {
+                let qc = q[r][c] * scale;
+                for l in 0..16 {
+                    acc[r][l] = qc.mul_add(kv[l], acc[r][l]);
+                }
+            }
+        }
+        for (r, a) in acc.iter().enumerate() {
+            sc[r * tp + jb..r * tp + jb + 16].copy_from_slice(a);
+        }
+        jb += 16;
     }
-    blk.ff2.forward::<TC, RB>(&s.e, queries, &mut s.a);
-    for (z, x) in s.a[..queries * d].iter_mut().zip(&s.d[..queries * d]) {
-        *z += x;
+    for r in 0..Q {
+        // Query r sees keys 0..=q0 + i0 + r.
+        let seen = q0 + i0 + r + 1;
+        let row = &mut sc[r * tp..r * tp + nb];
+        let m = lanes_max(&row[..seen]);
+        for p in row[..seen].iter_mut() {
+            *p = fast_exp(*p - m);
+        }
+        let inv = 1.0 / lanes_sum(&row[..seen]);
+        for p in row[..seen].iter_mut() {
+            *p *= inv;
+        }
+        row[seen..].fill(0.0);
+    }
+    for cb in (0..dkp).step_by(16) {
+        let mut ctx = [[0.0f32; 16]; Q];
+        for j in 0..n {
+            let v: &[f32; 16] = vh[j * dkp + cb..j * dkp + cb + 16]
+                .try_into()
+                .expect("block");
+            for r in 0..Q {
+                let p = sc[r * tp + j];
+                for l in 0..16 {
+                    ctx[r][l] = p.mul_add(v[l], ctx[r][l]);
+                }
+            }
+        }
+        let w = 16.min(dk - cb);
+        for (r, cx) in ctx.iter().enumerate() {
+            let o = (i0 + r) * d + h * dk + cb;
+            s.b[o..o + w].copy_from_slice(&cx[..w]);
+        }
     }
 }
 
@@ -336,10 +504,18 @@ fn block_forward<const TC: usize, const RB: usize>(
 mod tests {
     use super::*;
 
-    /// The plain, AVX2 and AVX-512 builds of one forward agree (each where the CPU has it; the
-    /// wide tiles cover 120 rows in blocks of 6 and the 1-row matrix-vector tail).
+    /// The plain, AVX2 and AVX-512 builds of one forward agree (each where the CPU has it): the
+    /// portable tiles and row-wise attention against the packed panels (tiles of 8 rows, the
+    /// one-row products) and the blocked attention.
     #[test]
     fn every_instruction_set_gives_the_same_forecast() {
+        // dk = 16 (the profiles), and dk = 12 with a short window (padded lanes and keys).
+        for (t, d, f, heads) in [(120, 64, 128, 4), (21, 48, 64, 4)] {
+            same_forecast(t, d, f, heads);
+        }
+    }
+
+    fn same_forecast(t: usize, d: usize, f: usize, heads: usize) {
         let mut seed = 1u32;
         let mut r = |n: usize, scale: f32| -> Vec<f32> {
             (0..n)
@@ -349,7 +525,6 @@ mod tests {
                 })
                 .collect()
         };
-        let (t, d, f) = (120, 64, 128);
         let mut dense = |i: usize, o: usize| {
             Dense::new(r(i * o, 2.0 / (i as f32).sqrt()), Some(r(o, 0.1)), i, o)
         };
@@ -362,7 +537,7 @@ mod tests {
                 ln2: norm(d),
                 ff1: dense(d, f),
                 ff2: dense(f, d),
-                heads: 4,
+                heads,
             })
             .collect();
         let core = FrozenCore::Transformer {

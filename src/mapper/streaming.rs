@@ -36,7 +36,9 @@ impl StreamingLinear {
 impl StreamingMapper for StreamingLinear {
     fn push(&mut self, x: &[f64; X_DIM]) -> Option<[f64; 6]> {
         self.count += 1;
-        (self.count % self.decimation == 0).then(|| self.model.predict(x))
+        self.count
+            .is_multiple_of(self.decimation)
+            .then(|| self.model.predict(x))
     }
     fn reset(&mut self) {
         self.count = 0;
@@ -98,7 +100,9 @@ impl StreamingMapper for StreamingNet {
             self.head = (self.head + 1) % h;
         }
         self.count += 1;
-        (self.count % self.decimation == 0).then(|| self.infer())
+        self.count
+            .is_multiple_of(self.decimation)
+            .then(|| self.infer())
     }
     fn reset(&mut self) {
         self.count = 0;

@@ -563,7 +563,7 @@ impl<'a> Session<'a> {
             self.state.bad_epochs = 0;
         } else {
             self.state.bad_epochs += 1;
-            if self.state.bad_epochs % 2 == 0 && job.schedule == LrSchedule::Plateau {
+            if self.state.bad_epochs.is_multiple_of(2) && job.schedule == LrSchedule::Plateau {
                 self.state.lr *= 0.5;
             }
         }

@@ -5,16 +5,23 @@
 //! row-major `[d_in, d_out]` weights, PyTorch-order GRU gates, the tanh-form GELU).
 
 use super::fused::{GELU_A, GELU_C};
+use super::panels::Panels;
+
+/// The tile width (`TC`) that selects the packed AVX-512 kernels in [`Dense::forward`] where
+/// the CPU has AVX-512F (the portable tiles otherwise).
+pub const PANEL_TILE: usize = super::panels::NR;
 
 const LN_EPS: f32 = 1e-5;
 
-/// A linear layer `y = x·W + b`, W row-major `[d_in, d_out]` (burn's layout).
+/// A linear layer `y = x·W + b`, W row-major `[d_in, d_out]` (burn's layout), with a copy
+/// packed into column panels for the AVX-512 kernels.
 #[derive(Debug, Clone)]
 pub struct Dense {
     pub w: Vec<f32>,
     pub b: Vec<f32>,
     pub d_in: usize,
     pub d_out: usize,
+    panels: Panels,
 }
 
 impl Dense {
@@ -22,7 +29,18 @@ impl Dense {
         assert_eq!(w.len(), d_in * d_out, "dense weight shape");
         let b = b.unwrap_or_else(|| vec![0.0; d_out]);
         assert_eq!(b.len(), d_out, "dense bias shape");
-        Dense { w, b, d_in, d_out }
+        let panels = if has_avx512() {
+            Panels::pack(&w, &b, d_in, d_out)
+        } else {
+            Panels::default()
+        };
+        Dense {
+            w,
+            b,
+            d_in,
+            d_out,
+            panels,
+        }
     }
 
     /// The layer restricted to its first `n` outputs.
@@ -30,12 +48,7 @@ impl Dense {
         let w = (0..self.d_in)
             .flat_map(|k| self.w[k * self.d_out..k * self.d_out + n].iter().copied())
             .collect();
-        Dense {
-            w,
-            b: self.b[..n].to_vec(),
-            d_in: self.d_in,
-            d_out: n,
-        }
+        Dense::new(w, Some(self.b[..n].to_vec()), self.d_in, n)
     }
 
     /// `out[rows, d_out] = x[rows, d_in]·W + b` (tiles of up to RB rows × TC columns).
@@ -46,6 +59,12 @@ impl Dense {
         rows: usize,
         out: &mut [f32],
     ) {
+        #[cfg(target_arch = "x86_64")]
+        if TC == PANEL_TILE && has_avx512() {
+            // SAFETY: the CPU has AVX-512F (checked); the shapes are asserted inside.
+            unsafe { self.panels.forward(&x[..rows * self.d_in], rows, out) };
+            return;
+        }
         matmul_bias::<TC, RB>(
             &x[..rows * self.d_in],
             rows,
@@ -188,10 +207,9 @@ pub enum Isa {
     Plain,
 }
 
-/// The instruction set the frozen forward runs on: AVX2 + FMA where the CPU has them, else plain;
-/// the environment variable `CALM_FROZEN_ISA` picks `plain`, `avx2` or `avx512` (for
-/// comparisons: the AVX-512 build, 8 rows × 16 columns per tile, was slower here — quick
-/// Transformer 1.46 vs 1.09 ms per inference, and 12.5 ms with 6 × 32 tiles; README "Speed").
+/// The instruction set the frozen forward runs on: AVX-512 (the packed-panel kernels) where the
+/// CPU has it, else AVX2 + FMA, else plain; the environment variable `CALM_FROZEN_ISA` caps it
+/// at `plain`, `avx2` or `avx512` (for comparisons; README "Speed").
 pub fn isa() -> Isa {
     static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
     *ISA.get_or_init(|| {
@@ -202,7 +220,7 @@ pub fn isa() -> Isa {
             "plain" => Isa::Plain,
             "avx2" if has_avx2() => Isa::Avx2,
             "avx2" => Isa::Plain,
-            "avx512" if has_avx512() => Isa::Avx512,
+            _ if has_avx512() => Isa::Avx512,
             _ if has_avx2() => Isa::Avx2,
             _ => Isa::Plain,
         }
@@ -478,6 +496,54 @@ mod tests {
                         (wide[r * n + c] - want).abs() < 1e-4,
                         "wide tiles ({rows},{k},{n}) at ({r},{c}): {} vs {want}",
                         wide[r * n + c]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The packed AVX-512 panels (where the CPU has them) give the naive product on ragged
+    /// shapes: partial panels, one row (four panels at a time and the rest), row tails.
+    #[test]
+    fn packed_panels_match_the_naive_product() {
+        if !has_avx512() {
+            return;
+        }
+        for &(rows, k, n) in &[
+            (1, 256, 768),
+            (1, 30, 6),
+            (1, 64, 200),
+            (1, 7, 97),
+            (120, 30, 128),
+            (120, 128, 384),
+            (30, 256, 768),
+            (13, 40, 96),
+            (7, 9, 70),
+            (9, 33, 33),
+        ] {
+            let x: Vec<f32> = (0..rows * k)
+                .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1)
+                .collect();
+            let w: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2)
+                .collect();
+            let b: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
+            let d = Dense::new(w.clone(), Some(b.clone()), k, n);
+            // One guard value past the end: nothing is written beyond rows × n.
+            let mut out = vec![f32::NAN; rows * n + 1];
+            d.forward::<PANEL_TILE, 8>(&x, rows, &mut out);
+            assert!(
+                out[rows * n].is_nan(),
+                "({rows},{k},{n}) wrote past the end"
+            );
+            for r in 0..rows {
+                for c in 0..n {
+                    let want: f32 =
+                        b[c] + (0..k).map(|kk| x[r * k + kk] * w[kk * n + c]).sum::<f32>();
+                    let got = out[r * n + c];
+                    assert!(
+                        (got - want).abs() < 1e-3 * want.abs().max(1.0),
+                        "({rows},{k},{n}) at ({r},{c}): {got} vs {want}"
                     );
                 }
             }

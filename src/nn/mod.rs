@@ -10,6 +10,7 @@ pub mod fused;
 mod gru;
 pub mod host;
 mod io;
+mod panels;
 mod parallel;
 
 pub use act::{sigmoid, tanh};

@@ -13,7 +13,7 @@ pub fn parallel_parts(batch: usize) -> usize {
     let cores = rayon::current_num_threads().max(1);
     (1..=cores)
         .rev()
-        .find(|p| batch % p == 0 && batch / p >= 8)
+        .find(|p| batch.is_multiple_of(*p) && batch / p >= 8)
         .unwrap_or(1)
 }
 

@@ -46,7 +46,7 @@ impl VecEnv for NoiseEnv {
     }
     fn step(&mut self, _a: &[f32]) -> Result<StepResult, EnvError> {
         self.t += 1;
-        let end = self.t % 100 == 0;
+        let end = self.t.is_multiple_of(100);
         let obs = self.obs();
         Ok(StepResult {
             final_obs: obs.clone(),

@@ -6,7 +6,7 @@
 
 use super::model::StudentNet;
 use super::train::StudentSpec;
-use crate::nn::host::{elu, gru_layer, has_avx2, tanh, Dense, Isa};
+use crate::nn::host::{elu, gru_layer, has_avx2, has_avx512, tanh, Dense, Isa};
 use crate::task::{ObsHistory, OBS_D};
 
 /// One frozen student for histories of `history` steps.
@@ -122,15 +122,29 @@ impl FrozenStudent {
         self.forward_normalised()
     }
 
-    /// The forward of the normalised history in `s.x`, on AVX2 + FMA where the CPU has them.
+    /// The forward of the normalised history in `s.x`, on the instruction set [`isa`] picks.
     fn forward_normalised(&mut self) -> StudentStep {
         match crate::nn::host::isa() {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU has AVX-512F/VL, AVX2 and FMA (checked by the guard).
+            Isa::Avx512 if has_avx512() => unsafe { self.forward_avx512() },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the CPU has AVX2 and FMA, the features the function is compiled for
             // (checked by the guard).
             Isa::Avx512 | Isa::Avx2 if has_avx2() => unsafe { self.forward_avx2() },
             _ => self.forward_impl::<16, 4>(),
         }
+    }
+
+    /// The packed-panel kernels (tiles of 8 rows × 32 columns; the recurrence's
+    /// matrix-vector products four panels at a time).
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F/VL, AVX2 and FMA (`has_avx512()`).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+    unsafe fn forward_avx512(&mut self) -> StudentStep {
+        self.forward_impl::<{ crate::nn::host::PANEL_TILE }, 8>()
     }
 
     /// # Safety

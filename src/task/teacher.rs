@@ -436,7 +436,7 @@ fn run_ppo(
         let line = serde_json::to_string(&st).map_err(|e| TaskError::json(metrics, e))?;
         writeln!(file, "{line}").map_err(|e| TaskError::io(metrics, e))?;
         on_iter(&st);
-        if ppo.iteration % tc.select_every == 0 {
+        if ppo.iteration.is_multiple_of(tc.select_every) {
             select(job, files, ppo, &mut sel)?;
             log(&format!(
                 "iteration {}: deterministic success {:.3} (best {:.3} at {})",
@@ -446,7 +446,7 @@ fn run_ppo(
                 sel.best_iteration.unwrap_or(0)
             ));
         }
-        if ppo.iteration % job.cfg.ppo.save_every == 0 {
+        if ppo.iteration.is_multiple_of(job.cfg.ppo.save_every) {
             file.flush().map_err(|e| TaskError::io(metrics, e))?;
             files.checkpoint.save(|w| ppo.save(w.dir()))?;
         }

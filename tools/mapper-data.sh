@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The mapper's recordings (docs/MAPPER.md): the training set (random-waypoint seeds 11-16 and
+# task seeds 21-23, 10 minutes each, plus runs/paired-default.mcap, seed 7, if present) under
+# runs/mapper-data/ and the test set (random seeds 9001-9003, task seed 9101) under
+# runs/mapper-test/, all on the ur7e-default twin. Recordings that exist are kept.
+# Usage: bash tools/mapper-data.sh [CALM_BINARY]   (about 1 minute on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+calm=${1:-target/release/calm}
+fx=configs/effects/ur7e-default.toml
+mkdir -p runs/mapper-data runs/mapper-test
+record() { # dir excitation seed
+  local out="runs/$1/$2-$3.mcap"
+  [ -f "$out" ] && return 0
+  "$calm" collect-current --effects "$fx" --minutes 10 --seed "$3" --excitation "$2" \
+    --out "$out" --json > "runs/$1/$2-$3.json"
+}
+for s in 11 12 13 14 15 16; do record mapper-data random "$s"; done
+for s in 21 22 23; do record mapper-data task "$s"; done
+for s in 9001 9002 9003; do record mapper-test random "$s"; done
+record mapper-test task 9101
+ls runs/mapper-data/*.mcap runs/mapper-test/*.mcap
