@@ -203,6 +203,13 @@ pub fn evaluate(a: EvalArgs) -> Result<()> {
             .unwrap_or_else(|| m.name().to_string());
         models.push((name, m));
     }
+    // Folders with the same name (runs/a/transformer, runs/b/transformer) go by their path.
+    let short: Vec<String> = models.iter().map(|(n, _)| n.clone()).collect();
+    for (k, (name, _)) in models.iter_mut().enumerate() {
+        if short.iter().filter(|n| **n == short[k]).count() > 1 {
+            *name = a.models[k].display().to_string();
+        }
+    }
     let names: Vec<&str> = a.data.iter().map(|p| p.to_str().unwrap_or("?")).collect();
     let report = eval::evaluate_recordings(&models, &data, &names, a.stride);
     if let Some(dir) = &a.plot {

@@ -126,31 +126,57 @@ impl EvalReport {
     /// A plain-text table: MAE per recording and model, the mean, and × linear.
     pub fn table(&self) -> String {
         let names: Vec<&String> = self.pooled.iter().map(|(n, _)| n).collect();
-        let mut out = format!("{:<40}", "recording (MAE, A)");
-        for n in &names {
-            out += &format!(" {n:>12}");
+        let w: Vec<usize> = names.iter().map(|n| n.len().max(15)).collect();
+        let rw = self
+            .recordings
+            .iter()
+            .map(|r| r.data.len())
+            .chain([24])
+            .max()
+            .unwrap_or(24);
+        let mut out = format!("{:<rw$}", "recording (MAE, A)");
+        for (n, w) in names.iter().zip(&w) {
+            out += &format!(" {n:>w$}");
         }
         out.push('\n');
+        let row = |label: &str, cells: Vec<String>| {
+            let mut line = format!("{label:<rw$}");
+            for (c, w) in cells.iter().zip(&w) {
+                line += &format!(" {c:>w$}");
+            }
+            line + "\n"
+        };
         for r in &self.recordings {
-            out += &format!("{:<40}", r.data);
-            for n in &names {
-                out += &format!(" {:>12.4}", r.models[*n].mae);
-            }
-            out.push('\n');
+            out += &row(
+                &r.data,
+                names
+                    .iter()
+                    .map(|n| format!("{:.4}", r.models[*n].mae))
+                    .collect(),
+            );
         }
-        out += &format!("{:<40}", "mean");
-        for n in &names {
-            out += &format!(" {:>12.4}", self.mean[*n].mae);
-        }
-        out.push('\n');
-        out += &format!("{:<40}", "mean × linear (worst)");
-        for n in &names {
-            let m = &self.mean[*n];
-            match (m.ratio_to_linear, m.max_ratio_to_linear) {
-                (Some(r), Some(w)) => out += &format!(" {:>5.3} ({:.3})", r, w),
-                _ => out += &format!(" {:>12}", "-"),
-            }
-        }
+        out += &row(
+            "mean",
+            names
+                .iter()
+                .map(|n| format!("{:.4}", self.mean[*n].mae))
+                .collect(),
+        );
+        out += &row(
+            "mean × linear (worst)",
+            names
+                .iter()
+                .map(|n| {
+                    match (
+                        self.mean[*n].ratio_to_linear,
+                        self.mean[*n].max_ratio_to_linear,
+                    ) {
+                        (Some(r), Some(x)) => format!("{r:.3} ({x:.3})"),
+                        _ => "-".into(),
+                    }
+                })
+                .collect(),
+        );
         out
     }
 }
