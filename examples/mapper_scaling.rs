@@ -7,13 +7,16 @@
 
 use std::collections::BTreeMap;
 
+/// (minutes, MAE) points of one model.
+type Points = Vec<(f64, f64)>;
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some((out, points)) = args.split_first() else {
         return Err("usage: mapper_scaling OUT.png MINUTES=EVAL.json ...".into());
     };
     // model → (free-space points, task points)
-    let mut lines: BTreeMap<String, (Vec<(f64, f64)>, Vec<(f64, f64)>)> = BTreeMap::new();
+    let mut lines: BTreeMap<String, (Points, Points)> = BTreeMap::new();
     for p in points {
         let (m, file) = p.split_once('=').ok_or("expected MINUTES=EVAL.json")?;
         let minutes: f64 = m.parse()?;
@@ -38,7 +41,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             e.1.push((minutes, mean(mae(true))));
         }
     }
-    let series = |task: bool| -> Vec<(String, Vec<(f64, f64)>)> {
+    let series = |task: bool| -> Vec<(String, Points)> {
         lines
             .iter()
             .filter(|(n, _)| n.as_str() != "linear")

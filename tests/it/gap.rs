@@ -199,19 +199,17 @@ fn slow_cli_prints_the_contract_json_and_writes_a_report() {
         .unwrap()
         .iter()
         .any(|e| e["kind"] == "viscous" && e["joints"] == serde_json::json!([1])));
-    for f in [
-        "summary.md",
-        "effects.toml",
-        "where.png",
-        "shrink.png",
-        "traces.png",
-    ] {
+    for f in ["summary.md", "where.png", "shrink.png", "traces.png"] {
         let p = report.join(f);
         assert!(
             p.exists() && std::fs::metadata(&p).unwrap().len() > 100,
             "{f}"
         );
     }
+    // The identified effects as an effects file the twin loads.
+    let toml = std::fs::read_to_string(report.join("effects.toml")).unwrap();
+    let fx = calm::actuator::Effects::parse(&toml, "effects.toml").unwrap();
+    assert!(!fx.effects.is_empty() && toml.contains("viscous"), "{toml}");
     let md = std::fs::read_to_string(report.join("summary.md")).unwrap();
     assert!(md.contains("## Where the gap lies") && md.contains("viscous"));
     Effects::load(&report.join("effects.toml"))
