@@ -292,15 +292,23 @@ fn block_forward<const TC: usize, const RB: usize>(
     blk.qkv.forward::<TC, RB>(&s.b, t, &mut s.c);
     // ctx (b) [queries, d]: query i is token q0 + i and sees tokens 0..=q0 + i. Per head, K
     // transposed (kt [dk, t]) so each query's scores are dk contiguous multiply-adds over keys.
-    let q0 = t - queries;
+    let a = Attn {
+        heads: hd,
+        dk,
+        d,
+        t,
+        queries,
+        q0: t - queries,
+        scale,
+    };
     if TC == crate::nn::host::PANEL_TILE {
-        attention_blocked::<RB>(s, hd, q0, t, queries, d, dk, scale);
+        attention_blocked::<RB>(s, a);
     } else {
-        attention_rowwise(s, hd, q0, t, queries, d, dk, scale);
+        attention_rowwise(s, a);
     }
     // x (d) = z[q0..] + ctx·W_o + b_o.
     blk.out.forward::<TC, RB>(&s.b, queries, &mut s.d);
-    for (o, z) in s.d[..queries * d].iter_mut().zip(&s.a[q0 * d..t * d]) {
+    for (o, z) in s.d[..queries * d].iter_mut().zip(&s.a[a.q0 * d..t * d]) {
         *o += z;
     }
     // z (a) = x + FFN(LN2(x)).
@@ -316,21 +324,33 @@ fn block_forward<const TC: usize, const RB: usize>(
     }
 }
 
+/// One attention call's shape: `heads` heads of width `dk` over d, `t` tokens, queries for the
+/// last `queries` of them (from token `q0`), scores scaled by `scale`.
+#[derive(Debug, Clone, Copy)]
+struct Attn {
+    heads: usize,
+    dk: usize,
+    d: usize,
+    t: usize,
+    queries: usize,
+    q0: usize,
+    scale: f32,
+}
+
 /// Causal attention of every head for the last `queries` of `t` tokens (qkv in `s.c`, context
 /// into `s.b`), one query at a time: per head K transposed (kt `[dk, t]`) so each query's
 /// scores are dk contiguous multiply-adds over keys. The form for 16 vector registers.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn attention_rowwise(
-    s: &mut Scratch,
-    hd: usize,
-    q0: usize,
-    t: usize,
-    queries: usize,
-    d: usize,
-    dk: usize,
-    scale: f32,
-) {
+fn attention_rowwise(s: &mut Scratch, a: Attn) {
+    let Attn {
+        heads: hd,
+        dk,
+        d,
+        t,
+        queries,
+        q0,
+        scale,
+    } = a;
     let w3 = 3 * d;
     for h in 0..hd {
         for j in 0..t {
@@ -373,17 +393,15 @@ fn attention_rowwise(
 /// the block's scores and contexts stay in registers (paper Transformer 2.5 → 1.9 ms per
 /// inference with both cores loaded); with 16 it was slower than [`attention_rowwise`].
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn attention_blocked<const RB: usize>(
-    s: &mut Scratch,
-    hd: usize,
-    q0: usize,
-    t: usize,
-    queries: usize,
-    d: usize,
-    dk: usize,
-    scale: f32,
-) {
+fn attention_blocked<const RB: usize>(s: &mut Scratch, a: Attn) {
+    let Attn {
+        heads: hd,
+        dk,
+        d,
+        t,
+        queries,
+        ..
+    } = a;
     let w3 = 3 * d;
     // Keys padded to whole 16-lane blocks; padded keys are masked like future ones.
     let tp = t.next_multiple_of(16);
@@ -405,14 +423,14 @@ fn attention_blocked<const RB: usize>(
         while i0 < queries {
             let qb = RB.min(queries - i0);
             match qb {
-                8 => attend::<8>(s, h, i0, q0, t, d, dk, scale),
-                7 => attend::<7>(s, h, i0, q0, t, d, dk, scale),
-                6 => attend::<6>(s, h, i0, q0, t, d, dk, scale),
-                5 => attend::<5>(s, h, i0, q0, t, d, dk, scale),
-                4 => attend::<4>(s, h, i0, q0, t, d, dk, scale),
-                3 => attend::<3>(s, h, i0, q0, t, d, dk, scale),
-                2 => attend::<2>(s, h, i0, q0, t, d, dk, scale),
-                _ => attend::<1>(s, h, i0, q0, t, d, dk, scale),
+                8 => attend::<8>(s, a, h, i0),
+                7 => attend::<7>(s, a, h, i0),
+                6 => attend::<6>(s, a, h, i0),
+                5 => attend::<5>(s, a, h, i0),
+                4 => attend::<4>(s, a, h, i0),
+                3 => attend::<3>(s, a, h, i0),
+                2 => attend::<2>(s, a, h, i0),
+                _ => attend::<1>(s, a, h, i0),
             }
             i0 += qb;
         }
@@ -425,17 +443,15 @@ fn attention_blocked<const RB: usize>(
 /// holds the head's keys transposed (`[dk, tp]`, tp = t rounded up to 16, zero-padded)
 /// followed by its values (`[t, dkp]`, dkp = dk rounded up to 16, zero-padded).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn attend<const Q: usize>(
-    s: &mut Scratch,
-    h: usize,
-    i0: usize,
-    q0: usize,
-    t: usize,
-    d: usize,
-    dk: usize,
-    scale: f32,
-) {
+fn attend<const Q: usize>(s: &mut Scratch, a: Attn, h: usize, i0: usize) {
+    let Attn {
+        dk,
+        d,
+        t,
+        q0,
+        scale,
+        ..
+    } = a;
     let tp = t.next_multiple_of(16);
     let dkp = dk.next_multiple_of(16);
     let w3 = 3 * d;

@@ -458,6 +458,17 @@ mod tests {
         assert!(fast_exp(-200.0) < 1e-37 && fast_exp(200.0).is_finite());
     }
 
+    /// Deterministic x `[rows, k]`, W `[k, n]` and bias.
+    fn operands(rows: usize, k: usize, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let x = (0..rows * k)
+            .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1)
+            .collect();
+        let w = (0..k * n)
+            .map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2)
+            .collect();
+        (x, w, (0..n).map(|i| i as f32 * 0.01).collect())
+    }
+
     #[test]
     fn matmul_bias_matches_the_naive_product_on_ragged_shapes() {
         for &(rows, k, n) in &[
@@ -471,13 +482,7 @@ mod tests {
             (13, 40, 96),
             (7, 9, 70),
         ] {
-            let x: Vec<f32> = (0..rows * k)
-                .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1)
-                .collect();
-            let w: Vec<f32> = (0..k * n)
-                .map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2)
-                .collect();
-            let b: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
+            let (x, w, b) = operands(rows, k, n);
             let mut out = vec![0.0; rows * n];
             matmul_bias::<16, 4>(&x, rows, k, &w, &b, n, &mut out);
             let mut wide = vec![0.0; rows * n];
@@ -521,13 +526,7 @@ mod tests {
             (7, 9, 70),
             (9, 33, 33),
         ] {
-            let x: Vec<f32> = (0..rows * k)
-                .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1)
-                .collect();
-            let w: Vec<f32> = (0..k * n)
-                .map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2)
-                .collect();
-            let b: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
+            let (x, w, b) = operands(rows, k, n);
             let d = Dense::new(w.clone(), Some(b.clone()), k, n);
             // One guard value past the end: nothing is written beyond rows × n.
             let mut out = vec![f32::NAN; rows * n + 1];

@@ -54,24 +54,14 @@ pub fn twin_recording(
 }
 
 fn simulate(path: &Path, effects_toml: &str, seconds: f64, seed: u64) {
-    use calm::actuator::{drive_gains, Effects};
+    use calm::actuator::Effects;
     use calm::collect::{collect, free_space};
     use calm::config::Config;
-    use calm::record::paired::{PairedInfo, PairedWriter};
-    use calm::robot::ModelName;
+    use calm::record::paired::PairedWriter;
     use calm::twin::Twin;
     let cfg = Config::profile("quick").unwrap();
     let fx = Effects::parse(effects_toml, "test effects").unwrap();
-    let info = PairedInfo {
-        model: "ur7e".into(),
-        hardware: "twin".into(),
-        rate_hz: 120.0,
-        k_drive: drive_gains(ModelName::Ur7e),
-        effects_toml: String::new(),
-        seed,
-        source: "test".into(),
-        excitation: "random".into(),
-    };
+    let info = twin_info(seed, "random");
     let mut w = PairedWriter::create(path, &info).unwrap();
     let mut twin = Twin::new(&free_space(&cfg), fx, seed).unwrap();
     collect(
@@ -85,6 +75,20 @@ fn simulate(path: &Path, effects_toml: &str, seconds: f64, seed: u64) {
     )
     .unwrap();
     w.finish().unwrap();
+}
+
+/// The header of a UR7e twin recording made with `seed` and `excitation`.
+pub fn twin_info(seed: u64, excitation: &str) -> calm::record::paired::PairedInfo {
+    calm::record::paired::PairedInfo {
+        model: "ur7e".into(),
+        hardware: "twin".into(),
+        rate_hz: 120.0,
+        k_drive: calm::actuator::drive_gains(calm::robot::ModelName::Ur7e),
+        effects_toml: String::new(),
+        seed,
+        source: "test".into(),
+        excitation: excitation.into(),
+    }
 }
 
 /// Run the `calm` binary with `args` and return what it printed and its status.

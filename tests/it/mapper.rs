@@ -977,7 +977,7 @@ fn test_set_recordings_are_refused_for_training_and_reported_one_by_one() {
 #[test]
 fn task_excitation_plays_its_streams_verbatim_after_a_move_to_their_start() {
     use calm::collect::{collect, free_space, CollectError, Excitation};
-    use calm::record::paired::{PairedInfo, PairedWriter};
+    use calm::record::paired::PairedWriter;
     let cfg = Config::profile("quick").unwrap();
     let home = cfg.sim.home_q;
     let stream: Vec<([f64; 6], [f64; 6])> = (0..240)
@@ -990,16 +990,7 @@ fn task_excitation_plays_its_streams_verbatim_after_a_move_to_their_start() {
         .collect();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("task.mcap");
-    let info = PairedInfo {
-        model: "ur7e".into(),
-        hardware: "twin".into(),
-        rate_hz: 120.0,
-        k_drive: drive_gains(ModelName::Ur7e),
-        effects_toml: String::new(),
-        seed: 1,
-        source: "test".into(),
-        excitation: "task".into(),
-    };
+    let info = super::common::twin_info(1, "task");
     let fx = calm::actuator::Effects::none();
     let mut twin = calm::twin::Twin::new(&free_space(&cfg), fx.clone(), 1).unwrap();
     let mut w = PairedWriter::create(&path, &info).unwrap();

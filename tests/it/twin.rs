@@ -5,7 +5,7 @@ use calm::actuator::{drive_gains, EffectKind, Effects};
 use calm::collect::{collect, free_space};
 use calm::config::Config;
 use calm::hardware::{Hardware, JointCommand};
-use calm::record::paired::{PairedInfo, PairedRecording, PairedWriter};
+use calm::record::paired::{PairedRecording, PairedWriter};
 use calm::robot::{ModelName, Payload, RobotModel};
 use calm::sim::{EpisodeParams, SimWorld};
 use calm::twin::Twin;
@@ -78,16 +78,7 @@ fn with_no_effects_twin_current_is_exactly_tau_sim_over_k_drive() {
     let cfg = Config::profile("quick").unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("none.mcap");
-    let info = PairedInfo {
-        model: "ur7e".into(),
-        hardware: "twin".into(),
-        rate_hz: 120.0,
-        k_drive: drive_gains(ModelName::Ur7e),
-        effects_toml: String::new(),
-        seed: 5,
-        source: "none".into(),
-        excitation: "random".into(),
-    };
+    let info = super::common::twin_info(5, "random");
     let mut w = PairedWriter::create(&path, &info).unwrap();
     let mut tw = Twin::new(&free_space(&cfg), effects("none"), 5).unwrap();
     let s = collect(
