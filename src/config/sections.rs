@@ -332,17 +332,6 @@ impl CollectSection {
     }
 }
 
-impl MapperSection {
-    /// The training stride on `windows` training windows ([`MapperSection::epoch_windows`]).
-    pub fn train_stride_for(&self, windows: usize) -> usize {
-        capped_stride(self.train_stride, self.epoch_windows, windows)
-    }
-    /// The held-out stride on `windows` held-out windows ([`MapperSection::eval_windows`]).
-    pub fn eval_stride_for(&self, windows: usize) -> usize {
-        capped_stride(self.eval_stride, self.eval_windows, windows)
-    }
-}
-
 fn capped_stride(stride: usize, cap: Option<usize>, windows: usize) -> usize {
     let stride = stride.max(1);
     match cap {
@@ -483,6 +472,15 @@ pub struct TransformerSection {
 }
 
 impl MapperSection {
+    /// The training stride on `windows` training windows ([`MapperSection::epoch_windows`]).
+    pub fn train_stride_for(&self, windows: usize) -> usize {
+        capped_stride(self.train_stride, self.epoch_windows, windows)
+    }
+    /// The held-out stride on `windows` held-out windows ([`MapperSection::eval_windows`]).
+    pub fn eval_stride_for(&self, windows: usize) -> usize {
+        capped_stride(self.eval_stride, self.eval_windows, windows)
+    }
+
     fn validate(&self) -> V {
         for (key, v) in [
             ("mapper.history", self.history),
