@@ -23,7 +23,7 @@ for stage in reposition grasp lift; do
   fi
   rm -rf "$OUT/teacher-$stage"
   mkdir -p "$OUT/teacher-$stage"
-  for f in policy.bpk state.json metrics.json metrics.jsonl learning_curve.png bc.json config.toml selection.json resets.json; do
+  for f in policy.bpk state.json metrics.json metrics.jsonl learning_curve.png success_map.png bc.json config.toml selection.json resets.json; do
     [ -e "$dir/$f" ] && cp "$dir/$f" "$OUT/teacher-$stage/"
   done
   echo "tools/train_teachers.sh $OUT $PROFILE $SEED  (stage $stage: calm train-teacher --stage $stage --profile $PROFILE --seed $SEED ${resets[*]})" > "$OUT/teacher-$stage/command.txt"

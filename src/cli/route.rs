@@ -23,8 +23,30 @@ pub struct RouteArgs {
     pub batch: BatchArgs,
     #[command(flatten)]
     pub profile: ProfileArgs,
+    /// Plot routed success over the box's start position (one panel per box) into this PNG.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
+}
+
+/// One line per box family: successes and unintended-contact episodes.
+pub fn per_box_line(
+    per_box: &std::collections::BTreeMap<String, crate::task::BoxCounts>,
+) -> String {
+    per_box
+        .iter()
+        .map(|(name, c)| {
+            format!(
+                "{name} {}/{} ({:.1} %, unintended contact in {})",
+                c.successes,
+                c.episodes,
+                100.0 * c.success_rate,
+                c.unintended_contact_episodes
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// A teacher for `stage`: a folder, or `scripted` for the stage's scripted controller.
@@ -83,10 +105,14 @@ pub fn run(a: RouteArgs) -> Result<()> {
         bar.set_position(k as u64)
     })?;
     bar.finish_and_clear();
+    if let Some(p) = &a.map {
+        report.plot_success_map(p, "routed teachers")?;
+        eprintln!("success map: {}", p.display());
+    }
     emit(a.json, &report, |r| {
         format!(
             "routed: {}/{} successes ({:.1} %, 95 % {:.1}–{:.1}); reached R {:.1} % G {:.1} % \
-             L {:.1} %; {:.2} switches per episode; failures {:?}",
+             L {:.1} %; {:.2} switches per episode; failures {:?}; {}",
             r.successes,
             r.episodes,
             100.0 * r.success_rate,
@@ -96,7 +122,8 @@ pub fn run(a: RouteArgs) -> Result<()> {
             100.0 * r.reached.grasp,
             100.0 * r.reached.lift,
             r.switches_per_episode,
-            r.failures
+            r.failures,
+            per_box_line(&r.per_box)
         )
     })
 }

@@ -6,22 +6,43 @@ use super::common::{progress, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::{emit, pretty};
 use crate::sim::{rollout as run_rollout, Env, RolloutJob, ScriptedKind, SimRecorder};
-use crate::task::squeeze_lift::{run_squeeze_lift, squeeze_lift_config};
+use crate::task::squeeze_lift::{run_squeeze_lift_for, squeeze_lift_config_for, Layout, PaperBox};
 use clap::{Args, Subcommand};
 
 #[derive(Debug, Subcommand)]
 pub enum SimCmd {
     /// Roll out a scripted policy for N episodes; optionally record them to MCAP (Foxglove).
     Rollout(RolloutArgs),
-    /// Scripted whole-arm squeeze and lift of the large paper box: does the layout admit the
-    /// CALM lift (box bottom ≥ 0.20 m for 5 s)?
+    /// Scripted whole-arm squeeze and lift of a paper box: does the layout admit the CALM lift
+    /// (box bottom ≥ 0.20 m for 5 s)?
     SqueezeLift(SqueezeArgs),
+}
+
+/// The paper's two boxes.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum BoxArg {
+    /// 31 × 26 × 18.5 cm, standing 0.26 m tall, squeezed across 0.185 m.
+    Large,
+    /// 26 × 18.5 × 15.5 cm, standing on end 0.26 m tall, squeezed across 0.155 m.
+    Small,
+}
+
+impl From<BoxArg> for PaperBox {
+    fn from(b: BoxArg) -> Self {
+        match b {
+            BoxArg::Large => PaperBox::Large,
+            BoxArg::Small => PaperBox::Small,
+        }
+    }
 }
 
 #[derive(Debug, Args)]
 pub struct SqueezeArgs {
     #[command(flatten)]
     pub profile: ProfileArgs,
+    /// Which paper box.
+    #[arg(long = "box", value_enum, default_value = "large")]
+    pub paper_box: BoxArg,
     /// Box mass (kg).
     #[arg(long, default_value_t = 0.5)]
     pub box_mass: f64,
@@ -106,13 +127,14 @@ fn squeeze_lift(a: SqueezeArgs) -> Result<()> {
         ));
     }
     let base = a.profile.load()?;
-    let cfg = squeeze_lift_config(&base, a.box_mass, a.friction);
+    let layout = Layout::of(a.paper_box.into());
+    let cfg = squeeze_lift_config_for(&base, &layout, a.box_mass, a.friction);
     let mut env = Env::new(&cfg, 0)?;
     let mut rec = a.record.as_deref().map(SimRecorder::create).transpose()?;
     if let Some(r) = rec.as_mut() {
         r.begin_episode(&env, 0)?;
     }
-    let out = run_squeeze_lift(&mut env, a.seconds, |e, act| {
+    let out = run_squeeze_lift_for(&mut env, &layout, a.seconds, |e, act| {
         if let Some(r) = rec.as_mut() {
             r.record_step(e, act)?;
         }

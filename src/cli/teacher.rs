@@ -46,6 +46,9 @@ pub struct EvalArgs {
     /// Store the successful terminal states here (the next stage's handoff buffer).
     #[arg(long)]
     pub save_handoff: Option<PathBuf>,
+    /// Plot success over the box's start position (one panel per box) into this PNG.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
     /// Parallel environments.
     #[arg(long, default_value_t = 32)]
     pub envs: usize,
@@ -131,15 +134,20 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         .save(p)?;
         eprintln!("stored {n} successful terminal states in {}", p.display());
     }
+    if let Some(p) = &a.map {
+        report.plot_success_map(p)?;
+        eprintln!("success map: {}", p.display());
+    }
     emit(a.json, &report, |r| {
         format!(
-            "{} {}: {}/{} successes ({:.1} %), failures {:?}",
+            "{} {}: {}/{} successes ({:.1} %), failures {:?}; {}",
             stage_name(stage),
             r.policy,
             r.successes,
             r.episodes,
             100.0 * r.success_rate,
-            r.failures
+            r.failures,
+            super::route::per_box_line(&r.per_box)
         )
     })
 }
@@ -154,9 +162,18 @@ pub struct TrainArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Start states for grasp/lift: the previous stage's handoff buffer
-    /// (`eval-teacher --stage reposition --save-handoff FILE`).
+    /// (`eval-teacher --stage reposition --save-handoff FILE`). Default: made now from the
+    /// previous stage's teacher (--prev-teacher).
     #[arg(long)]
     pub resets: Option<PathBuf>,
+    /// Without --resets, grasp and lift start from the successful terminal states of this
+    /// previous-stage teacher over --handoff-episodes episodes. Default: the more recently
+    /// trained of runs/teacher-<previous stage> and the shipped models/teacher-<previous stage>.
+    #[arg(long)]
+    pub prev_teacher: Option<PathBuf>,
+    /// Episodes of the previous-stage teacher that make the default handoff buffer.
+    #[arg(long, default_value_t = 1000)]
+    pub handoff_episodes: usize,
     /// Continue from OUT/checkpoint after a kill or a spent time budget.
     #[arg(long)]
     pub resume: bool,
@@ -179,6 +196,73 @@ pub struct TrainArgs {
     pub threads: usize,
     #[arg(long)]
     pub json: bool,
+}
+
+/// The previous-stage teacher a grasp/lift run takes its start states from: `explicit`, else
+/// the more recently written of `ROOT/runs/teacher-<prev>` and `ROOT/models/teacher-<prev>`
+/// (those with a policy and its state).
+pub fn previous_teacher(root: &Path, prev: Stage, explicit: Option<&Path>) -> Result<PathBuf> {
+    if let Some(p) = explicit {
+        return Ok(p.to_path_buf());
+    }
+    let name = format!("teacher-{}", stage_name(prev));
+    let written = |d: &Path| {
+        std::fs::metadata(d.join("policy.bpk"))
+            .and_then(|m| m.modified())
+            .ok()
+            .filter(|_| d.join(crate::nn::STATE_FILE).exists())
+    };
+    [root.join("runs").join(&name), root.join("models").join(&name)]
+        .into_iter()
+        .filter_map(|d| written(&d).map(|t| (t, d)))
+        .max_by_key(|(t, _)| *t)
+        .map(|(_, d)| d)
+        .ok_or_else(|| {
+            CalmError::arg(
+                "--resets",
+                format!("no {name} in runs/ or models/ to make the start states from: give --resets FILE or --prev-teacher DIR"),
+            )
+        })
+}
+
+/// Start states made now from the previous stage's teacher (seed 1, as the shipped teachers'
+/// handoffs), with a line saying which teacher.
+fn handoff_for(
+    cfg: &crate::config::Config,
+    stage: Stage,
+    prev: Stage,
+    a: &TrainArgs,
+) -> Result<(Vec<crate::sim::SimSnapshot>, Option<String>)> {
+    if a.handoff_episodes == 0 {
+        return Err(CalmError::arg("--handoff-episodes", "must be ≥ 1"));
+    }
+    let dir = previous_teacher(Path::new(""), prev, a.prev_teacher.as_deref())?;
+    let prev_resets = load_resets(prev, None, Some(&dir))?;
+    let bar = progress(
+        a.handoff_episodes as u64,
+        &format!("handoff {}", stage_name(prev)),
+    );
+    let job = crate::task::teacher::HandoffJob {
+        cfg,
+        stage,
+        teacher: &dir,
+        prev_resets,
+        episodes: a.handoff_episodes,
+        seed: 1,
+        threads: a.threads,
+    };
+    let (h, report) =
+        crate::task::teacher::handoff_from_teacher(job, |k| bar.set_position(k as u64))?;
+    bar.finish_and_clear();
+    eprintln!(
+        "{} starts from {} successful terminal states of {} ({}/{} episodes, seed 1)",
+        stage_name(stage),
+        h.states.len(),
+        dir.display(),
+        report.successes,
+        report.episodes
+    );
+    Ok((h.states, Some(dir.display().to_string())))
 }
 
 pub fn train(a: TrainArgs) -> Result<()> {
@@ -209,8 +293,21 @@ pub fn train(a: TrainArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/teacher-{}", stage_name(stage))));
     // A resumed grasp/lift run reuses the resets it was started with.
-    let folder = (a.resume && a.resets.is_none()).then_some(out.as_path());
-    let resets = load_resets(stage, a.resets.as_deref(), folder)?;
+    let stored = out.join("resets.json");
+    let (resets, resets_from) = match stage.previous() {
+        Some(prev) if a.resets.is_none() && !(a.resume && stored.exists()) => {
+            handoff_for(&cfg, stage, prev, &a)?
+        }
+        _ => {
+            let folder = (a.resume && a.resets.is_none()).then_some(out.as_path());
+            let from = a
+                .resets
+                .clone()
+                .or_else(|| folder.map(|f| f.join("resets.json")))
+                .map(|p| p.display().to_string());
+            (load_resets(stage, a.resets.as_deref(), folder)?, from)
+        }
+    };
     let job = crate::task::teacher::TeacherJob {
         cfg: cfg.clone(),
         stage,
@@ -220,6 +317,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
         resume: a.resume,
         threads: a.threads,
         max_minutes: a.max_minutes,
+        resets_from,
     };
     let bar = progress(
         cfg.teacher.iterations as u64,
@@ -265,4 +363,59 @@ pub fn train(a: TrainArgs) -> Result<()> {
             out.display()
         ),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn teacher(dir: &Path, with_state: bool) {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(dir.join("policy.bpk"), b"weights").unwrap();
+        if with_state {
+            std::fs::write(dir.join(crate::nn::STATE_FILE), b"{}").unwrap();
+        }
+    }
+
+    #[test]
+    fn previous_teacher_is_the_more_recent_complete_folder_or_a_clear_error() {
+        let root = std::env::temp_dir().join(format!("calm-prev-teacher-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        let e = previous_teacher(&root, Stage::Reposition, None)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("teacher-reposition") && e.contains("--resets"),
+            "{e}"
+        );
+        let shipped = root.join("models/teacher-reposition");
+        let trained = root.join("runs/teacher-reposition");
+        teacher(&shipped, true);
+        assert_eq!(
+            previous_teacher(&root, Stage::Reposition, None).unwrap(),
+            shipped
+        );
+        // A newer folder without its state is not a teacher yet.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        teacher(&trained, false);
+        assert_eq!(
+            previous_teacher(&root, Stage::Reposition, None).unwrap(),
+            shipped
+        );
+        teacher(&trained, true);
+        assert_eq!(
+            previous_teacher(&root, Stage::Reposition, None).unwrap(),
+            trained
+        );
+        // The grasp teacher is looked up for lift, and an explicit folder wins.
+        assert!(previous_teacher(&root, Stage::Grasp, None).is_err());
+        let own = root.join("mine");
+        assert_eq!(
+            previous_teacher(&root, Stage::Grasp, Some(&own)).unwrap(),
+            own
+        );
+        let _ = std::fs::remove_dir_all(&root);
+    }
 }

@@ -587,6 +587,20 @@ pub struct PpoSection {
     pub init_log_std: f64,
     /// Checkpoint every this many iterations.
     pub save_every: usize,
+    /// The critic learns standardised returns (a running mean and standard deviation of the GAE
+    /// returns, kept with the policy), so that value clipping at `clip` is a fraction of the
+    /// return scale. Off (absent in older configs): the critic fits raw returns, and with
+    /// returns in the hundreds (the stage success bonuses) the 0.2 value clip let it move 0.2
+    /// per iteration — the critic never caught up and the cloned grasp teacher drifted from
+    /// 100 % to 0 % in 300 iterations. Default in both profiles: true.
+    #[serde(default)]
+    pub value_normalization: bool,
+    /// An iteration's remaining minibatch updates are skipped once a minibatch's KL exceeds
+    /// `kl_stop × kl_target` (0 = off, absent in older configs). The KL-adaptive rate reacts
+    /// after a step; this bounds how far one iteration moves the policy, which matters when
+    /// fine-tuning a narrow (log-std −2.5) cloned actor whose KL overshoots even at `lr_min`.
+    #[serde(default)]
+    pub kl_stop: f64,
 }
 
 impl PpoSection {
@@ -620,7 +634,7 @@ impl PpoSection {
         if !(self.lr_min <= self.lr && self.lr <= self.lr_max) {
             return check::err("ppo.lr", "must lie within [lr_min, lr_max]");
         }
-        check::non_negative("ppo.kl_target", &[self.kl_target])?;
+        check::non_negative("ppo.kl_target", &[self.kl_target, self.kl_stop])?;
         check::positive("ppo.max_grad_norm", &[self.max_grad_norm])?;
         check::positive("ppo.obs_clip", &[self.obs_clip])?;
         check::finite("ppo.init_log_std", &[self.init_log_std])?;
@@ -644,8 +658,21 @@ impl PpoSection {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TaskSection {
-    /// Box edge ranges (m), x (squeeze axis), y, z (height).
-    pub box_size: [[f64; 2]; 3],
+    /// Box edge ranges (m), x (squeeze axis), y, z (height), of a single box family (older
+    /// configs); `boxes` replaces it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub box_size: Option<[[f64; 2]; 3]>,
+    /// The box families of the task, each drawn with probability ∝ `weight` per episode. Both
+    /// profiles: the paper's two boxes standing in the squeeze (`calm sim squeeze-lift --box`).
+    #[serde(default)]
+    pub boxes: Vec<TaskBox>,
+    /// The footprint [x, y] (m) whose grasp region is centred on `scene.task_origin_xy` (the
+    /// large box). Another footprint's region keeps that box's face nearest the robot (−x) and
+    /// its edge nearest the robot's base (+y) where the reference box has them: its centre is
+    /// offset by ((x − ref_x)/2, (ref_y − y)/2) in the task frame. Absent (older configs): one
+    /// region centre for every box.
+    #[serde(default)]
+    pub region_reference: Option<[f64; 2]>,
     pub box_mass: [f64; 2],
     /// Reposition start: box centre offset from the task origin (m, task frame) and yaw (rad).
     pub start_dx: [f64; 2],
@@ -673,12 +700,88 @@ pub struct TaskSection {
     pub max_steps: [usize; 3],
 }
 
+/// Centre of the grasp region of a box of edges `size` in the task frame (m), for the reference
+/// footprint `reference` (`task.region_reference`; none: the task origin for every box).
+pub fn region_centre(reference: Option<[f64; 2]>, size: &[f64; 3]) -> [f64; 2] {
+    match reference {
+        Some([rx, ry]) => [0.5 * (size[0] - rx), 0.5 * (ry - size[1])],
+        None => [0.0, 0.0],
+    }
+}
+
+/// One box family of the task (`[[task.boxes]]`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TaskBox {
+    /// "large", "small", … (reports per box use it).
+    pub name: String,
+    /// Edge ranges (m) in the standing orientation of its grasp: x (squeeze axis), y, z (height).
+    pub size: [[f64; 2]; 3],
+    /// Relative probability of this family per episode.
+    pub weight: f64,
+}
+
+impl TaskBox {
+    /// The middle of each edge range.
+    pub fn nominal(&self) -> [f64; 3] {
+        self.size.map(|r| 0.5 * (r[0] + r[1]))
+    }
+}
+
 impl TaskSection {
+    /// The box families: `boxes`, or the single family of `box_size` (named "large").
+    pub fn box_families(&self) -> Vec<TaskBox> {
+        if !self.boxes.is_empty() {
+            return self.boxes.clone();
+        }
+        self.box_size
+            .map(|size| TaskBox {
+                name: "large".into(),
+                size,
+                weight: 1.0,
+            })
+            .into_iter()
+            .collect()
+    }
+
+    /// The family a box of edges `size` belongs to: the one whose nominal size is nearest.
+    pub fn family_of(&self, size: &[f64; 3]) -> usize {
+        let fams = self.box_families();
+        let d = |f: &TaskBox| {
+            let n = f.nominal();
+            (0..3).map(|k| (n[k] - size[k]).powi(2)).sum::<f64>()
+        };
+        (0..fams.len())
+            .min_by(|&a, &b| d(&fams[a]).total_cmp(&d(&fams[b])))
+            .unwrap_or(0)
+    }
+
+    /// Centre of the grasp region of a box of edges `size`, in the task frame (m).
+    pub fn region_centre(&self, size: &[f64; 3]) -> [f64; 2] {
+        region_centre(self.region_reference, size)
+    }
+
     fn validate(&self) -> V {
-        for (i, r) in self.box_size.iter().enumerate() {
-            let key = format!("task.box_size[{i}]");
-            check::range(&key, r)?;
-            check::positive(&key, r)?;
+        let fams = self.box_families();
+        if fams.is_empty() {
+            return check::err("task.boxes", "give one or more [[task.boxes]]");
+        }
+        if self.box_size.is_some() && !self.boxes.is_empty() {
+            return check::err("task.box_size", "give either box_size or [[task.boxes]]");
+        }
+        for (j, f) in fams.iter().enumerate() {
+            for (i, r) in f.size.iter().enumerate() {
+                let key = format!("task.boxes[{j}].size[{i}]");
+                check::range(&key, r)?;
+                check::positive(&key, r)?;
+            }
+            check::positive(&format!("task.boxes[{j}].weight"), &[f.weight])?;
+            if fams[..j].iter().any(|g| g.name == f.name) {
+                return check::err("task.boxes", format!("two families named '{}'", f.name));
+            }
+        }
+        if let Some(r) = &self.region_reference {
+            check::positive("task.region_reference", r)?;
         }
         check::range("task.box_mass", &self.box_mass)?;
         check::positive("task.box_mass", &self.box_mass)?;
@@ -747,6 +850,13 @@ pub struct TeacherSection {
     pub ppo_kl_target: f64,
     /// Keep the observation normaliser of the warm start fixed during PPO.
     pub freeze_normalizer: bool,
+    /// Weight of the scripted-controller anchor during PPO: the actor's loss adds this × the
+    /// mean squared distance of its mean action from the stage's scripted action on the
+    /// states it visits (0 = plain PPO; absent in older configs). Without it the fine-tuned
+    /// mean drifted where exploration noise made up for it: the grasp teacher's stochastic
+    /// success stayed ~1.0 while its deterministic success fell to 0.
+    #[serde(default)]
+    pub anchor_coef: f64,
     /// Every this many iterations the deterministic policy is scored on `select_episodes`
     /// episodes (seeds apart from the final evaluation's); the best one is kept.
     pub select_every: usize,
@@ -773,7 +883,10 @@ impl TeacherSection {
             );
         }
         check::positive("teacher.ppo_lr", &[self.ppo_lr])?;
-        check::non_negative("teacher.ppo_kl_target", &[self.ppo_kl_target])?;
+        check::non_negative(
+            "teacher.ppo_kl_target",
+            &[self.ppo_kl_target, self.anchor_coef],
+        )?;
         Ok(())
     }
 }

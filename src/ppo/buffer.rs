@@ -16,6 +16,8 @@ pub struct Rollout {
     pub rewards: Vec<f32>,
     /// The episode ended at this step (terminal or time limit).
     pub dones: Vec<bool>,
+    /// Anchor actions `[T·N, act_dim]` for the observations (empty without an anchor).
+    pub anchor: Vec<f32>,
 }
 
 /// GAE(γ, λ): returns (advantages, returns) for a rollout and the bootstrap values of the

@@ -13,7 +13,7 @@ mod trainer;
 pub use buffer::{gae, Rollout};
 pub use normalizer::RunningNorm;
 pub use policy::{ActorCritic, PolicyArch};
-pub use trainer::{IterationStats, Ppo, PpoError};
+pub use trainer::{Anchor, IterationStats, Ppo, PpoError};
 
 /// A batch of environments stepped together; actions are in [-1, 1] per dimension (the
 /// environment scales them), observations are raw (the trainer normalises).

@@ -86,6 +86,9 @@ struct State {
     iteration: usize,
     lr: f64,
     norm: RunningNorm,
+    /// Running statistics of the GAE returns (absent in older checkpoints: none yet).
+    #[serde(default)]
+    returns: Option<RunningNorm>,
     rng_seed: [u8; 32],
     rng_word_pos: String,
 }
@@ -96,6 +99,9 @@ pub struct Ppo {
     model: ActorCritic,
     optim: ModuleOptimizer,
     pub norm: RunningNorm,
+    /// The critic's return scale when `settings.value_normalization` is on: the critic outputs
+    /// standardised values, `value = mean + std · critic`.
+    returns: RunningNorm,
     pub lr: f64,
     pub iteration: usize,
     rng: ChaCha8Rng,
@@ -109,7 +115,14 @@ pub struct Ppo {
     /// Keep the observation normaliser fixed (fine-tuning a cloned actor: moving statistics
     /// would shift the inputs it was fitted on).
     pub norm_frozen: bool,
+    /// Weight of the anchor term: the mean squared distance between the actor's mean and the
+    /// anchor's actions on the rollout's observations (see [`Ppo::iterate_anchored`]).
+    pub anchor_coef: f64,
 }
+
+/// A reference controller the actor is kept near: raw observation rows `[n, obs_dim]` to
+/// actions `[n, act_dim]`.
+pub type Anchor<'a> = &'a dyn Fn(&[f32]) -> Vec<f32>;
 
 /// The rows `rows` of a row-major `[n, w]` buffer.
 fn gather(src: &[f32], w: usize, rows: &[usize]) -> Vec<f32> {
@@ -134,6 +147,7 @@ impl Ppo {
         let _ = model.mean(Tensor::zeros([1, arch.obs_dim], &dev));
         let norm = RunningNorm::new(arch.obs_dim, settings.obs_clip);
         Ppo {
+            returns: RunningNorm::new(1, 1e9),
             optim: optimizer(&settings),
             lr: settings.lr,
             norm,
@@ -148,7 +162,36 @@ impl Ppo {
             ep_len: vec![],
             actor_frozen: false,
             norm_frozen: false,
+            anchor_coef: 0.0,
         }
+    }
+
+    /// (mean, std) of the critic's output scale: identity without value normalisation.
+    fn value_scale(&self) -> (f32, f32) {
+        if self.settings.value_normalization {
+            (
+                self.returns.mean[0] as f32,
+                (self.returns.var[0] + 1e-8).sqrt() as f32,
+            )
+        } else {
+            (0.0, 1.0)
+        }
+    }
+
+    /// State values in return units for normalised observations `[n, obs_dim]`.
+    fn values(&self, policy: &ActorCritic, obs: Vec<f32>, n: usize) -> Vec<f32> {
+        let (m, sd) = self.value_scale();
+        let x = tensor2(obs, [n, self.arch.obs_dim], &crate::nn::cpu());
+        to_vec(policy.value(x))
+            .into_iter()
+            .map(|v| m + sd * v)
+            .collect()
+    }
+
+    /// The critic's state values (return units) for raw observations `[n, obs_dim]`.
+    pub fn state_values(&self, raw_obs: &[f32]) -> Vec<f32> {
+        let n = raw_obs.len() / self.arch.obs_dim;
+        self.values(&self.model.valid(), self.norm.apply(raw_obs), n)
     }
 
     /// The frozen policy (plain device) for evaluation and deployment.
@@ -173,6 +216,19 @@ impl Ppo {
 
     /// One PPO iteration: collect `steps` per environment, then update.
     pub fn iterate(&mut self, env: &mut dyn VecEnv) -> Result<IterationStats, PpoError> {
+        self.iterate_anchored(env, None)
+    }
+
+    /// One PPO iteration whose actor loss adds `anchor_coef` × the mean squared distance of the
+    /// actor's mean from `anchor`'s actions on the collected observations: fine-tuning that
+    /// improves a cloned controller where the advantages say so and otherwise stays near it
+    /// (the demonstration-augmented policy gradient of DAPG, with the controller as the
+    /// demonstrator on the policy's own states).
+    pub fn iterate_anchored(
+        &mut self,
+        env: &mut dyn VecEnv,
+        anchor: Option<Anchor>,
+    ) -> Result<IterationStats, PpoError> {
         let iteration = self.iteration + 1;
         let env_err = |source| PpoError::Env { iteration, source };
         let (n, od, ad) = (env.num_envs(), self.arch.obs_dim, self.arch.act_dim);
@@ -199,9 +255,8 @@ impl Ppo {
                 self.norm.update(&self.obs);
             }
             let o = self.norm.apply(&self.obs);
-            let ot = tensor2(o.clone(), [n, od], &plain);
-            let mean = to_vec(frozen.mean(ot.clone()));
-            let value = to_vec(frozen.value(ot));
+            let mean = to_vec(frozen.mean(tensor2(o.clone(), [n, od], &plain)));
+            let value = self.values(&frozen, o.clone(), n);
             let mut act = vec![0.0f32; n * ad];
             let mut logp = vec![0.0f32; n];
             for e in 0..n {
@@ -225,8 +280,7 @@ impl Ppo {
                     .iter()
                     .flat_map(|&e| out.final_obs[e * od..(e + 1) * od].to_vec())
                     .collect();
-                let v =
-                    to_vec(frozen.value(tensor2(self.norm.apply(&fo), [cut.len(), od], &plain)));
+                let v = self.values(&frozen, self.norm.apply(&fo), cut.len());
                 for (i, &e) in cut.iter().enumerate() {
                     rew[e] += s.gamma as f32 * v[i];
                 }
@@ -245,6 +299,17 @@ impl Ppo {
                     self.ep_len[e] = 0;
                 }
             }
+            if let Some(f) = anchor.filter(|_| self.anchor_coef > 0.0) {
+                let a = f(&self.obs);
+                if a.len() != n * ad || a.iter().any(|v| !v.is_finite()) {
+                    return Err(PpoError::Invalid(format!(
+                        "anchor gave {} actions (want {} finite values)",
+                        a.len(),
+                        n * ad
+                    )));
+                }
+                ro.anchor.extend_from_slice(&a);
+            }
             ro.obs.extend_from_slice(&o);
             ro.actions.extend_from_slice(&act);
             ro.logp.extend_from_slice(&logp);
@@ -255,7 +320,7 @@ impl Ppo {
             self.obs = out.obs;
         }
         let o = self.norm.apply(&self.obs);
-        let last_v = to_vec(frozen.value(tensor2(o, [n, od], &plain)));
+        let last_v = self.values(&frozen, o, n);
         let collect_s = t0.elapsed().as_secs_f64();
         let (mut adv, ret) = gae(&ro, &last_v, s.gamma as f32, s.lambda as f32);
         let am = adv.iter().sum::<f32>() / adv.len() as f32;
@@ -264,8 +329,18 @@ impl Ppo {
             .max(1e-8);
         adv.iter_mut().for_each(|a| *a = (*a - am) / asd);
 
+        // With value normalisation the critic's targets (and the old values its clipping is
+        // relative to) are standardised by the return statistics including this batch.
+        let (ret, old_values) = if s.value_normalization {
+            self.returns.update(&ret);
+            let (m, sd) = self.value_scale();
+            let z = |xs: &[f32]| xs.iter().map(|v| (v - m) / sd).collect::<Vec<f32>>();
+            (z(&ret), z(&ro.values))
+        } else {
+            (ret, ro.values.clone())
+        };
         let t1 = Instant::now();
-        let (kl, ent, vl, sl, updates) = self.update(&ro, &adv, &ret, &log_std);
+        let (kl, ent, vl, sl, updates) = self.update(&ro, &adv, &ret, &old_values, &log_std);
         let update_s = t1.elapsed().as_secs_f64();
         self.iteration += 1;
         let samples = (n * t_steps) as f64;
@@ -305,6 +380,7 @@ impl Ppo {
         ro: &Rollout,
         adv: &[f32],
         ret: &[f32],
+        old_values: &[f32],
         old_log_std: &[f32],
     ) -> (f64, f64, f64, f64, usize) {
         let s = self.settings.clone();
@@ -316,8 +392,12 @@ impl Ppo {
             (0.0, 0.0, 0.0, 0.0, 0usize);
         let dev = self.dev.clone();
         let frozen = self.actor_frozen;
+        let anchored = !ro.anchor.is_empty();
+        let anchor_coef = self.anchor_coef as f32;
         let old_ls = tensor1(old_log_std.to_vec(), &dev).reshape([1, ad]);
-        for _ in 0..s.epochs {
+        let mut passes = 0;
+        'epochs: for _ in 0..s.epochs {
+            passes += 1;
             idx.shuffle(&mut self.rng);
             for chunk in idx.chunks_exact(mb) {
                 let parts = crate::nn::parallel_parts(chunk.len());
@@ -332,8 +412,12 @@ impl Ppo {
                         let old_lp = tensor1(gather(&ro.logp, 1, rows), &dev);
                         let a = tensor1(gather(adv, 1, rows), &dev);
                         let r = tensor1(gather(ret, 1, rows), &dev);
-                        let old_v = tensor1(gather(&ro.values, 1, rows), &dev);
+                        let old_v = tensor1(gather(old_values, 1, rows), &dev);
                         let mu = m.mean(obs.clone());
+                        let anchor_loss = anchored.then(|| {
+                            let target = tensor2(gather(&ro.anchor, ad, rows), [bp, ad], &dev);
+                            (mu.clone() - target).powi_scalar(2).mean()
+                        });
                         let ls = m.log_std().reshape([1, ad]);
                         let inv_var = ls.clone().mul_scalar(-2.0).exp();
                         let z = (act - mu.clone()).powi_scalar(2) * inv_var.clone();
@@ -373,6 +457,11 @@ impl Ppo {
                             surrogate.clone() + vloss.clone().mul_scalar(s.value_coef as f32)
                                 - entropy.clone().mul_scalar(s.entropy_coef as f32)
                         };
+                        let loss = match anchor_loss {
+                            Some(l) if !frozen => loss + l.mul_scalar(anchor_coef),
+                            Some(l) => loss + l.mul_scalar(0.0),
+                            None => loss,
+                        };
                         let sc = |t: Tensor<1>| {
                             to_vec(t.detach()).first().copied().unwrap_or(f32::NAN) as f64
                         };
@@ -384,24 +473,32 @@ impl Ppo {
                         loss
                     });
                 let (kl, ent, vl, sl) = kl_cell.into_inner().unwrap_or_else(|e| e.into_inner());
-                // KL-adaptive learning rate (the rsl_rl schedule).
-                if s.kl_target > 0.0 && kl.is_finite() && !frozen {
+                // KL-adaptive learning rate (the rsl_rl schedule), skipping an iteration's first
+                // minibatch: its KL is zero by construction (the model is the behaviour policy)
+                // and raised the rate every iteration.
+                if s.kl_target > 0.0 && kl.is_finite() && !frozen && count > 0 {
                     if kl > 2.0 * s.kl_target {
                         self.lr = (self.lr / 1.5).max(s.lr_min);
                     } else if kl < 0.5 * s.kl_target {
                         self.lr = (self.lr * 1.5).min(s.lr_max);
                     }
                 }
-                self.model = self.optim.step(self.lr, self.model.clone(), grads);
                 kl_sum += kl;
                 ent_sum += ent;
                 vl_sum += vl;
                 sl_sum += sl;
                 count += 1;
+                // KL early stop: the policy has moved far enough this iteration (the KL is
+                // measured before this minibatch's step, against the behaviour policy); the
+                // rate has been lowered above.
+                if !frozen && s.kl_stop > 0.0 && s.kl_target > 0.0 && kl > s.kl_stop * s.kl_target {
+                    break 'epochs;
+                }
+                self.model = self.optim.step(self.lr, self.model.clone(), grads);
             }
         }
         let c = count.max(1) as f64;
-        (kl_sum / c, ent_sum / c, vl_sum / c, sl_sum / c, s.epochs)
+        (kl_sum / c, ent_sum / c, vl_sum / c, sl_sum / c, passes)
     }
 
     /// Behaviour cloning: fit the actor's mean to `targets` (actions in [-1, 1]) for raw
@@ -495,6 +592,7 @@ impl Ppo {
             iteration: self.iteration,
             lr: self.lr,
             norm: self.norm.clone(),
+            returns: Some(self.returns.clone()),
             rng_seed: self.rng.get_seed(),
             rng_word_pos: self.rng.get_word_pos().to_string(),
         };
@@ -516,10 +614,12 @@ impl Ppo {
             path: p.clone(),
             source,
         })?;
-        st.norm.validate().map_err(|e| match e {
-            PpoError::Invalid(m) => ck(&p, m),
-            other => other,
-        })?;
+        for n in std::iter::once(&st.norm).chain(&st.returns) {
+            n.validate().map_err(|e| match e {
+                PpoError::Invalid(m) => ck(&p, m),
+                other => other,
+            })?;
+        }
         Ok(st)
     }
 
@@ -561,6 +661,9 @@ impl Ppo {
         me.iteration = st.iteration;
         me.lr = st.lr;
         me.norm = st.norm;
+        if let Some(r) = st.returns {
+            me.returns = r;
+        }
         me.rng = ChaCha8Rng::from_seed(st.rng_seed);
         me.rng.set_word_pos(
             st.rng_word_pos

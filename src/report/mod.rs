@@ -228,6 +228,78 @@ pub fn xy_panels(
     root.present().map_err(|e| perr(path, e))
 }
 
+/// One panel of a success map: a title and (x, y, success) points.
+pub type MapPanel = (String, Vec<(f64, f64, bool)>);
+
+/// Success maps side by side (one panel per group, e.g. per box): every point a start position,
+/// green where the episode succeeded, red crosses where it failed, all panels on one x/y range.
+pub fn success_maps(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    panels: &[MapPanel],
+) -> Result<(), PlotError> {
+    let n = panels.len().max(1);
+    let root = BitMapBackend::new(path, (520 * n as u32, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| perr(path, e))?;
+    let root = root
+        .titled(title, ("sans-serif", 22))
+        .map_err(|e| perr(path, e))?;
+    let pts = || panels.iter().flat_map(|(_, v)| v.iter());
+    let fin = |v: &&(f64, f64, bool)| v.0.is_finite() && v.1.is_finite();
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for (x, y, _) in pts().filter(fin) {
+        x0 = x0.min(*x);
+        x1 = x1.max(*x);
+        y0 = y0.min(*y);
+        y1 = y1.max(*y);
+    }
+    if !x0.is_finite() {
+        return root.present().map_err(|e| perr(path, e));
+    }
+    let px = ((x1 - x0) * 0.06).max(1e-3);
+    let py = ((y1 - y0) * 0.06).max(1e-3);
+    for (area, (name, v)) in root.split_evenly((1, n)).iter().zip(panels) {
+        let ok = v.iter().filter(|p| p.2).count();
+        let caption = format!("{name}: {ok}/{} succeeded", v.len());
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))
+            .map_err(|e| perr(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel)
+            .draw()
+            .map_err(|e| perr(path, e))?;
+        let green = RGBColor(44, 160, 44);
+        chart
+            .draw_series(
+                v.iter()
+                    .filter(|p| p.2 && fin(p))
+                    .map(|p| Circle::new((p.0, p.1), 3, green.mix(0.6).filled())),
+            )
+            .map_err(|e| perr(path, e))?;
+        chart
+            .draw_series(
+                v.iter()
+                    .filter(|p| !p.2 && fin(p))
+                    .map(|p| Cross::new((p.0, p.1), 5, RGBColor(214, 39, 40).stroke_width(2))),
+            )
+            .map_err(|e| perr(path, e))?;
+    }
+    root.present().map_err(|e| perr(path, e))
+}
+
 /// Write text atomically (tmp + rename).
 pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
     let tmp = path.with_extension("tmp");

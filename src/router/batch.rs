@@ -37,6 +37,10 @@ pub struct RoutedFinished {
     pub index: u64,
     /// The environment it ran in (which has started its next episode since).
     pub env: usize,
+    /// The box family (`task.box_families()` index) and the box's start relative to its grasp
+    /// region (task frame, m).
+    pub family: usize,
+    pub start_xy: [f64; 2],
 }
 
 /// The routed episode in one environment.
@@ -80,6 +84,8 @@ pub struct RoutedBatch {
     states: Vec<TaskState>,
     seeds: Vec<u64>,
     index: Vec<u64>,
+    /// Each environment's episode start: box family and position relative to its region.
+    starts: Vec<(usize, [f64; 2])>,
     seed_base: u64,
     next_episode: u64,
     finished: Vec<RoutedFinished>,
@@ -141,6 +147,7 @@ impl RoutedBatch {
             states: Vec::with_capacity(num_envs),
             seeds: vec![0; num_envs],
             index: vec![0; num_envs],
+            starts: vec![(0, [0.0; 2]); num_envs],
             seed_base: seed,
             next_episode: first,
             finished: vec![],
@@ -164,7 +171,9 @@ impl RoutedBatch {
         env.reset_with(p, &q)?;
         self.seeds[i] = seed;
         self.index[i] = k;
-        Ok(TaskState::read(env.world(), &self.geom))
+        let s = TaskState::read(env.world(), &self.geom);
+        self.starts[i] = (self.cfg.task.family_of(&s.box_size), s.eps_xy);
+        Ok(s)
     }
 
     pub fn len(&self) -> usize {
@@ -270,6 +279,8 @@ impl RoutedBatch {
                         seed: self.seeds[i],
                         index: self.index[i],
                         env: i,
+                        family: self.starts[i].0,
+                        start_xy: self.starts[i].1,
                     });
                     if let Some(c) = self.commands.as_mut() {
                         self.finished_commands

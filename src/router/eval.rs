@@ -12,7 +12,7 @@ use crate::actuator::Effects;
 use crate::collect::CommandStream;
 use crate::config::Config;
 use crate::robot::Joints;
-use crate::task::{Stage, TeacherPolicy};
+use crate::task::{box_counts, BoxCounts, EpisodeStart, Stage, TeacherPolicy};
 
 /// What to evaluate the routed teachers on.
 #[derive(Debug, Clone)]
@@ -78,6 +78,22 @@ pub struct RouteReport {
     pub teachers: [String; 3],
     pub seed: u64,
     pub wall_s: f64,
+    /// Success and contact counts per box family (`task.boxes`).
+    pub per_box: BTreeMap<String, BoxCounts>,
+    /// Every episode's start and success, for the success map; not in the JSON.
+    #[serde(skip)]
+    pub starts: Vec<EpisodeStart>,
+}
+
+impl RouteReport {
+    /// The success map of the episodes' start positions, one panel per box family.
+    pub fn plot_success_map(
+        &self,
+        path: &std::path::Path,
+        what: &str,
+    ) -> Result<(), crate::report::PlotError> {
+        crate::task::plot_success_map(&self.starts, path, what)
+    }
 }
 
 /// Wilson score interval (95 %) of `k` successes in `n` trials.
@@ -118,7 +134,13 @@ pub fn route(
         }
     }
     let all: Vec<RoutedFinished> = done.into_iter().flatten().collect();
-    Ok(report(&all, names, job.seed, t0.elapsed().as_secs_f64()))
+    Ok(report(
+        &all,
+        names,
+        job.cfg,
+        job.seed,
+        t0.elapsed().as_secs_f64(),
+    ))
 }
 
 /// The commanded joint streams of the first `episodes` routed episodes (in start order, every
@@ -190,11 +212,18 @@ pub fn act(
 pub fn report(
     all: &[RoutedFinished],
     teachers: [String; 3],
+    cfg: &Config,
     seed: u64,
     wall_s: f64,
 ) -> RouteReport {
     let n = all.len();
     let m = n.max(1) as f64;
+    let box_names: Vec<String> = cfg
+        .task
+        .box_families()
+        .into_iter()
+        .map(|f| f.name)
+        .collect();
     let successes = all.iter().filter(|f| f.end == End::Success).count();
     let reached = |k: usize| all.iter().filter(|f| f.reached[k]).count();
     let (r, g, l) = (reached(0), reached(1), reached(2));
@@ -247,6 +276,25 @@ pub fn report(
         teachers,
         seed,
         wall_s,
+        per_box: box_counts(
+            &box_names,
+            all.iter().map(|f| {
+                (
+                    f.family,
+                    f.end == End::Success,
+                    f.unintended_steps > 0,
+                    f.table_steps > 0,
+                )
+            }),
+        ),
+        starts: all
+            .iter()
+            .map(|f| EpisodeStart {
+                family: box_names.get(f.family).cloned().unwrap_or_default(),
+                xy: f.start_xy,
+                success: f.end == End::Success,
+            })
+            .collect(),
     }
 }
 

@@ -145,7 +145,7 @@ pub fn evaluate_student(
     let all: Vec<RoutedFinished> = done.into_iter().flatten().collect();
     let names = [name.to_string(), name.to_string(), name.to_string()];
     Ok(StudentReport {
-        report: report(&all, names, job.seed, t0.elapsed().as_secs_f64()),
+        report: report(&all, names, job.cfg, job.seed, t0.elapsed().as_secs_f64()),
         current: spec.current,
         current_given: given,
         hardware: if job.twin.is_some() { "twin" } else { "sim" }.into(),

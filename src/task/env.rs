@@ -26,6 +26,10 @@ pub struct Finished {
     pub seed: u64,
     /// Start order of the episode in this env (0, 1, …), for unbiased evaluation.
     pub index: u64,
+    /// The box family (`task.box_families()` index) and the box's start position in the task
+    /// frame relative to its grasp region (m).
+    pub family: usize,
+    pub start_xy: [f64; 2],
 }
 
 /// The scene config of the teacher stages: `cfg` with sleeping off (contact forces are read every
@@ -41,11 +45,28 @@ pub fn reposition_start(cfg: &Config, seed: u64) -> (EpisodeParams, Joints) {
     let mut p = EpisodeParams::draw(cfg, seed);
     let t = &cfg.task;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7A5C_0000_0000_0001);
+    let fams = t.box_families();
+    let total: f64 = fams.iter().map(|f| f.weight).sum();
+    // One family draws nothing (older single-box configs keep their episode sequences).
+    let mut pick = if fams.len() > 1 {
+        rng.random::<f64>() * total
+    } else {
+        0.0
+    };
+    let fam = fams
+        .iter()
+        .find(|f| {
+            pick -= f.weight;
+            pick < 0.0
+        })
+        .unwrap_or(&fams[fams.len() - 1]);
     let mut u = |r: [f64; 2]| crate::sim::uniform(&mut rng, r);
-    p.box_size = [u(t.box_size[0]), u(t.box_size[1]), u(t.box_size[2])];
+    p.box_size = [u(fam.size[0]), u(fam.size[1]), u(fam.size[2])];
     p.box_mass = u(t.box_mass);
+    // Offsets from the box's own grasp region, in the task frame (its axes are the world's).
     let o = cfg.scene.task_origin_xy;
-    p.box_xy = [o[0] + u(t.start_dx), o[1] + u(t.start_dy)];
+    let c = t.region_centre(&p.box_size);
+    p.box_xy = [o[0] + c[0] + u(t.start_dx), o[1] + c[1] + u(t.start_dy)];
     p.box_yaw = u(t.start_dyaw);
     let mut q = SQUEEZE_Q;
     q[3] += u(t.start_open);
@@ -61,6 +82,8 @@ pub struct StageEnv {
     episodes: Vec<Episode>,
     seeds: Vec<u64>,
     index: Vec<u64>,
+    family: Vec<usize>,
+    start_xy: Vec<[f64; 2]>,
     resets: Vec<SimSnapshot>,
     rng: ChaCha8Rng,
     seed_base: u64,
@@ -76,6 +99,8 @@ pub struct StageEnv {
 pub enum TaskError {
     #[error("the {0:?} stage starts from stored states of the previous stage: give a non-empty reset buffer (--resets FILE)")]
     NoResets(Stage),
+    #[error("the {0:?} stage has no previous stage to take a handoff buffer from")]
+    NoHandoffStage(Stage),
     #[error(transparent)]
     Sim(#[from] SimError),
     #[error("handoff file '{path}': {message}")]
@@ -143,6 +168,8 @@ impl StageEnv {
             episodes: vec![Episode::new(stage); num_envs],
             seeds: vec![0; num_envs],
             index: vec![0; num_envs],
+            family: vec![0; num_envs],
+            start_xy: vec![[0.0; 2]; num_envs],
             resets,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x57A6_E000),
             seed_base: seed,
@@ -194,6 +221,8 @@ impl StageEnv {
         self.seeds[i] = seed;
         self.episodes[i] = Episode::new(self.stage);
         let s = TaskState::read(env.world(), &self.geom);
+        self.family[i] = self.cfg.task.family_of(&s.box_size);
+        self.start_xy[i] = s.eps_xy;
         self.episodes[i].start(&s);
         if i < self.states.len() {
             self.states[i] = s;
@@ -272,6 +301,8 @@ impl StageEnv {
                     terminal,
                     seed: self.seeds[i],
                     index: self.index[i],
+                    family: self.family[i],
+                    start_xy: self.start_xy[i],
                 });
             }
         }

@@ -69,6 +69,51 @@ pub struct EvalReport {
     pub mean_unintended_contact_steps: f64,
     pub mean_episode_steps: f64,
     pub wall_s: f64,
+    /// The same counts per box family (`task.boxes`), by name.
+    #[serde(default)]
+    pub per_box: BTreeMap<String, BoxCounts>,
+    /// Every episode's start (box family, start position relative to its grasp region in the
+    /// task frame, m) and outcome, for the success map (`success_map.png`); not in the JSON.
+    #[serde(skip)]
+    pub starts: Vec<EpisodeStart>,
+}
+
+/// Success and contact counts of one box family.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct BoxCounts {
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub unintended_contact_episodes: usize,
+    pub robot_table_contact_episodes: usize,
+}
+
+/// One episode's start and whether it succeeded.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EpisodeStart {
+    pub family: String,
+    pub xy: [f64; 2],
+    pub success: bool,
+}
+
+/// Per-family counts of finished episodes: (family, success, unintended, table) tuples.
+pub fn box_counts(
+    names: &[String],
+    episodes: impl Iterator<Item = (usize, bool, bool, bool)>,
+) -> BTreeMap<String, BoxCounts> {
+    let mut out: BTreeMap<String, BoxCounts> = BTreeMap::new();
+    for (f, ok, unintended, table) in episodes {
+        let name = names.get(f).cloned().unwrap_or_else(|| format!("box-{f}"));
+        let c = out.entry(name).or_default();
+        c.episodes += 1;
+        c.successes += ok as usize;
+        c.unintended_contact_episodes += unintended as usize;
+        c.robot_table_contact_episodes += table as usize;
+    }
+    for c in out.values_mut() {
+        c.success_rate = c.successes as f64 / c.episodes.max(1) as f64;
+    }
+    out
 }
 
 /// What to evaluate a policy on.
@@ -147,6 +192,31 @@ pub fn evaluate(
         }
     }
     let m = all.len().max(1) as f64;
+    let names: Vec<String> = cfg
+        .task
+        .box_families()
+        .into_iter()
+        .map(|f| f.name)
+        .collect();
+    let per_box = box_counts(
+        &names,
+        all.iter().map(|f| {
+            (
+                f.family,
+                f.outcome == super::Outcome::Success,
+                f.unintended_steps > 0,
+                f.table_steps > 0,
+            )
+        }),
+    );
+    let starts = all
+        .iter()
+        .map(|f| EpisodeStart {
+            family: names.get(f.family).cloned().unwrap_or_default(),
+            xy: f.start_xy,
+            success: f.outcome == super::Outcome::Success,
+        })
+        .collect();
     let report = EvalReport {
         stage,
         episodes: all.len(),
@@ -161,8 +231,47 @@ pub fn evaluate(
             / m,
         mean_episode_steps: all.iter().map(|f| f.steps as f64).sum::<f64>() / m,
         wall_s: t0.elapsed().as_secs_f64(),
+        per_box,
+        starts,
     };
     Ok((report, terminal))
+}
+
+impl EvalReport {
+    /// The success map of the episodes' start positions, one panel per box family.
+    pub fn plot_success_map(&self, path: &Path) -> Result<(), TaskError> {
+        let what = format!("{:?} {}", self.stage, self.policy);
+        Ok(plot_success_map(&self.starts, path, &what)?)
+    }
+}
+
+/// Success over the box's start position relative to its grasp region (task frame, cm), one
+/// panel per box family.
+pub fn plot_success_map(
+    starts: &[EpisodeStart],
+    path: &Path,
+    what: &str,
+) -> Result<(), crate::report::PlotError> {
+    let mut panels: Vec<crate::report::MapPanel> = vec![];
+    for st in starts {
+        let p = match panels.iter().position(|(n, _)| *n == st.family) {
+            Some(i) => &mut panels[i],
+            None => {
+                panels.push((st.family.clone(), vec![]));
+                let last = panels.len() - 1;
+                &mut panels[last]
+            }
+        };
+        p.1.push((100.0 * st.xy[0], 100.0 * st.xy[1], st.success));
+    }
+    let title = format!("{what}: success over the box start (relative to its grasp region)");
+    crate::report::success_maps(
+        path,
+        &title,
+        "x (cm, away from the robot)",
+        "y (cm)",
+        &panels,
+    )
 }
 
 /// A handoff buffer on disk: the successful terminal states of `stage`.
@@ -206,14 +315,10 @@ impl Handoff {
                 h.format
             )));
         }
-        let want = match for_stage {
-            Stage::Grasp => Stage::Reposition,
-            Stage::Lift => Stage::Grasp,
-            Stage::Reposition => {
-                return Err(err(
-                    "the reposition stage starts from drawn scenes, not from a buffer".into(),
-                ))
-            }
+        let Some(want) = for_stage.previous() else {
+            return Err(err(
+                "the reposition stage starts from drawn scenes, not from a buffer".into(),
+            ));
         };
         if h.stage != want {
             return Err(err(format!(

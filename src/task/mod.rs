@@ -16,8 +16,8 @@ pub mod teacher;
 pub use env::{reposition_start, task_config, Finished, StageEnv, TaskError};
 pub use episode::{Episode, Outcome, RewardTerms, CONFIRM_STEPS, SQUEEZE_Q};
 pub use eval::{
-    evaluate, EvalJob, EvalReport, Handoff, NetworkTeacher, ScriptedTeacher, TeacherPolicy,
-    HANDOFF_FORMAT,
+    box_counts, evaluate, plot_success_map, BoxCounts, EpisodeStart, EvalJob, EvalReport, Handoff,
+    NetworkTeacher, ScriptedTeacher, TeacherPolicy, HANDOFF_FORMAT,
 };
 pub use obs::{
     DeployableObs, ObsHistory, Stage, CORE_DIM, HISTORY_K, OBS_D, OBS_G, OBS_L, OBS_R,

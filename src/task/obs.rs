@@ -41,6 +41,14 @@ impl Stage {
         v[self.index()] = 1.0;
         v
     }
+    /// The stage whose successful terminal states this stage starts from (none for reposition).
+    pub fn previous(self) -> Option<Stage> {
+        match self {
+            Stage::Reposition => None,
+            Stage::Grasp => Some(Stage::Reposition),
+            Stage::Lift => Some(Stage::Grasp),
+        }
+    }
     /// Size of this stage's privileged teacher observation.
     pub fn teacher_obs_dim(self) -> usize {
         match self {

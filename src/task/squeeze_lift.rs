@@ -24,16 +24,89 @@ pub const PAST_CONTACT: f64 = 0.10;
 /// Shoulder-lift swing of the lift (rad).
 pub const LIFT: f64 = 0.85;
 
-/// The scene of the scripted lift: `cfg` with the box and the arm placed as above.
+/// The two boxes of the paper's hardware trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PaperBox {
+    /// 31 × 26 × 18.5 cm.
+    Large,
+    /// 26 × 18.5 × 15.5 cm.
+    Small,
+}
+
+/// Where a box stands for the squeeze and how far wrist 1 closes on it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Layout {
+    pub paper_box: PaperBox,
+    /// Box edges (m): x (the squeeze axis, away from the robot), y, z (height).
+    pub size: [f64; 3],
+    /// Box centre on the table (m, world).
+    pub xy: [f64; 2],
+    /// Extra wrist-1 closing (rad) beyond the large box's contact angle, for a thinner box.
+    pub extra_close: f64,
+}
+
+impl Layout {
+    pub fn of(b: PaperBox) -> Self {
+        match b {
+            // Standing 0.26 m tall, the 0.185 m side along x.
+            PaperBox::Large => Layout {
+                paper_box: b,
+                size: [0.185, 0.31, 0.26],
+                xy: [0.58, -0.23],
+                extra_close: 0.0,
+            },
+            // Standing on end, 0.26 m tall like the large box, its 0.185 m side along x like the
+            // large box's (wrist 3 meets it at the same place), its 0.155 m side along y with the
+            // edge nearest the robot's base where the large box's is (y = −0.075 m): the flange
+            // (y = −0.133 m) then presses 5.8 cm inside that edge, as on the large box.
+            PaperBox::Small => Layout {
+                paper_box: b,
+                size: [0.185, 0.155, 0.26],
+                xy: [0.58, -0.1525],
+                extra_close: 0.0,
+            },
+        }
+    }
+
+    /// The joint-target schedule at time t (s): settle 1 s, close wrist 1 over 1.5 s, wait
+    /// 0.5 s, lift over 3 s, hold.
+    pub fn target_at(&self, t: f64) -> Joints {
+        let mut q = GRASP_Q;
+        q[3] += OPEN;
+        let close = OPEN + PAST_CONTACT + self.extra_close;
+        if t > 1.0 {
+            let f = ((t - 1.0) / 1.5).min(1.0);
+            q[3] = GRASP_Q[3] + OPEN - f * close;
+        }
+        if t > 3.0 {
+            let f = ((t - 3.0) / 3.0).min(1.0);
+            q[1] = GRASP_Q[1] + f * LIFT;
+        }
+        q
+    }
+}
+
+/// The scene of the scripted lift of the large box: `cfg` with the box and the arm placed as above.
 pub fn squeeze_lift_config(cfg: &Config, box_mass: f64, friction: f64) -> Config {
+    squeeze_lift_config_for(cfg, &Layout::of(PaperBox::Large), box_mass, friction)
+}
+
+/// The scene of the scripted lift of `layout`'s box.
+pub fn squeeze_lift_config_for(
+    cfg: &Config,
+    layout: &Layout,
+    box_mass: f64,
+    friction: f64,
+) -> Config {
     let mut c = cfg.clone();
     c.randomization.enabled = false;
     c.sim.sleeping = false;
     let mut pre = GRASP_Q;
     pre[3] += OPEN;
     c.sim.home_q = pre;
-    c.scene.box_size = [0.185, 0.31, 0.26];
-    c.scene.box_xy = [0.58, -0.23];
+    c.scene.box_size = layout.size;
+    c.scene.box_xy = layout.xy;
     c.scene.box_yaw = 0.0;
     c.scene.box_mass = box_mass;
     c.scene.box_link_friction = friction;
@@ -57,25 +130,25 @@ pub struct LiftOutcome {
     pub policy_steps: u64,
 }
 
-/// The joint-target schedule at time t (s): settle 1 s, close wrist 1 over 1.5 s, wait 0.5 s,
-/// lift over 3 s, hold.
+/// The large box's joint-target schedule at time t (s) ([`Layout::target_at`]).
 pub fn target_at(t: f64) -> Joints {
-    let mut q = GRASP_Q;
-    q[3] += OPEN;
-    if t > 1.0 {
-        let f = ((t - 1.0) / 1.5).min(1.0);
-        q[3] = GRASP_Q[3] + OPEN - f * (OPEN + PAST_CONTACT);
-    }
-    if t > 3.0 {
-        let f = ((t - 3.0) / 3.0).min(1.0);
-        q[1] = GRASP_Q[1] + f * LIFT;
-    }
-    q
+    Layout::of(PaperBox::Large).target_at(t)
 }
 
-/// Run the script for `seconds` (≥ 12 for a 5 s hold), calling `on_step` after every policy step.
+/// Run the large box's script for `seconds` (≥ 12 for a 5 s hold), calling `on_step` after
+/// every policy step.
 pub fn run_squeeze_lift(
     env: &mut Env,
+    seconds: f64,
+    on_step: impl FnMut(&Env, &Joints) -> Result<(), SimError>,
+) -> Result<LiftOutcome, SimError> {
+    run_squeeze_lift_for(env, &Layout::of(PaperBox::Large), seconds, on_step)
+}
+
+/// Run `layout`'s script in an env made from [`squeeze_lift_config_for`].
+pub fn run_squeeze_lift_for(
+    env: &mut Env,
+    layout: &Layout,
     seconds: f64,
     mut on_step: impl FnMut(&Env, &Joints) -> Result<(), SimError>,
 ) -> Result<LiftOutcome, SimError> {
@@ -85,7 +158,7 @@ pub fn run_squeeze_lift(
     let mut tr = LiftTracker::new();
     for k in 0..n {
         let t_next = (k + 1) as f64 / cfg.sim.policy_hz;
-        let want = target_at(t_next);
+        let want = layout.target_at(t_next);
         let cur = *env.world().target_q();
         let a: Joints = std::array::from_fn(|i| {
             ((want[i] - cur[i]) / s).clamp(-cfg.sim.action_clip, cfg.sim.action_clip)

@@ -25,6 +25,8 @@ pub struct TaskGeometry {
     pub upper_local: Point3<f64>,
     pub torque_limit: Joints,
     pub lift_height: f64,
+    /// The footprint whose grasp region is centred on T's origin (`task.region_reference`).
+    pub region_reference: Option<[f64; 2]>,
 }
 
 impl TaskGeometry {
@@ -57,6 +59,7 @@ impl TaskGeometry {
             upper_local: centre(2, &|n| n.contains("elbow")),
             torque_limit: cfg.sim.torque_limit,
             lift_height: cfg.task.lift_height,
+            region_reference: cfg.task.region_reference,
         }
     }
 }
@@ -85,7 +88,7 @@ pub struct TaskState {
     pub robot_table: bool,
     /// Lowest box point above the table (m).
     pub clearance: f64,
-    /// Box centre xy in T (the planar target error).
+    /// Box centre xy in T minus its grasp region's centre (the planar target error).
     pub eps_xy: [f64; 2],
     /// Box yaw error modulo 90°, in (−π/4, π/4].
     pub yaw_err: f64,
@@ -113,11 +116,13 @@ impl TaskState {
         let z_box = box_in_task.rotation * Vector3::z();
         let x_box = box_in_task.rotation * Vector3::x();
         let t = box_in_task.translation.vector;
+        let box_size = w.params().box_size;
+        let c = crate::config::region_centre(g.region_reference, &box_size);
         TaskState {
             q: *w.q(),
             qd: *w.qd(),
             tau: *w.tau(),
-            box_size: w.params().box_size,
+            box_size,
             box_in_task,
             v_task: rt * lv,
             w_task: rt * av,
@@ -131,7 +136,7 @@ impl TaskState {
             unintended_contact: k.unintended_box_contact(),
             robot_table: k.robot_table,
             clearance: w.box_clearance(),
-            eps_xy: [t.x, t.y],
+            eps_xy: [t.x - c[0], t.y - c[1]],
             yaw_err: wrap_quarter(x_box.y.atan2(x_box.x)),
             tilt: z_box.z.clamp(-1.0, 1.0).acos(),
         }

@@ -42,6 +42,60 @@ pub fn load_teacher(dir: &Path, stage: Stage) -> Result<NetworkTeacher, PpoError
     })
 }
 
+/// A handoff buffer made by running a trained teacher of the stage before `stage`: its
+/// successful terminal states over `episodes` independent episodes. `prev_resets` are that
+/// teacher's own start states (none for reposition).
+pub struct HandoffJob<'a> {
+    pub cfg: &'a Config,
+    /// The stage that will start from the buffer (grasp or lift).
+    pub stage: Stage,
+    /// The previous stage's teacher folder.
+    pub teacher: &'a Path,
+    pub prev_resets: Vec<SimSnapshot>,
+    pub episodes: usize,
+    pub seed: u64,
+    pub threads: usize,
+}
+
+/// Build the handoff buffer of [`HandoffJob`]: the buffer and the previous teacher's
+/// evaluation report (its success rate is the buffer's yield).
+pub fn handoff_from_teacher(
+    job: HandoffJob,
+    on_episode: impl FnMut(usize),
+) -> Result<(Handoff, EvalReport), TaskError> {
+    let Some(prev) = job.stage.previous() else {
+        return Err(TaskError::NoHandoffStage(job.stage));
+    };
+    let mut teacher = load_teacher(job.teacher, prev)?;
+    let eval = EvalJob {
+        cfg: job.cfg,
+        stage: prev,
+        episodes: job.episodes,
+        num_envs: 32,
+        seed: job.seed,
+        threads: job.threads,
+        resets: job.prev_resets,
+        keep_terminal: true,
+    };
+    let (report, states) = evaluate(eval, &mut teacher, on_episode)?;
+    if states.is_empty() {
+        return Err(TaskError::Handoff {
+            path: job.teacher.display().to_string(),
+            message: format!(
+                "the {prev:?} teacher succeeded in none of {} episodes: no start states for {:?}",
+                report.episodes, job.stage
+            ),
+        });
+    }
+    let h = Handoff {
+        format: HANDOFF_FORMAT.into(),
+        stage: prev,
+        policy: job.teacher.display().to_string(),
+        states,
+    };
+    Ok((h, report))
+}
+
 /// Everything `train-teacher` needs.
 pub struct TeacherJob {
     pub cfg: Config,
@@ -54,6 +108,8 @@ pub struct TeacherJob {
     pub threads: usize,
     /// Stop PPO after this many minutes (a checkpoint is written; `--resume` continues).
     pub max_minutes: Option<f64>,
+    /// Where `resets` came from (a file, or the teacher whose terminal states they are).
+    pub resets_from: Option<String>,
 }
 
 /// Behaviour-cloning summary (bc.json).
@@ -88,6 +144,9 @@ pub struct TeacherOutcome {
     pub selection_success: f64,
     pub eval: Option<EvalReport>,
     pub train_wall_s: f64,
+    /// Where the start states of grasp and lift came from.
+    #[serde(default)]
+    pub resets_from: Option<String>,
 }
 
 /// The policy architecture of a teacher for `stage` under `cfg`.
@@ -270,12 +329,7 @@ pub fn train_teacher(
     std::fs::create_dir_all(&job.out).map_err(|e| TaskError::io(&job.out, e))?;
     let files = Files::of(&job.out);
     let (mut ppo, bc) = start(job, &files, &mut log)?;
-    if job.stage != Stage::Reposition {
-        let prev = if job.stage == Stage::Grasp {
-            Stage::Reposition
-        } else {
-            Stage::Grasp
-        };
+    if let Some(prev) = job.stage.previous() {
         Handoff {
             format: HANDOFF_FORMAT.into(),
             stage: prev,
@@ -314,6 +368,7 @@ pub fn train_teacher(
         selection_success: sel.best_success,
         eval,
         train_wall_s,
+        resets_from: job.resets_from.clone(),
     };
     write_outcome(job, &out)?;
     Ok(out)
@@ -407,6 +462,14 @@ fn run_ppo(
         job.threads,
         job.resets.clone(),
     )?;
+    // The stage's scripted controller, the anchor of the fine-tuning.
+    let (stage, task, scale) = (job.stage, job.cfg.task.clone(), job.cfg.sim.action_scale);
+    let od = stage.teacher_obs_dim();
+    let script = move |obs: &[f32]| -> Vec<f32> {
+        obs.chunks(od)
+            .flat_map(|o| scripted_action(stage, &task, scale, o))
+            .collect()
+    };
     let metrics = &files.metrics;
     let mut file = std::fs::OpenOptions::new()
         .create(true)
@@ -432,7 +495,8 @@ fn run_ppo(
         }
         ppo.actor_frozen = ppo.iteration < tc.critic_warmup && tc.bc_rounds > 0;
         ppo.norm_frozen = tc.freeze_normalizer && tc.bc_rounds > 0;
-        let st = ppo.iterate(&mut env)?;
+        ppo.anchor_coef = tc.anchor_coef;
+        let st = ppo.iterate_anchored(&mut env, Some(&script))?;
         let line = serde_json::to_string(&st).map_err(|e| TaskError::json(metrics, e))?;
         writeln!(file, "{line}").map_err(|e| TaskError::io(metrics, e))?;
         on_iter(&st);
@@ -517,6 +581,7 @@ fn final_evaluation(job: &TeacherJob, files: &Files) -> Result<EvalReport, TaskE
         keep_terminal: false,
     };
     let (r, _) = evaluate(eval, &mut teacher, |_| {})?;
+    r.plot_success_map(&job.out.join("success_map.png"))?;
     Ok(r)
 }
 

@@ -230,3 +230,156 @@ fn regression_env_failure_is_an_error_not_a_panic() {
         .to_string();
     assert!(e.contains("not finite"), "{e}");
 }
+
+/// A countdown with a large constant cost: observation [t / 20, 1], reward −50 per step, a
+/// terminal state after 20 steps. V(t) = −50 (1 − γ^(20 − t)) / (1 − γ): −50 … −910 at γ 0.99,
+/// the scale of the stage success bonuses.
+struct Countdown {
+    t: Vec<usize>,
+}
+
+const COUNTDOWN: usize = 20;
+
+impl Countdown {
+    fn obs(&self) -> Vec<f32> {
+        self.t
+            .iter()
+            .flat_map(|&t| [t as f32 / COUNTDOWN as f32, 1.0])
+            .collect()
+    }
+    fn value(t: usize, gamma: f64) -> f64 {
+        -50.0 * (1.0 - gamma.powi((COUNTDOWN - t) as i32)) / (1.0 - gamma)
+    }
+}
+
+impl VecEnv for Countdown {
+    fn num_envs(&self) -> usize {
+        self.t.len()
+    }
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn act_dim(&self) -> usize {
+        1
+    }
+    fn reset(&mut self) -> Result<Vec<f32>, EnvError> {
+        // Staggered starts, so every step of the countdown is in every batch.
+        for (e, t) in self.t.iter_mut().enumerate() {
+            *t = e % COUNTDOWN;
+        }
+        Ok(self.obs())
+    }
+    fn step(&mut self, _actions: &[f32]) -> Result<StepResult, EnvError> {
+        let n = self.t.len();
+        let mut done = vec![false; n];
+        for (e, t) in self.t.iter_mut().enumerate() {
+            *t += 1;
+            done[e] = *t == COUNTDOWN;
+        }
+        let final_obs = self.obs();
+        self.t
+            .iter_mut()
+            .filter(|t| **t == COUNTDOWN)
+            .for_each(|t| *t = 0);
+        Ok(StepResult {
+            obs: self.obs(),
+            reward: vec![-50.0; n],
+            truncated: vec![false; n],
+            success: done.iter().map(|d| d.then_some(false)).collect(),
+            done,
+            final_obs,
+        })
+    }
+}
+
+/// Mean relative error of the critic against the true values of the countdown after `iters`
+/// critic-only iterations.
+fn countdown_value_error(value_normalization: bool, iters: usize) -> f64 {
+    let mut s = settings();
+    s.value_normalization = value_normalization;
+    let arch = PolicyArch {
+        obs_dim: 2,
+        act_dim: 1,
+        hidden: vec![32, 32],
+        activation: "elu".into(),
+        init_log_std: -0.5,
+    };
+    let mut env = Countdown { t: vec![0; 40] };
+    let mut ppo = Ppo::new(arch, s.clone(), 3);
+    ppo.actor_frozen = true;
+    for _ in 0..iters {
+        ppo.iterate(&mut env).unwrap();
+    }
+    let obs: Vec<f32> = (0..COUNTDOWN)
+        .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])
+        .collect();
+    let v = ppo.state_values(&obs);
+    (0..COUNTDOWN)
+        .map(|t| {
+            let truth = Countdown::value(t, s.gamma);
+            (v[t] as f64 - truth).abs() / truth.abs()
+        })
+        .sum::<f64>()
+        / COUNTDOWN as f64
+}
+
+#[test]
+fn value_normalization_lets_the_critic_fit_returns_in_the_hundreds() {
+    let _burn = super::common::burn_serial();
+    // With raw returns the 0.2 value clip lets the critic move 0.2 per iteration: after 40
+    // iterations it is still far from values of −50 … −910 (the grasp teacher's drift). With
+    // standardised returns it fits them.
+    let normalised = countdown_value_error(true, 40);
+    let raw = countdown_value_error(false, 40);
+    assert!(normalised < 0.1, "normalised critic error {normalised}");
+    assert!(
+        raw > 0.5,
+        "raw critic error {raw}: the clip no longer binds?"
+    );
+}
+
+#[test]
+fn the_anchor_term_holds_the_actor_near_a_reference_controller() {
+    let _burn = super::common::burn_serial();
+    // The countdown's reward does not depend on the action, so the surrogate carries no signal:
+    // with an anchor the actor's mean goes to the anchor's action, without one it stays near its
+    // initial zero.
+    let arch = PolicyArch {
+        obs_dim: 2,
+        act_dim: 1,
+        hidden: vec![32, 32],
+        activation: "elu".into(),
+        init_log_std: -0.5,
+    };
+    let anchor = |obs: &[f32]| vec![0.5f32; obs.len() / 2];
+    let obs: Vec<f32> = (0..COUNTDOWN)
+        .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])
+        .collect();
+    let mut gaps = vec![];
+    for coef in [10.0, 0.0] {
+        let mut ppo = Ppo::new(arch.clone(), settings(), 5);
+        ppo.anchor_coef = coef;
+        let mut env = Countdown { t: vec![0; 40] };
+        for _ in 0..30 {
+            ppo.iterate_anchored(&mut env, Some(&anchor)).unwrap();
+        }
+        let mean = Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 2);
+        gaps.push(mean.iter().map(|m| (m - 0.5).abs()).fold(0.0f32, f32::max));
+    }
+    // An anchor that returns the wrong number of actions is an error, not a silent zero.
+    let mut ppo = Ppo::new(arch, settings(), 5);
+    ppo.anchor_coef = 1.0;
+    let short = |_: &[f32]| vec![0.0f32; 3];
+    let mut env = Countdown { t: vec![0; 40] };
+    assert!(ppo.iterate_anchored(&mut env, Some(&short)).is_err());
+    assert!(
+        gaps[0] < 0.1,
+        "anchored actor is {} from the anchor",
+        gaps[0]
+    );
+    assert!(
+        gaps[1] > 0.3,
+        "unanchored actor moved to the anchor anyway: {}",
+        gaps[1]
+    );
+}

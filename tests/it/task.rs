@@ -288,6 +288,54 @@ fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
 }
 
 #[test]
+fn slow_train_grasp_without_resets_starts_from_the_reposition_teachers_terminal_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_config(dir.path());
+    let out = dir.path().join("grasp");
+    let o = calm()
+        .args(["train-teacher", "--stage", "grasp", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--prev-teacher",
+            "models/teacher-reposition",
+            "--handoff-episodes",
+            "6",
+            "--iterations",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("models/teacher-reposition"),
+        "says which teacher: {err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["resets_from"], "models/teacher-reposition");
+    let h = Handoff::load(&out.join("resets.json"), Stage::Grasp).unwrap();
+    assert!(
+        !h.states.is_empty() && h.states.len() <= 6,
+        "{}",
+        h.states.len()
+    );
+    // Zero handoff episodes is a usage error, before anything runs.
+    let o = calm()
+        .args(["train-teacher", "--stage", "lift", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.path().join("lift"))
+        .args(["--handoff-episodes", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--handoff-episodes"));
+}
+
+#[test]
 fn slow_train_teacher_checkpoints_and_resumes_where_it_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let config = tiny_config(dir.path());
