@@ -852,9 +852,9 @@ pub struct TeacherSection {
     pub freeze_normalizer: bool,
     /// Weight of the scripted-controller anchor during PPO: the actor's loss adds this × the
     /// mean squared distance of its mean action from the stage's scripted action on the
-    /// states it visits (0 = plain PPO; absent in older configs). Without it the fine-tuned
-    /// mean drifted where exploration noise made up for it: the grasp teacher's stochastic
-    /// success stayed ~1.0 while its deterministic success fell to 0.
+    /// states it visits (0 = plain PPO; absent in older configs). Without it a fine-tuned
+    /// lift teacher random-walked from 0.98 to 0.00 deterministic success in 50 iterations (the
+    /// policy gradient of ~10 long episodes per iteration is mostly noise).
     #[serde(default)]
     pub anchor_coef: f64,
     /// Every this many iterations the deterministic policy is scored on `select_episodes`

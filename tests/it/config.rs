@@ -145,3 +145,50 @@ fn the_mapper_epoch_cap_grows_the_stride_with_the_data() {
     let paper = calm::config::Config::profile("paper").unwrap().mapper;
     assert_eq!(paper.train_stride_for(big), paper.train_stride);
 }
+
+#[test]
+fn both_paper_boxes_with_their_own_grasp_regions_and_bad_box_lists_are_errors() {
+    let c = Config::profile("quick").unwrap();
+    let fams = c.task.box_families();
+    let names: Vec<&str> = fams.iter().map(|f| f.name.as_str()).collect();
+    assert_eq!(names, ["large", "small"]);
+    // The large box's region is the task origin; the small one keeps the large box's near face
+    // and base-side edge, so it sits (0.31 − 0.155)/2 nearer the base.
+    let large = c.task.region_centre(&[0.185, 0.31, 0.26]);
+    let small = c.task.region_centre(&[0.185, 0.155, 0.26]);
+    assert!(
+        large[0].abs() < 1e-12 && large[1].abs() < 1e-12,
+        "{large:?}"
+    );
+    assert!(
+        small[0].abs() < 1e-12 && (small[1] - 0.0775).abs() < 1e-12,
+        "{small:?}"
+    );
+    assert_eq!(c.task.family_of(&[0.18, 0.30, 0.25]), 0);
+    assert_eq!(c.task.family_of(&[0.19, 0.16, 0.26]), 1);
+    // An older single-box config: one family, one region centre for every box.
+    let mut old = c.task.clone();
+    old.boxes.clear();
+    old.box_size = Some([[0.175, 0.195], [0.29, 0.33], [0.24, 0.27]]);
+    old.region_reference = None;
+    assert_eq!(old.box_families().len(), 1);
+    assert_eq!(old.region_centre(&[0.185, 0.155, 0.26]), [0.0, 0.0]);
+    let text = quick_with(
+        "region_reference = [0.185, 0.31]",
+        "region_reference = [0.185, 0.31]\nbox_size = [[0.1, 0.2], [0.1, 0.2], [0.1, 0.2]]",
+    );
+    let e = Config::from_toml(&text, "both.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("task.box_size"), "{e}");
+    let text = quick_with("name = \"small\"", "name = \"large\"");
+    let e = Config::from_toml(&text, "twice.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("task.boxes") && e.contains("large"), "{e}");
+    let text = quick_with("weight = 1.0", "weight = -1.0");
+    let e = Config::from_toml(&text, "weight.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("task.boxes[0].weight"), "{e}");
+}

@@ -292,18 +292,23 @@ impl VecEnv for Countdown {
     }
 }
 
-/// Mean relative error of the critic against the true values of the countdown after `iters`
-/// critic-only iterations.
-fn countdown_value_error(value_normalization: bool, iters: usize) -> f64 {
-    let mut s = settings();
-    s.value_normalization = value_normalization;
-    let arch = PolicyArch {
+/// A small actor-critic for the countdown.
+fn countdown_arch() -> PolicyArch {
+    PolicyArch {
         obs_dim: 2,
         act_dim: 1,
         hidden: vec![32, 32],
         activation: "elu".into(),
         init_log_std: -0.5,
-    };
+    }
+}
+
+/// Mean relative error of the critic against the true values of the countdown after `iters`
+/// critic-only iterations.
+fn countdown_value_error(value_normalization: bool, iters: usize) -> f64 {
+    let mut s = settings();
+    s.value_normalization = value_normalization;
+    let arch = countdown_arch();
     let mut env = Countdown { t: vec![0; 40] };
     let mut ppo = Ppo::new(arch, s.clone(), 3);
     ppo.actor_frozen = true;
@@ -344,13 +349,7 @@ fn the_anchor_term_holds_the_actor_near_a_reference_controller() {
     // The countdown's reward does not depend on the action, so the surrogate carries no signal:
     // with an anchor the actor's mean goes to the anchor's action, without one it stays near its
     // initial zero.
-    let arch = PolicyArch {
-        obs_dim: 2,
-        act_dim: 1,
-        hidden: vec![32, 32],
-        activation: "elu".into(),
-        init_log_std: -0.5,
-    };
+    let arch = countdown_arch();
     let anchor = |obs: &[f32]| vec![0.5f32; obs.len() / 2];
     let obs: Vec<f32> = (0..COUNTDOWN)
         .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])

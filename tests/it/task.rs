@@ -234,6 +234,8 @@ fn tiny_config(dir: &std::path::Path) -> std::path::PathBuf {
 
 #[test]
 fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("map.png");
     let out = calm()
         .args([
             "eval-teacher",
@@ -246,9 +248,13 @@ fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
             "--envs",
             "3",
             "--json",
+            "--map",
         ])
+        .arg(&map)
         .output()
         .unwrap();
+    let png = std::fs::read(&map).expect("the success map is written");
+    assert_eq!(&png[..4], b"\x89PNG");
     assert!(
         out.status.success(),
         "{}",
@@ -266,6 +272,17 @@ fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
         .sum();
     assert_eq!(s + fails, 6);
     assert!((v["success_rate"].as_f64().unwrap() - s as f64 / 6.0).abs() < 1e-12);
+    // The per-box counts add up to the totals.
+    let per_box = v["per_box"].as_object().unwrap();
+    let eps: u64 = per_box
+        .values()
+        .map(|b| b["episodes"].as_u64().unwrap())
+        .sum();
+    let ok: u64 = per_box
+        .values()
+        .map(|b| b["successes"].as_u64().unwrap())
+        .sum();
+    assert_eq!((eps, ok), (6, s), "{v}");
     let out = calm()
         .args([
             "eval-teacher",
@@ -499,4 +516,33 @@ fn slow_killed_teacher_training_resumes_from_its_last_checkpoint() {
         (1..=target).collect::<Vec<_>>(),
         "one log line per iteration, none lost or doubled"
     );
+}
+
+#[test]
+fn reposition_starts_draw_both_boxes_each_beyond_its_own_grasp_region() {
+    let c = calm::task::task_config(&cfg());
+    let t = &c.task;
+    let env = StageEnv::new(&c, Stage::Reposition, 40, 5, 1, vec![]).unwrap();
+    let mut seen = [0usize; 2];
+    for s in env.states() {
+        let f = t.family_of(&s.box_size);
+        seen[f] += 1;
+        let fam = &t.box_families()[f];
+        for k in 0..3 {
+            let [lo, hi] = fam.size[k];
+            assert!((lo..=hi).contains(&s.box_size[k]), "{:?} {k}", s.box_size);
+        }
+        // ε is relative to the box's own region: the start offsets, up to settling on the table.
+        assert!(
+            s.eps_xy[0] > t.start_dx[0] - 0.005 && s.eps_xy[0] < t.start_dx[1] + 0.005,
+            "{:?}",
+            s.eps_xy
+        );
+        assert!(
+            s.eps_xy[1] > t.start_dy[0] - 0.005 && s.eps_xy[1] < t.start_dy[1] + 0.005,
+            "{:?}",
+            s.eps_xy
+        );
+    }
+    assert!(seen[0] >= 8 && seen[1] >= 8, "families drawn {seen:?}");
 }
