@@ -263,7 +263,15 @@ fn trim_log(path: &Path, upto: usize) -> Result<(), TaskError> {
 }
 
 /// The learning curve PNG from the metrics log.
-pub fn plot_curve(log: &Path, png: &Path, stage: Stage) -> Result<(), TaskError> {
+/// The learning curve of a teacher run: return, stochastic training success with the
+/// deterministic selection scores (`deterministic`: iteration, success) over it, KL, learning
+/// rate and entropy per iteration.
+pub fn plot_curve(
+    log: &Path,
+    png: &Path,
+    stage: Stage,
+    deterministic: &[(usize, f64)],
+) -> Result<(), TaskError> {
     let text = std::fs::read_to_string(log).map_err(|e| TaskError::io(log, e))?;
     let rows: Vec<serde_json::Value> = text
         .lines()
@@ -287,32 +295,45 @@ pub fn plot_curve(log: &Path, png: &Path, stage: Stage) -> Result<(), TaskError>
             })
             .collect::<Vec<f64>>()
     };
-    let panels = vec![
+    let line = |v: Vec<f64>| -> Vec<(f64, f64)> { t.iter().copied().zip(v).collect() };
+    let det: Vec<(f64, f64)> = deterministic.iter().map(|&(i, s)| (i as f64, s)).collect();
+    let panels: Vec<crate::report::XyPanel> = vec![
         (
             "mean return".to_string(),
-            vec![("return".to_string(), col(&|r| num(r, "mean_return")))],
+            vec![("return".to_string(), line(col(&|r| num(r, "mean_return"))))],
         ),
         (
-            "stage success rate (stochastic policy)".to_string(),
-            vec![("success".to_string(), col(&|r| num(r, "success_rate")))],
+            "stage success: noisy policy (training) and mean policy (selection)".to_string(),
+            vec![
+                (
+                    "training".to_string(),
+                    line(col(&|r| num(r, "success_rate"))),
+                ),
+                ("deterministic".to_string(), det),
+            ],
         ),
         (
             "KL".to_string(),
-            vec![("kl".to_string(), col(&|r| num(r, "kl")))],
+            vec![("kl".to_string(), line(col(&|r| num(r, "kl"))))],
         ),
         (
             "learning rate x 1000, entropy / 10".to_string(),
             vec![
-                ("lr x 1000".to_string(), col(&|r| num(r, "lr") * 1000.0)),
-                ("entropy/10".to_string(), col(&|r| num(r, "entropy") / 10.0)),
+                (
+                    "lr x 1000".to_string(),
+                    line(col(&|r| num(r, "lr") * 1000.0)),
+                ),
+                (
+                    "entropy/10".to_string(),
+                    line(col(&|r| num(r, "entropy") / 10.0)),
+                ),
             ],
         ),
     ];
-    crate::report::line_panels_x(
+    crate::report::xy_panels(
         png,
         &format!("{stage:?} teacher: PPO after the warm start"),
         "PPO iteration",
-        &t,
         &panels,
         "",
     )
@@ -347,6 +368,7 @@ pub fn train_teacher(
         &files.metrics,
         &job.out.join("learning_curve.png"),
         job.stage,
+        &sel.history,
     )?;
     let train_wall_s = t0.elapsed().as_secs_f64();
     let eval = if finished {
