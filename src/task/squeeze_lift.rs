@@ -25,8 +25,7 @@ pub const PAST_CONTACT: f64 = 0.10;
 pub const LIFT: f64 = 0.85;
 
 /// The two boxes of the paper's hardware trials.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PaperBox {
     /// 31 × 26 × 18.5 cm.
     Large,
@@ -34,16 +33,14 @@ pub enum PaperBox {
     Small,
 }
 
-/// Where a box stands for the squeeze and how far wrist 1 closes on it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// Where a box stands for the squeeze.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Layout {
     pub paper_box: PaperBox,
     /// Box edges (m): x (the squeeze axis, away from the robot), y, z (height).
     pub size: [f64; 3],
     /// Box centre on the table (m, world).
     pub xy: [f64; 2],
-    /// Extra wrist-1 closing (rad) beyond the large box's contact angle, for a thinner box.
-    pub extra_close: f64,
 }
 
 impl Layout {
@@ -54,7 +51,6 @@ impl Layout {
                 paper_box: b,
                 size: [0.185, 0.31, 0.26],
                 xy: [0.58, -0.23],
-                extra_close: 0.0,
             },
             // Standing on end, 0.26 m tall like the large box, its 0.185 m side along x like the
             // large box's (wrist 3 meets it at the same place), its 0.155 m side along y with the
@@ -64,7 +60,6 @@ impl Layout {
                 paper_box: b,
                 size: [0.185, 0.155, 0.26],
                 xy: [0.58, -0.1525],
-                extra_close: 0.0,
             },
         }
     }
@@ -74,10 +69,9 @@ impl Layout {
     pub fn target_at(&self, t: f64) -> Joints {
         let mut q = GRASP_Q;
         q[3] += OPEN;
-        let close = OPEN + PAST_CONTACT + self.extra_close;
         if t > 1.0 {
             let f = ((t - 1.0) / 1.5).min(1.0);
-            q[3] = GRASP_Q[3] + OPEN - f * close;
+            q[3] = GRASP_Q[3] + OPEN - f * (OPEN + PAST_CONTACT);
         }
         if t > 3.0 {
             let f = ((t - 3.0) / 3.0).min(1.0);
