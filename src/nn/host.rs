@@ -403,8 +403,23 @@ pub fn gru_layer<const TC: usize, const RB: usize>(
     h: &mut [f32],
     out: &mut [f32],
 ) {
-    let hd = hh.d_in;
     ih.forward::<TC, RB>(&input[..t * ih.d_in], t, proj);
+    gru_recur::<TC, RB>(hh, proj, t, hproj, h, out);
+}
+
+/// The recurrence of one GRU layer over `t` steps whose input projections (`x·W_ih + b_ih`,
+/// [t, 3·hidden], oldest first) are already in `proj`: `out` [t, hidden] from a zero state.
+/// Scratch as in [`gru_layer`].
+#[inline(always)]
+pub fn gru_recur<const TC: usize, const RB: usize>(
+    hh: &Dense,
+    proj: &[f32],
+    t: usize,
+    hproj: &mut [f32],
+    h: &mut [f32],
+    out: &mut [f32],
+) {
+    let hd = hh.d_in;
     h[..hd].fill(0.0);
     for step in 0..t {
         hh.forward::<TC, RB>(&h[..hd], 1, hproj);

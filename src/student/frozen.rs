@@ -1,12 +1,15 @@
 //! The student without burn, for the deploy loop and `calm bench student`: the weights copied
 //! out once into flat buffers, o^D normalised with the student's statistics, and the forward of
 //! one K-step history over scratch sized once — no allocation per step, the calling thread
-//! only. The maths is [`StudentNet::forward`]'s (ELU encoder and heads, PyTorch-order GRU,
+//! only. Consecutive deploy steps share all but one history row: the first GRU layer's input
+//! projections (encoder and `W_ih`, per row) are kept for the rows seen last step and only the
+//! new row's are computed; the recurrences run over the whole window from a zero state, as in
+//! training. The maths is [`StudentNet::forward`]'s (ELU encoder and heads, PyTorch-order GRU,
 //! tanh actions); a test checks the two agree.
 
 use super::model::StudentNet;
 use super::train::StudentSpec;
-use crate::nn::host::{elu, gru_layer, has_avx2, has_avx512, tanh, Dense, Isa};
+use crate::nn::host::{elu, gru_layer, gru_recur, has_avx2, has_avx512, tanh, Dense, Isa};
 use crate::task::{ObsHistory, OBS_D};
 
 /// One frozen student for histories of `history` steps.
@@ -27,6 +30,13 @@ pub struct FrozenStudent {
 
 #[derive(Debug, Clone, Default)]
 struct Scratch {
+    /// This step's raw history rows, oldest first [t, OBS_D].
+    raw: Vec<f32>,
+    /// The rows `first_proj` was computed from, and whether it is valid.
+    cached_raw: Vec<f32>,
+    cached: bool,
+    /// The first GRU layer's input projections of `cached_raw`'s rows [t, 3·hidden].
+    first_proj: Vec<f32>,
     x: Vec<f32>,
     a: Vec<f32>,
     b: Vec<f32>,
@@ -81,7 +91,12 @@ impl FrozenStudent {
             .chain([hidden, 6])
             .max()
             .unwrap_or(hidden);
+        let first_width = ih.first().map(|l| l.d_out).unwrap_or(0);
         let s = Scratch {
+            raw: vec![0.0; t * OBS_D],
+            cached_raw: vec![0.0; t * OBS_D],
+            cached: false,
+            first_proj: vec![0.0; t * first_width],
             x: vec![0.0; t * OBS_D],
             a: vec![0.0; t * widest_seq],
             b: vec![0.0; t * widest_seq],
@@ -115,15 +130,30 @@ impl FrozenStudent {
     pub fn step(&mut self, hist: &ObsHistory) -> StudentStep {
         let t = self.history;
         for (i, row) in hist.oldest_first().enumerate().take(t) {
-            for c in 0..OBS_D {
-                self.s.x[i * OBS_D + c] = ((row[c] as f64 - self.mean[c]) * self.inv_std[c]) as f32;
-            }
+            self.s.raw[i * OBS_D..(i + 1) * OBS_D].copy_from_slice(row);
         }
-        self.forward_normalised()
+        self.forward_raw()
     }
 
-    /// The forward of the normalised history in `s.x`, on the instruction set [`isa`] picks.
-    fn forward_normalised(&mut self) -> StudentStep {
+    /// How many of the newest rows of `s.raw` need their first-layer projections computed:
+    /// 1 when the history moved on by one row since the last step (the rows compared bit for
+    /// bit), else all of them.
+    fn new_rows(&self) -> usize {
+        let (t, s) = (self.history, &self.s);
+        let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        if !self.ih.is_empty()
+            && s.cached
+            && t > 1
+            && same(&s.raw[..(t - 1) * OBS_D], &s.cached_raw[OBS_D..])
+        {
+            1
+        } else {
+            t
+        }
+    }
+
+    /// The forward of the raw history in `s.raw`, on the instruction set [`isa`] picks.
+    fn forward_raw(&mut self) -> StudentStep {
         match crate::nn::host::isa() {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the CPU has AVX-512F/VL, AVX2 and FMA (checked by the guard).
@@ -158,24 +188,46 @@ impl FrozenStudent {
     #[inline(always)]
     fn forward_impl<const TC: usize, const RB: usize>(&mut self) -> StudentStep {
         let t = self.history;
+        let fresh = self.new_rows();
         let s = &mut self.s;
-        // Encoder on every step at once: a = ELU(x·W + b), [t, encoder].
-        self.encoder.forward::<TC, RB>(&s.x, t, &mut s.a);
-        for v in &mut s.a[..t * self.encoder.d_out] {
+        // The rows whose first-layer projections are new: normalised, encoded (ELU) and
+        // projected by the first layer's W_ih; the kept rows' projections move up one.
+        let from = t - fresh;
+        if fresh < t {
+            let w3 = s.first_proj.len() / t;
+            s.first_proj.copy_within(w3.., 0);
+        }
+        for i in 0..fresh {
+            for c in 0..OBS_D {
+                let r = s.raw[(from + i) * OBS_D + c];
+                s.x[i * OBS_D + c] = ((r as f64 - self.mean[c]) * self.inv_std[c]) as f32;
+            }
+        }
+        s.cached_raw.copy_from_slice(&s.raw);
+        s.cached = true;
+        self.encoder.forward::<TC, RB>(&s.x, fresh, &mut s.a);
+        for v in &mut s.a[..fresh * self.encoder.d_out] {
             *v = elu(*v);
         }
         let mut width = self.encoder.d_out;
-        for (wi, wh) in self.ih.iter().zip(&self.hh) {
-            gru_layer::<TC, RB>(
-                wi,
-                wh,
-                &s.a,
-                t,
-                &mut s.proj,
-                &mut s.hproj,
-                &mut s.h,
-                &mut s.b,
-            );
+        let layers = self.ih.iter().zip(&self.hh);
+        for (k, (wi, wh)) in layers.enumerate() {
+            if k == 0 {
+                let w3 = wi.d_out;
+                wi.forward::<TC, RB>(&s.a, fresh, &mut s.first_proj[from * w3..]);
+                gru_recur::<TC, RB>(wh, &s.first_proj, t, &mut s.hproj, &mut s.h, &mut s.b);
+            } else {
+                gru_layer::<TC, RB>(
+                    wi,
+                    wh,
+                    &s.a,
+                    t,
+                    &mut s.proj,
+                    &mut s.hproj,
+                    &mut s.h,
+                    &mut s.b,
+                );
+            }
             std::mem::swap(&mut s.a, &mut s.b);
             width = wh.d_in;
         }

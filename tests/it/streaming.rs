@@ -289,5 +289,29 @@ fn the_frozen_student_matches_burn_and_allocates_nothing_per_step() {
             }
         });
         assert_eq!(n, 0, "{n} allocations in 16 frozen student steps");
+        // The kept first-layer projections give what a fresh student computes from the whole
+        // window: on steps that move the history on by one row, after an episode reset, and
+        // when a row repeats.
+        for k in 0..40 {
+            match k {
+                10 | 25 => hist.reset(),
+                _ => {}
+            }
+            hist.push(if k % 7 == 3 { row(200) } else { row(300 + k) });
+            let got = frozen.step(&hist);
+            let want = net.to_frozen(&spec).step(&hist);
+            for j in 0..6 {
+                assert!(
+                    (got.action[j] - want.action[j]).abs() < 1e-6,
+                    "step {k}: {got:?} vs {want:?}"
+                );
+            }
+            for j in 0..3 {
+                assert!(
+                    (got.stage_logits[j] - want.stage_logits[j]).abs() < 1e-5,
+                    "step {k}: {got:?} vs {want:?}"
+                );
+            }
+        }
     }
 }
