@@ -681,6 +681,11 @@ pub struct TaskSection {
     /// The arm's start: the squeeze pose with wrist 1 opened by this much (rad), shoulder pan offset (rad).
     pub start_open: [f64; 2],
     pub start_pan: [f64; 2],
+    /// The arm's start from a fixed home pose instead (issue 17): joint positions (rad) and a
+    /// uniform per-joint noise (± rad); the reposition stage then begins with the free-space
+    /// approach to the squeeze pose. Absent (both profiles today): the squeeze-pose start above.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_home: Option<HomeStart>,
     /// Reposition success: |ε_x|, |ε_y| (m), yaw error mod 90° (rad), box speed (m/s), for settle_steps.
     pub region_tol_xy: [f64; 2],
     pub yaw_tol: f64,
@@ -707,6 +712,18 @@ pub fn region_centre(reference: Option<[f64; 2]>, size: &[f64; 3]) -> [f64; 2] {
         Some([rx, ry]) => [0.5 * (size[0] - rx), 0.5 * (ry - size[1])],
         None => [0.0, 0.0],
     }
+}
+
+/// A reposition start with the arm at home (`[task.start_home]`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HomeStart {
+    /// The home pose (rad). The shoulder lift and wrist 1 are written on the branch of the
+    /// squeeze pose (e.g. 3π/2 for "upper arm up"), so that the approach never swings the upper
+    /// arm down through the table.
+    pub q: [f64; 6],
+    /// Uniform noise per joint (± rad, ≥ 0).
+    pub noise: f64,
 }
 
 /// One box family of the task (`[[task.boxes]]`).
@@ -793,6 +810,12 @@ impl TaskSection {
             ("task.start_pan", &self.start_pan),
         ] {
             check::range(k, r)?;
+        }
+        if let Some(h) = &self.start_home {
+            check::finite("task.start_home.q", &h.q)?;
+            if !(h.noise >= 0.0 && h.noise <= 0.5) {
+                return check::err("task.start_home.noise", "must be within [0, 0.5] rad");
+            }
         }
         check::positive("task.region_tol_xy", &self.region_tol_xy)?;
         check::positive(

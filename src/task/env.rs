@@ -71,6 +71,9 @@ pub fn reposition_start(cfg: &Config, seed: u64) -> (EpisodeParams, Joints) {
     let mut q = SQUEEZE_Q;
     q[3] += u(t.start_open);
     q[0] += u(t.start_pan);
+    if let Some(h) = &t.start_home {
+        q = std::array::from_fn(|j| h.q[j] + u([-h.noise, h.noise]));
+    }
     (p, q)
 }
 

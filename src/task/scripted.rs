@@ -3,7 +3,8 @@
 //! simulator and are the behaviour-cloning source that warm-starts the PPO actors; the teachers
 //! the pipeline uses are the trained networks.
 //!
-//! Reposition closes wrist 1 so that wrist 3 sweeps the box's far face toward the robot until the
+//! Reposition first brings the arm from wherever it starts (home) to the squeeze posture with
+//! wrist 1 open (every joint but wrist 1 within [`APPROACH_TOL`] of it), then closes wrist 1 so that wrist 3 sweeps the box's far face toward the robot until the
 //! box is inside the grasp region (or rests against the upper arm's elbow housing), then backs
 //! off a centimetre; grasp keeps closing until wrist 3 presses
 //! with the grasp force; lift swings the shoulder once the grasp is confirmed and stops above h*.
@@ -23,6 +24,12 @@ const F_W: usize = 42;
 const F_U: usize = 45;
 const XI: usize = 51;
 
+/// The approach phase of reposition lasts while a joint other than wrist 1 is farther than this
+/// from the squeeze posture (rad); wrist 1 meanwhile heads for the squeeze posture opened by
+/// [`APPROACH_OPEN`], so that wrist 3 comes down behind the box's far face.
+pub const APPROACH_TOL: f64 = 0.2;
+pub const APPROACH_OPEN: f64 = 1.2;
+
 fn norm3(o: &[f32], at: usize) -> f64 {
     (o[at] as f64)
         .hypot(o[at + 1] as f64)
@@ -38,6 +45,14 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
     let fw = norm3(o, F_W) * FORCE_SCALE;
     let fu = norm3(o, F_U) * FORCE_SCALE;
     match stage {
+        Stage::Reposition
+            if (0..6)
+                .filter(|&i| i != 3)
+                .any(|i| (SQUEEZE_Q[i] - q(i)).abs() > APPROACH_TOL) =>
+        {
+            let open = SQUEEZE_Q[3] + APPROACH_OPEN;
+            a[3] = ((0.3 * (open - q(3)) / scale).clamp(-0.3, 0.3)) as f32;
+        }
         Stage::Reposition => {
             let sx = o[SIZE] as f64 * SIZE_SCALE;
             let ex = o[EPS] as f64 * TARGET_SCALE;

@@ -546,3 +546,52 @@ fn reposition_starts_draw_both_boxes_each_beyond_its_own_grasp_region() {
     }
     assert!(seen[0] >= 8 && seen[1] >= 8, "families drawn {seen:?}");
 }
+
+/// `[task.start_home]`: the arm starts at the home pose within its noise, and the scripted
+/// reposition brings it from there (upper arm up, on the squeeze pose's branch) to the squeeze
+/// posture and pushes the box into its region, both boxes.
+#[test]
+fn slow_reposition_from_home_approaches_then_pushes_the_box_into_its_region() {
+    let text = include_str!("../../configs/quick.toml")
+        .replace("max_steps = [150, 120, 330]", "max_steps = [400, 120, 330]");
+    let with_home = |noise: &str| {
+        format!("{text}\n[task.start_home]\nq = [0.0, 4.71238898, 0.0, 4.71238898, 1.5708, 0.0]\nnoise = {noise}\n")
+    };
+    let c = Config::from_toml(&with_home("0.05"), "home.toml").unwrap();
+    let home = c.task.start_home.unwrap().q;
+    assert_eq!(c.task.max_steps[0], 400);
+    // A negative noise is rejected, naming the key.
+    let bad = Config::from_toml(&with_home("-0.1"), "home.toml").unwrap_err();
+    assert!(bad.to_string().contains("task.start_home.noise"), "{bad}");
+    let tc = calm::task::task_config(&c);
+    let env = StageEnv::new(&tc, Stage::Reposition, 8, 11, 1, vec![]).unwrap();
+    for s in env.states() {
+        for j in 0..6 {
+            assert!(
+                (s.q[j] - home[j]).abs() <= 0.05 + 0.02,
+                "joint {j}: {} vs {}",
+                s.q[j],
+                home[j]
+            );
+        }
+    }
+    let mut p = ScriptedTeacher {
+        stage: Stage::Reposition,
+        cfg: c.clone(),
+    };
+    let job = calm::task::EvalJob {
+        cfg: &c,
+        stage: Stage::Reposition,
+        episodes: 16,
+        num_envs: 8,
+        seed: 5,
+        threads: 0,
+        resets: vec![],
+        keep_terminal: false,
+    };
+    let (r, _) = evaluate(job, &mut p, |_| {}).unwrap();
+    assert!(r.successes >= 14, "{r:?}");
+    assert_eq!(r.robot_table_contact_episodes, 0, "{r:?}");
+    // The approach takes time: more steps than the squeeze-pose start's sweep (≈ 50).
+    assert!(r.mean_episode_steps > 100.0, "{r:?}");
+}
