@@ -23,7 +23,7 @@ pub enum SimCmd {
 pub enum BoxArg {
     /// 31 × 26 × 18.5 cm, standing 0.26 m tall, squeezed across 0.185 m.
     Large,
-    /// 26 × 18.5 × 15.5 cm, standing on end 0.26 m tall, squeezed across 0.155 m.
+    /// 26 × 18.5 × 15.5 cm, standing on end 0.26 m tall, squeezed across its 0.185 m side (0.155 m wide).
     Small,
 }
 

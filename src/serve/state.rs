@@ -41,6 +41,8 @@ struct Program {
     stale: u32,
     /// Controller time of the last watchdog change.
     changed_at: f64,
+    /// Wall-clock time of the cycle that saw the last watchdog change.
+    changed_wall: std::time::Instant,
 }
 
 /// A program stop: when (controller time), why, and when the watchdog last changed.
@@ -118,7 +120,6 @@ impl TwinController {
         let (p, q0) = reposition_start(&cfg, seed);
         let box_size = p.box_size;
         let twin = Twin::in_scene(&cfg, effects.clone(), p, &q0)?;
-        // A UR stops when a servo target asks for more than its joint speed limits allow.
         // A UR stops when a servo target asks for more than its joint speed limits allow; judged
         // over a few cycles, so a client whose writes bunch up (network jitter) is not stopped.
         let max_step = std::array::from_fn(|j| {
@@ -236,6 +237,7 @@ impl TwinController {
             last_watchdog: w,
             stale: 0,
             changed_at,
+            changed_wall: std::time::Instant::now(),
         });
     }
 
@@ -267,10 +269,16 @@ impl TwinController {
                 pr.last_watchdog = w;
                 pr.stale = 0;
                 pr.changed_at = g.time;
+                pr.changed_wall = std::time::Instant::now();
             } else {
                 pr.stale += 1;
             }
-            let stale = pr.stale >= pr.p.watchdog_cycles;
+            // A real controller's clock is the wall clock; this one catches up in bursts after
+            // the machine held it back, and cycles run back to back give the client no time to
+            // answer. The watchdog trips when both the controller cycles and the wall-clock
+            // time since the last change reach its period.
+            let period = std::time::Duration::from_secs_f64(pr.p.watchdog_cycles as f64 * CYCLE);
+            let stale = pr.stale >= pr.p.watchdog_cycles && pr.changed_wall.elapsed() >= period;
             let base = pr.p.target_register;
             let want: Joints = std::array::from_fn(|j| doubles[base + j]);
             if stale {
@@ -483,5 +491,42 @@ impl Controller for TwinController {
             }
             _ => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Cycles run back to back (the twin catching up with the wall clock) do not trip the
+    /// watchdog on their own; a client silent for the watchdog's wall-clock period does.
+    #[test]
+    fn the_watchdog_needs_its_cycles_and_its_wall_clock_period() {
+        let cfg = Config::profile("quick").unwrap();
+        let log: Log = std::sync::Arc::new(|_| {});
+        let c = TwinController::new(&cfg, Effects::none(), 0, log).unwrap();
+        let (q, _) = c.joint_state();
+        let p = ServoProgram::default();
+        for (j, v) in q.iter().enumerate() {
+            c.input(
+                &format!("input_double_register_{}", p.target_register + j),
+                Value::Double(*v),
+            );
+        }
+        c.run_program(p.clone());
+        assert!(c.program_running());
+        let t0 = std::time::Instant::now();
+        for _ in 0..3 * p.watchdog_cycles {
+            c.tick();
+        }
+        // These cycles took far less than 50 ms of wall-clock time on any machine this runs
+        // on; when they did not, the watchdog may rightly have tripped.
+        if t0.elapsed() < std::time::Duration::from_millis(40) {
+            assert!(c.program_running(), "{:?}", c.halts());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(60));
+        c.tick();
+        assert!(!c.program_running());
+        assert!(c.halts()[0].reason.contains("watchdog"), "{:?}", c.halts());
     }
 }
