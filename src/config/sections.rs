@@ -686,6 +686,17 @@ pub struct TaskSection {
     /// approach to the squeeze pose. Absent (both profiles today): the squeeze-pose start above.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_home: Option<HomeStart>,
+    /// Reposition start: the start layout (box position and yaw, and the squeeze-pose arm's
+    /// shoulder pan) turned about the robot base's z axis by a bearing drawn from this range
+    /// (rad), so that the box stands anywhere along an arc. Absent: not turned.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_bearing: Option<[f64; 2]>,
+    /// Grasp regions that turn with the shoulder pan (rad, a range around 0): the squeeze is the
+    /// same at any pan angle, so a box whose pose is its region's turned about the robot base by
+    /// an angle φ in this range is in a grasp region (ε and the yaw error are measured in the
+    /// region turned by the φ of the box's bearing, clamped to the range). Absent: φ = 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub region_pan: Option<[f64; 2]>,
     /// Reposition success: |ε_x|, |ε_y| (m), yaw error mod 90° (rad), box speed (m/s), for settle_steps.
     pub region_tol_xy: [f64; 2],
     pub yaw_tol: f64,
@@ -815,6 +826,17 @@ impl TaskSection {
             check::finite("task.start_home.q", &h.q)?;
             if !(h.noise >= 0.0 && h.noise <= 0.5) {
                 return check::err("task.start_home.noise", "must be within [0, 0.5] rad");
+            }
+        }
+        for (k, r) in [
+            ("task.start_bearing", &self.start_bearing),
+            ("task.region_pan", &self.region_pan),
+        ] {
+            if let Some(r) = r {
+                check::range(k, r)?;
+                if r[0] < -1.2 || r[1] > 1.2 {
+                    return check::err(k, "must lie within ±1.2 rad");
+                }
             }
         }
         check::positive("task.region_tol_xy", &self.region_tol_xy)?;

@@ -74,6 +74,18 @@ pub fn reposition_start(cfg: &Config, seed: u64) -> (EpisodeParams, Joints) {
     if let Some(h) = &t.start_home {
         q = std::array::from_fn(|j| h.q[j] + u([-h.noise, h.noise]));
     }
+    if let Some(range) = t.start_bearing {
+        // The layout turned about the robot base (the world origin); a squeeze-pose arm turns
+        // with it, an arm at home stays there.
+        let phi = u(range);
+        let (s, c) = phi.sin_cos();
+        let [x, y] = p.box_xy;
+        p.box_xy = [c * x - s * y, s * x + c * y];
+        p.box_yaw += phi;
+        if t.start_home.is_none() {
+            q[0] += phi;
+        }
+    }
     (p, q)
 }
 

@@ -142,7 +142,7 @@ impl Episode {
         // Unsafe states end every stage.
         if s.total_force() > t.max_force {
             out = Some(Outcome::ExcessiveForce);
-        } else if s.target_distance() > 0.25 || s.box_in_task.translation.z < -0.05 {
+        } else if s.region_distance > 0.25 || s.box_in_task.translation.z < -0.05 {
             out = Some(Outcome::BoxLeftRegion);
         } else if s.robot_table {
             out = Some(Outcome::RobotTableContact);

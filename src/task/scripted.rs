@@ -29,6 +29,12 @@ const XI: usize = 51;
 /// [`APPROACH_OPEN`], so that wrist 3 comes down behind the box's far face.
 pub const APPROACH_TOL: f64 = 0.2;
 pub const APPROACH_OPEN: f64 = 1.2;
+/// With grasp regions that turn with the pan (`task.region_pan`), reposition pans toward the
+/// region the box is in (grasp and lift keep their pan): the lateral target error over this radius (m, about the grasp region's
+/// distance from the base) is the pan error; the approach from home holds the other joints
+/// (the arm up, clear of the box) until the lateral error is under [`PAN_TOL`] (m).
+pub const PAN_RADIUS: f64 = 0.6;
+pub const PAN_TOL: f64 = 0.03;
 
 fn norm3(o: &[f32], at: usize) -> f64 {
     (o[at] as f64)
@@ -42,16 +48,30 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
     // Hold a joint at the squeeze posture (the target integrates the error).
     let hold = |i: usize| ((0.3 * (SQUEEZE_Q[i] - q(i)) / scale).clamp(-0.3, 0.3)) as f32;
     let mut a = [hold(0), hold(1), hold(2), 0.0, hold(4), hold(5)];
+    let ey = o[EPS + 1] as f64 * TARGET_SCALE;
+    if let Some([lo, hi]) = t.region_pan {
+        // Reposition pans toward the box's region; grasp and lift keep the pan they start with.
+        a[0] = if stage == Stage::Reposition {
+            let want = (q(0) + ey / PAN_RADIUS).clamp(SQUEEZE_Q[0] + lo, SQUEEZE_Q[0] + hi);
+            ((0.3 * (want - q(0)) / scale).clamp(-0.3, 0.3)) as f32
+        } else {
+            0.0
+        };
+    }
     let fw = norm3(o, F_W) * FORCE_SCALE;
     let fu = norm3(o, F_U) * FORCE_SCALE;
     match stage {
         Stage::Reposition
             if (0..6)
-                .filter(|&i| i != 3)
+                .filter(|&i| i != 3 && !(i == 0 && t.region_pan.is_some()))
                 .any(|i| (SQUEEZE_Q[i] - q(i)).abs() > APPROACH_TOL) =>
         {
             let open = SQUEEZE_Q[3] + APPROACH_OPEN;
             a[3] = ((0.3 * (open - q(3)) / scale).clamp(-0.3, 0.3)) as f32;
+            if t.region_pan.is_some() && ey.abs() > PAN_TOL {
+                // Turn toward the box first, the arm where it is.
+                a[1..].fill(0.0);
+            }
         }
         Stage::Reposition => {
             let sx = o[SIZE] as f64 * SIZE_SCALE;

@@ -27,6 +27,10 @@ pub struct TaskGeometry {
     pub lift_height: f64,
     /// The footprint whose grasp region is centred on T's origin (`task.region_reference`).
     pub region_reference: Option<[f64; 2]>,
+    /// The pan range of grasp regions that turn about the robot base (`task.region_pan`).
+    pub region_pan: Option<[f64; 2]>,
+    /// The robot base (world origin) in T, x and y (m).
+    pub base_xy: [f64; 2],
 }
 
 impl TaskGeometry {
@@ -60,7 +64,52 @@ impl TaskGeometry {
             torque_limit: cfg.sim.torque_limit,
             lift_height: cfg.task.lift_height,
             region_reference: cfg.task.region_reference,
+            region_pan: cfg.task.region_pan,
+            base_xy: {
+                let b = task.inverse() * Point3::origin();
+                [b.x, b.y]
+            },
         }
+    }
+
+    /// The pan (rad, relative to the squeeze pose's) of the grasp region an arm at shoulder pan
+    /// `q0` squeezes in: `q0 − SQUEEZE_Q[0]` clamped to `region_pan`; 0 without `region_pan`.
+    pub fn arm_region_pan(&self, q0: f64) -> f64 {
+        self.region_pan.map_or(0.0, |[lo, hi]| {
+            (q0 - super::episode::SQUEEZE_Q[0]).clamp(lo, hi)
+        })
+    }
+
+    /// The pan (rad) of the grasp region nearest a box centred at `xy` in T: the bearing about
+    /// the robot base that carries the region's `centre` onto the box's, clamped to
+    /// `region_pan`; 0 without `region_pan`.
+    pub fn box_region_pan(&self, centre: &[f64; 2], xy: [f64; 2]) -> f64 {
+        self.region_pan.map_or(0.0, |[lo, hi]| {
+            let b = self.base_xy;
+            let bearing = |v: [f64; 2]| (v[1] - b[1]).atan2(v[0] - b[0]);
+            let d = bearing(xy) - bearing(*centre);
+            let d = d - std::f64::consts::TAU * (d / std::f64::consts::TAU).round();
+            d.clamp(lo, hi)
+        })
+    }
+
+    /// The planar target error and the yaw error (mod 90°) of a box centred at `xy` in T with
+    /// yaw `yaw`, against the grasp region centred at `centre` in T turned about the robot base
+    /// by `pan` (rad), measured in the turned region's axes.
+    pub fn region_errors(
+        &self,
+        centre: &[f64; 2],
+        xy: [f64; 2],
+        yaw: f64,
+        pan: f64,
+    ) -> ([f64; 2], f64) {
+        let b = self.base_xy;
+        let rc = [centre[0] - b[0], centre[1] - b[1]];
+        let rb = [xy[0] - b[0], xy[1] - b[1]];
+        let (s, c) = pan.sin_cos();
+        // The box centre turned back by the pan about the base, relative to the unturned centre.
+        let back = [c * rb[0] + s * rb[1], -s * rb[0] + c * rb[1]];
+        ([back[0] - rc[0], back[1] - rc[1]], wrap_quarter(yaw - pan))
     }
 }
 
@@ -88,10 +137,16 @@ pub struct TaskState {
     pub robot_table: bool,
     /// Lowest box point above the table (m).
     pub clearance: f64,
-    /// Box centre xy in T minus its grasp region's centre (the planar target error).
+    /// Box centre xy in T minus its grasp region's centre (the planar target error), in the
+    /// axes of the region the arm squeezes in at its present shoulder pan (`task.region_pan`;
+    /// without it the one region, T's axes).
     pub eps_xy: [f64; 2],
-    /// Box yaw error modulo 90°, in (−π/4, π/4].
+    /// Box yaw error modulo 90°, in (−π/4, π/4], against the same region.
     pub yaw_err: f64,
+    /// Planar distance (m) of the box centre from the nearest grasp region (the one at the
+    /// box's own bearing, within `task.region_pan`): how far the box is from being graspable
+    /// by any pan.
+    pub region_distance: f64,
     /// Angle between the box's z axis and the table normal (rad).
     pub tilt: f64,
 }
@@ -118,6 +173,9 @@ impl TaskState {
         let t = box_in_task.translation.vector;
         let box_size = w.params().box_size;
         let c = crate::config::region_centre(g.region_reference, &box_size);
+        let (xy, yaw) = ([t.x, t.y], x_box.y.atan2(x_box.x));
+        let (eps_xy, yaw_err) = g.region_errors(&c, xy, yaw, g.arm_region_pan(w.q()[0]));
+        let (near, _) = g.region_errors(&c, xy, yaw, g.box_region_pan(&c, xy));
         TaskState {
             q: *w.q(),
             qd: *w.qd(),
@@ -136,8 +194,9 @@ impl TaskState {
             unintended_contact: k.unintended_box_contact(),
             robot_table: k.robot_table,
             clearance: w.box_clearance(),
-            eps_xy: [t.x - c[0], t.y - c[1]],
-            yaw_err: wrap_quarter(x_box.y.atan2(x_box.x)),
+            eps_xy,
+            yaw_err,
+            region_distance: near[0].hypot(near[1]),
             tilt: z_box.z.clamp(-1.0, 1.0).acos(),
         }
     }

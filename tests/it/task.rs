@@ -595,3 +595,94 @@ fn slow_reposition_from_home_approaches_then_pushes_the_box_into_its_region() {
     // The approach takes time: more steps than the squeeze-pose start's sweep (≈ 50).
     assert!(r.mean_episode_steps > 100.0, "{r:?}");
 }
+
+/// Grasp regions that turn with the shoulder pan (`task.region_pan`): a box standing where its
+/// region would be after turning the layout by φ about the robot base is in the region of an
+/// arm panned by φ, and at the nearest region's distance 0; from an arm at pan 0 the same box is
+/// off by the chord. Without `region_pan` the errors are the plain ones.
+#[test]
+fn grasp_regions_turn_with_the_pan_about_the_robot_base() {
+    let mut c = calm::task::task_config(&cfg());
+    let model = calm::robot::RobotModel::builtin(c.robot.model);
+    let plain = calm::task::TaskGeometry::new(&c, &model);
+    c.task.region_pan = Some([-0.5, 0.5]);
+    let g = calm::task::TaskGeometry::new(&c, &model);
+    let centre = [0.01, -0.02];
+    let b = g.base_xy;
+    for phi in [-0.4, -0.1, 0.0, 0.25, 0.45] {
+        let (s, co) = f64::sin_cos(phi);
+        let r = [centre[0] - b[0], centre[1] - b[1]];
+        let xy = [b[0] + co * r[0] - s * r[1], b[1] + s * r[0] + co * r[1]];
+        let yaw = phi + 0.05;
+        assert!((g.box_region_pan(&centre, xy) - phi).abs() < 1e-9, "{phi}");
+        let (eps, yaw_err) = g.region_errors(&centre, xy, yaw, g.arm_region_pan(phi));
+        assert!(eps[0].abs() < 1e-9 && eps[1].abs() < 1e-9, "{phi}: {eps:?}");
+        assert!((yaw_err - 0.05).abs() < 1e-9, "{phi}: {yaw_err}");
+        // The arm at pan 0 sees the box off by the chord 2·r·sin(φ/2).
+        let (eps0, _) = g.region_errors(&centre, xy, yaw, g.arm_region_pan(0.0));
+        let chord = 2.0 * r[0].hypot(r[1]) * (phi / 2.0).sin().abs();
+        assert!(
+            (eps0[0].hypot(eps0[1]) - chord).abs() < 1e-9,
+            "{phi}: {eps0:?} vs {chord}"
+        );
+        // Without region_pan every pan is 0.
+        assert_eq!(plain.arm_region_pan(phi), 0.0);
+        assert_eq!(plain.box_region_pan(&centre, xy), 0.0);
+    }
+    // Beyond the range the region stops turning.
+    assert!((g.arm_region_pan(0.9) - 0.5).abs() < 1e-12);
+}
+
+/// From home, with the box anywhere along an arc of ±0.4 rad about the base, the scripted
+/// reposition pans toward it, comes down and pushes it into the region its pan squeezes in,
+/// and the scripted grasp takes it from there.
+#[test]
+fn slow_reposition_from_home_pans_to_a_box_anywhere_along_the_arc() {
+    let text = include_str!("../../configs/quick.toml")
+        .replace("max_steps = [150, 120, 330]", "max_steps = [400, 120, 330]")
+        .replace(
+            "start_pan = [-0.03, 0.03]\n",
+            "start_pan = [-0.03, 0.03]\nregion_pan = [-0.5, 0.5]\nstart_bearing = [-0.4, 0.4]\n",
+        );
+    let text = format!(
+        "{text}\n[task.start_home]\nq = [0.0, 4.71238898, 0.0, 4.71238898, 1.5708, 0.0]\nnoise = 0.05\n"
+    );
+    let c = Config::from_toml(&text, "pan.toml").unwrap();
+    assert_eq!(c.task.region_pan, Some([-0.5, 0.5]));
+    let tc = calm::task::task_config(&c);
+    // The starts spread along the arc: the boxes' bearings about the base differ by > 0.3 rad.
+    let env = StageEnv::new(&tc, Stage::Reposition, 12, 21, 1, vec![]).unwrap();
+    let bearings: Vec<f64> = env
+        .states()
+        .iter()
+        .map(|s| {
+            let t = s.box_in_task.translation.vector;
+            let b = env.geometry().base_xy;
+            (t.y - b[1]).atan2(t.x - b[0])
+        })
+        .collect();
+    let spread = bearings.iter().cloned().fold(f64::MIN, f64::max)
+        - bearings.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 0.3, "{bearings:?}");
+    let run = |stage: Stage, resets: Vec<calm::sim::SimSnapshot>, episodes: usize| {
+        let mut p = ScriptedTeacher {
+            stage,
+            cfg: c.clone(),
+        };
+        let job = calm::task::EvalJob {
+            cfg: &c,
+            stage,
+            episodes,
+            num_envs: 8,
+            seed: 7,
+            threads: 0,
+            resets,
+            keep_terminal: true,
+        };
+        evaluate(job, &mut p, |_| {}).unwrap()
+    };
+    let (r, rep) = run(Stage::Reposition, vec![], 16);
+    assert!(r.successes >= 14, "{r:?}");
+    let (g, _) = run(Stage::Grasp, rep, 12);
+    assert!(g.successes >= 10, "{g:?}");
+}
