@@ -513,7 +513,7 @@ mod tests {
                 Value::Double(*v),
             );
         }
-        c.run_program(p.clone());
+        c.run_program(p);
         assert!(c.program_running());
         let t0 = std::time::Instant::now();
         for _ in 0..3 * p.watchdog_cycles {
