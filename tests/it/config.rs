@@ -11,6 +11,24 @@ fn builtin_profiles_load_and_validate() {
     }
 }
 
+/// The experimental start of issue 17 (`configs/arc-home.toml`, the config of
+/// `models/arc-home/`) loads, and differs from the quick profile only in the task's start.
+#[test]
+fn the_arc_home_config_loads_and_only_changes_the_start() {
+    let a = Config::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/arc-home.toml"
+    )))
+    .unwrap();
+    let q = Config::profile("quick").unwrap();
+    assert_eq!(a.task.region_pan, Some([-0.5, 0.5]));
+    assert_eq!(a.task.start_bearing, Some([-0.4, 0.4]));
+    assert!(a.task.start_home.is_some() && q.task.start_home.is_none());
+    assert_eq!(a.task.max_steps[0], 400);
+    assert_eq!(a.teacher, q.teacher);
+    assert_eq!(a.task.boxes, q.task.boxes);
+}
+
 #[test]
 fn profiles_round_trip_through_their_toml_and_the_paper_profile_has_the_papers_settings() {
     // What `calm config` prints is a config file that loads back to the same configuration.
