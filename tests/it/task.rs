@@ -20,17 +20,28 @@ fn scripted_states(
     episodes: usize,
     resets: Vec<calm::sim::SimSnapshot>,
 ) -> (calm::task::EvalReport, Vec<calm::sim::SimSnapshot>) {
-    let c = cfg();
+    scripted_on(&cfg(), stage, episodes, 3, resets)
+}
+
+/// The stage's scripted controller over `episodes` episodes of `c` (seed `seed`), keeping the
+/// successful terminal states.
+fn scripted_on(
+    c: &Config,
+    stage: Stage,
+    episodes: usize,
+    seed: u64,
+    resets: Vec<calm::sim::SimSnapshot>,
+) -> (calm::task::EvalReport, Vec<calm::sim::SimSnapshot>) {
     let mut p = ScriptedTeacher {
         stage,
         cfg: c.clone(),
     };
     let job = calm::task::EvalJob {
-        cfg: &c,
+        cfg: c,
         stage,
         episodes,
         num_envs: 8,
-        seed: 3,
+        seed,
         threads: 0,
         resets,
         keep_terminal: true,
@@ -575,21 +586,7 @@ fn slow_reposition_from_home_approaches_then_pushes_the_box_into_its_region() {
             );
         }
     }
-    let mut p = ScriptedTeacher {
-        stage: Stage::Reposition,
-        cfg: c.clone(),
-    };
-    let job = calm::task::EvalJob {
-        cfg: &c,
-        stage: Stage::Reposition,
-        episodes: 16,
-        num_envs: 8,
-        seed: 5,
-        threads: 0,
-        resets: vec![],
-        keep_terminal: false,
-    };
-    let (r, _) = evaluate(job, &mut p, |_| {}).unwrap();
+    let (r, _) = scripted_on(&c, Stage::Reposition, 16, 5, vec![]);
     assert!(r.successes >= 14, "{r:?}");
     assert_eq!(r.robot_table_contact_episodes, 0, "{r:?}");
     // The approach takes time: more steps than the squeeze-pose start's sweep (≈ 50).
@@ -664,25 +661,8 @@ fn slow_reposition_from_home_pans_to_a_box_anywhere_along_the_arc() {
     let spread = bearings.iter().cloned().fold(f64::MIN, f64::max)
         - bearings.iter().cloned().fold(f64::MAX, f64::min);
     assert!(spread > 0.3, "{bearings:?}");
-    let run = |stage: Stage, resets: Vec<calm::sim::SimSnapshot>, episodes: usize| {
-        let mut p = ScriptedTeacher {
-            stage,
-            cfg: c.clone(),
-        };
-        let job = calm::task::EvalJob {
-            cfg: &c,
-            stage,
-            episodes,
-            num_envs: 8,
-            seed: 7,
-            threads: 0,
-            resets,
-            keep_terminal: true,
-        };
-        evaluate(job, &mut p, |_| {}).unwrap()
-    };
-    let (r, rep) = run(Stage::Reposition, vec![], 16);
+    let (r, rep) = scripted_on(&c, Stage::Reposition, 16, 7, vec![]);
     assert!(r.successes >= 14, "{r:?}");
-    let (g, _) = run(Stage::Grasp, rep, 12);
+    let (g, _) = scripted_on(&c, Stage::Grasp, 12, 7, rep);
     assert!(g.successes >= 10, "{g:?}");
 }
