@@ -184,6 +184,23 @@ fn times(e: &LoggedEpisode) -> Vec<f64> {
     e.steps.iter().map(|s| s.t - t0).collect()
 }
 
+/// The replay's box height as a plot series, ended where the box fell off the table (more
+/// than 5 cm below its top), which would otherwise set the panel's scale to its fall.
+fn replay_series(t: &[f64], bottom: &[f64]) -> (String, Vec<(f64, f64)>) {
+    let v: Vec<(f64, f64)> = t
+        .iter()
+        .zip(bottom)
+        .map(|(t, b)| (*t, *b))
+        .take_while(|(_, b)| *b >= -0.05)
+        .collect();
+    let name = if v.len() < t.len().min(bottom.len()) {
+        "sim replay (until the box fell off the table)"
+    } else {
+        "sim replay"
+    };
+    (name.into(), v)
+}
+
 fn figures(
     dir: &Path,
     logged: &[LoggedEpisode],
@@ -196,12 +213,11 @@ fn figures(
         let t = times(e);
         let end = t.last().copied().unwrap_or(1.0);
         let twin = t.iter().zip(&e.steps).map(|(t, s)| (*t, s.box_bottom));
-        let sim = t.iter().zip(&r.box_bottom).map(|(t, b)| (*t, *b));
         box_panels.push((
             format!("episode {} (box bottom, m)", e.index),
             vec![
                 ("twin (pose stream)".into(), twin.collect()),
-                ("sim replay".into(), sim.collect()),
+                replay_series(&t, &r.box_bottom),
                 (
                     format!("lift line {lift:.2} m"),
                     vec![(0.0, lift), (end, lift)],
@@ -450,4 +466,20 @@ pub fn write_report(
         figures: figs,
         episodes: rows,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_replay_series_ends_where_the_box_fell_off_the_table() {
+        let t = [0.0, 0.1, 0.2, 0.3];
+        let (name, v) = replay_series(&t, &[0.0, 0.1, -0.2, -40.0]);
+        assert_eq!(v, vec![(0.0, 0.0), (0.1, 0.1)]);
+        assert!(name.contains("fell off"), "{name}");
+        let (name, v) = replay_series(&t, &[0.0, 0.1, 0.2, -0.01]);
+        assert_eq!(v.len(), 4);
+        assert_eq!(name, "sim replay");
+    }
 }
