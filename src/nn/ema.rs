@@ -130,7 +130,10 @@ mod tests {
         let mut late = Ema::new(&b, 0.9, 1_000);
         assert!((late.next_decay() - 0.9).abs() < 1e-12);
         late.update(&b);
-        assert_eq!(weights(&late.apply(a.clone())), weights(&b));
+        // Up to rounding: 0.9·w + 0.1·w is not always w in f32 (a last-place difference).
+        for (g, w) in weights(&late.apply(a.clone())).iter().zip(weights(&b)) {
+            assert!((g - w).abs() <= 1e-6 * w.abs().max(1.0), "{g} vs {w}");
+        }
         assert_eq!(late.steps(), 1_001);
     }
 }
