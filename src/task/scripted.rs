@@ -4,7 +4,8 @@
 //! the pipeline uses are the trained networks.
 //!
 //! Reposition first brings the arm from wherever it starts (home) to the squeeze posture with
-//! wrist 1 open (every joint but wrist 1 within [`APPROACH_TOL`] of it), then closes wrist 1 so that wrist 3 sweeps the box's far face toward the robot until the
+//! wrist 1 open (every joint but wrist 1 within [`APPROACH_TOL`] of it), then closes wrist 1 so
+//! that wrist 3 sweeps the box's far face toward the robot until the
 //! box is inside the grasp region (or rests against the upper arm's elbow housing), then backs
 //! off a centimetre; grasp keeps closing until wrist 3 presses
 //! with the grasp force; lift swings the shoulder once the grasp is confirmed and stops above h*.
@@ -30,8 +31,8 @@ const XI: usize = 51;
 pub const APPROACH_TOL: f64 = 0.2;
 pub const APPROACH_OPEN: f64 = 1.2;
 /// With grasp regions that turn with the pan (`task.region_pan`), reposition pans toward the
-/// region the box is in (grasp and lift keep their pan): the lateral target error over this radius (m, about the grasp region's
-/// distance from the base) is the pan error; the approach from home holds the other joints
+/// region the box is in (grasp and lift keep their pan): the lateral target error over this
+/// radius (m, about the grasp region's distance from the base) is the pan error; the approach from home holds the other joints
 /// (the arm up, clear of the box) until the lateral error is under [`PAN_TOL`] (m).
 pub const PAN_RADIUS: f64 = 0.6;
 pub const PAN_TOL: f64 = 0.03;
@@ -45,15 +46,19 @@ fn norm3(o: &[f32], at: usize) -> f64 {
 /// The scripted action of `stage` for one raw teacher observation; `scale` = sim.action_scale.
 pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> [f32; 6] {
     let q = |i: usize| o[Q + i] as f64;
-    // Hold a joint at the squeeze posture (the target integrates the error).
-    let hold = |i: usize| ((0.3 * (SQUEEZE_Q[i] - q(i)) / scale).clamp(-0.3, 0.3)) as f32;
+    // Move joint i toward `target` (the joint target integrates the error); hold it at the
+    // squeeze posture.
+    let toward = |i: usize, target: f64| ((0.3 * (target - q(i)) / scale).clamp(-0.3, 0.3)) as f32;
+    let hold = |i: usize| toward(i, SQUEEZE_Q[i]);
     let mut a = [hold(0), hold(1), hold(2), 0.0, hold(4), hold(5)];
     let ey = o[EPS + 1] as f64 * TARGET_SCALE;
     if let Some([lo, hi]) = t.region_pan {
         // Reposition pans toward the box's region; grasp and lift keep the pan they start with.
         a[0] = if stage == Stage::Reposition {
-            let want = (q(0) + ey / PAN_RADIUS).clamp(SQUEEZE_Q[0] + lo, SQUEEZE_Q[0] + hi);
-            ((0.3 * (want - q(0)) / scale).clamp(-0.3, 0.3)) as f32
+            toward(
+                0,
+                (q(0) + ey / PAN_RADIUS).clamp(SQUEEZE_Q[0] + lo, SQUEEZE_Q[0] + hi),
+            )
         } else {
             0.0
         };
@@ -66,8 +71,7 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
                 .filter(|&i| i != 3 && !(i == 0 && t.region_pan.is_some()))
                 .any(|i| (SQUEEZE_Q[i] - q(i)).abs() > APPROACH_TOL) =>
         {
-            let open = SQUEEZE_Q[3] + APPROACH_OPEN;
-            a[3] = ((0.3 * (open - q(3)) / scale).clamp(-0.3, 0.3)) as f32;
+            a[3] = toward(3, SQUEEZE_Q[3] + APPROACH_OPEN);
             if t.region_pan.is_some() && ey.abs() > PAN_TOL {
                 // Turn toward the box first, the arm where it is.
                 a[1..].fill(0.0);
