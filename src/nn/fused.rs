@@ -8,6 +8,10 @@
 //! - [`gelu`]: tanh-form GELU, x·σ(2√(2/π)(x + 0.044715x³)).
 //! - [`elu`]: ELU(α = 1); burn's clamp-based form spends its backward in mask fills (a third of
 //!   a PPO update, perf).
+//! - [`sigmoid`], [`tanh`]: the GRU's gates (four and six burn passes each otherwise).
+//!
+//! The kernels are compiled for AVX-512 / AVX2 where the CPU has them and take `exp` and their
+//! row reductions from `nn::vmath` (libm's scalar `expf` was ~10 % of a PPO update).
 //!
 //! On autodiff tensors they register their own backward (burn_autodiff's `Backward`); on plain
 //! flex tensors they run the forward; on any other backend they fall back to burn's ops.
@@ -20,6 +24,8 @@ use burn_autodiff::ops::{unary, Backward, Ops, OpsKind};
 use burn_autodiff::Autodiff;
 use burn_flex::{Flex, FlexTensor, Layout};
 use rayon::prelude::*;
+
+use super::vmath::{dot as vdot, exp as vexp, max as vmax, sum as vsum, vectorized};
 
 type AdTensor = burn_backend::tensor::FloatTensor<Autodiff<Flex>>;
 
@@ -82,22 +88,23 @@ fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
     out.par_chunks_mut(chunk)
         .zip(input.par_chunks(chunk))
         .for_each(|(o, i)| {
-            for (r, (orow, irow)) in o.chunks_exact_mut(t).zip(i.chunks_exact(t)).enumerate() {
-                let n = visible(r, q, t);
-                let m = irow[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let mut s = 0.0f32;
-                for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
-                    s += *ov.write((iv - m).exp());
+            vectorized(|| {
+                for (r, (orow, irow)) in o.chunks_exact_mut(t).zip(i.chunks_exact(t)).enumerate() {
+                    let n = visible(r, q, t);
+                    let m = vmax(&irow[..n]);
+                    for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
+                        ov.write(vexp(iv - m));
+                    }
+                    // SAFETY: every element of orow[..n] was written in the loop above, and
+                    // MaybeUninit<f32> has the layout of f32.
+                    let row = unsafe { &mut *(&mut orow[..n] as *mut [Uninit] as *mut [f32]) };
+                    let inv = 1.0 / vsum(row);
+                    row.iter_mut().for_each(|v| *v *= inv);
+                    orow[n..].iter_mut().for_each(|v| {
+                        v.write(0.0);
+                    });
                 }
-                let inv = 1.0 / s;
-                for ov in &mut orow[..n] {
-                    // SAFETY: written in the loop above.
-                    unsafe { *ov.assume_init_mut() *= inv };
-                }
-                orow[n..].iter_mut().for_each(|v| {
-                    v.write(0.0);
-                });
-            }
+            })
         });
     f32_tensor(assume_written(out), x)
 }
@@ -112,21 +119,23 @@ fn softmax_bwd(p: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     out.par_chunks_mut(chunk)
         .zip(pv.par_chunks(chunk).zip(gv.par_chunks(chunk)))
         .for_each(|(o, (pc, gc))| {
-            for (r, ((orow, prow), grow)) in o
-                .chunks_exact_mut(t)
-                .zip(pc.chunks_exact(t))
-                .zip(gc.chunks_exact(t))
-                .enumerate()
-            {
-                let n = visible(r, q, t);
-                let dot: f32 = prow[..n].iter().zip(&grow[..n]).map(|(a, b)| a * b).sum();
-                for j in 0..n {
-                    orow[j].write(prow[j] * (grow[j] - dot));
+            vectorized(|| {
+                for (r, ((orow, prow), grow)) in o
+                    .chunks_exact_mut(t)
+                    .zip(pc.chunks_exact(t))
+                    .zip(gc.chunks_exact(t))
+                    .enumerate()
+                {
+                    let n = visible(r, q, t);
+                    let dot = vdot(&prow[..n], &grow[..n]);
+                    for j in 0..n {
+                        orow[j].write(prow[j] * (grow[j] - dot));
+                    }
+                    orow[n..].iter_mut().for_each(|v| {
+                        v.write(0.0);
+                    });
                 }
-                orow[n..].iter_mut().for_each(|v| {
-                    v.write(0.0);
-                });
-            }
+            })
         });
     f32_tensor(assume_written(out), p)
 }
@@ -137,10 +146,12 @@ fn gelu_fwd(x: &FlexTensor) -> FlexTensor {
     out.par_chunks_mut(8192)
         .zip(input.par_chunks(8192))
         .for_each(|(o, i)| {
-            for (ov, &v) in o.iter_mut().zip(i) {
-                let u = GELU_C * v * (1.0 + GELU_A * v * v);
-                ov.write(v / (1.0 + (-u).exp()));
-            }
+            vectorized(|| {
+                for (ov, &v) in o.iter_mut().zip(i) {
+                    let u = GELU_C * v * (1.0 + GELU_A * v * v);
+                    ov.write(v / (1.0 + vexp(-u)));
+                }
+            })
         });
     f32_tensor(assume_written(out), x)
 }
@@ -152,12 +163,14 @@ fn gelu_bwd(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     out.par_chunks_mut(8192)
         .zip(xv.par_chunks(8192).zip(gv.par_chunks(8192)))
         .for_each(|(o, (xc, gc))| {
-            for ((ov, &v), &gr) in o.iter_mut().zip(xc).zip(gc) {
-                let v2 = v * v;
-                let u = GELU_C * v * (1.0 + GELU_A * v2);
-                let s = 1.0 / (1.0 + (-u).exp());
-                ov.write(gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2)));
-            }
+            vectorized(|| {
+                for ((ov, &v), &gr) in o.iter_mut().zip(xc).zip(gc) {
+                    let v2 = v * v;
+                    let u = GELU_C * v * (1.0 + GELU_A * v2);
+                    let s = 1.0 / (1.0 + vexp(-u));
+                    ov.write(gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2)));
+                }
+            })
         });
     f32_tensor(assume_written(out), x)
 }
@@ -168,9 +181,11 @@ fn elu_fwd(x: &FlexTensor) -> FlexTensor {
     out.par_chunks_mut(8192)
         .zip(input.par_chunks(8192))
         .for_each(|(o, i)| {
-            for (ov, &v) in o.iter_mut().zip(i) {
-                ov.write(if v > 0.0 { v } else { v.exp() - 1.0 });
-            }
+            vectorized(|| {
+                for (ov, &v) in o.iter_mut().zip(i) {
+                    ov.write(if v > 0.0 { v } else { vexp(v) - 1.0 });
+                }
+            })
         });
     f32_tensor(assume_written(out), x)
 }
@@ -183,11 +198,81 @@ fn elu_bwd(y: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     out.par_chunks_mut(8192)
         .zip(yv.par_chunks(8192).zip(gv.par_chunks(8192)))
         .for_each(|(o, (yc, gc))| {
-            for ((ov, &v), &gr) in o.iter_mut().zip(yc).zip(gc) {
-                ov.write(if v > 0.0 { gr } else { gr * (v + 1.0) });
-            }
+            vectorized(|| {
+                for ((ov, &v), &gr) in o.iter_mut().zip(yc).zip(gc) {
+                    ov.write(if v > 0.0 { gr } else { gr * (v + 1.0) });
+                }
+            })
         });
     f32_tensor(assume_written(out), y)
+}
+
+/// An element-wise map of one f32 tensor (row-chunked on rayon, vectorised).
+fn map_unary(x: &FlexTensor, f: impl Fn(f32) -> f32 + Sync) -> FlexTensor {
+    let input: &[f32] = x.storage();
+    let mut out = out_buffer(input.len());
+    out.par_chunks_mut(8192)
+        .zip(input.par_chunks(8192))
+        .for_each(|(o, i)| {
+            vectorized(|| {
+                for (ov, &v) in o.iter_mut().zip(i) {
+                    ov.write(f(v));
+                }
+            })
+        });
+    f32_tensor(assume_written(out), x)
+}
+
+/// `g ⊙ f(y)` for the saved output y and the incoming gradient g.
+fn map_grad(y: &FlexTensor, grad: &FlexTensor, f: impl Fn(f32) -> f32 + Sync) -> FlexTensor {
+    let g = grad.to_contiguous();
+    let (yv, gv): (&[f32], &[f32]) = (y.storage(), g.storage());
+    let mut out = out_buffer(yv.len());
+    out.par_chunks_mut(8192)
+        .zip(yv.par_chunks(8192).zip(gv.par_chunks(8192)))
+        .for_each(|(o, (yc, gc))| {
+            vectorized(|| {
+                for ((ov, &v), &gr) in o.iter_mut().zip(yc).zip(gc) {
+                    ov.write(gr * f(v));
+                }
+            })
+        });
+    f32_tensor(assume_written(out), y)
+}
+
+fn sigmoid_fwd(x: &FlexTensor) -> FlexTensor {
+    map_unary(x, |v| 1.0 / (1.0 + vexp(-v)))
+}
+
+/// tanh x = 2σ(2x) − 1 (exact to rounding; saturates to ±1 without overflow).
+fn tanh_fwd(x: &FlexTensor) -> FlexTensor {
+    map_unary(x, |v| 2.0 / (1.0 + vexp(-2.0 * v)) - 1.0)
+}
+
+#[derive(Debug)]
+struct SigmoidOp;
+
+impl Backward<Flex, 1> for SigmoidOp {
+    type State = FlexTensor; // the output y: σ' = y(1 − y)
+    fn backward(self, ops: Ops<FlexTensor, 1>, grads: &mut Gradients, _c: &mut Checkpointer) {
+        let y = ops.state;
+        unary::<Flex, _>(ops.parents, ops.node, grads, |g| {
+            map_grad(&y, &g, |v| v * (1.0 - v))
+        });
+    }
+}
+
+#[derive(Debug)]
+struct TanhOp;
+
+impl Backward<Flex, 1> for TanhOp {
+    type State = FlexTensor; // the output y: tanh' = 1 − y²
+    fn backward(self, ops: Ops<FlexTensor, 1>, grads: &mut Gradients, _c: &mut Checkpointer) {
+        let y = ops.state;
+        unary::<Flex, _>(ops.parents, ops.node, grads, |g| {
+            map_grad(&y, &g, |v| 1.0 - v * v)
+        });
+    }
 }
 
 #[derive(Debug)]
@@ -294,4 +379,14 @@ pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 /// GELU, tanh form (PyTorch's `approximate="tanh"`).
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     apply(x, GeluOp, gelu_fwd, false).unwrap_or_else(super::act::gelu)
+}
+
+/// σ(x) = 1 / (1 + e⁻ˣ).
+pub fn sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    apply(x, SigmoidOp, sigmoid_fwd, true).unwrap_or_else(super::act::sigmoid)
+}
+
+/// tanh x.
+pub fn tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    apply(x, TanhOp, tanh_fwd, true).unwrap_or_else(super::act::tanh)
 }

@@ -7,7 +7,7 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor};
 
-use super::act::{sigmoid, tanh};
+use super::fused::{sigmoid, tanh};
 
 #[derive(Debug, Clone)]
 pub struct FusedGruConfig {

@@ -12,11 +12,11 @@ pub mod host;
 mod io;
 mod panels;
 mod parallel;
+pub mod vmath;
 
-pub use act::{sigmoid, tanh};
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter, STATE_FILE};
 pub use ema::Ema;
-pub use fused::{causal_softmax, elu, gelu};
+pub use fused::{causal_softmax, elu, gelu, sigmoid, tanh};
 pub use gru::{FusedGru, FusedGruConfig};
 pub use io::{
     module_finite, read_module, tensor1, tensor2, tensor3, to_vec, write_module_atomic,

@@ -348,6 +348,15 @@ impl BatchEnv {
             });
         }
         let envs = &mut self.envs;
+        if self.pool.current_num_threads() == 1 {
+            // On the calling thread: a one-thread pool only adds a hand-off and a wake-up per
+            // batch step (~5 % of a 16-env step in `calm bench sim --threads 1`).
+            return envs
+                .iter_mut()
+                .zip(actions)
+                .map(|(e, a)| e.step(a))
+                .collect();
+        }
         self.pool.install(|| {
             envs.par_iter_mut()
                 .zip(actions.par_iter())

@@ -55,6 +55,10 @@ fn physics_world(cfg: &Config) -> PhysicsWorld {
     let ip = &mut world.integration_parameters;
     ip.dt = (cfg.sim.dt() / cfg.sim.pd_updates as f64) as f32;
     ip.num_solver_iterations = cfg.sim.solver_iterations;
+    // No automatic CCD: it only acts on a body that moves over half its thinnest extent in one
+    // step (the box at > 8 m/s, a link tip at > 5 m/s at 120 Hz), which this scene never
+    // reaches, and its per-body check runs on every step otherwise.
+    ip.max_ccd_substeps = 0;
     ip.friction_model = match cfg.sim.friction_model.as_str() {
         "coulomb" => FrictionModel::Coulomb,
         _ => FrictionModel::Simplified,

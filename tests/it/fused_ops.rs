@@ -2,7 +2,7 @@
 //! backward would train silently worse, not fail).
 
 use burn::tensor::{Distribution, Tensor};
-use calm::nn::{causal_softmax, cpu, cpu_autodiff, elu, gelu, to_vec};
+use calm::nn::{causal_softmax, cpu, cpu_autodiff, elu, gelu, sigmoid, tanh, to_vec};
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
@@ -162,4 +162,28 @@ fn fused_elu_matches_burn_elu_in_value_and_gradient() {
     let ga = x.grad(&(a * w.clone()).sum().backward()).unwrap();
     let gr = x.grad(&(r * w).sum().backward()).unwrap();
     assert!(max_diff(&to_vec(ga), &to_vec(gr)) < 1e-5);
+}
+
+#[test]
+fn fused_sigmoid_and_tanh_match_burn_in_value_and_gradient() {
+    let dev = cpu_autodiff();
+    dev.seed(9);
+    // Wide enough to saturate both (|x| up to ~40): no overflow, gradients → 0.
+    let x: Tensor<2> =
+        Tensor::random([64, 33], Distribution::Normal(0.0, 8.0), &dev).require_grad();
+    let w: Tensor<2> = Tensor::random([64, 33], Distribution::Normal(0.0, 1.0), &dev);
+    for (fused, reference) in [
+        (
+            sigmoid(x.clone()),
+            burn::tensor::activation::sigmoid(x.clone()),
+        ),
+        (tanh(x.clone()), x.clone().tanh()),
+    ] {
+        let fv = to_vec(fused.clone());
+        assert!(fv.iter().all(|v| v.is_finite()));
+        assert!(max_diff(&fv, &to_vec(reference.clone())) < 1e-6);
+        let gf = x.grad(&(fused * w.clone()).sum().backward()).unwrap();
+        let gr = x.grad(&(reference * w.clone()).sum().backward()).unwrap();
+        assert!(max_diff(&to_vec(gf), &to_vec(gr)) < 1e-5);
+    }
 }
