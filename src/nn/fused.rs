@@ -80,7 +80,7 @@ fn visible(r: usize, q: usize, t: usize) -> usize {
     r % q + (t - q) + 1
 }
 
-fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
+fn softmax_fwd<const FAST: bool>(x: &FlexTensor) -> FlexTensor {
     let (q, t) = score_dims(x);
     let input: &[f32] = x.storage();
     let mut out = out_buffer(input.len());
@@ -93,12 +93,13 @@ fn softmax_fwd(x: &FlexTensor) -> FlexTensor {
                     let n = visible(r, q, t);
                     let m = vmax(&irow[..n]);
                     for (ov, iv) in orow[..n].iter_mut().zip(&irow[..n]) {
-                        ov.write(vexp(iv - m));
+                        ov.write(ex::<FAST>(iv - m));
                     }
                     // SAFETY: every element of orow[..n] was written in the loop above, and
                     // MaybeUninit<f32> has the layout of f32.
                     let row = unsafe { &mut *(&mut orow[..n] as *mut [Uninit] as *mut [f32]) };
-                    let inv = 1.0 / vsum(row);
+                    let total = if FAST { vsum(row) } else { row.iter().sum() };
+                    let inv = 1.0 / total;
                     row.iter_mut().for_each(|v| *v *= inv);
                     orow[n..].iter_mut().for_each(|v| {
                         v.write(0.0);
@@ -140,7 +141,7 @@ fn softmax_bwd(p: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     f32_tensor(assume_written(out), p)
 }
 
-fn gelu_fwd(x: &FlexTensor) -> FlexTensor {
+fn gelu_fwd<const FAST: bool>(x: &FlexTensor) -> FlexTensor {
     let input: &[f32] = x.storage();
     let mut out = out_buffer(input.len());
     out.par_chunks_mut(8192)
@@ -149,7 +150,7 @@ fn gelu_fwd(x: &FlexTensor) -> FlexTensor {
             vectorized(|| {
                 for (ov, &v) in o.iter_mut().zip(i) {
                     let u = GELU_C * v * (1.0 + GELU_A * v * v);
-                    ov.write(v / (1.0 + vexp(-u)));
+                    ov.write(v / (1.0 + ex::<FAST>(-u)));
                 }
             })
         });
@@ -175,7 +176,7 @@ fn gelu_bwd(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     f32_tensor(assume_written(out), x)
 }
 
-fn elu_fwd(x: &FlexTensor) -> FlexTensor {
+fn elu_fwd<const FAST: bool>(x: &FlexTensor) -> FlexTensor {
     let input: &[f32] = x.storage();
     let mut out = out_buffer(input.len());
     out.par_chunks_mut(8192)
@@ -183,7 +184,7 @@ fn elu_fwd(x: &FlexTensor) -> FlexTensor {
         .for_each(|(o, i)| {
             vectorized(|| {
                 for (ov, &v) in o.iter_mut().zip(i) {
-                    ov.write(if v > 0.0 { v } else { vexp(v) - 1.0 });
+                    ov.write(if v > 0.0 { v } else { ex::<FAST>(v) - 1.0 });
                 }
             })
         });
@@ -240,13 +241,14 @@ fn map_grad(y: &FlexTensor, grad: &FlexTensor, f: impl Fn(f32) -> f32 + Sync) ->
     f32_tensor(assume_written(out), y)
 }
 
-fn sigmoid_fwd(x: &FlexTensor) -> FlexTensor {
-    map_unary(x, |v| 1.0 / (1.0 + vexp(-v)))
+fn sigmoid_fwd<const FAST: bool>(x: &FlexTensor) -> FlexTensor {
+    map_unary(x, |v| 1.0 / (1.0 + ex::<FAST>(-v)))
 }
 
-/// tanh x = 2σ(2x) − 1 (exact to rounding; saturates to ±1 without overflow).
-fn tanh_fwd(x: &FlexTensor) -> FlexTensor {
-    map_unary(x, |v| 2.0 / (1.0 + vexp(-2.0 * v)) - 1.0)
+/// tanh x = 2σ(2x) − 1 (saturates to ±1 without overflow), in the operation order of
+/// `act::tanh` (so the exact variant gives its values bit for bit).
+fn tanh_fwd<const FAST: bool>(x: &FlexTensor) -> FlexTensor {
+    map_unary(x, |v| (1.0 / (1.0 + ex::<FAST>(-(v * 2.0)))) * 2.0 - 1.0)
 }
 
 #[derive(Debug)]
@@ -308,6 +310,22 @@ impl Backward<Flex, 1> for GeluOp {
     }
 }
 
+/// eˣ: the polynomial of `nn::vmath` (`FAST`, training) or libm's (inference).
+#[inline(always)]
+fn ex<const FAST: bool>(x: f32) -> f32 {
+    if FAST {
+        vexp(x)
+    } else {
+        x.exp()
+    }
+}
+
+/// The forwards of an op: `[tracked, inference]`. A tracked forward (its gradient is wanted:
+/// training) runs the polynomial `exp` and lane-parallel sums; an untracked one (evaluation,
+/// rollouts) libm's `exp` and plain sums, so that inference gives the values it gave before the
+/// kernels were vectorised, and shipped evaluations reproduce bit for bit.
+type Forwards = [fn(&FlexTensor) -> FlexTensor; 2];
+
 /// Apply a fused unary op with its backward; `None` when the tensor is not f32 on flex.
 // The error hands the input tensor back to the caller's fallback path (a tensor is a handle,
 // not a large value to move around).
@@ -315,7 +333,7 @@ impl Backward<Flex, 1> for GeluOp {
 fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(
     x: Tensor<D>,
     op: O,
-    fwd: fn(&FlexTensor) -> FlexTensor,
+    [fwd, infer]: Forwards,
     state_is_output: bool,
 ) -> Result<Tensor<D>, Tensor<D>> {
     if let Ok(ad) = x.clone().try_into_primitive::<Autodiff<Flex>>() {
@@ -333,13 +351,13 @@ fn apply<const D: usize, O: Backward<Flex, 1, State = FlexTensor>>(
                 let state = if state_is_output { y.clone() } else { inp };
                 prep.finish(state, y)
             }
-            OpsKind::UnTracked(prep) => prep.finish(fwd(&inp)),
+            OpsKind::UnTracked(prep) => prep.finish(infer(&inp)),
         };
         return Ok(Tensor::from_primitive::<Autodiff<Flex>>(out));
     }
     if let Ok(p) = x.clone().try_into_primitive::<Flex>() {
         if let Some(inp) = contiguous_f32(&p) {
-            return Ok(Tensor::from_primitive::<Flex>(fwd(&inp)));
+            return Ok(Tensor::from_primitive::<Flex>(infer(&inp)));
         }
     }
     Err(x)
@@ -354,7 +372,13 @@ pub fn causal_softmax<const D: usize>(scores: Tensor<D>) -> Tensor<D> {
         D >= 2 && dims[D - 2] >= 1 && dims[D - 2] <= dims[D - 1],
         "causal_softmax needs [.., Q, T] scores with 1 ≤ Q ≤ T, got {dims:?}"
     );
-    apply(scores, CausalSoftmaxOp, softmax_fwd, true).unwrap_or_else(|x| {
+    apply(
+        scores,
+        CausalSoftmaxOp,
+        [softmax_fwd::<true>, softmax_fwd::<false>],
+        true,
+    )
+    .unwrap_or_else(|x| {
         let (q, t) = (dims[D - 2], dims[D - 1]);
         let mut m = vec![0.0f32; q * t];
         for i in 0..q {
@@ -373,20 +397,26 @@ pub fn causal_softmax<const D: usize>(scores: Tensor<D>) -> Tensor<D> {
 
 /// ELU (α = 1).
 pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    apply(x, EluOp, elu_fwd, true).unwrap_or_else(super::act::elu)
+    apply(x, EluOp, [elu_fwd::<true>, elu_fwd::<false>], true).unwrap_or_else(super::act::elu)
 }
 
 /// GELU, tanh form (PyTorch's `approximate="tanh"`).
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    apply(x, GeluOp, gelu_fwd, false).unwrap_or_else(super::act::gelu)
+    apply(x, GeluOp, [gelu_fwd::<true>, gelu_fwd::<false>], false).unwrap_or_else(super::act::gelu)
 }
 
 /// σ(x) = 1 / (1 + e⁻ˣ).
 pub fn sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    apply(x, SigmoidOp, sigmoid_fwd, true).unwrap_or_else(super::act::sigmoid)
+    apply(
+        x,
+        SigmoidOp,
+        [sigmoid_fwd::<true>, sigmoid_fwd::<false>],
+        true,
+    )
+    .unwrap_or_else(super::act::sigmoid)
 }
 
 /// tanh x.
 pub fn tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    apply(x, TanhOp, tanh_fwd, true).unwrap_or_else(super::act::tanh)
+    apply(x, TanhOp, [tanh_fwd::<true>, tanh_fwd::<false>], true).unwrap_or_else(super::act::tanh)
 }
