@@ -8,6 +8,7 @@
 pub mod bench;
 mod features;
 mod identify;
+pub mod kinematic;
 mod linalg;
 mod locate;
 pub mod policy;
@@ -135,6 +136,8 @@ pub struct Diagnosis {
     /// What could not be identified, and why.
     pub notes: Vec<String>,
     pub effects_toml: String,
+    /// The recording's position loop against the simulator's, and which re-simulation ran.
+    pub position_loop: kinematic::PositionLoop,
     pub samples: usize,
     pub seconds: f64,
     pub model: String,
@@ -186,6 +189,23 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
 
     let where_ = locate::locate(&sig, &sp, &k);
     let calib: Vec<f64> = (0..DOF).map(|j| where_.calibration[j][0]).collect();
+    // The simulator's torque and the calibrated baseline on it: what "before" means whatever the
+    // position loop turns out to be.
+    let tau_sim = sig.tau.clone();
+    let moving: [bool; DOF] = std::array::from_fn(|j| {
+        sp.train()
+            .map(|t| sig.cmd_qd[j][t].abs())
+            .fold(0.0, f64::max)
+            > 0.05
+    });
+    let position_loop = kinematic::position_loop(&sig, &sp, &moving);
+    if position_loop.kinematic_replay {
+        // The recording's loop is stiffer than anything the twin models: fit the current
+        // against the torque of the measured motion, and compare the motion with itself (no
+        // motion effect can be read off a motion that is replayed).
+        sig.tau = kinematic::measured_motion_torque(&sig, &model, cfg);
+        sig.sim_q = sig.q.clone();
+    }
     let fits = fit_currents(&sig, &mf, &sp, &calib, cfg);
     let motions: Vec<MotionFit> = (0..DOF)
         .into_par_iter()
@@ -200,9 +220,10 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             )
         })
         .collect();
-    let fits = if motions
-        .iter()
-        .any(|m| m.backlash.is_some() || m.kp_scale.is_some())
+    let fits = if !position_loop.kinematic_replay
+        && motions
+            .iter()
+            .any(|m| m.backlash.is_some() || m.kp_scale.is_some())
     {
         let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
         refit_with_motion_effects(rec, &mut sig, &fits, &motions, &k, cfg, &replay)?;
@@ -231,9 +252,25 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     // effects (without the noise, which only adds to any MAE).
     let identified = Effects::parse(&toml_effects.join("\n"), "<identified>")?;
     let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
-    let resim = resimulate(rec, &replay, identified)?;
-    let shrink = measure_shrink(rec, &sig, &sp, &k, &fits, &resim);
-    let traces = traces(&sig, &sp, &where_, &resim);
+    let resim = if position_loop.kinematic_replay {
+        notes.push(format!(
+            "position loop: the recording follows its command {:.1}× closer than the simulator's \
+             PD (tracking RMS {:.2} vs {:.2} mrad): a stiffer controller than the twin models, so \
+             the current is fitted against the measured motion's inverse dynamics and the \
+             re-simulation replays the measured motion (its motion is not simulated)",
+            position_loop.tighter_by,
+            1e3 * position_loop.hw_tracking_rms,
+            1e3 * position_loop.sim_tracking_rms
+        ));
+        Resim {
+            current: kinematic::replay_current(&sig, &model, &replay, &identified, &k),
+            q: Vec::new(),
+        }
+    } else {
+        resimulate(rec, &replay, identified)?
+    };
+    let shrink = measure_shrink(rec, &sig, &tau_sim, &where_, &sp, &k, &fits, &resim);
+    let traces = traces(&sig, &tau_sim, &sp, &where_, &resim);
     Ok(Diagnosis {
         traces,
         where_,
@@ -242,6 +279,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         noise_floor,
         notes,
         effects_toml,
+        position_loop,
         samples: sig.n,
         seconds,
         model: rec.info.model.clone(),
@@ -353,9 +391,12 @@ fn resimulate(rec: &PairedRecording, replay: &Config, fx: Effects) -> Result<Res
 }
 
 /// Held-out MAE before and after, per joint and on average (docs/CONTRACT.md §8).
+#[allow(clippy::too_many_arguments)]
 fn measure_shrink(
     rec: &PairedRecording,
     sig: &Signals,
+    tau_sim: &[Vec<f64>; DOF],
+    where_: &Where,
     sp: &Splits,
     k: &[f64; DOF],
     fits: &[JointFit],
@@ -364,15 +405,30 @@ fn measure_shrink(
     let held = sp.held();
     let hn = held.len().max(1) as f64;
     let mae = |f: &dyn Fn(usize) -> f64| held.clone().map(f).sum::<f64>() / hn;
+    // The calibrated baseline is on the simulator's torque; where the fits ran on another
+    // torque (the measured motion's), it is recomputed from the located calibration.
+    let replayed = resim.q.is_empty();
     let per_joint: Vec<JointShrink> = (0..DOF)
-        .map(|j| JointShrink {
-            joint: j,
-            current_mae_nominal: mae(&|t| (sig.y[j][t] - sig.tau[j][t] / k[j]).abs()),
-            current_mae_before: fits[j].held_mae_calibrated,
-            current_mae_after: fits[j].held_mae_final,
-            resim_current_mae_after: mae(&|t| (sig.y[j][t] - resim.current[t][j]).abs()),
-            q_mae_before: mae(&|t| (sig.q[j][t] - rec.samples[t].sim_q[j]).abs()),
-            q_mae_after: mae(&|t| (sig.q[j][t] - resim.q[t][j]).abs()),
+        .map(|j| {
+            let [a, c] = [where_.calibration[j][0], where_.calibration[j][1]];
+            JointShrink {
+                joint: j,
+                current_mae_nominal: mae(&|t| (sig.y[j][t] - tau_sim[j][t] / k[j]).abs()),
+                current_mae_before: if replayed {
+                    mae(&|t| (sig.y[j][t] - (a * tau_sim[j][t] + c)).abs())
+                } else {
+                    fits[j].held_mae_calibrated
+                },
+                current_mae_after: fits[j].held_mae_final,
+                resim_current_mae_after: mae(&|t| (sig.y[j][t] - resim.current[t][j]).abs()),
+                q_mae_before: mae(&|t| (sig.q[j][t] - rec.samples[t].sim_q[j]).abs()),
+                // A replayed motion is not simulated: no motion error to report.
+                q_mae_after: if replayed {
+                    f64::NAN
+                } else {
+                    mae(&|t| (sig.q[j][t] - resim.q[t][j]).abs())
+                },
+            }
         })
         .collect();
     let mean =
@@ -398,7 +454,13 @@ fn measure_shrink(
 }
 
 /// 15 s of the held-out part for the report's figure.
-fn traces(sig: &Signals, sp: &Splits, where_: &Where, resim: &Resim) -> Traces {
+fn traces(
+    sig: &Signals,
+    tau_sim: &[Vec<f64>; DOF],
+    sp: &Splits,
+    where_: &Where,
+    resim: &Resim,
+) -> Traces {
     let tr_range = sp.train_end..(sp.train_end + (15.0 / sig.dt) as usize).min(sig.n);
     Traces {
         t: tr_range.clone().map(|k| k as f64 * sig.dt).collect(),
@@ -409,7 +471,7 @@ fn traces(sig: &Signals, sp: &Splits, where_: &Where, resim: &Resim) -> Traces {
             .map(|j| {
                 tr_range
                     .clone()
-                    .map(|k| where_.calibration[j][0] * sig.tau[j][k] + where_.calibration[j][1])
+                    .map(|k| where_.calibration[j][0] * tau_sim[j][k] + where_.calibration[j][1])
                     .collect()
             })
             .collect(),

@@ -148,8 +148,31 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
         d.noise_floor.map(|x| (x * 1e4).round() / 1e4)
     );
     let s = &d.shrink;
-    md += &format!("## How far it shrinks\n\n| measure | before | after |\n|---|---|---|\n| held-out current MAE, nominal τ/k | {:.4} A | |\n| held-out current MAE, calibrated → identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| re-simulation with the identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| q tracking gap (sim vs hardware → re-simulation vs hardware) | {:.3} mrad | {:.3} mrad |\n\n![shrink](shrink.png)\n\n![traces](traces.png)\n\n",
-        s.current_mae_nominal, s.current_mae_before, s.current_mae_after, 100.0 * s.shrink, s.current_mae_before, s.resim_current_mae_after, 100.0 * s.resim_shrink, 1e3 * s.q_mae_before, 1e3 * s.q_mae_after);
+    let pl = &d.position_loop;
+    md += &format!(
+        "## Position loop\n\nThe recording tracks its command with {:.3} mrad RMS, the simulator's PD \
+         with {:.3} mrad ({:.1}× {}). {}\n\n",
+        1e3 * pl.hw_tracking_rms,
+        1e3 * pl.sim_tracking_rms,
+        pl.tighter_by,
+        if pl.tighter_by >= 1.0 { "closer" } else { "looser" },
+        if pl.kinematic_replay {
+            "That is a stiffer loop than the twin can run: the current is fitted against the \
+             inverse dynamics of the measured motion, and the re-simulation replays the measured \
+             motion through the twin's bodies and the identified joint effects (the motion itself \
+             is not simulated)."
+        } else {
+            "The re-simulation runs the recorded commands through the simulator's PD with the \
+             identified effects."
+        }
+    );
+    let q_after = if s.q_mae_after.is_finite() {
+        format!("{:.3} mrad", 1e3 * s.q_mae_after)
+    } else {
+        "replayed, not simulated".into()
+    };
+    md += &format!("## How far it shrinks\n\n| measure | before | after |\n|---|---|---|\n| held-out current MAE, nominal τ/k | {:.4} A | |\n| held-out current MAE, calibrated → identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| re-simulation with the identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| q tracking gap (sim vs hardware → re-simulation vs hardware) | {:.3} mrad | {} |\n\n![shrink](shrink.png)\n\n![traces](traces.png)\n\n",
+        s.current_mae_nominal, s.current_mae_before, s.current_mae_after, 100.0 * s.shrink, s.current_mae_before, s.resim_current_mae_after, 100.0 * s.resim_shrink, 1e3 * s.q_mae_before, q_after);
     if !d.notes.is_empty() {
         md += "## Notes\n\n";
         for n in &d.notes {
