@@ -160,7 +160,8 @@ mod tests {
     fn stiff_robot_recording(fx: &Effects) -> PairedRecording {
         let cfg = crate::config::Config::profile("quick").unwrap();
         let model = ModelName::Ur7e;
-        let home = [0.0, -1.2, 1.2, -1.5708, -1.5708, 0.0];
+        let h = std::f64::consts::FRAC_PI_2;
+        let home = [0.0, -1.2, 1.2, -h, -h, 0.0];
         let replay = replay_config(&cfg, model, home);
         let rate = cfg.sim.physics_hz;
         let n = (40.0 * rate) as usize;
