@@ -11,6 +11,7 @@ mod identify;
 pub mod kinematic;
 mod linalg;
 mod locate;
+pub mod plausible;
 pub mod policy;
 pub mod report;
 mod signals;
@@ -138,6 +139,9 @@ pub struct Diagnosis {
     pub effects_toml: String,
     /// The recording's position loop against the simulator's, and which re-simulation ran.
     pub position_loop: kinematic::PositionLoop,
+    /// Identified values outside their physically plausible range (`plausible.rs`); empty when
+    /// every value is within it.
+    pub implausible: Vec<Implausible>,
     pub samples: usize,
     pub seconds: f64,
     pub model: String,
@@ -146,6 +150,17 @@ pub struct Diagnosis {
     /// 15 s of the held-out part for the report's figure (not in the JSON).
     #[serde(skip)]
     pub traces: Traces,
+}
+
+/// One identified value outside its plausible range, with what it would mean.
+#[derive(Debug, Clone, Serialize)]
+pub struct Implausible {
+    pub kind: String,
+    pub joint: usize,
+    pub param: String,
+    pub value: f64,
+    pub range: [f64; 2],
+    pub meaning: String,
 }
 
 /// Time series for plotting: t, and per joint hardware current, calibrated baseline, re-simulation.
@@ -243,6 +258,27 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         }
     }
     let (effects, toml_effects) = assemble(&fits, &motions, &k, cfg, &mut notes, false);
+    let implausible: Vec<Implausible> = effects
+        .iter()
+        .flat_map(|e| {
+            plausible::violations(&e.kind, &e.joints, &e.params, &model, model_name)
+                .into_iter()
+                .map(|(joint, param, value, range)| Implausible {
+                    kind: e.kind.clone(),
+                    joint,
+                    param,
+                    value,
+                    range,
+                    meaning: plausible::meaning(&e.kind).into(),
+                })
+        })
+        .collect();
+    for v in &implausible {
+        notes.push(format!(
+            "implausible: {} {} on joint {} = {:.4} outside [{}, {}] — {}",
+            v.kind, v.param, v.joint, v.value, v.range[0], v.range[1], v.meaning
+        ));
+    }
     let noise_floor: [f64; DOF] = std::array::from_fn(|j| fits[j].residual_std);
     let mut all = toml_effects.clone();
     all.extend(noise_table(&noise_floor, &sig));
@@ -280,6 +316,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         notes,
         effects_toml,
         position_loop,
+        implausible,
         samples: sig.n,
         seconds,
         model: rec.info.model.clone(),
