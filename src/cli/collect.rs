@@ -25,7 +25,13 @@ pub enum HardwareKind {
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
 pub enum ExcitationKind {
     /// Random flange waypoints, slow and fast segments, pauses and long holds ([collect]).
+    #[value(alias = "random-waypoints")]
     Random,
+    /// A Fourier series per joint about the home pose (10 s period, 5 harmonics, within the
+    /// speed limits and above the table): the excitation of dynamic identification.
+    Fourier,
+    /// Slow constant-velocity sweeps, one joint at a time, 0.01–0.8 rad/s: friction curves.
+    FrictionSweeps,
     /// The routed teachers' commanded joint streams (the task's own motions), replayed in free
     /// space through the nominal simulator and the hardware.
     Task,
@@ -48,7 +54,8 @@ pub struct CollectArgs {
     /// twin's noise. Seeds 9000–9999 are reserved for the mapper test set (docs/MAPPER.md).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// What commands the arm: random waypoints, or the task's routed teachers.
+    /// What commands the arm: random waypoints, the task's routed teachers, a Fourier series or
+    /// friction sweeps.
     #[arg(long, value_enum, default_value = "random")]
     pub excitation: ExcitationKind,
     /// With --excitation task: the reposition, grasp and lift teacher folders (`scripted` for a
@@ -103,6 +110,8 @@ pub fn run_collect(a: CollectArgs) -> Result<()> {
     let seconds = a.minutes * 60.0;
     let excitation = match a.excitation {
         ExcitationKind::Random => Excitation::Random,
+        ExcitationKind::Fourier => Excitation::Fourier,
+        ExcitationKind::FrictionSweeps => Excitation::FrictionSweeps,
         ExcitationKind::Task => {
             let episodes = a
                 .task_episodes

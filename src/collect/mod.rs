@@ -2,6 +2,7 @@
 //! (the twin, later a robot) with the identical commanded stream in lockstep at 120 Hz;
 //! `import-rtde-csv` turns a real UR `record.py` log into the same format.
 
+pub mod excitation;
 pub mod import;
 pub mod trajectory;
 
@@ -13,6 +14,7 @@ use crate::record::paired::{PairedSample, PairedWriter};
 use crate::record::RecordError;
 use crate::robot::{Joints, RobotModel};
 use crate::sim::{EpisodeParams, SimError, SimWorld};
+use excitation::{Fourier, Sweeps};
 use trajectory::WaypointGenerator;
 
 #[derive(Debug, thiserror::Error)]
@@ -96,6 +98,10 @@ pub enum Excitation {
     /// each is reached from where the previous one ended by a slow quintic move and a 0.5 s
     /// pause, then played sample by sample; they are cycled when the recording is longer.
     Streams(Vec<CommandStream>),
+    /// A Fourier series per joint about the home pose ([`excitation::Fourier`]).
+    Fourier,
+    /// Slow constant-velocity sweeps, joint by joint ([`excitation::Sweeps`]).
+    FrictionSweeps,
 }
 
 impl Excitation {
@@ -103,6 +109,8 @@ impl Excitation {
         match self {
             Excitation::Random => "random",
             Excitation::Streams(_) => "task",
+            Excitation::Fourier => "fourier",
+            Excitation::FrictionSweeps => "friction-sweeps",
         }
     }
 }
@@ -117,6 +125,11 @@ enum Source<'a> {
         vmax: Joints,
         accel_max: f64,
     },
+    Fourier {
+        series: Box<Fourier>,
+        t: f64,
+    },
+    Sweeps(Sweeps),
 }
 
 impl Source<'_> {
@@ -155,6 +168,14 @@ impl Source<'_> {
                 *current = stream[stream.len() - 1].0;
                 Ok(out)
             }
+            // One second of the series per chunk.
+            Source::Fourier { series, t } => {
+                let n = (1.0 / dt).round() as usize;
+                let out = (1..=n).map(|k| series.sample(*t + k as f64 * dt)).collect();
+                *t += n as f64 * dt;
+                Ok(out)
+            }
+            Source::Sweeps(s) => Ok(s.next_chunk(dt)),
         }
     }
 }
@@ -168,7 +189,7 @@ pub struct CollectSummary {
     pub rejected_waypoints: u64,
     pub hardware: String,
     pub seed: u64,
-    /// "random" or "task".
+    /// "random", "task", "fourier" or "friction-sweeps".
     pub excitation: &'static str,
     /// Command streams played (task excitation).
     pub streams: u64,
@@ -209,6 +230,17 @@ pub fn collect(
             vmax: std::array::from_fn(|j| 0.25 * model.joints[j].limits.velocity),
             accel_max: cfg.collect.accel_max,
         },
+        Excitation::Fourier => Source::Fourier {
+            series: Box::new(Fourier::new(
+                &model,
+                &cfg.collect,
+                mount,
+                cfg.sim.home_q,
+                seed,
+            )),
+            t: 0.0,
+        },
+        Excitation::FrictionSweeps => Source::Sweeps(Sweeps::new(&model, cfg.sim.home_q)),
     };
     let dt = cfg.sim.dt();
     let n_total = (seconds / dt).round() as u64;
@@ -242,6 +274,7 @@ pub fn collect(
     let (waypoints, rejected, streams) = match &source {
         Source::Random(gen) => (chunks, gen.rejected, 0),
         Source::Streams { .. } => (0, 0, chunks),
+        Source::Fourier { .. } | Source::Sweeps(_) => (0, 0, 0),
     };
     Ok(CollectSummary {
         samples: n as usize,

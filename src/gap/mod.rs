@@ -6,6 +6,7 @@
 //! The diagnosis never reads the recording's effects file: only the signals.
 
 pub mod bench;
+pub mod excitation;
 mod features;
 mod identify;
 pub mod kinematic;
@@ -142,6 +143,9 @@ pub struct Diagnosis {
     /// Identified values outside their physically plausible range (`plausible.rs`); empty when
     /// every value is within it.
     pub implausible: Vec<Implausible>,
+    /// Per joint and effect kind: whether the recording excites it enough to be identified
+    /// (`excitation.rs`).
+    pub excitation: Vec<excitation::Excited>,
     pub samples: usize,
     pub seconds: f64,
     pub model: String,
@@ -221,6 +225,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         sig.tau = kinematic::measured_motion_torque(&sig, &model, cfg);
         sig.sim_q = sig.q.clone();
     }
+    let excitation = excitation::assess(&sig, &sp, &model);
     let fits = fit_currents(&sig, &mf, &sp, &calib, cfg);
     let motions: Vec<MotionFit> = (0..DOF)
         .into_par_iter()
@@ -317,6 +322,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         effects_toml,
         position_loop,
         implausible,
+        excitation,
         samples: sig.n,
         seconds,
         model: rec.info.model.clone(),

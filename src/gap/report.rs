@@ -173,6 +173,48 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
     };
     md += &format!("## How far it shrinks\n\n| measure | before | after |\n|---|---|---|\n| held-out current MAE, nominal τ/k | {:.4} A | |\n| held-out current MAE, calibrated → identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| re-simulation with the identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| q tracking gap (sim vs hardware → re-simulation vs hardware) | {:.3} mrad | {} |\n\n![shrink](shrink.png)\n\n![traces](traces.png)\n\n",
         s.current_mae_nominal, s.current_mae_before, s.current_mae_after, 100.0 * s.shrink, s.current_mae_before, s.resim_current_mae_after, 100.0 * s.resim_shrink, 1e3 * s.q_mae_before, q_after);
+    let missing: Vec<_> = d
+        .excitation
+        .iter()
+        .filter(|e| {
+            !e.excited
+                && d.notes
+                    .iter()
+                    .all(|n| !n.starts_with(&format!("joint {}: no motion", e.joint)))
+        })
+        .collect();
+    md += &format!(
+        "## Excitation\n\n{} of {} (joint, effect kind) pairs are excited enough to be identified \
+         from this recording{}\n\n",
+        d.excitation.len() - d.excitation.iter().filter(|e| !e.excited).count(),
+        d.excitation.len(),
+        if missing.is_empty() {
+            " (joints without motion aside).".to_string()
+        } else {
+            "; on the moving joints these are not, so their effects cannot be found here:"
+                .to_string()
+        }
+    );
+    if !missing.is_empty() {
+        md += "| joint | effect kind | measure | value | needed | recording that supplies it |\n|---|---|---|---|---|---|\n";
+        for e in missing {
+            md += &format!(
+                "| {} | {} | {} | {:.4} | {} {} | `calm collect-current --excitation {}` |\n",
+                e.joint,
+                e.kind,
+                e.measure,
+                e.value,
+                if e.measure.starts_with("smallest") {
+                    "≤"
+                } else {
+                    "≥"
+                },
+                e.needed,
+                e.remedy
+            );
+        }
+        md += "\n";
+    }
     if !d.notes.is_empty() {
         md += "## Notes\n\n";
         for n in &d.notes {

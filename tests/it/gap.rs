@@ -169,9 +169,24 @@ fn slow_cli_prints_the_contract_json_and_writes_a_report() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    for k in ["where", "effects", "shrink", "effects_toml"] {
+    for k in [
+        "where",
+        "effects",
+        "shrink",
+        "effects_toml",
+        "position_loop",
+        "implausible",
+        "excitation",
+    ] {
         assert!(v.get(k).is_some(), "missing {k}");
     }
+    // A twin runs the simulator's own loop: no kinematic replay, nothing implausible.
+    assert_eq!(v["position_loop"]["kinematic_replay"], false);
+    assert!(
+        v["implausible"].as_array().unwrap().is_empty(),
+        "{}",
+        v["implausible"]
+    );
     assert_eq!(v["where"]["per_joint"].as_array().unwrap().len(), 6);
     assert_eq!(v["where"]["lag_s"].as_array().unwrap().len(), 6);
     for k in [
@@ -327,4 +342,82 @@ fn slow_policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("policy.toml"));
+}
+
+/// `calm collect-current --excitation E` on a twin without effects, then the diagnosis' JSON.
+fn excitation_diagnosis(dir: &Path, excitation: &str, minutes: &str) -> serde_json::Value {
+    let data = dir.join(format!("{excitation}.mcap"));
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_calm"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stdout
+    };
+    run(&[
+        "collect-current",
+        "--excitation",
+        excitation,
+        "--minutes",
+        minutes,
+        "--seed",
+        "5",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    let report = dir.join(format!("report-{excitation}"));
+    serde_json::from_slice(&run(&[
+        "gap",
+        "diagnose",
+        "--data",
+        data.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap()
+}
+
+fn excited(v: &serde_json::Value, joint: u64, kind: &str) -> (bool, f64) {
+    let e = v["excitation"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["joint"] == joint && e["kind"] == kind)
+        .unwrap_or_else(|| panic!("no excitation line for joint {joint} {kind}"));
+    (
+        e["excited"].as_bool().unwrap(),
+        e["value"].as_f64().unwrap(),
+    )
+}
+
+#[test]
+fn slow_fourier_and_friction_sweeps_excite_what_the_report_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let sweeps = excitation_diagnosis(dir.path(), "friction-sweeps", "3");
+    let fourier = excitation_diagnosis(dir.path(), "fourier", "2");
+    for j in 0..6 {
+        // Sweeps: every joint spends seconds at low speed (a Stribeck curve's range) and
+        // reverses; the Fourier series accelerates every joint harder.
+        assert!(excited(&sweeps, j, "stribeck").0, "sweeps, joint {j}");
+        assert!(excited(&sweeps, j, "coulomb").0, "sweeps, joint {j}");
+        assert!(excited(&fourier, j, "viscous").0, "fourier, joint {j}");
+        assert!(
+            excited(&fourier, j, "armature").1 > excited(&sweeps, j, "armature").1,
+            "joint {j}: fourier RMS acceleration not above the sweeps'"
+        );
+    }
+    // A twin without effects: nothing is found from either.
+    for v in [&sweeps, &fourier] {
+        assert!(
+            v["effects"].as_array().unwrap().is_empty(),
+            "{}",
+            v["effects"]
+        );
+    }
 }
