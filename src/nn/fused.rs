@@ -142,70 +142,28 @@ fn softmax_bwd(p: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
 }
 
 fn gelu_fwd<const FAST: bool>(x: &FlexTensor) -> FlexTensor {
-    let input: &[f32] = x.storage();
-    let mut out = out_buffer(input.len());
-    out.par_chunks_mut(8192)
-        .zip(input.par_chunks(8192))
-        .for_each(|(o, i)| {
-            vectorized(|| {
-                for (ov, &v) in o.iter_mut().zip(i) {
-                    let u = GELU_C * v * (1.0 + GELU_A * v * v);
-                    ov.write(v / (1.0 + ex::<FAST>(-u)));
-                }
-            })
-        });
-    f32_tensor(assume_written(out), x)
+    map_unary(x, |v| {
+        let u = GELU_C * v * (1.0 + GELU_A * v * v);
+        v / (1.0 + ex::<FAST>(-u))
+    })
 }
 
 fn gelu_bwd(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
-    let g = grad.to_contiguous();
-    let (xv, gv): (&[f32], &[f32]) = (x.storage(), g.storage());
-    let mut out = out_buffer(xv.len());
-    out.par_chunks_mut(8192)
-        .zip(xv.par_chunks(8192).zip(gv.par_chunks(8192)))
-        .for_each(|(o, (xc, gc))| {
-            vectorized(|| {
-                for ((ov, &v), &gr) in o.iter_mut().zip(xc).zip(gc) {
-                    let v2 = v * v;
-                    let u = GELU_C * v * (1.0 + GELU_A * v2);
-                    let s = 1.0 / (1.0 + vexp(-u));
-                    ov.write(gr * (s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2)));
-                }
-            })
-        });
-    f32_tensor(assume_written(out), x)
+    map_grad(x, grad, |v| {
+        let v2 = v * v;
+        let u = GELU_C * v * (1.0 + GELU_A * v2);
+        let s = 1.0 / (1.0 + vexp(-u));
+        s + v * s * (1.0 - s) * GELU_C * (1.0 + 3.0 * GELU_A * v2)
+    })
 }
 
 fn elu_fwd<const FAST: bool>(x: &FlexTensor) -> FlexTensor {
-    let input: &[f32] = x.storage();
-    let mut out = out_buffer(input.len());
-    out.par_chunks_mut(8192)
-        .zip(input.par_chunks(8192))
-        .for_each(|(o, i)| {
-            vectorized(|| {
-                for (ov, &v) in o.iter_mut().zip(i) {
-                    ov.write(if v > 0.0 { v } else { ex::<FAST>(v) - 1.0 });
-                }
-            })
-        });
-    f32_tensor(assume_written(out), x)
+    map_unary(x, |v| if v > 0.0 { v } else { ex::<FAST>(v) - 1.0 })
 }
 
 /// d ELU = 1 where y > 0, else y + 1 (= exp x); from the output y.
 fn elu_bwd(y: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
-    let g = grad.to_contiguous();
-    let (yv, gv): (&[f32], &[f32]) = (y.storage(), g.storage());
-    let mut out = out_buffer(yv.len());
-    out.par_chunks_mut(8192)
-        .zip(yv.par_chunks(8192).zip(gv.par_chunks(8192)))
-        .for_each(|(o, (yc, gc))| {
-            vectorized(|| {
-                for ((ov, &v), &gr) in o.iter_mut().zip(yc).zip(gc) {
-                    ov.write(if v > 0.0 { gr } else { gr * (v + 1.0) });
-                }
-            })
-        });
-    f32_tensor(assume_written(out), y)
+    map_grad(y, grad, |v| if v > 0.0 { 1.0 } else { v + 1.0 })
 }
 
 /// An element-wise map of one f32 tensor (row-chunked on rayon, vectorised).
@@ -224,7 +182,7 @@ fn map_unary(x: &FlexTensor, f: impl Fn(f32) -> f32 + Sync) -> FlexTensor {
     f32_tensor(assume_written(out), x)
 }
 
-/// `g ⊙ f(y)` for the saved output y and the incoming gradient g.
+/// `g ⊙ f(s)` for the saved state s (an op's input or output) and the incoming gradient g.
 fn map_grad(y: &FlexTensor, grad: &FlexTensor, f: impl Fn(f32) -> f32 + Sync) -> FlexTensor {
     let g = grad.to_contiguous();
     let (yv, gv): (&[f32], &[f32]) = (y.storage(), g.storage());
