@@ -17,10 +17,10 @@ use serde::Serialize;
 use super::features::{REST_V, SIGN_V};
 use super::signals::{Signals, Splits};
 use crate::actuator::models::{ripple, stribeck_magnitude, FirstOrderLag};
-use crate::actuator::{EffectKind as K, Effects};
+use crate::actuator::Effects;
 use crate::config::Config;
 use crate::robot::{Joints, RobotModel, DOF};
-use crate::twin::{twin_config, twin_model};
+use crate::twin::{resolve, twin_config, twin_model};
 
 /// The recording tracks its command this many times closer than the simulator (RMS over the
 /// moving joints of the training split) before its position loop counts as not the simulator's.
@@ -104,17 +104,9 @@ pub fn replay_current(
 ) -> Vec<Joints> {
     let model = twin_model(base, fx);
     let tcfg = twin_config(cfg, fx);
-    let coulomb = fx.per_joint(K::Coulomb, "torque", 0.0);
-    let st = fx.per_joint(K::Stribeck, "static_torque", -1.0);
-    let sc = fx.per_joint(K::Stribeck, "coulomb_torque", 0.0);
-    let sv = fx.per_joint(K::Stribeck, "velocity", 1.0);
-    let load = fx.per_joint(K::LoadFriction, "coeff", 0.0);
-    let ra = fx.per_joint(K::Ripple, "amplitude", 0.0);
-    let rc = fx.per_joint(K::Ripple, "cycles_per_rev", 0.0);
-    let kt = fx.per_joint(K::TorqueConstant, "scale", 1.0);
-    let lag_tc = fx.per_joint(K::CurrentLag, "time_constant", 0.0);
+    let r = resolve(fx);
     let mut lags: Vec<FirstOrderLag> = (0..DOF)
-        .map(|j| FirstOrderLag::new(lag_tc[j], sig.dt))
+        .map(|j| FirstOrderLag::new(r.lag[j], sig.dt))
         .collect();
     let mut latched = [0.0f64; DOF];
     let mut out = Vec::with_capacity(sig.n);
@@ -130,14 +122,12 @@ pub fn replay_current(
             } else {
                 latched[j]
             };
-            let strib = if st[j] >= 0.0 {
-                stribeck_magnitude(qd[j], st[j], sc[j], sv[j])
-            } else {
-                0.0
-            };
-            let dry = (coulomb[j] + strib + load[j] * body.abs()) * sgn;
-            let drive = body + dry - ripple(q[j], ra[j], rc[j]);
-            cur[j] = lags[j].update(drive / (k_drive[j] * kt[j]));
+            let strib = r.stribeck[j]
+                .map(|(st, sc, sv)| stribeck_magnitude(qd[j], st, sc, sv))
+                .unwrap_or(0.0);
+            let dry = (r.coulomb[j] + strib + r.load[j] * body.abs()) * sgn;
+            let drive = body + dry - ripple(q[j], r.ripple[j].0, r.ripple[j].1);
+            cur[j] = lags[j].update(drive / (k_drive[j] * r.kt_scale[j]));
         }
         out.push(cur);
     }

@@ -28,21 +28,25 @@ use crate::hardware::{CheckedCommand, Hardware, HardwareError, HardwareState};
 use crate::robot::{Joints, Payload, RobotModel, DOF};
 use crate::sim::{Actuation, EpisodeParams, Plant, SimError, SimWorld};
 
-/// Per-joint effect parameters resolved from an effects file.
+/// Per-joint effect parameters resolved from an effects file (zero, or none, where a joint has
+/// no effect of a kind; torque-constant scale 1).
 #[derive(Debug, Clone, PartialEq)]
-struct Resolved {
-    coulomb: Joints,
-    stribeck: [Option<(f64, f64, f64)>; DOF],
-    load: Joints,
-    ripple: [(f64, f64); DOF],
-    backlash: Joints,
-    delay: Joints,
-    lag: Joints,
-    kt_scale: Joints,
-    noise: [(f64, f64); DOF],
+pub struct Resolved {
+    pub coulomb: Joints,
+    /// Stribeck (static torque, Coulomb torque, velocity) where the joint has one.
+    pub stribeck: [Option<(f64, f64, f64)>; DOF],
+    pub load: Joints,
+    /// Ripple (amplitude, cycles per revolution).
+    pub ripple: [(f64, f64); DOF],
+    pub backlash: Joints,
+    pub delay: Joints,
+    pub lag: Joints,
+    pub kt_scale: Joints,
+    /// Current noise (std, quantum).
+    pub noise: [(f64, f64); DOF],
 }
 
-fn resolve(e: &Effects) -> Resolved {
+pub fn resolve(e: &Effects) -> Resolved {
     let st = e.per_joint(K::Stribeck, "static_torque", -1.0);
     let sc = e.per_joint(K::Stribeck, "coulomb_torque", 0.0);
     let sv = e.per_joint(K::Stribeck, "velocity", 1.0);
