@@ -151,24 +151,7 @@ fn slow_cli_prints_the_contract_json_and_writes_a_report() {
         14,
     );
     let report = dir.path().join("report");
-    let out = Command::new(env!("CARGO_BIN_EXE_calm"))
-        .args([
-            "gap",
-            "diagnose",
-            "--data",
-            data.to_str().unwrap(),
-            "--report",
-            report.to_str().unwrap(),
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = diagnose_json(&data, &report);
     for k in [
         "where",
         "effects",
@@ -344,22 +327,38 @@ fn slow_policy_success_is_reported_on_nominal_identified_and_twin_hardware() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("policy.toml"));
 }
 
+/// Run the binary with `args`; its stdout (the run must succeed).
+fn run_calm(args: &[&str]) -> Vec<u8> {
+    let out = Command::new(env!("CARGO_BIN_EXE_calm"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
+/// `calm gap diagnose --data DATA --report REPORT --json`, parsed.
+fn diagnose_json(data: &Path, report: &Path) -> serde_json::Value {
+    serde_json::from_slice(&run_calm(&[
+        "gap",
+        "diagnose",
+        "--data",
+        data.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap()
+}
+
 /// `calm collect-current --excitation E` on a twin without effects, then the diagnosis' JSON.
 fn excitation_diagnosis(dir: &Path, excitation: &str, minutes: &str) -> serde_json::Value {
     let data = dir.join(format!("{excitation}.mcap"));
-    let run = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_calm"))
-            .args(args)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        out.stdout
-    };
-    run(&[
+    run_calm(&[
         "collect-current",
         "--excitation",
         excitation,
@@ -370,17 +369,7 @@ fn excitation_diagnosis(dir: &Path, excitation: &str, minutes: &str) -> serde_js
         "--out",
         data.to_str().unwrap(),
     ]);
-    let report = dir.join(format!("report-{excitation}"));
-    serde_json::from_slice(&run(&[
-        "gap",
-        "diagnose",
-        "--data",
-        data.to_str().unwrap(),
-        "--report",
-        report.to_str().unwrap(),
-        "--json",
-    ]))
-    .unwrap()
+    diagnose_json(&data, &dir.join(format!("report-{excitation}")))
 }
 
 fn excited(v: &serde_json::Value, joint: u64, kind: &str) -> (bool, f64) {
