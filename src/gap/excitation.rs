@@ -28,8 +28,13 @@ pub struct Excited {
 
 /// The thresholds: seconds of motion, reversals, seconds at low speed (0.005–0.05 rad/s), the
 /// speed range, RMS acceleration, gravity-torque std as a fraction of the joint's rated
-/// torque, and the torque bandwidth that makes a 5 ms lag visible (a lag τ shows as a phase
-/// 2π·f·τ; 5 % of a cycle at the signal's bandwidth).
+/// torque, and the lag to resolve: a lag τ moves the current by about τ·dI/dt, visible once
+/// that stands out of a UR drive's current noise (0.01 A at standstill, docs/ROBOT.md); the
+/// regression pools every sample, so the smallest resolvable lag is taken as
+/// 0.01 A / (20 · RMS(dI/dt)), with I the simulator's torque over the drive gain. The factor 20
+/// was read off two 4 min twin recordings with a 6 ms lag on every joint (seed 3, random and
+/// Fourier excitation): the lag was found exactly on the joints where this gives ≤ 6 ms and on
+/// none where it gives more.
 const MOVING_S: f64 = 10.0;
 const REVERSALS: f64 = 6.0;
 const SLOW_S: f64 = 3.0;
@@ -37,9 +42,16 @@ const SPEED_RANGE: f64 = 0.3;
 const ACC_RMS: f64 = 0.5;
 const GRAVITY_FRACTION: f64 = 0.03;
 const LAG_RESOLVED_S: f64 = 0.005;
+const CURRENT_NOISE_A: f64 = 0.01;
+const POOLING: f64 = 20.0;
 
 /// The excitation table of the training split.
-pub fn assess(sig: &Signals, sp: &Splits, model: &RobotModel) -> Vec<Excited> {
+pub fn assess(
+    sig: &Signals,
+    sp: &Splits,
+    model: &RobotModel,
+    k_drive: &[f64; DOF],
+) -> Vec<Excited> {
     let mut out = Vec::new();
     let r = sp.train();
     let dt = sig.dt;
@@ -69,26 +81,16 @@ pub fn assess(sig: &Signals, sp: &Splits, model: &RobotModel) -> Vec<Excited> {
         let g_std =
             (g.iter().map(|x| (x - g_mean).powi(2)).sum::<f64>() / g.len().max(1) as f64).sqrt();
         let tau_max = model.joints[j].limits.effort;
-        // Bandwidth of the torque signal: rms(τ') / (2π rms(τ − mean)).
+        // RMS rate of change of the nominal current τ / k_drive.
         let tau = &sig.tau[j][r.clone()];
-        let t_mean = tau.iter().sum::<f64>() / tau.len().max(1) as f64;
-        let t_rms = (tau.iter().map(|x| (x - t_mean).powi(2)).sum::<f64>()
-            / tau.len().max(1) as f64)
-            .sqrt();
-        let d_rms = (tau
+        let di_rms = (tau
             .windows(2)
-            .map(|w| ((w[1] - w[0]) / dt).powi(2))
+            .map(|w| ((w[1] - w[0]) / (dt * k_drive[j])).powi(2))
             .sum::<f64>()
             / tau.len().max(2) as f64)
             .sqrt();
-        let bandwidth = if t_rms > 0.0 {
-            d_rms / (2.0 * std::f64::consts::PI * t_rms)
-        } else {
-            0.0
-        };
-        // The smallest lag that shifts the signal by 5 % of a cycle at its bandwidth.
-        let min_lag = if bandwidth > 0.0 {
-            0.05 / bandwidth
+        let min_lag = if di_rms > 0.0 {
+            CURRENT_NOISE_A / (POOLING * di_rms)
         } else {
             f64::INFINITY
         };

@@ -225,7 +225,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         sig.tau = kinematic::measured_motion_torque(&sig, &model, cfg);
         sig.sim_q = sig.q.clone();
     }
-    let excitation = excitation::assess(&sig, &sp, &model);
+    let excitation = excitation::assess(&sig, &sp, &model, &k);
     let fits = fit_currents(&sig, &mf, &sp, &calib, cfg);
     let motions: Vec<MotionFit> = (0..DOF)
         .into_par_iter()
