@@ -280,7 +280,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         .collect();
     for v in &implausible {
         notes.push(format!(
-            "implausible: {} {} on joint {} = {:.4} outside [{}, {}] — {}",
+            "implausible: {} {} on joint {} = {:.4} outside [{:.4}, {:.4}] — {}",
             v.kind, v.param, v.joint, v.value, v.range[0], v.range[1], v.meaning
         ));
     }
