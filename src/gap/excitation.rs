@@ -17,6 +17,9 @@ use crate::robot::{RobotModel, DOF};
 #[derive(Debug, Clone, Serialize)]
 pub struct Excited {
     pub joint: usize,
+    /// Whether the joint moves at all (a joint at rest gets a note instead, and nothing is
+    /// identified on it).
+    pub joint_moves: bool,
     pub kind: &'static str,
     pub measure: &'static str,
     pub value: f64,
@@ -56,6 +59,7 @@ pub fn assess(
     let r = sp.train();
     let dt = sig.dt;
     for j in 0..DOF {
+        let joint_moves = sig.moves(j, sp, false);
         let v = &sig.v[j][r.clone()];
         let moving_s = v.iter().filter(|x| x.abs() > REST_V).count() as f64 * dt;
         let slow_s = v
@@ -97,6 +101,7 @@ pub fn assess(
         let mut push = |kind, measure, value: f64, needed: f64, at_least: bool, remedy| {
             out.push(Excited {
                 joint: j,
+                joint_moves,
                 kind,
                 measure,
                 value,

@@ -158,8 +158,7 @@ pub fn select_joint(
     sp: &Splits,
     fixed_delay: Option<f64>,
 ) -> JointFit {
-    let vmax = sp.train().map(|k| sig.v[j][k].abs()).fold(0.0, f64::max);
-    let moving = vmax > 0.05;
+    let moving = sig.moves(j, sp, false);
     let mut m = JointModel {
         delay: fixed_delay.unwrap_or(0.0),
         ..JointModel::default()
@@ -407,11 +406,7 @@ pub fn select_motion(
             mae(cols, &th, &y, mid..v.end),
         ])
     };
-    let moving = sp
-        .train()
-        .map(|k| sig.cmd_qd[j][k].abs())
-        .fold(0.0, f64::max)
-        > 0.05;
+    let moving = sig.moves(j, sp, true);
     let mut cols = base;
     let mut cur = halves(&cols).unwrap_or([f64::INFINITY; 2]);
     let gap0 = cur[0] + cur[1];

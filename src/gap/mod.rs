@@ -211,12 +211,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     // The simulator's torque and the calibrated baseline on it: what "before" means whatever the
     // position loop turns out to be.
     let tau_sim = sig.tau.clone();
-    let moving: [bool; DOF] = std::array::from_fn(|j| {
-        sp.train()
-            .map(|t| sig.cmd_qd[j][t].abs())
-            .fold(0.0, f64::max)
-            > 0.05
-    });
+    let moving: [bool; DOF] = std::array::from_fn(|j| sig.moves(j, &sp, true));
     let position_loop = kinematic::position_loop(&sig, &sp, &moving);
     if position_loop.kinematic_replay {
         // The recording's loop is stiffer than anything the twin models: fit the current
@@ -256,9 +251,10 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     for f in &fits {
         if !f.moving {
             notes.push(format!(
-                "joint {}: no motion (|q̇| ≤ 0.05 rad/s): friction, delay, armature and ripple \
+                "joint {}: no motion (|q̇| ≤ {} rad/s): friction, delay, armature and ripple \
                  cannot be identified on it",
-                f.joint
+                f.joint,
+                signals::MOVING_V
             ));
         }
     }

@@ -176,12 +176,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
     let missing: Vec<_> = d
         .excitation
         .iter()
-        .filter(|e| {
-            !e.excited
-                && d.notes
-                    .iter()
-                    .all(|n| !n.starts_with(&format!("joint {}: no motion", e.joint)))
-        })
+        .filter(|e| !e.excited && e.joint_moves)
         .collect();
     md += &format!(
         "## Excitation\n\n{} of {} (joint, effect kind) pairs are excited enough to be identified \

@@ -55,7 +55,21 @@ pub struct Signals {
     pub hw_q_rows: Vec<Joints>,
 }
 
+/// Above this peak speed (rad/s) over the training split a joint counts as moving.
+pub const MOVING_V: f64 = 0.05;
+
 impl Signals {
+    /// Whether joint `j` moves over the training split: its measured speed (`commanded`: false)
+    /// or its commanded speed exceeds [`MOVING_V`] somewhere.
+    pub fn moves(&self, j: usize, sp: &Splits, commanded: bool) -> bool {
+        let v = if commanded {
+            &self.cmd_qd[j]
+        } else {
+            &self.v[j]
+        };
+        sp.train().map(|k| v[k].abs()).fold(0.0, f64::max) > MOVING_V
+    }
+
     pub fn from(rec: &PairedRecording, model: &RobotModel) -> Self {
         let n = rec.samples.len();
         let dt = 1.0 / rec.info.rate_hz;
