@@ -151,12 +151,66 @@ pub fn motion_delay(sig: &Signals, j: usize, slope: f64, kp: f64, sp: &Splits) -
     ((0..2).all(|h| best.1[h] < 0.8 * base[h])).then_some(best.0)
 }
 
+/// The physically plausible values of one joint's current model (`plausible.rs`), in the
+/// units of its coefficients: a candidate term is admitted only if the fit with it keeps every
+/// mass-like coefficient and the current/torque slope inside them. Without the bounds, the
+/// inverse-dynamics columns of the link masses and the payload (computed from the *measured*
+/// motion) can stand in for τ^sim itself when the motion differs from the simulation (a missed
+/// backlash, a stiffer position loop): the slope collapses and a link mass ×2–4 explains the
+/// current — a fit that says nothing about the arm.
+#[derive(Debug, Clone, Copy)]
+pub struct Bounds {
+    /// The current/torque slope a (A/N·m): 1/(scale·k) over the plausible torque-constant scales.
+    pub slope: [f64; 2],
+    /// A link's mass scale (1 + coefficient/a).
+    pub link_scale: [f64; 2],
+    /// Payload mass (kg).
+    pub payload: [f64; 2],
+    /// The armature the fit adds to the simulator's own (kg·m²): the plausible total minus it.
+    pub armature_extra: [f64; 2],
+}
+
+impl Bounds {
+    /// Whether the coefficients `th` of model `m` stay physical. The slope is checked only where
+    /// it is identifiable at all (`slope_free`: the calibrated fit's slope is itself plausible).
+    fn admit(&self, m: &JointModel, th: &[f64], slope_free: bool) -> bool {
+        let a = th[0];
+        let inside = |r: [f64; 2], x: f64| x >= r[0] && x <= r[1];
+        if slope_free && !inside(self.slope, a) {
+            return false;
+        }
+        if !(a > 0.0) {
+            // Coefficients in torque units need a positive slope.
+            return !m
+                .terms
+                .iter()
+                .any(|t| matches!(t, Term::LinkMass(_) | Term::Payload | Term::Armature));
+        }
+        let mut col = 2;
+        for t in &m.terms {
+            let c = th[col] / a;
+            let ok = match t {
+                Term::LinkMass(_) => inside(self.link_scale, 1.0 + c),
+                Term::Payload => inside(self.payload, c),
+                Term::Armature => inside(self.armature_extra, c),
+                _ => true,
+            };
+            if !ok {
+                return false;
+            }
+            col += t.columns();
+        }
+        true
+    }
+}
+
 pub fn select_joint(
     sig: &Signals,
     mf: &ModelFeatures,
     j: usize,
     sp: &Splits,
     fixed_delay: Option<f64>,
+    bounds: &Bounds,
 ) -> JointFit {
     let moving = sig.moves(j, sp, false);
     let mut m = JointModel {
@@ -165,6 +219,10 @@ pub fn select_joint(
     };
     let mut cur = eval(sig, mf, j, &m, sp).unwrap_or((f64::INFINITY, [f64::INFINITY; 2]));
     let gap = cur.0;
+    let fitted = |mm: &JointModel| lstsq(&design(sig, mf, j, mm), &sig.y[j], sp.fit());
+    let slope_free = fitted(&m)
+        .map(|th| th[0] >= bounds.slope[0] && th[0] <= bounds.slope[1])
+        .unwrap_or(false);
     let mut accepted: Vec<(Candidate, f64, f64)> = Vec::new();
     loop {
         let mut cands: Vec<Candidate> = Vec::new();
@@ -244,6 +302,14 @@ pub fn select_joint(
                         .unwrap_or(false)
                 }
                 _ => true,
+            })
+            // Constrained selection: a term that helps only with unphysical values explains
+            // nothing about the arm.
+            .filter(|(c, _)| {
+                let mm = with(&m, *c);
+                fitted(&mm)
+                    .map(|th| bounds.admit(&mm, &th, slope_free))
+                    .unwrap_or(false)
             })
             .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0));
         match best {

@@ -6,6 +6,7 @@
 //! The diagnosis never reads the recording's effects file: only the signals.
 
 pub mod bench;
+mod confirm;
 pub mod excitation;
 mod features;
 mod identify;
@@ -206,6 +207,8 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     let k = rec.info.k_drive;
     let mf = ModelFeatures::new(&sig, &model);
 
+    let bounds: [identify::Bounds; DOF] =
+        std::array::from_fn(|j| bounds(j, &model, model_name, &k, cfg));
     let where_ = locate::locate(&sig, &sp, &k);
     let calib: Vec<f64> = (0..DOF).map(|j| where_.calibration[j][0]).collect();
     // The simulator's torque and the calibrated baseline on it: what "before" means whatever the
@@ -221,7 +224,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         sig.sim_q = sig.q.clone();
     }
     let excitation = excitation::assess(&sig, &sp, &model, &k);
-    let fits = fit_currents(&sig, &mf, &sp, &calib, cfg);
+    let fits = fit_currents(&sig, &mf, &sp, &calib, cfg, &bounds);
     let motions: Vec<MotionFit> = (0..DOF)
         .into_par_iter()
         .map(|j| {
@@ -242,7 +245,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     {
         let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
         refit_with_motion_effects(rec, &mut sig, &fits, &motions, &k, cfg, &replay)?;
-        fit_currents(&sig, &mf, &sp, &calib, cfg)
+        fit_currents(&sig, &mf, &sp, &calib, cfg, &bounds)
     } else {
         fits
     };
@@ -258,7 +261,30 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             ));
         }
     }
-    let (effects, toml_effects) = assemble(&fits, &motions, &k, cfg, &mut notes, false);
+    let (effects, _) = assemble(&fits, &motions, &k, cfg, &mut notes, false);
+    // Re-simulate the recorded commands through the nominal simulator plus a set of effects
+    // (without the noise, which only adds to any MAE).
+    let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
+    let run = |set: &[IdentifiedEffect]| -> Result<Resim, GapError> {
+        let text: Vec<String> = set.iter().map(confirm::effect_toml).collect();
+        let fx = Effects::parse(&text.join("\n"), "<identified>")?;
+        if position_loop.kinematic_replay {
+            Ok(Resim {
+                current: kinematic::replay_current(&sig, &model, &replay, &fx, &k),
+                q: Vec::new(),
+            })
+        } else {
+            resimulate(rec, &replay, fx)
+        }
+    };
+    let (effects, dropped) = confirm::confirm(effects, |set| {
+        run(set).map(|r| {
+            let q = (!r.q.is_empty()).then_some(&r.q[..]);
+            confirm::errors(&sig.y, &sig.q, &sp, &r.current, q)
+        })
+    })?;
+    notes.extend(dropped);
+    let toml_effects: Vec<String> = effects.iter().map(confirm::effect_toml).collect();
     let implausible: Vec<Implausible> = effects
         .iter()
         .flat_map(|e| {
@@ -285,11 +311,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     all.extend(noise_table(&noise_floor, &sig));
     let effects_toml = all.join("\n");
 
-    // Re-simulate the recorded commands through the nominal simulator plus the identified
-    // effects (without the noise, which only adds to any MAE).
-    let identified = Effects::parse(&toml_effects.join("\n"), "<identified>")?;
-    let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
-    let resim = if position_loop.kinematic_replay {
+    if position_loop.kinematic_replay {
         notes.push(format!(
             "position loop: the recording follows its command {:.1}× closer than the simulator's \
              PD (tracking RMS {:.2} vs {:.2} mrad): a stiffer controller than the twin models, so \
@@ -299,13 +321,8 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             1e3 * position_loop.hw_tracking_rms,
             1e3 * position_loop.sim_tracking_rms
         ));
-        Resim {
-            current: kinematic::replay_current(&sig, &model, &replay, &identified, &k),
-            q: Vec::new(),
-        }
-    } else {
-        resimulate(rec, &replay, identified)?
-    };
+    }
+    let resim = run(&effects)?;
     let shrink = measure_shrink(rec, &sig, &tau_sim, &where_, &sp, &k, &fits, &resim);
     let traces = traces(&sig, &tau_sim, &sp, &where_, &resim);
     Ok(Diagnosis {
@@ -329,12 +346,34 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
 
 /// Per joint: the command delay read off the motion first (it moves the joints; a current lag
 /// does not), kept only where enough joints share it, then the grey-box current fit.
+/// Joint `j`'s plausible coefficient ranges ([`plausible::range`]) in the units of its fit.
+fn bounds(
+    j: usize,
+    model: &RobotModel,
+    name: ModelName,
+    k: &[f64; DOF],
+    cfg: &Config,
+) -> identify::Bounds {
+    let r = |kind: &str, param: &str| {
+        plausible::range(kind, param, j, model, name).unwrap_or([f64::NEG_INFINITY, f64::INFINITY])
+    };
+    let tc = r("torque_constant", "scale");
+    let arm = r("armature", "inertia");
+    identify::Bounds {
+        slope: [1.0 / (tc[1] * k[j]), 1.0 / (tc[0] * k[j])],
+        link_scale: r("link_mass", "scale"),
+        payload: r("payload", "mass"),
+        armature_extra: [arm[0] - cfg.sim.armature[j], arm[1] - cfg.sim.armature[j]],
+    }
+}
+
 fn fit_currents(
     sig: &Signals,
     mf: &ModelFeatures,
     sp: &Splits,
     calib: &[f64],
     cfg: &Config,
+    bounds: &[identify::Bounds; DOF],
 ) -> Vec<JointFit> {
     let delays: Vec<Option<f64>> = (0..DOF)
         .into_par_iter()
@@ -349,7 +388,7 @@ fn fit_currents(
     let delays = common_delay(delays);
     (0..DOF)
         .into_par_iter()
-        .map(|j| select_joint(sig, mf, j, sp, delays[j]))
+        .map(|j| select_joint(sig, mf, j, sp, delays[j], &bounds[j]))
         .collect()
 }
 
