@@ -189,6 +189,7 @@ pub fn run_bench(
             "current_mae_before": d.shrink.current_mae_before, "current_mae_after": d.shrink.current_mae_after,
             "q_mae_before": d.shrink.q_mae_before, "q_mae_after": d.shrink.q_mae_after,
             "param_errors": param_errors(&truth, &d), "diagnosis_s": d.wall_s,
+            "ambiguous": d.ambiguous.iter().map(|a| format!("{}:{} ~ {}", a.chosen, a.joint, a.alternative)).collect::<Vec<_>>(),
         }));
         on_done(&name);
         let _ = std::fs::remove_file(&out);

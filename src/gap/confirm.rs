@@ -173,13 +173,15 @@ pub fn confirm<E: Send>(
         if gone.contains(&None) {
             continue;
         }
+        let jointless = e.joints.is_empty();
         let mut e = e;
         for j in gone.into_iter().flatten() {
             if let Some(i) = e.joints.iter().position(|x| *x == j) {
                 e = without_joint(&e, i);
             }
         }
-        if !e.joints.is_empty() {
+        // An effect without joints (a payload) is kept whole unless it was dropped above.
+        if jointless || !e.joints.is_empty() {
             kept.push(e);
         }
     }
@@ -226,6 +228,9 @@ mod tests {
     fn fake(set: &[IdentifiedEffect]) -> Result<Errors, ()> {
         let truth = [("coulomb", 1usize), ("coulomb", 2), ("viscous", 0)];
         let mut current = [1.0; DOF];
+        if !set.iter().any(|e| e.kind == "payload") {
+            current[1] += 0.5;
+        }
         for (kind, j) in truth {
             let has = set.iter().any(|e| e.kind == kind && e.joints.contains(&j));
             if !has {
@@ -241,9 +246,12 @@ mod tests {
             effect("coulomb", vec![1, 2, 4], "torque", vec![1.0, 2.0, 3.0]),
             effect("viscous", vec![0], "coeff", vec![0.5]),
             effect("armature", vec![5], "inertia", vec![0.1]),
+            effect("payload", vec![], "mass", vec![1.5]),
         ];
         let (kept, notes) = confirm(found, fake).unwrap();
-        assert_eq!(kept.len(), 2, "{kept:?}");
+        assert_eq!(kept.len(), 3, "{kept:?}");
+        // An effect without joints the re-simulation needs stays.
+        assert_eq!(kept[2].kind, "payload");
         assert_eq!(kept[0].kind, "coulomb");
         assert_eq!(kept[0].joints, vec![1, 2]);
         // The parameter list follows the joints.

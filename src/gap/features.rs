@@ -52,7 +52,8 @@ pub struct JointModel {
 pub struct ModelFeatures {
     /// link[i][j]: torque at joint j from body i+1 alone (gravity and motion), per sample.
     pub link: Vec<[Vec<f64>; DOF]>,
-    /// payload[j]: 4 regressors per joint.
+    /// payload[j]: 4 regressors per joint: the torque of a carried 1 kg point mass at the flange
+    /// (gravity and motion), then the static first-moment columns (m·c in the flange frame).
     pub payload: [[Vec<f64>; 4]; DOF],
 }
 
@@ -76,6 +77,17 @@ impl ModelFeatures {
             .collect();
         let mut payload: [[Vec<f64>; 4]; DOF] =
             std::array::from_fn(|_| std::array::from_fn(|_| vec![0.0; n]));
+        // A massless arm carrying 1 kg at the flange origin: the payload's torque, gravity and
+        // motion (a payload is carried through every acceleration, not only held up).
+        let mut bare = model.clone();
+        for inr in bare.inertials.iter_mut() {
+            inr.mass = 0.0;
+            inr.inertia = nalgebra::Matrix3::zeros();
+        }
+        let unit = crate::robot::Payload {
+            mass: 1.0,
+            com: Vector3::zeros(),
+        };
         let w = -model.gravity; // force that holds a unit mass up
         for k in 0..n {
             let q = sig.hw_q_rows[k];
@@ -88,13 +100,14 @@ impl ModelFeatures {
                 }
             }
             let axes = model.joint_axes(&q);
-            let fl = model.flange_pose(&q);
-            let o = fl.translation.vector;
-            let rt = fl.rotation.inverse();
+            let rt = model.flange_pose(&q).rotation.inverse();
+            let carried = bare.inverse_dynamics(&q, &qd, &qdd, Some(&unit));
             for j in 0..DOF {
-                let (pj, zj) = axes[j];
-                // τ_j = m·(z_j × (o − p_j))·w + (m c)·Rᵀ(w × z_j)
-                payload[j][0][k] = zj.cross(&(o - pj)).dot(&w);
+                let (_, zj) = axes[j];
+                // Static: τ_j = m·(z_j × (o − p_j))·w + (m c)·Rᵀ(w × z_j), o the flange origin
+                // and p_j the joint's; column 0 is the carried unit mass (the static part plus
+                // its motion).
+                payload[j][0][k] = carried[j];
                 let f: Vector3<f64> = rt * w.cross(&zj);
                 payload[j][1][k] = f.x;
                 payload[j][2][k] = f.y;

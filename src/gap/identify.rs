@@ -59,6 +59,36 @@ pub struct JointFit {
     pub held_mae_final: f64,
     pub residual_std: f64,
     pub moving: bool,
+    /// Terms of the final model that a confounded alternative explains as well.
+    pub ambiguous: Vec<Ambiguity>,
+}
+
+/// A chosen term and an alternative that fits the same joint's validation block within
+/// [`MIN_GAIN`]: the recording cannot tell them apart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ambiguity {
+    pub chosen: Term,
+    pub alternative: Term,
+    pub val_mae_chosen: f64,
+    pub val_mae_alternative: f64,
+}
+
+/// The terms that explain the same signal as `t` on joint `j` (the confounder groups): dry
+/// friction with and without a load dependence; the masses that load the gravity joints.
+pub fn confounders(t: Term, j: usize) -> Vec<Term> {
+    let masses = || -> Vec<Term> {
+        let mut v = vec![Term::Payload];
+        if j == 1 || j == 2 {
+            v.extend((j..4).map(Term::LinkMass));
+        }
+        v
+    };
+    match t {
+        Term::Coulomb => vec![Term::Load],
+        Term::Load => vec![Term::Coulomb],
+        Term::Payload | Term::LinkMass(_) => masses().into_iter().filter(|u| *u != t).collect(),
+        _ => Vec::new(),
+    }
 }
 
 /// Validation MAE of `m` fitted on the fit block: over the whole validation block and over each
@@ -321,6 +351,31 @@ pub fn select_joint(
             None => break,
         }
     }
+    // Identifiability: a chosen term that a confounded alternative replaces at the same
+    // validation error is reported as ambiguous, not as the explanation.
+    let mut ambiguous = Vec::new();
+    for (i, t) in m.terms.iter().enumerate() {
+        for u in confounders(*t, j) {
+            if m.terms.contains(&u) {
+                continue;
+            }
+            let mut mm = m.clone();
+            mm.terms[i] = u;
+            let plausible = fitted(&mm)
+                .map(|th| bounds.admit(&mm, &th, slope_free))
+                .unwrap_or(false);
+            if let (true, Some(e)) = (plausible, eval(sig, mf, j, &mm, sp)) {
+                if e.0 <= cur.0 * (1.0 + MIN_GAIN) {
+                    ambiguous.push(Ambiguity {
+                        chosen: *t,
+                        alternative: u,
+                        val_mae_chosen: cur.0,
+                        val_mae_alternative: e.0,
+                    });
+                }
+            }
+        }
+    }
     // Refit every prefix on the whole training split and score it on the held-out part.
     let held = |mm: &JointModel| -> (f64, Vec<f64>, Vec<Vec<f64>>) {
         let cols = design(sig, mf, j, mm);
@@ -384,6 +439,7 @@ pub fn select_joint(
         held_mae_final: held_final,
         residual_std,
         moving,
+        ambiguous,
     }
 }
 

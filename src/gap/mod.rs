@@ -9,6 +9,7 @@ pub mod bench;
 mod confirm;
 pub mod excitation;
 mod features;
+mod groups;
 mod identify;
 pub mod kinematic;
 mod linalg;
@@ -38,7 +39,10 @@ use signals::{Signals, Splits};
 
 #[derive(Debug, thiserror::Error)]
 pub enum GapError {
-    #[error("recording too short: {seconds:.1} s of data, the diagnosis needs at least {min:.0} s (20 % of it is held out)")]
+    #[error(
+        "recording too short: {seconds:.1} s of data, the diagnosis needs at least {min:.0} \
+     s (20 % of it is held out)"
+    )]
     TooShort { seconds: f64, min: f64 },
     #[error("unknown robot model '{0}' in the recording")]
     Model(String),
@@ -147,6 +151,8 @@ pub struct Diagnosis {
     /// Per joint and effect kind: whether the recording excites it enough to be identified
     /// (`excitation.rs`).
     pub excitation: Vec<excitation::Excited>,
+    /// Confounded effects the recording cannot tell apart (`identify::confounders`).
+    pub ambiguous: Vec<Ambiguous>,
     pub samples: usize,
     pub seconds: f64,
     pub model: String,
@@ -155,6 +161,49 @@ pub struct Diagnosis {
     /// 15 s of the held-out part for the report's figure (not in the JSON).
     #[serde(skip)]
     pub traces: Traces,
+}
+
+/// Two effects that explain a joint's current equally well on this recording, and the
+/// experiment that would separate them.
+#[derive(Debug, Clone, Serialize)]
+pub struct Ambiguous {
+    pub joint: usize,
+    /// The effect reported (kind, and the link for a link mass).
+    pub chosen: String,
+    pub alternative: String,
+    pub val_mae_chosen: f64,
+    pub val_mae_alternative: f64,
+    pub experiment: String,
+}
+
+/// The effect name of a confounded term (a link mass names its link).
+fn term_name(t: features::Term) -> String {
+    use features::Term as T;
+    match t {
+        T::Coulomb => "coulomb".into(),
+        T::Load => "load_friction".into(),
+        T::Payload => "payload".into(),
+        T::LinkMass(i) => format!("link_mass (link {i})"),
+        other => format!("{other:?}"),
+    }
+}
+
+/// What would tell the two apart.
+fn separating_experiment(a: features::Term, b: features::Term) -> String {
+    use features::Term as T;
+    let friction = |t: T| matches!(t, T::Coulomb | T::Load);
+    if friction(a) && friction(b) {
+        "slow constant-velocity sweeps of this joint under two different loads (`calm \
+         collect-current --excitation friction-sweeps`, once more with a known payload): \
+         Coulomb friction stays the same, load friction grows with the transmitted torque"
+            .into()
+    } else {
+        "motions that turn the wrist and swing the forearm with the shoulder held (`calm \
+         collect-current --excitation fourier`), or the same recording with a known mass at the \
+         flange: a payload loads every gravity joint through the flange position, a link's mass \
+         only the joints below that link"
+            .into()
+    }
 }
 
 /// One identified value outside its plausible range, with what it would mean.
@@ -261,7 +310,71 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             ));
         }
     }
-    let (effects, _) = assemble(&fits, &motions, &k, cfg, &mut notes, false);
+    // A payload is one mass on every gravity joint: tested as a group against the torque
+    // constants the per-joint slopes would report, when they would report them on two or more
+    // of those joints or a joint chose a payload term.
+    let tc_joints = groups::GRAVITY_JOINTS
+        .iter()
+        .filter(|&&j| torque_constant(&fits[j], &k).is_some())
+        .count();
+    let chose_payload = fits
+        .iter()
+        .any(|f| f.model.terms.contains(&features::Term::Payload));
+    let group = if tc_joints >= 2 || chose_payload {
+        groups::payload_group(&sig, &mf, &fits, &sp, &k).map(|mut g| {
+            let max = plausible::range("payload", "mass", 5, &model, model_name)
+                .map(|r| r[1])
+                .unwrap_or(f64::INFINITY);
+            g.prefer_payload &= g.mass <= max;
+            g
+        })
+    } else {
+        None
+    };
+    let mut ambiguous_groups = Vec::new();
+    if let Some(g) = &group {
+        notes.push(format!(
+            "payload vs torque constants on joints {:?}: one payload of {:.3} ± {:.3} kg with \
+             the documented drive gains gives validation MAE {:.4} A (summed), free slopes \
+             {:.4} A: reported as {}",
+            g.joints,
+            g.mass,
+            g.mass_sd,
+            g.val_payload,
+            g.val_torque_constants,
+            if g.prefer_payload {
+                "the payload"
+            } else {
+                "per-joint terms"
+            }
+        ));
+        let close = (g.val_payload - g.val_torque_constants).abs()
+            <= identify::MIN_GAIN * g.val_payload.min(g.val_torque_constants);
+        if close && tc_joints > 0 {
+            ambiguous_groups.push(Ambiguous {
+                joint: g.joints[0],
+                chosen: if g.prefer_payload {
+                    "payload"
+                } else {
+                    "torque_constant"
+                }
+                .into(),
+                alternative: if g.prefer_payload {
+                    "torque_constant"
+                } else {
+                    "payload"
+                }
+                .into(),
+                val_mae_chosen: g.val_payload.min(g.val_torque_constants),
+                val_mae_alternative: g.val_payload.max(g.val_torque_constants),
+                experiment: "the same motions once more with a known mass added at the flange: \
+                 a torque-constant error scales the currents by the same factor, a payload adds \
+                 the same torque per kilogram"
+                    .into(),
+            });
+        }
+    }
+    let (effects, _) = assemble(&fits, &motions, group.as_ref(), &k, cfg, &mut notes, false);
     // Re-simulate the recorded commands through the nominal simulator plus a set of effects
     // (without the noise, which only adds to any MAE).
     let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
@@ -284,6 +397,26 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         })
     })?;
     notes.extend(dropped);
+    let ambiguous: Vec<Ambiguous> = ambiguous_groups
+        .into_iter()
+        .chain(fits.iter().flat_map(|f| {
+            f.ambiguous.iter().map(|a| Ambiguous {
+                joint: f.joint,
+                chosen: term_name(a.chosen),
+                alternative: term_name(a.alternative),
+                val_mae_chosen: a.val_mae_chosen,
+                val_mae_alternative: a.val_mae_alternative,
+                experiment: separating_experiment(a.chosen, a.alternative),
+            })
+        }))
+        .collect();
+    for a in &ambiguous {
+        notes.push(format!(
+            "ambiguous on joint {}: {} (validation MAE {:.4} A) and {} ({:.4} A) explain the \
+             current equally; this recording cannot tell them apart — {}",
+            a.joint, a.chosen, a.val_mae_chosen, a.alternative, a.val_mae_alternative, a.experiment
+        ));
+    }
     let toml_effects: Vec<String> = effects.iter().map(confirm::effect_toml).collect();
     let implausible: Vec<Implausible> = effects
         .iter()
@@ -336,6 +469,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         position_loop,
         implausible,
         excitation,
+        ambiguous,
         samples: sig.n,
         seconds,
         model: rec.info.model.clone(),
@@ -406,7 +540,7 @@ fn refit_with_motion_effects(
     replay: &Config,
 ) -> Result<(), GapError> {
     let mut noop = Vec::new();
-    let (_, motion_tomls) = assemble(fits, motions, k, cfg, &mut noop, true);
+    let (_, motion_tomls) = assemble(fits, motions, None, k, cfg, &mut noop, true);
     let fx = Effects::parse(&motion_tomls.join("\n"), "<motion effects>")?;
     let mut tw = Twin::new(replay, fx, 0)?;
     for (n, s) in rec.samples.iter().enumerate() {
@@ -635,15 +769,20 @@ impl Acc {
 /// Turn per-joint fits into effects (JSON entries and TOML tables).
 /// `motion_only`: just the backlash and controller-gain tables (for the intermediate
 /// re-simulation).
+#[allow(clippy::too_many_arguments)]
 fn assemble(
     fits: &[JointFit],
     motions: &[MotionFit],
+    group: Option<&groups::PayloadGroup>,
     k: &[f64; DOF],
     cfg: &Config,
     notes: &mut Vec<String>,
     motion_only: bool,
 ) -> (Vec<IdentifiedEffect>, Vec<String>) {
-    let mut asm = Assembly::default();
+    let mut asm = Assembly {
+        group_payload: group.map(|g| g.prefer_payload).unwrap_or(false),
+        ..Assembly::default()
+    };
     for f in fits {
         asm.add_current_fit(f, k, cfg, notes);
     }
@@ -660,7 +799,20 @@ fn assemble(
         );
     }
     let (mut out, mut tomls) = render(&asm.acc);
-    if let Some((effect, toml)) = payload_effect(&asm.payloads, notes) {
+    let grouped = group.filter(|g| g.prefer_payload && !motion_only).map(|g| {
+        let f = &fits[g.joints[0]];
+        (
+            vec![g.mass, 0.0, 0.0, 0.0],
+            vec![g.mass_sd, 1.0, 1.0, 1.0],
+            f.held_mae_calibrated,
+            f.held_mae_final,
+        )
+    });
+    let payloads = match grouped {
+        Some(p) => vec![p],
+        None => asm.payloads.clone(),
+    };
+    if let Some((effect, toml)) = payload_effect(&payloads, notes) {
         tomls.push(toml);
         out.push(effect);
     }
@@ -679,6 +831,20 @@ struct Assembly {
     payloads: Vec<PayloadFit>,
     /// Per link: Σ w·scale, Σ w, held-out MAE before and after.
     link: BTreeMap<usize, (f64, f64, f64, f64)>,
+    /// The group test preferred one payload to the gravity joints' torque constants: neither
+    /// those nor the per-joint payload terms are reported.
+    group_payload: bool,
+}
+
+/// The torque-constant scale a joint's fitted slope implies, with its standard deviation, when
+/// it departs from the documented drive gain by more than [`TORQUE_CONSTANT_MIN`] and 3 σ.
+fn torque_constant(f: &JointFit, k: &[f64; DOF]) -> Option<(f64, f64)> {
+    let (a, sa) = (f.theta[0], f.theta_std[0]);
+    let slope_ok = f.moving && a > 0.0 && sa < 0.1 * a;
+    let scale = 1.0 / (a * k[f.joint]);
+    let sd_scale = sa / (a * a * k[f.joint]);
+    (slope_ok && (scale - 1.0).abs() > (3.0 * sd_scale).max(TORQUE_CONSTANT_MIN))
+        .then_some((scale, sd_scale))
 }
 
 impl Assembly {
@@ -791,6 +957,7 @@ impl Assembly {
                     e.0 += w * (1.0 + th);
                     e.1 += w;
                 }
+                Term::Payload if self.group_payload => {}
                 Term::Payload => {
                     let v: Vec<f64> = vec![f.theta[o] / a, 0.0, 0.0, 0.0];
                     let s: Vec<f64> = vec![f.theta_std[o] / a.abs(), 1.0, 1.0, 1.0];
@@ -818,10 +985,7 @@ impl Assembly {
                 ha,
             );
         }
-        // Torque constant: the fitted slope against the documented drive gain.
-        let scale = 1.0 / (a * k[j]);
-        let sd_scale = sa / (a * a * k[j]);
-        if slope_ok && (scale - 1.0).abs() > (3.0 * sd_scale).max(TORQUE_CONSTANT_MIN) {
+        if let (Some((scale, sd_scale)), false) = (torque_constant(f, k), self.group_payload) {
             self.push(
                 EffectKind::TorqueConstant,
                 j,

@@ -410,3 +410,47 @@ fn slow_fourier_and_friction_sweeps_excite_what_the_report_says() {
         );
     }
 }
+
+/// A payload is one mass on every gravity joint: the group test reports it (with its mass)
+/// instead of the per-joint torque constants a single joint's fit reads it as, and torque
+/// constants that no payload can make (opposite scales) stay torque constants.
+#[test]
+fn slow_a_payload_is_told_from_torque_constants_as_a_group() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = Config::profile("quick").unwrap();
+    let kinds = |d: &calm::gap::Diagnosis| {
+        d.effects
+            .iter()
+            .map(|e| (e.kind.clone(), e.joints.clone()))
+            .collect::<Vec<_>>()
+    };
+    let payload = "[[effect]]\nkind = \"payload\"\nmass = 1.5\ncom = [0.0, 0.0, 0.03]\n";
+    let rec = PairedRecording::load(&record(dir.path(), "payload", payload, 120.0, 2)).unwrap();
+    let d = diagnose(&rec, &cfg).unwrap();
+    let p = d
+        .effects
+        .iter()
+        .find(|e| e.kind == "payload")
+        .unwrap_or_else(|| panic!("payload not found: {:?} {:?}", kinds(&d), d.notes));
+    let m = p.params["mass"][0].as_f64().unwrap();
+    assert!((m - 1.5).abs() < 0.15, "payload mass {m}");
+    assert!(
+        !d.effects.iter().any(|e| e.kind == "torque_constant"),
+        "torque constants beside the payload: {:?}",
+        kinds(&d)
+    );
+    let tc = "[[effect]]\nkind = \"torque_constant\"\njoints = [1, 3]\nscale = [0.8, 1.2]\n";
+    let rec = PairedRecording::load(&record(dir.path(), "tc", tc, 120.0, 3)).unwrap();
+    let d = diagnose(&rec, &cfg).unwrap();
+    let t = d
+        .effects
+        .iter()
+        .find(|e| e.kind == "torque_constant")
+        .unwrap_or_else(|| panic!("torque constants not found: {:?}", kinds(&d)));
+    assert_eq!(t.joints, vec![1, 3], "{:?}", kinds(&d));
+    assert!(
+        !d.effects.iter().any(|e| e.kind == "payload"),
+        "{:?}",
+        kinds(&d)
+    );
+}
