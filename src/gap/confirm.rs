@@ -9,7 +9,6 @@
 //! reported afterwards.
 
 use rayon::prelude::*;
-use serde_json::Value;
 
 use super::signals::Splits;
 use super::IdentifiedEffect;
@@ -36,30 +35,6 @@ pub struct Errors {
 struct Item {
     effect: usize,
     joint: Option<usize>,
-}
-
-/// The TOML table of one identified effect (docs/CONTRACT.md §5).
-pub fn effect_toml(e: &IdentifiedEffect) -> String {
-    let num = |v: &Value| v.as_f64().map(|x| format!("{x:.6}")).unwrap_or("0".into());
-    let list = |v: &Value| {
-        v.as_array()
-            .map(|a| a.iter().map(num).collect::<Vec<_>>().join(", "))
-            .unwrap_or_default()
-    };
-    let mut t = format!("[[effect]]\nkind = \"{}\"\n", e.kind);
-    if e.kind == "payload" {
-        let mass = e.params.get("mass").and_then(|m| m.get(0)).map(num);
-        t += &format!("mass = {}\n", mass.unwrap_or("0".into()));
-        if let Some(c) = e.params.get("com") {
-            t += &format!("com = [{}]\n", list(c));
-        }
-        return t;
-    }
-    t += &format!("joints = {:?}\n", e.joints);
-    for (name, v) in &e.params {
-        t += &format!("{name} = [{}]\n", list(v));
-    }
-    t
 }
 
 /// `e` without its `i`-th joint (and that joint's parameter and uncertainty values).
@@ -267,7 +242,7 @@ mod tests {
         let mut p = effect("payload", vec![], "mass", vec![0.5]);
         p.params.insert("com".into(), json!([0.0, 0.0, 0.01]));
         let c = effect("coulomb", vec![1, 3], "torque", vec![1.5, 0.25]);
-        let text = [effect_toml(&p), effect_toml(&c)].join("\n");
+        let text = [p.toml(), c.toml()].join("\n");
         let fx = crate::actuator::Effects::parse(&text, "<test>").unwrap();
         assert_eq!(fx.effects.len(), 2);
         let t = fx.per_joint(crate::actuator::EffectKind::Coulomb, "torque", 0.0);

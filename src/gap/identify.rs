@@ -253,6 +253,12 @@ pub fn select_joint(
     let slope_free = fitted(&m)
         .map(|th| th[0] >= bounds.slope[0] && th[0] <= bounds.slope[1])
         .unwrap_or(false);
+    // Whether the fit of a model keeps its physical coefficients plausible.
+    let plausible = |mm: &JointModel| {
+        fitted(mm)
+            .map(|th| bounds.admit(mm, &th, slope_free))
+            .unwrap_or(false)
+    };
     let mut accepted: Vec<(Candidate, f64, f64)> = Vec::new();
     loop {
         let mut cands: Vec<Candidate> = Vec::new();
@@ -335,12 +341,7 @@ pub fn select_joint(
             })
             // Constrained selection: a term that helps only with unphysical values explains
             // nothing about the arm.
-            .filter(|(c, _)| {
-                let mm = with(&m, *c);
-                fitted(&mm)
-                    .map(|th| bounds.admit(&mm, &th, slope_free))
-                    .unwrap_or(false)
-            })
+            .filter(|(c, _)| plausible(&with(&m, *c)))
             .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0));
         match best {
             Some((c, e)) => {
@@ -361,10 +362,7 @@ pub fn select_joint(
             }
             let mut mm = m.clone();
             mm.terms[i] = u;
-            let plausible = fitted(&mm)
-                .map(|th| bounds.admit(&mm, &th, slope_free))
-                .unwrap_or(false);
-            if let (true, Some(e)) = (plausible, eval(sig, mf, j, &mm, sp)) {
+            if let (true, Some(e)) = (plausible(&mm), eval(sig, mf, j, &mm, sp)) {
                 if e.0 <= cur.0 * (1.0 + MIN_GAIN) {
                     ambiguous.push(Ambiguity {
                         chosen: *t,

@@ -107,6 +107,40 @@ pub struct IdentifiedEffect {
     pub heldout_mae_after: f64,
 }
 
+impl IdentifiedEffect {
+    /// Its TOML table (docs/CONTRACT.md §5).
+    pub fn toml(&self) -> String {
+        let num = |v: &Value| v.as_f64().map(|x| format!("{x:.6}")).unwrap_or("0".into());
+        let list = |v: &Value| {
+            v.as_array()
+                .map(|a| a.iter().map(num).collect::<Vec<_>>().join(", "))
+                .unwrap_or_default()
+        };
+        let mut t = format!("[[effect]]\nkind = \"{}\"\n", self.kind);
+        if self.kind == "payload" {
+            let mass = self.params.get("mass").and_then(|m| m.get(0)).map(num);
+            t += &format!("mass = {}\n", mass.unwrap_or("0".into()));
+            if let Some(c) = self.params.get("com") {
+                t += &format!("com = [{}]\n", list(c));
+            }
+            return t;
+        }
+        t += &format!("joints = {:?}\n", self.joints);
+        for (name, v) in &self.params {
+            t += &format!("{name} = [{}]\n", list(v));
+        }
+        t
+    }
+}
+
+/// A set of identified effects as one effects file.
+fn effects_text(set: &[IdentifiedEffect]) -> String {
+    set.iter()
+        .map(IdentifiedEffect::toml)
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Shrink {
     pub current_mae_nominal: f64,
@@ -374,13 +408,12 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             });
         }
     }
-    let (effects, _) = assemble(&fits, &motions, group.as_ref(), &k, cfg, &mut notes, false);
+    let effects = assemble(&fits, &motions, group.as_ref(), &k, cfg, &mut notes, false);
     // Re-simulate the recorded commands through the nominal simulator plus a set of effects
     // (without the noise, which only adds to any MAE).
     let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
     let run = |set: &[IdentifiedEffect]| -> Result<Resim, GapError> {
-        let text: Vec<String> = set.iter().map(confirm::effect_toml).collect();
-        let fx = Effects::parse(&text.join("\n"), "<identified>")?;
+        let fx = Effects::parse(&effects_text(set), "<identified>")?;
         if position_loop.kinematic_replay {
             Ok(Resim {
                 current: kinematic::replay_current(&sig, &model, &replay, &fx, &k),
@@ -417,7 +450,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             a.joint, a.chosen, a.val_mae_chosen, a.alternative, a.val_mae_alternative, a.experiment
         ));
     }
-    let toml_effects: Vec<String> = effects.iter().map(confirm::effect_toml).collect();
+    let toml_effects: Vec<String> = effects.iter().map(IdentifiedEffect::toml).collect();
     let implausible: Vec<Implausible> = effects
         .iter()
         .flat_map(|e| {
@@ -540,8 +573,8 @@ fn refit_with_motion_effects(
     replay: &Config,
 ) -> Result<(), GapError> {
     let mut noop = Vec::new();
-    let (_, motion_tomls) = assemble(fits, motions, None, k, cfg, &mut noop, true);
-    let fx = Effects::parse(&motion_tomls.join("\n"), "<motion effects>")?;
+    let motion = assemble(fits, motions, None, k, cfg, &mut noop, true);
+    let fx = Effects::parse(&effects_text(&motion), "<motion effects>")?;
     let mut tw = Twin::new(replay, fx, 0)?;
     for (n, s) in rec.samples.iter().enumerate() {
         let st = tw.exchange(&JointCommand {
@@ -778,7 +811,7 @@ fn assemble(
     cfg: &Config,
     notes: &mut Vec<String>,
     motion_only: bool,
-) -> (Vec<IdentifiedEffect>, Vec<String>) {
+) -> Vec<IdentifiedEffect> {
     let mut asm = Assembly {
         group_payload: group.map(|g| g.prefer_payload).unwrap_or(false),
         ..Assembly::default()
@@ -798,7 +831,7 @@ fn assemble(
                 .into(),
         );
     }
-    let (mut out, mut tomls) = render(&asm.acc);
+    let mut out = render(&asm.acc);
     let grouped = group.filter(|g| g.prefer_payload && !motion_only).map(|g| {
         let f = &fits[g.joints[0]];
         (
@@ -812,11 +845,8 @@ fn assemble(
         Some(p) => vec![p],
         None => asm.payloads.clone(),
     };
-    if let Some((effect, toml)) = payload_effect(&payloads, notes) {
-        tomls.push(toml);
-        out.push(effect);
-    }
-    (out, tomls)
+    out.extend(payload_effect(&payloads, notes));
+    out
 }
 
 /// One joint's payload estimate: values and standard deviations (mass, then three unused
@@ -1068,52 +1098,28 @@ impl Assembly {
     }
 }
 
-/// The per-kind effects as JSON entries and TOML tables.
-fn render(acc: &BTreeMap<EffectKind, Acc>) -> (Vec<IdentifiedEffect>, Vec<String>) {
-    let mut out = Vec::new();
-    let mut tomls = Vec::new();
-    for (kind, a) in acc {
-        let mut params = Map::new();
-        let mut unc = Map::new();
-        for (n, v) in &a.params {
-            params.insert(n.clone(), vals(v));
-        }
-        for (n, v) in &a.sd {
-            unc.insert(n.clone(), vals(v));
-        }
-        let mut t = format!(
-            "[[effect]]\nkind = \"{}\"\njoints = {:?}\n",
-            kind.name(),
-            a.joints
-        );
-        for (n, v) in &a.params {
-            t += &format!(
-                "{n} = [{}]\n",
-                v.iter()
-                    .map(|x| format!("{x:.6}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-        }
-        tomls.push(t);
-        out.push(IdentifiedEffect {
-            kind: kind.name().into(),
-            joints: a.joints.clone(),
-            params,
-            uncertainty: unc,
-            heldout_mae_before: a.before.iter().sum::<f64>() / a.before.len() as f64,
-            heldout_mae_after: a.after.iter().sum::<f64>() / a.after.len() as f64,
-        });
-    }
-    (out, tomls)
+/// The per-kind effects as JSON entries.
+fn render(acc: &BTreeMap<EffectKind, Acc>) -> Vec<IdentifiedEffect> {
+    acc.iter()
+        .map(|(kind, a)| {
+            let table = |list: &[(String, Vec<f64>)]| -> Map<String, Value> {
+                list.iter().map(|(n, v)| (n.clone(), vals(v))).collect()
+            };
+            IdentifiedEffect {
+                kind: kind.name().into(),
+                joints: a.joints.clone(),
+                params: table(&a.params),
+                uncertainty: table(&a.sd),
+                heldout_mae_before: a.before.iter().sum::<f64>() / a.before.len() as f64,
+                heldout_mae_after: a.after.iter().sum::<f64>() / a.after.len() as f64,
+            }
+        })
+        .collect()
 }
 
 /// The payload: the inverse-variance average over the joints that selected it, reported when
 /// its mass is positive.
-fn payload_effect(
-    payloads: &[PayloadFit],
-    notes: &mut Vec<String>,
-) -> Option<(IdentifiedEffect, String)> {
+fn payload_effect(payloads: &[PayloadFit], notes: &mut Vec<String>) -> Option<IdentifiedEffect> {
     if payloads.is_empty() {
         return None;
     }
@@ -1145,17 +1151,12 @@ fn payload_effect(
     let mut unc = Map::new();
     unc.insert("mass".into(), json!([sd[0]]));
     unc.insert("com".into(), json!([f64::NAN, f64::NAN, f64::NAN]));
-    let toml = format!(
-        "[[effect]]\nkind = \"payload\"\nmass = {:.6}\ncom = [{:.6}, {:.6}, {:.6}]\n",
-        est[0], com[0], com[1], com[2]
-    );
-    let effect = IdentifiedEffect {
+    Some(IdentifiedEffect {
         kind: "payload".into(),
         joints: vec![],
         params,
         uncertainty: unc,
         heldout_mae_before: hb,
         heldout_mae_after: ha,
-    };
-    Some((effect, toml))
+    })
 }
