@@ -47,11 +47,69 @@ pub fn pairs_of_diagnosis(d: &Diagnosis) -> BTreeSet<(String, usize)> {
     s
 }
 
+/// Whether the recording of `d` excites (kind, joint) enough for it to be identified, by the
+/// diagnosis's own excitation table (`excitation.rs`): the row of the kind's signature where
+/// there is one, the joint's motion otherwise. A current lag counts as excited when it is at
+/// least the smallest lag the recording resolves (`value` of its row) — the one place the true
+/// value is read, to score, never to diagnose.
+pub fn excited(d: &Diagnosis, truth: &Effects, kind: &str, joint: usize) -> bool {
+    let row = |name: &str, j: usize| d.excitation.iter().find(|e| e.kind == name && e.joint == j);
+    if kind == "payload" {
+        return [1, 2]
+            .iter()
+            .any(|&j| row("link_mass / payload / torque_constant", j).is_some_and(|r| r.excited));
+    }
+    let signature = match kind {
+        "coulomb" | "load_friction" => Some("coulomb"),
+        "viscous" => Some("viscous"),
+        "stribeck" => Some("stribeck"),
+        "armature" => Some("armature"),
+        "link_mass" | "torque_constant" => Some("link_mass / payload / torque_constant"),
+        "ripple" => Some("ripple"),
+        "current_lag" => Some("current_lag"),
+        _ => None,
+    };
+    let Some(sig) = signature else {
+        // Delay, backlash, gains: seen in the motion of a moving joint.
+        return d
+            .excitation
+            .iter()
+            .any(|e| e.joint == joint && e.joint_moves);
+    };
+    let Some(r) = row(sig, joint) else {
+        return false;
+    };
+    if !r.joint_moves {
+        return false;
+    }
+    if kind == "current_lag" {
+        let tau = EffectKind::from_name(kind)
+            .and_then(|k| {
+                truth.get(k).find_map(|e| {
+                    let i = e.joints.iter().position(|x| *x == joint)?;
+                    e.param("time_constant").get(i).copied()
+                })
+            })
+            .unwrap_or(0.0);
+        return tau >= r.value;
+    }
+    r.excited
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchResult {
     pub scenarios: usize,
     pub precision: f64,
     pub recall: f64,
+    /// Recall over the true (effect, joint) pairs the recording excites ([`excited`]); the others
+    /// are listed per scenario as `unexcited_pairs` and counted in `unexcited`.
+    pub recall_excited: f64,
+    pub unexcited: usize,
+    /// Scenarios whose re-simulation with the identified effects is closer to the twin than the
+    /// nominal simulator in current (held-out MAE) and, where simulated, in motion.
+    pub resim_closer_than_nominal: usize,
+    /// Scenarios with a gap to close (every scenario but `none` and noise-only ones).
+    pub scenarios_with_gap: usize,
     pub median_shrink: f64,
     pub median_resim_shrink: f64,
     pub none_clean: Option<bool>,
@@ -120,6 +178,8 @@ pub fn run_bench(
     }
     std::fs::create_dir_all(work).map_err(|e| GapError::io(work, e))?;
     let (mut tp, mut fp, mut fneg) = (0usize, 0usize, 0usize);
+    let (mut tp_x, mut fneg_x, mut unexcited) = (0usize, 0usize, 0usize);
+    let (mut closer, mut with_gap) = (0usize, 0usize);
     let mut shrinks = Vec::new();
     let mut resims = Vec::new();
     let mut per = Vec::new();
@@ -162,6 +222,23 @@ pub fn run_bench(
         tp += stp;
         fp += sfp;
         fneg += sfn;
+        let (ex, unex): (Vec<_>, Vec<_>) = t
+            .iter()
+            .cloned()
+            .partition(|(kind, j)| excited(&d, &truth, kind, *j));
+        let ex: BTreeSet<_> = ex.into_iter().collect();
+        let unex: BTreeSet<_> = unex.into_iter().collect();
+        tp_x += ex.intersection(&g).count();
+        fneg_x += ex.difference(&g).count();
+        unexcited += unex.len();
+        let sh = &d.shrink;
+        let current_closer = sh.resim_current_mae_after < sh.current_mae_nominal;
+        let motion_closer = !(sh.q_mae_after > sh.q_mae_before);
+        let is_closer = current_closer && motion_closer;
+        if !t.is_empty() {
+            with_gap += 1;
+            closer += is_closer as usize;
+        }
         if name == "none" {
             none_clean = Some(d.effects.is_empty());
         }
@@ -185,6 +262,10 @@ pub fn run_bench(
             "true_positives": stp, "false_positives": sfp, "false_negatives": sfn,
             "false_positive_pairs": fmt(&g.difference(&t).cloned().collect()),
             "missed_pairs": fmt(&t.difference(&g).cloned().collect()),
+            "unexcited_pairs": fmt(&unex),
+            "current_mae_nominal": d.shrink.current_mae_nominal,
+            "resim_current_mae_after": d.shrink.resim_current_mae_after,
+            "resim_closer_than_nominal": is_closer,
             "shrink": d.shrink.shrink, "resim_shrink": d.shrink.resim_shrink,
             "current_mae_before": d.shrink.current_mae_before, "current_mae_after": d.shrink.current_mae_after,
             "q_mae_before": d.shrink.q_mae_before, "q_mae_after": d.shrink.q_mae_after,
@@ -214,6 +295,14 @@ pub fn run_bench(
         } else {
             1.0
         },
+        recall_excited: if tp_x + fneg_x > 0 {
+            tp_x as f64 / (tp_x + fneg_x) as f64
+        } else {
+            1.0
+        },
+        unexcited,
+        resim_closer_than_nominal: closer,
+        scenarios_with_gap: with_gap,
         median_shrink: median(&mut shrinks),
         median_resim_shrink: median(&mut resims),
         none_clean,

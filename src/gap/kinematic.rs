@@ -29,6 +29,10 @@ use crate::twin::{resolve, twin_config, twin_model};
 /// joint), a stiffer one is not (a real UR3e's shoulder: ~20×).
 pub const TIGHTER_FACTOR: f64 = 5.0;
 
+/// The `controller_gains` kp scales the twin re-simulates: up to [`TIGHTER_FACTOR`] stiffer (and
+/// down to a fifth). Beyond it the loop is replayed kinematically.
+pub const KP_SCALE: [f64; 2] = [0.2, TIGHTER_FACTOR];
+
 /// How the recording's position loop compares with the simulator's.
 #[derive(Debug, Clone, Serialize)]
 pub struct PositionLoop {

@@ -16,6 +16,7 @@ mod linalg;
 mod locate;
 pub mod plausible;
 pub mod policy;
+mod refine;
 pub mod report;
 mod signals;
 
@@ -423,6 +424,25 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             resimulate(rec, &replay, fx)
         }
     };
+    // What the re-simulation of the regression's set still misses (`refine.rs`), then what it
+    // does not need (`confirm.rs`).
+    let joints = refine::Joints {
+        moving: std::array::from_fn(|j| fits[j].moving),
+        slope: std::array::from_fn(|j| slope_identifiable(&fits[j])),
+    };
+    let (effects, refined) = refine::refine(
+        effects,
+        &sig,
+        &sp,
+        &k,
+        &joints,
+        |kind, param, j| {
+            plausible::range(kind, param, j, &model, model_name)
+                .unwrap_or([f64::NEG_INFINITY, f64::INFINITY])
+        },
+        |set| run(set).map(|r| r.current),
+    )?;
+    notes.extend(refined);
     let (effects, dropped) = confirm::confirm(effects, |set| {
         run(set).map(|r| {
             let q = (!r.q.is_empty()).then_some(&r.q[..]);
@@ -822,7 +842,7 @@ fn assemble(
     if motion_only {
         asm = Assembly::default();
     }
-    asm.pool_link_masses();
+    asm.pool_link_masses(notes);
     asm.add_motion_fits(motions, notes);
     if asm.acc.contains_key(&EffectKind::ControllerGains) {
         notes.push(
@@ -866,11 +886,18 @@ struct Assembly {
     group_payload: bool,
 }
 
+/// Whether a joint's current/torque slope is identifiable: the joint moves and the fitted slope
+/// is positive within 10 % (a joint whose τ^sim barely varies has no slope to read).
+fn slope_identifiable(f: &JointFit) -> bool {
+    let (a, sa) = (f.theta[0], f.theta_std[0]);
+    f.moving && a > 0.0 && sa < 0.1 * a
+}
+
 /// The torque-constant scale a joint's fitted slope implies, with its standard deviation, when
 /// it departs from the documented drive gain by more than [`TORQUE_CONSTANT_MIN`] and 3 σ.
 fn torque_constant(f: &JointFit, k: &[f64; DOF]) -> Option<(f64, f64)> {
     let (a, sa) = (f.theta[0], f.theta_std[0]);
-    let slope_ok = f.moving && a > 0.0 && sa < 0.1 * a;
+    let slope_ok = slope_identifiable(f);
     let scale = 1.0 / (a * k[f.joint]);
     let sd_scale = sa / (a * a * k[f.joint]);
     (slope_ok && (scale - 1.0).abs() > (3.0 * sd_scale).max(TORQUE_CONSTANT_MIN))
@@ -898,7 +925,7 @@ impl Assembly {
         let (a_fit, sa) = (f.theta[0], f.theta_std[0]);
         // The slope converts current-unit coefficients to torque; on a joint whose τ^sim barely
         // varies it is not identifiable and the documented drive gain is used instead.
-        let slope_ok = f.moving && a_fit > 0.0 && sa < 0.1 * a_fit;
+        let slope_ok = slope_identifiable(f);
         let a = if slope_ok { a_fit } else { 1.0 / k[j] };
         if !slope_ok && f.moving {
             notes.push(format!(
@@ -1026,10 +1053,21 @@ impl Assembly {
         }
     }
 
-    /// One `link_mass` entry per link, the inverse-variance mean of the joints that saw it.
-    fn pool_link_masses(&mut self) {
+    /// One `link_mass` entry per link, the inverse-variance mean of the joints that saw it. A
+    /// pooled scale outside the plausible range (each joint's fit was inside it on the fitting
+    /// block) is a mass term standing in for something else and is not re-simulated.
+    fn pool_link_masses(&mut self, notes: &mut Vec<String>) {
         let link = std::mem::take(&mut self.link);
+        let [lo, hi] = plausible::LINK_MASS_SCALE;
         for (i, (ws, w, hb, ha)) in &link {
+            let scale = ws / w;
+            if !(lo..=hi).contains(&scale) {
+                notes.push(format!(
+                    "link_mass of link {i}: the pooled scale {scale:.3} is outside the plausible \
+                     {lo}–{hi} (a mass term absorbing another effect): dropped"
+                ));
+                continue;
+            }
             self.push(
                 EffectKind::LinkMass,
                 *i,
@@ -1042,6 +1080,7 @@ impl Assembly {
 
     /// Backlash per joint, and controller gains where enough joints share them.
     fn add_motion_fits(&mut self, motions: &[MotionFit], notes: &mut Vec<String>) {
+        const KP: [f64; 2] = kinematic::KP_SCALE;
         // Like the delay, the low-level position loop is the controller's: softer gains seen on
         // fewer than MIN_DELAY_JOINTS joints are another effect's trace (stick-slip also makes a
         // joint trail).
@@ -1049,7 +1088,7 @@ impl Assembly {
             .iter()
             .filter(|m| {
                 m.kp_scale
-                    .map(|(s, _)| (0.2..=3.0).contains(&s))
+                    .map(|(s, _)| (KP[0]..=KP[1]).contains(&s))
                     .unwrap_or(false)
             })
             .count();
@@ -1073,16 +1112,16 @@ impl Assembly {
                 }
             }
             if let Some((s, sd)) = m.kp_scale {
-                // Not `!(0.2..=3.0).contains(&s)`: a NaN scale must fall through to the check
-                // below, not be reported.
+                // Not `!(KP[0]..=KP[1]).contains(&s)`: a NaN scale must fall through to the
+                // check below, not be reported.
                 #[allow(clippy::manual_range_contains)]
-                let outside = s > 3.0 || s < 0.2;
+                let outside = s > KP[1] || s < KP[0];
                 if outside {
                     notes.push(format!(
                         "joint {}: the hardware's position loop tracks like kp × {s:.1} of the \
-                         simulator PD — outside what the twin's gains model (0.2–3) and not \
+                         simulator PD — outside what the twin's gains model ({}–{}) and not \
                          re-simulated",
-                        m.joint
+                        m.joint, KP[0], KP[1]
                     ));
                 } else if gains_common && s > 0.0 && s.is_finite() {
                     self.push(

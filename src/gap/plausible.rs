@@ -25,6 +25,9 @@
 
 use crate::robot::{ModelName, RobotModel, DOF};
 
+/// A link's mass scale against the published link masses (any arm).
+pub const LINK_MASS_SCALE: [f64; 2] = [0.7, 1.3];
+
 /// The rated payload of each arm (kg).
 pub fn rated_payload(model: ModelName) -> f64 {
     match model {
@@ -58,9 +61,9 @@ pub fn range(
         ("torque_constant", "scale") => [0.6, 1.6],
         ("ripple", "amplitude") => [0.0, 0.05 * tau_max],
         ("armature", "inertia") => [0.0, tau_max / 60.0],
-        ("link_mass", "scale") => [0.7, 1.3],
+        ("link_mass", "scale") => LINK_MASS_SCALE,
         ("payload", "mass") => [0.0, 1.2 * rated_payload(name)],
-        ("controller_gains", "kp_scale") => [0.2, 5.0],
+        ("controller_gains", "kp_scale") => super::kinematic::KP_SCALE,
         ("controller_gains", "kd_scale") => [0.2, 5.0],
         ("current_noise", "std") => [0.0, 0.1],
         _ => return None,

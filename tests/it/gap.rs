@@ -454,3 +454,76 @@ fn slow_a_payload_is_told_from_torque_constants_as_a_group() {
         kinds(&d)
     );
 }
+
+#[test]
+fn slow_viscous_beside_coulomb_is_separated_by_the_resimulation() {
+    // At the near-constant cruise speeds of waypoint motion the regression against the nominal
+    // torque gives Coulomb friction the viscous share; the refinement through the
+    // re-simulation (`gap/refine.rs`) must find both with their values.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = Config::profile("quick").unwrap();
+    let rec = PairedRecording::load(&record(
+        dir.path(),
+        "coulomb-viscous",
+        "[[effect]]\nkind = \"coulomb\"\njoints = [0, 1]\ntorque = [3.0, 3.5]\n\
+         [[effect]]\nkind = \"viscous\"\njoints = [0, 1]\ncoeff = [2.0, 2.0]\n",
+        180.0,
+        13,
+    ))
+    .unwrap();
+    let d = diagnose(&rec, &cfg).unwrap();
+    let values = |kind: &str, param: &str| -> Vec<(usize, f64)> {
+        d.effects
+            .iter()
+            .filter(|e| e.kind == kind)
+            .flat_map(|e| {
+                e.joints
+                    .iter()
+                    .copied()
+                    .zip(
+                        e.params[param]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|x| x.as_f64().unwrap()),
+                    )
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    let found = d
+        .effects
+        .iter()
+        .map(|e| (&e.kind, &e.joints))
+        .collect::<Vec<_>>();
+    let coulomb = values("coulomb", "torque");
+    let viscous = values("viscous", "coeff");
+    assert_eq!(
+        coulomb.iter().map(|x| x.0).collect::<Vec<_>>(),
+        vec![0, 1],
+        "{found:?}"
+    );
+    assert_eq!(
+        viscous.iter().map(|x| x.0).collect::<Vec<_>>(),
+        vec![0, 1],
+        "{found:?}"
+    );
+    for ((_, c), truth) in coulomb.iter().zip([3.0, 3.5]) {
+        assert!((c - truth).abs() < 0.1 * truth, "coulomb {coulomb:?}");
+    }
+    for (_, b) in &viscous {
+        assert!((b - 2.0).abs() < 0.3, "viscous {viscous:?}");
+    }
+    assert!(
+        d.notes
+            .iter()
+            .any(|n| n.contains("refined through the re-simulation")),
+        "{:?}",
+        d.notes
+    );
+    assert!(
+        d.shrink.resim_shrink > 0.9,
+        "re-sim shrink {}",
+        d.shrink.resim_shrink
+    );
+}
