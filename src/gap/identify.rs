@@ -7,7 +7,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::features::{design, JointModel, ModelFeatures, Term, SIGN_V};
+use super::features::{design, JointModel, ModelFeatures, Term, REST_V, SIGN_V};
 use super::linalg::{lstsq, mae, predict};
 use super::signals::{Signals, Splits};
 
@@ -512,7 +512,18 @@ pub fn select_motion(
         .map(|k| (sig.y[j][k] / slope - sig.tau[j][k]) / kp)
         .collect()];
     let base = vec![dtau[0].clone(), sig.v[j].clone(), vec![1.0; n]];
-    let sgn: Vec<f64> = sig.cmd_qd[j].iter().map(|v| (v / SIGN_V).tanh()).collect();
+    // A dead band puts the link on the side of the last commanded direction, and it stays
+    // there through a hold: the sign of the command's motion, latched while the command rests.
+    let mut last = 0.0;
+    let sgn: Vec<f64> = sig.cmd_qd[j]
+        .iter()
+        .map(|v| {
+            if v.abs() > REST_V {
+                last = (v / SIGN_V).tanh();
+            }
+            last
+        })
+        .collect();
     let err: Vec<f64> = (0..n).map(|k| sig.cmd_q[j][k] - sig.sim_q[j][k]).collect();
     let fit = |cols: &[Vec<f64>], r: std::ops::Range<usize>, e: std::ops::Range<usize>| {
         lstsq(cols, &y, r).map(|th| (mae(cols, &th, &y, e), th))
