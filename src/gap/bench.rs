@@ -112,6 +112,10 @@ pub struct BenchResult {
     pub scenarios_with_gap: usize,
     pub median_shrink: f64,
     pub median_resim_shrink: f64,
+    /// The re-simulation's held-out shrink of the gap above the noise floor, median over the
+    /// scenarios with a gap: 1 − Σ_j max(after_j − f_j, 0) / Σ_j (before_j − f_j), f_j the MAE
+    /// the scenario's true current noise alone leaves (std·√(2/π); read to score only).
+    pub median_resim_shrink_above_noise: f64,
     pub none_clean: Option<bool>,
     pub per_scenario: Vec<Value>,
     pub wall_s: f64,
@@ -182,6 +186,7 @@ pub fn run_bench(
     let (mut closer, mut with_gap) = (0usize, 0usize);
     let mut shrinks = Vec::new();
     let mut resims = Vec::new();
+    let mut above = Vec::new();
     let mut per = Vec::new();
     let mut none_clean = None;
     for (i, f) in files.iter().enumerate() {
@@ -242,9 +247,26 @@ pub fn run_bench(
         if name == "none" {
             none_clean = Some(d.effects.is_empty());
         }
+        let floor = truth.per_joint(EffectKind::CurrentNoise, "std", 0.0);
+        let above_noise = {
+            let f = |j: usize| floor[j] * (2.0 / std::f64::consts::PI).sqrt();
+            let p = &d.shrink.per_joint;
+            let before: f64 = (0..p.len())
+                .map(|j| (p[j].current_mae_before - f(j)).max(0.0))
+                .sum();
+            let after: f64 = (0..p.len())
+                .map(|j| (p[j].resim_current_mae_after - f(j)).max(0.0))
+                .sum();
+            if before > 0.0 {
+                1.0 - after / before
+            } else {
+                0.0
+            }
+        };
         if !t.is_empty() {
             shrinks.push(d.shrink.shrink);
             resims.push(d.shrink.resim_shrink);
+            above.push(above_noise);
         }
         let fmt = |s: &BTreeSet<(String, usize)>| {
             s.iter()
@@ -267,6 +289,7 @@ pub fn run_bench(
             "resim_current_mae_after": d.shrink.resim_current_mae_after,
             "resim_closer_than_nominal": is_closer,
             "shrink": d.shrink.shrink, "resim_shrink": d.shrink.resim_shrink,
+            "resim_shrink_above_noise": above_noise,
             "current_mae_before": d.shrink.current_mae_before, "current_mae_after": d.shrink.current_mae_after,
             "q_mae_before": d.shrink.q_mae_before, "q_mae_after": d.shrink.q_mae_after,
             "param_errors": param_errors(&truth, &d), "diagnosis_s": d.wall_s,
@@ -305,6 +328,7 @@ pub fn run_bench(
         scenarios_with_gap: with_gap,
         median_shrink: median(&mut shrinks),
         median_resim_shrink: median(&mut resims),
+        median_resim_shrink_above_noise: median(&mut above),
         none_clean,
         per_scenario: per,
         wall_s: start.elapsed().as_secs_f64(),
