@@ -440,7 +440,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             plausible::range(kind, param, j, &model, model_name)
                 .unwrap_or([f64::NEG_INFINITY, f64::INFINITY])
         },
-        |set| run(set).map(|r| r.current),
+        |set| run(set).map(|r| (r.current, r.q)),
     )?;
     notes.extend(refined);
     let (effects, dropped) = confirm::confirm(effects, |set| {
@@ -450,6 +450,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         })
     })?;
     notes.extend(dropped);
+    let effects = controller_wide(effects, &mut notes);
     let ambiguous: Vec<Ambiguous> = ambiguous_groups
         .into_iter()
         .chain(fits.iter().flat_map(|f| {
@@ -744,6 +745,30 @@ fn traces(
             .map(|j| tr_range.clone().map(|k| resim.current[k][j]).collect())
             .collect(),
     }
+}
+
+/// The controller's effects (a command delay, its gains) are the controller's on every joint: what
+/// the confirmation leaves of them on fewer than [`MIN_DELAY_JOINTS`] joints is another effect's
+/// trace, as in [`common_delay`], and is dropped with a note.
+fn controller_wide(
+    effects: Vec<IdentifiedEffect>,
+    notes: &mut Vec<String>,
+) -> Vec<IdentifiedEffect> {
+    effects
+        .into_iter()
+        .filter(|e| {
+            let controller = e.kind == "delay" || e.kind == "controller_gains";
+            let keep = !controller || e.joints.len() >= MIN_DELAY_JOINTS;
+            if !keep {
+                notes.push(format!(
+                    "{} confirmed on joint(s) {:?} only: a controller-wide effect needs at least \
+                     {MIN_DELAY_JOINTS} joints, dropped",
+                    e.kind, e.joints
+                ));
+            }
+            keep
+        })
+        .collect()
 }
 
 /// A command delay belongs to the controller's pipeline, which all joints share: a delay seen in

@@ -200,16 +200,30 @@ fn columns(sig: &Signals, j: usize, current: &[f64], g: f64, kind: Kind) -> Vec<
 }
 
 /// One joint's proposal: for each chosen kind, its new value and standard deviation.
+type Proposal = Vec<(Kind, f64, f64)>;
+
+/// The joint a proposal is for: its re-simulated current, torque per ampere g, and whether its
+/// slope (a torque constant) is identifiable.
+struct JointRun<'a> {
+    j: usize,
+    current: &'a [f64],
+    g: f64,
+    slope: bool,
+}
+
 fn propose(
     sig: &Signals,
     sp: &Splits,
-    j: usize,
-    current: &[f64],
-    g: f64,
+    jr: &JointRun,
     set: &[IdentifiedEffect],
-    slope: bool,
     range: &dyn Fn(Kind) -> [f64; 2],
-) -> Vec<(Kind, f64, f64)> {
+) -> Proposal {
+    let JointRun {
+        j,
+        current,
+        g,
+        slope,
+    } = *jr;
     let r: Vec<f64> = (0..sig.n).map(|k| sig.y[j][k] - current[k]).collect();
     let present: Vec<Kind> = Kind::ALL
         .into_iter()
@@ -324,9 +338,100 @@ fn propose(
             let r = range(k);
             // The scale's deviation from that of its coefficient c (s = s₀/(1 + c)).
             let s = if k == Kind::Scale { s * x } else { s };
-            (k, x.clamp(r[0], r[1]), s)
+            // A kind the regression found keeps its value above the plausible range (it is
+            // flagged as implausible, not silently cut); a correction never makes it negative.
+            let hi = if present.contains(&k) {
+                f64::INFINITY
+            } else {
+                r[1]
+            };
+            (k, x.clamp(r[0].max(0.0), hi), s)
         })
         .collect()
+}
+
+/// A re-simulation: current and joint position per sample (no positions where the motion is
+/// replayed, not simulated).
+pub type Resimulated = (Vec<[f64; DOF]>, Vec<[f64; DOF]>);
+
+/// Multipliers of the backlash widths tried through the re-simulation: a coarse pass, then a
+/// fine one about the best.
+const WIDTH_COARSE: [f64; 8] = [0.7, 0.85, 1.0, 1.15, 1.3, 1.45, 1.6, 1.8];
+const WIDTH_FINE: [f64; 5] = [0.94, 0.97, 1.0, 1.03, 1.06];
+
+/// The dead bands through the simulated motion. The motion channel reads a width off a linear
+/// fit and a play operator on the *command*, beside a delay fitted before it: the two trade, and
+/// a width short by a third leaves a trail that a few-millisecond delay then explains. Each
+/// joint's width is scaled by the multiplier whose re-simulated motion is closest to the
+/// recording over the training split (all joints' widths move together in one re-simulation;
+/// each joint takes its own best).
+fn backlash_widths<E: Send>(
+    mut set: Vec<IdentifiedEffect>,
+    sig: &Signals,
+    sp: &Splits,
+    resim: &(impl Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync),
+) -> Result<(Vec<IdentifiedEffect>, Option<String>), E> {
+    use rayon::prelude::*;
+    let Some(pos) = set.iter().position(|e| e.kind == "backlash") else {
+        return Ok((set, None));
+    };
+    let joints = set[pos].joints.clone();
+    let widths: Vec<f64> = joints
+        .iter()
+        .map(|j| get(&set, "backlash", "width", *j).unwrap_or(0.0))
+        .collect();
+    let q_mae = |q: &[[f64; DOF]], j: usize| {
+        let r = sp.train();
+        let n = r.len().max(1) as f64;
+        r.map(|t| (sig.q[j][t] - q[t][j]).abs()).sum::<f64>() / n
+    };
+    let scaled = |f: &[f64]| -> Vec<IdentifiedEffect> {
+        let mut out = set.clone();
+        out[pos].params.insert(
+            "width".into(),
+            json!(widths.iter().zip(f).map(|(w, m)| w * m).collect::<Vec<_>>()),
+        );
+        out
+    };
+    let mut best = vec![1.0; joints.len()];
+    for pass in [&WIDTH_COARSE[..], &WIDTH_FINE[..]] {
+        let trials: Vec<Vec<f64>> = pass
+            .iter()
+            .map(|m| best.iter().map(|b| b * m).collect())
+            .collect();
+        let runs: Vec<Result<Resimulated, E>> =
+            trials.par_iter().map(|f| resim(&scaled(f))).collect();
+        let mut errs = Vec::new();
+        for r in runs {
+            let (_, q) = r?;
+            if q.is_empty() {
+                return Ok((set, None));
+            }
+            errs.push(joints.iter().map(|j| q_mae(&q, *j)).collect::<Vec<_>>());
+        }
+        best = (0..joints.len())
+            .map(|i| {
+                let k = (0..trials.len())
+                    .min_by(|a, b| errs[*a][i].total_cmp(&errs[*b][i]))
+                    .unwrap_or(0);
+                trials[k][i]
+            })
+            .collect();
+    }
+    if best.iter().all(|m| (m - 1.0).abs() < 1e-9) {
+        return Ok((set, None));
+    }
+    let note = format!(
+        "backlash widths through the re-simulated motion: {}",
+        joints
+            .iter()
+            .zip(widths.iter().zip(&best))
+            .map(|(j, (w, m))| format!("joint {j} {:.4} → {:.4} rad", w, w * m))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    set = scaled(&best);
+    Ok((set, Some(note)))
 }
 
 /// What each joint allows to be refined.
@@ -342,14 +447,14 @@ pub struct Joints {
 /// `joints`: what each joint allows; `k`: the drive gains;
 /// `range(kind, param, j)`: the plausible range of a value. Returns the refined set and one
 /// note per round that changed it.
-pub fn refine<E>(
+pub fn refine<E: Send>(
     mut set: Vec<IdentifiedEffect>,
     sig: &Signals,
     sp: &Splits,
     k: &[f64; DOF],
     joints: &Joints,
     range: impl Fn(&str, &str, usize) -> [f64; 2],
-    resim: impl Fn(&[IdentifiedEffect]) -> Result<Vec<[f64; DOF]>, E>,
+    resim: impl Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
 ) -> Result<(Vec<IdentifiedEffect>, Vec<String>), E> {
     let train_mae = |cur: &[[f64; DOF]], j: usize| {
         let r = sp.train();
@@ -357,16 +462,25 @@ pub fn refine<E>(
         r.map(|t| (sig.y[j][t] - cur[t][j]).abs()).sum::<f64>() / n
     };
     let mut notes = Vec::new();
-    let mut current = resim(&set)?;
+    let (set0, width_note) = backlash_widths(set, sig, sp, &resim)?;
+    set = set0;
+    notes.extend(width_note);
+    let mut current = resim(&set)?.0;
     for round in 1..=ROUNDS {
         let mut proposal = set.clone();
-        let mut changes: Vec<(usize, Vec<(Kind, f64, f64)>)> = Vec::new();
+        let mut changes: Vec<(usize, Proposal)> = Vec::new();
         for j in (0..DOF).filter(|&j| joints.moving[j]) {
             let scale = get(&set, "torque_constant", "scale", j).unwrap_or(1.0);
             let g = k[j] * scale;
             let cur_j: Vec<f64> = current.iter().map(|c| c[j]).collect();
             let up = |kind: Kind| range(kind.effect(), kind.param(), j);
-            let p = propose(sig, sp, j, &cur_j, g, &set, joints.slope[j], &up);
+            let jr = JointRun {
+                j,
+                current: &cur_j,
+                g,
+                slope: joints.slope[j],
+            };
+            let p = propose(sig, sp, &jr, &set, &up);
             if p.is_empty() {
                 continue;
             }
@@ -378,7 +492,7 @@ pub fn refine<E>(
         if changes.is_empty() {
             break;
         }
-        let next = resim(&proposal)?;
+        let next = resim(&proposal)?.0;
         let mut reverted = Vec::new();
         let mut improved = Vec::new();
         for (j, p) in changes {
@@ -420,7 +534,7 @@ pub fn refine<E>(
         current = if reverted.is_empty() {
             next
         } else {
-            resim(&set)?
+            resim(&set)?.0
         };
         notes.push(format!(
             "refined through the re-simulation, round {round}: {}",
