@@ -183,20 +183,9 @@ pub fn errors(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use serde_json::{json, Map};
 
-    fn effect(kind: &str, joints: Vec<usize>, param: &str, vals: Vec<f64>) -> IdentifiedEffect {
-        let mut params = Map::new();
-        params.insert(param.into(), json!(vals));
-        IdentifiedEffect {
-            kind: kind.into(),
-            joints,
-            params: params.clone(),
-            uncertainty: params,
-            heldout_mae_before: 0.0,
-            heldout_mae_after: 0.0,
-        }
-    }
+    use super::super::test_effect as effect;
+    use serde_json::json;
 
     /// A stand-in re-simulation: joint j's current error is 1 + 0.5 per missing true effect on j;
     /// effects that are not true change nothing.

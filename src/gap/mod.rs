@@ -134,6 +134,21 @@ impl IdentifiedEffect {
     }
 }
 
+/// One identified effect for the unit tests (its values also as its uncertainties).
+#[cfg(test)]
+fn test_effect(kind: &str, joints: Vec<usize>, param: &str, vals: Vec<f64>) -> IdentifiedEffect {
+    let mut params = Map::new();
+    params.insert(param.into(), json!(vals));
+    IdentifiedEffect {
+        kind: kind.into(),
+        joints,
+        params: params.clone(),
+        uncertainty: params,
+        heldout_mae_before: 0.0,
+        heldout_mae_after: 0.0,
+    }
+}
+
 /// A set of identified effects as one effects file.
 fn effects_text(set: &[IdentifiedEffect]) -> String {
     set.iter()

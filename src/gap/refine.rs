@@ -26,7 +26,7 @@
 //! (`confirm.rs`) runs after it on the refined set.
 
 use super::features::{REST_V, SIGN_V};
-use super::identify::{bootstrap, MIN_GAIN_ABS};
+use super::identify::{bootstrap, MIN_GAIN, MIN_GAIN_ABS};
 use super::linalg::{lstsq, mae};
 use super::signals::{Signals, Splits};
 use super::{IdentifiedEffect, TORQUE_CONSTANT_MIN};
@@ -541,25 +541,94 @@ pub fn refine<E: Send>(
             said.join("; ")
         ));
     }
+    let (set, swapped) = prefer_coulomb(set, sig, sp, k, &resim, &current)?;
+    notes.extend(swapped);
     Ok((set, notes))
+}
+
+/// Dry friction with and without a load dependence confound wherever a joint's torque barely
+/// changes (`identify::confounders`): load friction μ·|τ| at a near-constant |τ| is a Coulomb
+/// torque. Coulomb friction is the standard model and load friction has to earn its place: on
+/// every joint with load friction and no Coulomb term, the load term is replaced by the Coulomb
+/// torque that the re-simulation without it asks for, and the swap is kept where the
+/// re-simulated current over the training split is within [`MIN_GAIN`] of the load version's.
+fn prefer_coulomb<E: Send>(
+    set: Vec<IdentifiedEffect>,
+    sig: &Signals,
+    sp: &Splits,
+    k: &[f64; DOF],
+    resim: &(impl Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync),
+    current: &[[f64; DOF]],
+) -> Result<(Vec<IdentifiedEffect>, Vec<String>), E> {
+    let load_only: Vec<usize> = (0..DOF)
+        .filter(|&j| {
+            get(&set, "load_friction", "coeff", j).is_some()
+                && get(&set, "coulomb", "torque", j).is_none()
+        })
+        .collect();
+    if load_only.is_empty() {
+        return Ok((set, Vec::new()));
+    }
+    let train_mae = |cur: &[[f64; DOF]], j: usize| {
+        let r = sp.train();
+        let n = r.len().max(1) as f64;
+        r.map(|t| (sig.y[j][t] - cur[t][j]).abs()).sum::<f64>() / n
+    };
+    let mut without = set.clone();
+    for &j in &load_only {
+        set_value(&mut without, Kind::Load, j, 0.0, 0.0);
+    }
+    let (cur_wo, _) = resim(&without)?;
+    let mut candidate = without.clone();
+    let mut tried = Vec::new();
+    for &j in &load_only {
+        let g = k[j] * get(&set, "torque_constant", "scale", j).unwrap_or(1.0);
+        let cur_j: Vec<f64> = cur_wo.iter().map(|c| c[j]).collect();
+        let r: Vec<f64> = (0..sig.n).map(|t| sig.y[j][t] - cur_j[t]).collect();
+        let cols = columns(sig, j, &cur_j, g, Kind::Coulomb);
+        if let Some(th) = lstsq(&cols, &r, sp.train()) {
+            if th[0] > 0.0 {
+                let sd = bootstrap(&cols, &r, sp, 20, 4343 + j as u64);
+                set_value(&mut candidate, Kind::Coulomb, j, th[0], sd[0]);
+                tried.push((j, th[0]));
+            }
+        }
+    }
+    if tried.is_empty() {
+        return Ok((set, Vec::new()));
+    }
+    let (cur_c, _) = resim(&candidate)?;
+    let mut out = set.clone();
+    let mut notes = Vec::new();
+    for (j, torque) in tried {
+        let (with_load, with_coulomb) = (train_mae(current, j), train_mae(&cur_c, j));
+        if with_coulomb <= with_load * (1.0 + MIN_GAIN) {
+            let sd = candidate
+                .iter()
+                .find(|e| e.kind == "coulomb")
+                .and_then(|e| {
+                    let i = e.joints.iter().position(|x| *x == j)?;
+                    e.uncertainty.get("torque")?.as_array()?.get(i)?.as_f64()
+                })
+                .unwrap_or(0.0);
+            set_value(&mut out, Kind::Load, j, 0.0, 0.0);
+            set_value(&mut out, Kind::Coulomb, j, torque, sd);
+            notes.push(format!(
+                "joint {j}: load friction and a Coulomb torque of {torque:.4} N·m re-simulate the \
+                 current equally (training MAE {with_load:.4} vs {with_coulomb:.4} A): the simpler \
+                 Coulomb friction is reported; constant-velocity sweeps under two loads would \
+                 separate them"
+            ));
+        }
+    }
+    Ok((out, notes))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn effect(kind: &str, joints: Vec<usize>, param: &str, vals: Vec<f64>) -> IdentifiedEffect {
-        let mut params = Map::new();
-        params.insert(param.into(), json!(vals));
-        IdentifiedEffect {
-            kind: kind.into(),
-            joints,
-            params,
-            uncertainty: Map::new(),
-            heldout_mae_before: 0.0,
-            heldout_mae_after: 0.0,
-        }
-    }
+    use super::super::test_effect as effect;
 
     #[test]
     fn values_are_set_added_and_removed_per_joint() {
