@@ -791,13 +791,27 @@ fn controller_wide(
 /// also makes a joint trail) and is dropped.
 pub const MIN_DELAY_JOINTS: usize = 3;
 
+/// When the joints that show it agree (within [`DELAY_AGREEMENT`]), the delay is the controller's:
+/// their median is given to every joint (a joint whose motion did not show it — a dead band or
+/// friction hides a trail — is still behind the same pipeline).
 fn common_delay(d: Vec<Option<f64>>) -> Vec<Option<f64>> {
-    if d.iter().filter(|x| x.is_some()).count() >= MIN_DELAY_JOINTS {
-        d
+    let mut found: Vec<f64> = d.iter().flatten().copied().collect();
+    if found.len() < MIN_DELAY_JOINTS {
+        return vec![None; d.len()];
+    }
+    found.sort_by(f64::total_cmp);
+    let (lo, hi) = (found[0], found[found.len() - 1]);
+    if hi <= lo * DELAY_AGREEMENT {
+        let median = found[found.len() / 2];
+        vec![Some(median); d.len()]
     } else {
-        vec![None; d.len()]
+        d
     }
 }
+
+/// The largest ratio between the delays of the joints that show one for them to count as one
+/// controller delay.
+pub const DELAY_AGREEMENT: f64 = 1.5;
 
 /// The smallest step between distinct current values (the sensor's quantum), 0 if none.
 fn quantum(y: &[f64]) -> f64 {
