@@ -380,11 +380,6 @@ fn backlash_widths<E: Send>(
         .iter()
         .map(|j| get(&set, "backlash", "width", *j).unwrap_or(0.0))
         .collect();
-    let q_mae = |q: &[[f64; DOF]], j: usize| {
-        let r = sp.train();
-        let n = r.len().max(1) as f64;
-        r.map(|t| (sig.q[j][t] - q[t][j]).abs()).sum::<f64>() / n
-    };
     let scaled = |f: &[f64]| -> Vec<IdentifiedEffect> {
         let mut out = set.clone();
         out[pos].params.insert(
@@ -407,7 +402,12 @@ fn backlash_widths<E: Send>(
             if q.is_empty() {
                 return Ok((set, None));
             }
-            errs.push(joints.iter().map(|j| q_mae(&q, *j)).collect::<Vec<_>>());
+            errs.push(
+                joints
+                    .iter()
+                    .map(|j| train_mae(&sig.q, &q, sp, *j))
+                    .collect::<Vec<_>>(),
+            );
         }
         best = (0..joints.len())
             .map(|i| {
@@ -434,6 +434,16 @@ fn backlash_widths<E: Send>(
     Ok((set, Some(note)))
 }
 
+/// Joint `j`'s MAE over the training split between a recorded signal and its re-simulation
+/// (`measured[j]` against `simulated[·][j]`: the current, or the joint position).
+fn train_mae(measured: &[Vec<f64>; DOF], simulated: &[[f64; DOF]], sp: &Splits, j: usize) -> f64 {
+    let r = sp.train();
+    let n = r.len().max(1) as f64;
+    r.map(|t| (measured[j][t] - simulated[t][j]).abs())
+        .sum::<f64>()
+        / n
+}
+
 /// What each joint allows to be refined.
 #[derive(Debug, Clone, Copy)]
 pub struct Joints {
@@ -456,11 +466,6 @@ pub fn refine<E: Send>(
     range: impl Fn(&str, &str, usize) -> [f64; 2],
     resim: impl Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
 ) -> Result<(Vec<IdentifiedEffect>, Vec<String>), E> {
-    let train_mae = |cur: &[[f64; DOF]], j: usize| {
-        let r = sp.train();
-        let n = r.len().max(1) as f64;
-        r.map(|t| (sig.y[j][t] - cur[t][j]).abs()).sum::<f64>() / n
-    };
     let mut notes = Vec::new();
     let (set0, width_note) = backlash_widths(set, sig, sp, &resim)?;
     set = set0;
@@ -496,7 +501,10 @@ pub fn refine<E: Send>(
         let mut reverted = Vec::new();
         let mut improved = Vec::new();
         for (j, p) in changes {
-            let (before, after) = (train_mae(&current, j), train_mae(&next, j));
+            let (before, after) = (
+                train_mae(&sig.y, &current, sp, j),
+                train_mae(&sig.y, &next, sp, j),
+            );
             if after < before * (1.0 - KEEP_GAIN) && before - after > MIN_GAIN_ABS {
                 improved.push((j, p, before, after));
             } else {
@@ -569,11 +577,6 @@ fn prefer_coulomb<E: Send>(
     if load_only.is_empty() {
         return Ok((set, Vec::new()));
     }
-    let train_mae = |cur: &[[f64; DOF]], j: usize| {
-        let r = sp.train();
-        let n = r.len().max(1) as f64;
-        r.map(|t| (sig.y[j][t] - cur[t][j]).abs()).sum::<f64>() / n
-    };
     let mut without = set.clone();
     for &j in &load_only {
         set_value(&mut without, Kind::Load, j, 0.0, 0.0);
@@ -590,7 +593,7 @@ fn prefer_coulomb<E: Send>(
             if th[0] > 0.0 {
                 let sd = bootstrap(&cols, &r, sp, 20, 4343 + j as u64);
                 set_value(&mut candidate, Kind::Coulomb, j, th[0], sd[0]);
-                tried.push((j, th[0]));
+                tried.push((j, th[0], sd[0]));
             }
         }
     }
@@ -600,17 +603,12 @@ fn prefer_coulomb<E: Send>(
     let (cur_c, _) = resim(&candidate)?;
     let mut out = set.clone();
     let mut notes = Vec::new();
-    for (j, torque) in tried {
-        let (with_load, with_coulomb) = (train_mae(current, j), train_mae(&cur_c, j));
+    for (j, torque, sd) in tried {
+        let (with_load, with_coulomb) = (
+            train_mae(&sig.y, current, sp, j),
+            train_mae(&sig.y, &cur_c, sp, j),
+        );
         if with_coulomb <= with_load * (1.0 + MIN_GAIN) {
-            let sd = candidate
-                .iter()
-                .find(|e| e.kind == "coulomb")
-                .and_then(|e| {
-                    let i = e.joints.iter().position(|x| *x == j)?;
-                    e.uncertainty.get("torque")?.as_array()?.get(i)?.as_f64()
-                })
-                .unwrap_or(0.0);
             set_value(&mut out, Kind::Load, j, 0.0, 0.0);
             set_value(&mut out, Kind::Coulomb, j, torque, sd);
             notes.push(format!(
