@@ -9,7 +9,7 @@ use serde_json::{json, Value};
 
 use super::{diagnose, Diagnosis, GapError};
 use crate::actuator::{drive_gains, EffectKind, Effects};
-use crate::collect::{collect, free_space};
+use crate::collect::{collect, free_space, Excitation};
 use crate::config::Config;
 use crate::record::paired::{PairedInfo, PairedRecording, PairedWriter};
 use crate::twin::Twin;
@@ -162,6 +162,45 @@ fn param_errors(truth: &Effects, d: &Diagnosis) -> Vec<Value> {
     out
 }
 
+/// A bench scenario: an effects file that may carry a `[bench]` table saying how the recording
+/// is excited (`excitation = "random"` (the default) | `"fourier"` | `"friction-sweeps"`): a
+/// scenario whose effect needs its own excitation (the excitation table's remedy) is recorded
+/// with it.
+pub fn load_scenario(path: &Path) -> Result<(Effects, Excitation), GapError> {
+    let text = std::fs::read_to_string(path).map_err(|e| GapError::io(path, e))?;
+    let name = path.display().to_string();
+    let mut root: toml::Table = text.parse().map_err(|source| GapError::Scenario {
+        path: path.to_path_buf(),
+        message: format!("not TOML: {source}"),
+    })?;
+    let bad = |message: String| GapError::Scenario {
+        path: path.to_path_buf(),
+        message,
+    };
+    let excitation = match root.remove("bench") {
+        None => Excitation::Random,
+        Some(toml::Value::Table(t)) => {
+            if let Some(k) = t.keys().find(|k| *k != "excitation") {
+                return Err(bad(format!("[bench]: unknown key '{k}' (only `excitation`)")));
+            }
+            match t.get("excitation").map(|v| v.as_str()) {
+                None | Some(Some("random")) => Excitation::Random,
+                Some(Some("fourier")) => Excitation::Fourier,
+                Some(Some("friction-sweeps")) => Excitation::FrictionSweeps,
+                Some(other) => {
+                    return Err(bad(format!(
+                        "[bench] excitation {other:?}: expected \"random\", \"fourier\" or \
+                         \"friction-sweeps\""
+                    )))
+                }
+            }
+        }
+        Some(_) => return Err(bad("`bench` must be a table".into())),
+    };
+    let effects = Effects::parse(&toml::to_string(&root).unwrap_or_default(), &name)?;
+    Ok((effects, excitation))
+}
+
 pub fn run_bench(
     cfg: &Config,
     dir: &Path,
@@ -191,7 +230,7 @@ pub fn run_bench(
     let mut none_clean = None;
     for (i, f) in files.iter().enumerate() {
         let name = f.file_stem().unwrap().to_string_lossy().to_string();
-        let truth = Effects::load(f)?;
+        let (truth, excitation) = load_scenario(f)?;
         let out = work.join(format!("{name}.mcap"));
         let s = seed + i as u64;
         let info = PairedInfo {
@@ -203,7 +242,7 @@ pub fn run_bench(
             effects_toml: String::new(),
             seed: s,
             source: "gap bench (scenario withheld)".into(),
-            excitation: "random".into(),
+            excitation: excitation.name().into(),
         };
         let mut w = PairedWriter::create(&out, &info)?;
         let mut twin = Twin::new(&free_space(cfg), truth.clone(), s)?;
@@ -212,7 +251,7 @@ pub fn run_bench(
             &mut twin,
             minutes * 60.0,
             s,
-            &crate::collect::Excitation::Random,
+            &excitation,
             &mut w,
             |_| {},
         )?;
@@ -333,4 +372,42 @@ pub fn run_bench(
         per_scenario: per,
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scenario_may_name_its_excitation_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let effect = "[[effect]]\nkind = \"current_lag\"\ntime_constant = [0.005, 0.005, \
+                      0.005, 0.005, 0.005, 0.005]\n";
+        let (fx, ex) = load_scenario(&write("plain.toml", effect)).unwrap();
+        assert_eq!(ex.name(), "random");
+        assert_eq!(pairs_of_truth(&fx).len(), 6);
+        let (_, ex) = load_scenario(&write(
+            "fourier.toml",
+            &format!("[bench]\nexcitation = \"fourier\"\n\n{effect}"),
+        ))
+        .unwrap();
+        assert_eq!(ex.name(), "fourier");
+        for (name, text) in [
+            ("key.toml", format!("[bench]\nminutes = 3\n{effect}")),
+            ("value.toml", format!("[bench]\nexcitation = \"task\"\n{effect}")),
+            ("top.toml", format!("seed = 3\n{effect}")),
+        ] {
+            let err = load_scenario(&write(name, &text)).unwrap_err().to_string();
+            assert!(!err.is_empty(), "{name}");
+            assert!(
+                err.contains("bench") || err.contains("unknown key"),
+                "{name}: {err}"
+            );
+        }
+    }
 }

@@ -72,24 +72,33 @@ fn without(effects: &[IdentifiedEffect], item: Item) -> Vec<IdentifiedEffect> {
 }
 
 /// Whether the re-simulation `wo` without an item is worse than `all` with it on some joint.
+/// Whether the re-simulation needs what `wo` lacks: some joint's current or motion gets worse
+/// without it by [`CONFIRM_GAIN`], and the arm's as a whole (summed over the joints) too — a
+/// term that helps one joint only by making the others worse (a payload standing in for a
+/// torque-constant error) explains nothing about the arm.
 fn needed(all: &Errors, wo: &Errors) -> bool {
     let worse = |a: f64, b: f64, abs: f64| b > a * (1.0 + CONFIRM_GAIN) && b - a > abs;
-    (0..DOF).any(|j| {
-        worse(all.current[j], wo.current[j], CONFIRM_ABS_CURRENT)
-            || match (all.q, wo.q) {
-                (Some(a), Some(b)) => worse(a[j], b[j], CONFIRM_ABS_Q),
-                _ => false,
-            }
-    })
+    let sum = |x: &[f64; DOF]| x.iter().sum::<f64>();
+    let current = (0..DOF).any(|j| worse(all.current[j], wo.current[j], CONFIRM_ABS_CURRENT))
+        && sum(&wo.current) > sum(&all.current);
+    let motion = match (all.q, wo.q) {
+        (Some(a), Some(b)) => {
+            (0..DOF).any(|j| worse(a[j], b[j], CONFIRM_ABS_Q)) && sum(&b) > sum(&a)
+        }
+        _ => false,
+    };
+    current || motion
 }
 
 /// Keep the identified effects the re-simulation needs. `resim` re-simulates the recording with
-/// a set of effects and returns its errors over the training split (`Err` when the set does not
-/// form an effects file or the simulation fails: the item is then kept). Returns the confirmed
-/// set and one note per dropped item.
+/// a set of effects and returns its errors over the training split; `without` does the same for
+/// a set with an item taken out, after whatever correction of the remaining values the caller
+/// makes (`Err` when the set does not form an effects file or the simulation fails: the item
+/// is then kept). Returns the confirmed set and one note per dropped item.
 pub fn confirm<E: Send>(
     effects: Vec<IdentifiedEffect>,
-    resim: impl Fn(&[IdentifiedEffect]) -> Result<Errors, E> + Sync,
+    resim: impl Fn(&[IdentifiedEffect]) -> Result<Errors, E>,
+    without_item: impl Fn(&[IdentifiedEffect]) -> Result<Errors, E> + Sync,
 ) -> Result<(Vec<IdentifiedEffect>, Vec<String>), E> {
     let items: Vec<Item> = effects
         .iter()
@@ -117,7 +126,7 @@ pub fn confirm<E: Send>(
     let all = resim(&effects)?;
     let verdicts: Vec<(Item, Option<Errors>)> = items
         .par_iter()
-        .map(|it| (*it, resim(&without(&effects, *it)).ok()))
+        .map(|it| (*it, without_item(&without(&effects, *it)).ok()))
         .collect();
     let mut notes = Vec::new();
     let mut drop: Vec<Item> = Vec::new();
@@ -131,8 +140,9 @@ pub fn confirm<E: Send>(
             };
             notes.push(format!(
                 "{what}: fitted by the regression but not confirmed by the re-simulation (taking \
-                 it out leaves every joint's current and motion within {:.0} % of the fit with \
-                 it): dropped",
+                 it out and correcting the friction, lag and torque-constant terms once leaves \
+                 every joint's current and motion within {:.0} % of the fit with it, or the \
+                 arm's as a whole closer): dropped",
                 100.0 * CONFIRM_GAIN
             ));
             drop.push(it);
@@ -212,7 +222,7 @@ mod tests {
             effect("armature", vec![5], "inertia", vec![0.1]),
             effect("payload", vec![], "mass", vec![1.5]),
         ];
-        let (kept, notes) = confirm(found, fake).unwrap();
+        let (kept, notes) = confirm(found, fake, fake).unwrap();
         assert_eq!(kept.len(), 3, "{kept:?}");
         // An effect without joints the re-simulation needs stays.
         assert_eq!(kept[2].kind, "payload");

@@ -10,6 +10,7 @@
 use serde::Serialize;
 
 use super::features::REST_V;
+use super::identify::MIN_GAIN_ABS;
 use super::signals::{Signals, Splits};
 use crate::robot::{RobotModel, DOF};
 
@@ -37,7 +38,10 @@ pub struct Excited {
 /// 0.01 A / (20 · RMS(dI/dt)), with I the simulator's torque over the drive gain. The factor 20
 /// was read off two 4 min twin recordings with a 6 ms lag on every joint (seed 3, random and
 /// Fourier excitation): the lag was found exactly on the joints where this gives ≤ 6 ms and on
-/// none where it gives more.
+/// none where it gives more. And the lag's own signature, τ·mean|dI/dt|, must reach twice the
+/// smallest reduction the selection admits (`identify::MIN_GAIN_ABS`, 0.1 mA — a tenth of a
+/// UR drive's resolution): where the current barely changes (the wrists in free space carry
+/// a few mA) no lag shows, however clean the signal.
 const MOVING_S: f64 = 10.0;
 const REVERSALS: f64 = 6.0;
 const SLOW_S: f64 = 3.0;
@@ -47,6 +51,7 @@ const GRAVITY_FRACTION: f64 = 0.03;
 const LAG_RESOLVED_S: f64 = 0.005;
 const CURRENT_NOISE_A: f64 = 0.01;
 const POOLING: f64 = 20.0;
+const SIGNATURE_OVER_FLOOR: f64 = 2.0;
 
 /// The excitation table of the training split.
 pub fn assess(
@@ -93,8 +98,14 @@ pub fn assess(
             .sum::<f64>()
             / tau.len().max(2) as f64)
             .sqrt();
-        let min_lag = if di_rms > 0.0 {
-            CURRENT_NOISE_A / (POOLING * di_rms)
+        let di_mean = tau
+            .windows(2)
+            .map(|w| ((w[1] - w[0]) / (dt * k_drive[j])).abs())
+            .sum::<f64>()
+            / tau.len().max(2) as f64;
+        let min_lag = if di_rms > 0.0 && di_mean > 0.0 {
+            (CURRENT_NOISE_A / (POOLING * di_rms))
+                .max(SIGNATURE_OVER_FLOOR * MIN_GAIN_ABS / di_mean)
         } else {
             f64::INFINITY
         };

@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use super::features::{design, JointModel, ModelFeatures, Term, REST_V, SIGN_V};
 use super::linalg::{lstsq, mae, predict};
 use super::signals::{Signals, Splits};
+use super::plausible::STRIBECK_RATIO;
 
 /// Smallest relative validation-MAE reduction that admits a term.
 pub const MIN_GAIN: f64 = 0.02;
@@ -29,7 +30,8 @@ const LAG_GRID_MS: [f64; 22] = [
     1., 2., 3., 4., 5., 6., 7., 8., 9., 10., 12., 14., 16., 18., 20., 22., 25., 28., 32., 36., 40.,
     50.,
 ];
-const STRIBECK_VS: [f64; 5] = [0.02, 0.05, 0.1, 0.2, 0.4];
+/// Velocity scales of the Stribeck hump tried (rad/s).
+pub const STRIBECK_VS: [f64; 5] = [0.02, 0.05, 0.1, 0.2, 0.4];
 
 /// One accepted step of a joint's selection.
 #[derive(Debug, Clone)]
@@ -216,6 +218,13 @@ impl Bounds {
                 .iter()
                 .any(|t| matches!(t, Term::LinkMass(_) | Term::Payload | Term::Armature));
         }
+        // Friction opposes motion: its coefficients are not negative, and a Stribeck hump sits
+        // on a sliding (Coulomb) level that does not vanish at speed.
+        let coulomb = m
+            .terms
+            .iter()
+            .position(|t| *t == Term::Coulomb)
+            .map(|i| th[2 + m.terms[..i].iter().map(Term::columns).sum::<usize>()] / a);
         let mut col = 2;
         for t in &m.terms {
             let c = th[col] / a;
@@ -223,6 +232,10 @@ impl Bounds {
                 Term::LinkMass(_) => inside(self.link_scale, 1.0 + c),
                 Term::Payload => inside(self.payload, c),
                 Term::Armature => inside(self.armature_extra, c),
+                Term::Coulomb | Term::Viscous | Term::Load => c >= 0.0,
+                Term::Stribeck(_) => coulomb.is_some_and(|tc| {
+                    tc > 0.0 && c >= 0.0 && inside(STRIBECK_RATIO, (tc + c) / tc)
+                }),
                 _ => true,
             };
             if !ok {

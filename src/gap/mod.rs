@@ -78,6 +78,11 @@ pub enum GapError {
     },
     #[error("no .toml scenarios in {0}")]
     NoScenarios(std::path::PathBuf),
+    #[error("scenario {path}: {message}")]
+    Scenario {
+        path: std::path::PathBuf,
+        message: String,
+    },
 }
 
 impl GapError {
@@ -92,6 +97,9 @@ impl GapError {
 /// A fitted slope must depart from the documented drive gain by more than this (and 3 σ) to be
 /// reported as a torque-constant error: smaller departures are confounded with mass terms.
 pub const TORQUE_CONSTANT_MIN: f64 = 0.05;
+/// Passes of refinement and confirmation: another one follows a confirmation that dropped a
+/// term.
+pub const CONFIRM_PASSES: usize = 2;
 
 /// Minimum recording length (s).
 pub const MIN_SECONDS: f64 = 30.0;
@@ -445,26 +453,44 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         moving: std::array::from_fn(|j| fits[j].moving),
         slope: std::array::from_fn(|j| slope_identifiable(&fits[j])),
     };
-    let (effects, refined) = refine::refine(
-        effects,
+    let refiner = refine::Refiner::new(
         &sig,
         &sp,
-        &k,
-        &joints,
-        |kind, param, j| {
+        k,
+        joints,
+        |kind: &str, param: &str, j: usize| {
             plausible::range(kind, param, j, &model, model_name)
                 .unwrap_or([f64::NEG_INFINITY, f64::INFINITY])
         },
-        |set| run(set).map(|r| (r.current, r.q)),
+        |set: &[IdentifiedEffect]| run(set).map(|r| (r.current, r.q)),
     )?;
-    notes.extend(refined);
-    let (effects, dropped) = confirm::confirm(effects, |set| {
-        run(set).map(|r| {
-            let q = (!r.q.is_empty()).then_some(&r.q[..]);
-            confirm::errors(&sig.y, &sig.q, &sp, &r.current, q)
-        })
-    })?;
-    notes.extend(dropped);
+    // An effect is needed if the set without it, its friction, lag and torque-constant terms
+    // corrected once through the re-simulation, reproduces the recording worse.
+    let errors_of = |r: &refine::Resimulated| {
+        let q = (!r.1.is_empty()).then_some(&r.1[..]);
+        confirm::errors(&sig.y, &sig.q, &sp, &r.0, q)
+    };
+    // Refined, confirmed, and where the confirmation dropped something, refined and confirmed
+    // once more: the values beside a dropped term were fitted with it.
+    let mut effects = effects;
+    for pass in 0..CONFIRM_PASSES {
+        let (refined_set, refined) = refiner.refine(effects)?;
+        notes.extend(refined);
+        let (confirmed, dropped) = confirm::confirm(
+            refined_set,
+            |set| run(set).map(|r| errors_of(&(r.current, r.q))),
+            |set| refiner.correct(set.to_vec()).map(|(_, r)| errors_of(&r)),
+        )?;
+        effects = confirmed;
+        let done = dropped.is_empty();
+        notes.extend(dropped);
+        if done {
+            break;
+        }
+        if pass + 1 == CONFIRM_PASSES {
+            effects = refiner.correct(effects)?.0;
+        }
+    }
     let effects = controller_wide(effects, &mut notes);
     let ambiguous: Vec<Ambiguous> = ambiguous_groups
         .into_iter()
@@ -791,19 +817,25 @@ fn controller_wide(
 /// also makes a joint trail) and is dropped.
 pub const MIN_DELAY_JOINTS: usize = 3;
 
-/// When the joints that show it agree (within [`DELAY_AGREEMENT`]), the delay is the controller's:
-/// their median is given to every joint (a joint whose motion did not show it — a dead band or
-/// friction hides a trail — is still behind the same pipeline).
+/// When most of the joints that show it agree (more than half of them, and at least
+/// [`MIN_DELAY_JOINTS`], within [`DELAY_AGREEMENT`] of their median), the delay is the
+/// controller's: the median of those that agree is given to every joint (a joint whose motion
+/// did not show it, or showed it shorter or longer — a dead band or friction hides or stretches
+/// a trail — is still behind the same pipeline).
 fn common_delay(d: Vec<Option<f64>>) -> Vec<Option<f64>> {
     let mut found: Vec<f64> = d.iter().flatten().copied().collect();
     if found.len() < MIN_DELAY_JOINTS {
         return vec![None; d.len()];
     }
     found.sort_by(f64::total_cmp);
-    let (lo, hi) = (found[0], found[found.len() - 1]);
-    if hi <= lo * DELAY_AGREEMENT {
-        let median = found[found.len() / 2];
-        vec![Some(median); d.len()]
+    let median = found[found.len() / 2];
+    let agree: Vec<f64> = found
+        .iter()
+        .copied()
+        .filter(|x| *x <= median * DELAY_AGREEMENT && *x * DELAY_AGREEMENT >= median)
+        .collect();
+    if agree.len() >= MIN_DELAY_JOINTS && 2 * agree.len() > found.len() {
+        vec![Some(agree[agree.len() / 2]); d.len()]
     } else {
         d
     }
@@ -1252,4 +1284,35 @@ fn payload_effect(payloads: &[PayloadFit], notes: &mut Vec<String>) -> Option<Id
         heldout_mae_before: hb,
         heldout_mae_after: ha,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_delay_most_joints_agree_on_is_the_controllers() {
+        let ms = |x: &[Option<f64>]| -> Vec<Option<f64>> {
+            x.iter().map(|d| d.map(|s| s * 1e-3)).collect()
+        };
+        // Five joints at 12 ms and one at 7: the 7 is a trail friction shortened.
+        let d = common_delay(ms(&[
+            Some(12.0),
+            Some(7.0),
+            Some(12.0),
+            Some(12.0),
+            Some(12.0),
+            Some(12.0),
+        ]));
+        assert!(d.iter().all(|x| (x.unwrap() - 0.012).abs() < 1e-12), "{d:?}");
+        // A joint that showed none is behind the same pipeline.
+        let d = common_delay(ms(&[Some(4.0), None, Some(5.0), Some(4.0), None, None]));
+        assert!(d.iter().all(|x| (x.unwrap() - 0.004).abs() < 1e-12), "{d:?}");
+        // Two joints are not a controller.
+        let d = common_delay(ms(&[Some(4.0), None, Some(4.0), None, None, None]));
+        assert!(d.iter().all(|x| x.is_none()), "{d:?}");
+        // No majority: each joint keeps its own.
+        let two_groups = ms(&[Some(4.0), Some(4.0), Some(4.0), Some(20.0), Some(20.0), Some(20.0)]);
+        assert_eq!(common_delay(two_groups.clone()), two_groups);
+    }
 }

@@ -13,6 +13,7 @@
 //! | `viscous` | ≤ 10 % of τ_max at full speed | |
 //! | `load_friction` | ≤ 0.3 | load-dependent efficiency loss of a strain-wave gear |
 //! | `stribeck` velocity | 0.001–0.5 rad/s | |
+//! | `stribeck` static / Coulomb torque | 1–3 ([`STRIBECK_RATIO`]) | breakaway friction is typically 1.1–2× the sliding level; friction that vanishes at speed is not a gear's |
 //! | `backlash` | ≤ 5 mrad | strain-wave gears have almost none (< 1 arcmin ≈ 0.3 mrad) |
 //! | `delay` | ≤ 30 ms | the controller cycle is 2 ms (500 Hz), plus the interface |
 //! | `current_lag` | ≤ 10 ms | a servo drive's current loop closes at kHz rates; what RTDE reports is at most filtered over a few cycles |
@@ -24,6 +25,10 @@
 //! | `controller_gains` kp_scale | 0.2–5 | beyond 5× the loop is replayed kinematically (`kinematic.rs`) |
 
 use crate::robot::{ModelName, RobotModel, DOF};
+
+/// The plausible ratio of a Stribeck curve's static (breakaway) torque to its Coulomb
+/// (sliding) torque: the hump sits on a sliding level that does not vanish.
+pub const STRIBECK_RATIO: [f64; 2] = [1.0, 3.0];
 
 /// A link's mass scale against the published link masses (any arm).
 pub const LINK_MASS_SCALE: [f64; 2] = [0.7, 1.3];

@@ -4,29 +4,43 @@
 //! The per-joint regression (`identify.rs`) fits the current against the *nominal* simulator's
 //! torque. Friction, a lag or a missed term also change the motion and with it the drive torque,
 //! so that fit is only a first guess: two terms that look alike there (Coulomb and viscous
-//! friction at the near-constant cruise speeds of a waypoint recording) can both be needed by
-//! the arm, and one is then reported with the other's share. The re-simulation has every
-//! dynamic consequence of the identified set in it; its residual y − I_resim is what the set
-//! lacks, in current units, and it is close to linear in small changes of the dry and viscous
-//! friction and of the current lag:
+//! friction at the near-constant cruise speeds of a waypoint recording; a breakaway hump or a
+//! load dependence beside a higher Coulomb level) can both be needed by the arm, and one is then
+//! reported with the other's share. The re-simulation has every dynamic consequence of the
+//! identified set in it; its residual y − I_resim is what the set lacks, in current units, and
+//! it is close to linear in small changes of the dry and viscous friction and of the current
+//! lag:
 //!
-//! - Coulomb: ΔT·sgn(q̇)/g while moving (and the friction held at rest, a latched sign);
+//! - Coulomb: ΔT·sgn(q̇)/g while moving (and the friction held at rest, a latched sign); on a
+//!   joint with a Stribeck curve it moves the whole curve;
+//! - Stribeck hump: Δh·exp(−(q̇/v_s)²)·sgn(q̇)/g while moving;
 //! - viscous: Δb·q̇/g;
 //! - load friction: Δμ·|I|·sgn(q̇);
 //! - current lag: −Δτ·dI/dt (a first-order lag of the reported current does not move the
 //!   joint);
 //! - torque constant: c·I, the new scale s₀/(1 + c) — added only to a set without mass terms
-//!   (a link mass or a payload scales the same gravity current);
+//!   (a link mass or a payload scales the same gravity current); one corrected to within
+//!   `TORQUE_CONSTANT_MIN` of the drive gain goes;
 //!
-//! with g = k_drive·scale the joint's torque per ampere. Each round fits the corrections of the
-//! kinds a joint already has and, by forward selection on the validation block (both halves
-//! better by [`REFINE_GAIN`]), the kinds it does not; re-simulates the proposal; and keeps a
-//! joint's changes only where its re-simulated current got closer to the recording. The training
-//! split decides; the held-out 20 % stays for the reported shrink. The confirmation
-//! (`confirm.rs`) runs after it on the refined set.
+//! with g = k_drive·scale the joint's torque per ampere. [`Refiner::refine`]:
+//!
+//! 1. scales the backlash widths to the re-simulated motion (`backlash_widths`);
+//! 2. starts each joint's dry friction as Coulomb friction (`coulomb_first`);
+//! 3. runs up to [`ROUNDS`] rounds: each fits the corrections of the kinds a joint has and, by
+//!    forward selection on the validation block (both halves better by [`REFINE_GAIN`] and by a
+//!    share of the joint's gap), the kinds it lacks; re-simulates the proposal; and keeps a
+//!    joint's changes where its re-simulated current got [`KEEP_GAIN`] closer;
+//! 4. chooses each joint's dry friction among Coulomb, Stribeck, load and Coulomb + load friction
+//!    by re-simulation, the simplest within `MIN_GAIN` of the best (`dry_friction`);
+//! 5. runs the rounds again where the dry friction changed.
+//!
+//! The training split decides; the held-out 20 % stays for the reported shrink. The
+//! confirmation (`confirm.rs`) runs after it on the refined set, with [`Refiner::correct`] (one
+//! round of corrections, nothing added) applied to each set it tests.
 
 use super::features::{REST_V, SIGN_V};
-use super::identify::{bootstrap, MIN_GAIN, MIN_GAIN_ABS};
+use super::identify::{bootstrap, MIN_GAIN, MIN_GAIN_ABS, MIN_GAIN_OF_GAP, STRIBECK_VS};
+use super::plausible::STRIBECK_RATIO;
 use super::linalg::{lstsq, mae};
 use super::signals::{Signals, Splits};
 use super::{IdentifiedEffect, TORQUE_CONSTANT_MIN};
@@ -40,7 +54,7 @@ pub const REFINE_GAIN: f64 = 0.05;
 /// split falls by this fraction.
 pub const KEEP_GAIN: f64 = 0.01;
 /// Rounds of re-simulation and correction.
-pub const ROUNDS: usize = 3;
+pub const ROUNDS: usize = 6;
 
 /// The kinds refined here: linear in the residual of a re-simulation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,18 +64,22 @@ enum Kind {
     Load,
     Lag,
     Scale,
+    /// A Stribeck curve's hump (static minus sliding torque) at its velocity scale.
+    Hump,
 }
 
 impl Kind {
-    /// Kinds a joint may gain here. Load friction is only corrected where the regression found
-    /// it: beside Coulomb friction it is confounded (`identify::confounders`).
+    /// Kinds a joint may gain in a round. Load friction and the Stribeck hump are only
+    /// corrected there: `dry_friction` chooses a joint's dry friction (beside Coulomb friction
+    /// they are confounded, `identify::confounders`).
     const ADDED: [Kind; 4] = [Kind::Coulomb, Kind::Viscous, Kind::Lag, Kind::Scale];
-    const ALL: [Kind; 5] = [
+    const ALL: [Kind; 6] = [
         Kind::Coulomb,
         Kind::Viscous,
         Kind::Load,
         Kind::Lag,
         Kind::Scale,
+        Kind::Hump,
     ];
 
     fn effect(self) -> &'static str {
@@ -71,6 +89,7 @@ impl Kind {
             Kind::Load => "load_friction",
             Kind::Lag => "current_lag",
             Kind::Scale => "torque_constant",
+            Kind::Hump => "stribeck",
         }
     }
 
@@ -80,6 +99,7 @@ impl Kind {
             Kind::Viscous | Kind::Load => "coeff",
             Kind::Lag => "time_constant",
             Kind::Scale => "scale",
+            Kind::Hump => "hump",
         }
     }
 
@@ -93,7 +113,26 @@ impl Kind {
 }
 
 /// The value of `kind.param` on joint `j` in `set`, if the set has it there.
+/// A Stribeck joint's Coulomb torque is its curve's sliding level.
 fn get(set: &[IdentifiedEffect], kind: &str, param: &str, j: usize) -> Option<f64> {
+    match (kind, param) {
+        ("coulomb", "torque") => {
+            if let Some(x) = get_raw(set, "stribeck", "coulomb_torque", j) {
+                return Some(x);
+            }
+        }
+        ("stribeck", "hump") => {
+            return Some(
+                get_raw(set, "stribeck", "static_torque", j)?
+                    - get_raw(set, "stribeck", "coulomb_torque", j)?,
+            )
+        }
+        _ => {}
+    }
+    get_raw(set, kind, param, j)
+}
+
+fn get_raw(set: &[IdentifiedEffect], kind: &str, param: &str, j: usize) -> Option<f64> {
     let e = set.iter().find(|e| e.kind == kind)?;
     let i = e.joints.iter().position(|x| *x == j)?;
     e.params.get(param)?.as_array()?.get(i)?.as_f64()
@@ -101,7 +140,49 @@ fn get(set: &[IdentifiedEffect], kind: &str, param: &str, j: usize) -> Option<f6
 
 /// Set `kind.param` on joint `j` to `value` (with its uncertainty), adding the joint or the
 /// effect where missing; a value of 0 takes the joint out.
+/// On a Stribeck joint a Coulomb torque moves the whole curve (its static and sliding levels);
+/// a hump moves the static level alone, and a hump of 0 leaves Coulomb friction.
 fn set_value(set: &mut Vec<IdentifiedEffect>, kind: Kind, j: usize, value: f64, sd: f64) {
+    if kind == Kind::Hump {
+        let Some(sc) = get_raw(set, "stribeck", "coulomb_torque", j) else {
+            return;
+        };
+        let vs = get_raw(set, "stribeck", "velocity", j).unwrap_or(STRIBECK_VS[0]);
+        if value <= 0.0 {
+            remove_joint(set, "stribeck", j);
+            set_value(set, Kind::Coulomb, j, sc, sd);
+        } else {
+            let curve = Curve {
+                static_torque: sc + value,
+                coulomb_torque: sc,
+                velocity: vs,
+                sd: [sd, sd],
+            };
+            set_stribeck(set, j, curve);
+        }
+        return;
+    }
+    if kind == Kind::Coulomb && has_stribeck(set, j) {
+        let (Some(st), Some(sc), Some(vs)) = (
+            get_raw(set, "stribeck", "static_torque", j),
+            get_raw(set, "stribeck", "coulomb_torque", j),
+            get_raw(set, "stribeck", "velocity", j),
+        ) else {
+            return;
+        };
+        if value <= 0.0 {
+            remove_joint(set, "stribeck", j);
+            return;
+        }
+        let curve = Curve {
+            static_torque: st + value - sc,
+            coulomb_torque: value,
+            velocity: vs,
+            sd: [sd, sd],
+        };
+        set_stribeck(set, j, curve);
+        return;
+    }
     let (name, param) = (kind.effect(), kind.param());
     let pos = match set.iter().position(|e| e.kind == name) {
         Some(p) => p,
@@ -156,7 +237,14 @@ fn set_value(set: &mut Vec<IdentifiedEffect>, kind: Kind, j: usize, value: f64, 
 }
 
 /// The columns of `kind` on joint `j` (current units per unit of the parameter).
-fn columns(sig: &Signals, j: usize, current: &[f64], g: f64, kind: Kind) -> Vec<Vec<f64>> {
+fn columns(
+    sig: &Signals,
+    set: &[IdentifiedEffect],
+    j: usize,
+    current: &[f64],
+    g: f64,
+    kind: Kind,
+) -> Vec<Vec<f64>> {
     let v = &sig.v[j];
     let n = sig.n;
     let moving = |k: usize| v[k].abs() > REST_V;
@@ -196,6 +284,10 @@ fn columns(sig: &Signals, j: usize, current: &[f64], g: f64, kind: Kind) -> Vec<
             })
             .collect()],
         Kind::Scale => vec![current.to_vec()],
+        Kind::Hump => {
+            let vs = get_raw(set, "stribeck", "velocity", j).unwrap_or(STRIBECK_VS[0]);
+            vec![hump(sig, j, g, vs)]
+        }
     }
 }
 
@@ -209,6 +301,10 @@ struct JointRun<'a> {
     current: &'a [f64],
     g: f64,
     slope: bool,
+    /// The smallest validation-MAE reduction (A) that adds a kind (`min_gain`).
+    min_gain: f64,
+    /// Whether kinds the joint lacks may be added (or only its present ones corrected).
+    add: bool,
 }
 
 fn propose(
@@ -223,6 +319,8 @@ fn propose(
         current,
         g,
         slope,
+        min_gain,
+        add,
     } = *jr;
     let r: Vec<f64> = (0..sig.n).map(|k| sig.y[j][k] - current[k]).collect();
     let present: Vec<Kind> = Kind::ALL
@@ -233,7 +331,7 @@ fn propose(
     let cols_of = |kinds: &[Kind]| -> Vec<Vec<f64>> {
         kinds
             .iter()
-            .flat_map(|k| columns(sig, j, current, g, *k))
+            .flat_map(|k| columns(sig, set, j, current, g, *k))
             .collect()
     };
     let v = sp.val();
@@ -300,6 +398,7 @@ fn propose(
             .any(|e| e.kind == "link_mass" || e.kind == "payload");
         let best = Kind::ADDED
             .into_iter()
+            .filter(|_| add)
             .filter(|k| !chosen.contains(k))
             .filter(|k| *k != Kind::Scale || (slope && !masses))
             .filter_map(|k| {
@@ -309,7 +408,7 @@ fn propose(
             })
             .filter(|(_, h)| {
                 (0..2).all(|i| h[i] < cur[i] * (1.0 - REFINE_GAIN))
-                    && cur[0] + cur[1] - h[0] - h[1] > 2.0 * MIN_GAIN_ABS
+                    && cur[0] + cur[1] - h[0] - h[1] > 2.0 * min_gain
             })
             .filter(|(c2, _)| physical(c2))
             .min_by(|a, b| (a.1[0] + a.1[1]).total_cmp(&(b.1[0] + b.1[1])));
@@ -330,7 +429,7 @@ fn propose(
     };
     let sd = bootstrap(&cols, &r, sp, 20, 4242 + j as u64);
     let mut c = 0;
-    values(&chosen, &th)
+    let out: Proposal = values(&chosen, &th)
         .into_iter()
         .map(|(k, x)| {
             let s = sd.get(c).copied().unwrap_or(0.0);
@@ -347,7 +446,29 @@ fn propose(
             };
             (k, x.clamp(r[0].max(0.0), hi), s)
         })
-        .collect()
+        .collect();
+    // A torque constant corrected to within `TORQUE_CONSTANT_MIN` of the drive gain is the
+    // drive gain (the regression's reporting rule): it goes, and the other kinds are refit on
+    // the current at scale 1.
+    let old_scale = get(set, "torque_constant", "scale", j);
+    let near_one = out
+        .iter()
+        .any(|(k, x, _)| *k == Kind::Scale && (x - 1.0).abs() <= TORQUE_CONSTANT_MIN);
+    if let (true, Some(s0)) = (near_one, old_scale) {
+        let mut at_one = set.to_vec();
+        set_value(&mut at_one, Kind::Scale, j, 0.0, 0.0);
+        let current1: Vec<f64> = current.iter().map(|c| c * s0).collect();
+        let jr1 = JointRun {
+            current: &current1,
+            g: g / s0,
+            slope: false,
+            ..*jr
+        };
+        let mut p = propose(sig, sp, &jr1, &at_one, range);
+        p.push((Kind::Scale, 0.0, 0.0));
+        return p;
+    }
+    out
 }
 
 /// A re-simulation: current and joint position per sample (no positions where the motion is
@@ -453,173 +574,592 @@ pub struct Joints {
     pub slope: [bool; DOF],
 }
 
-/// Refine `set` through the re-simulation `resim` (the set → re-simulated current per sample).
-/// `joints`: what each joint allows; `k`: the drive gains;
-/// `range(kind, param, j)`: the plausible range of a value. Returns the refined set and one
-/// note per round that changed it.
-pub fn refine<E: Send>(
-    mut set: Vec<IdentifiedEffect>,
-    sig: &Signals,
-    sp: &Splits,
-    k: &[f64; DOF],
-    joints: &Joints,
-    range: impl Fn(&str, &str, usize) -> [f64; 2],
-    resim: impl Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
-) -> Result<(Vec<IdentifiedEffect>, Vec<String>), E> {
-    let mut notes = Vec::new();
-    let (set0, width_note) = backlash_widths(set, sig, sp, &resim)?;
-    set = set0;
-    notes.extend(width_note);
-    let mut current = resim(&set)?.0;
-    for round in 1..=ROUNDS {
-        let mut proposal = set.clone();
-        let mut changes: Vec<(usize, Proposal)> = Vec::new();
-        for j in (0..DOF).filter(|&j| joints.moving[j]) {
-            let scale = get(&set, "torque_constant", "scale", j).unwrap_or(1.0);
-            let g = k[j] * scale;
-            let cur_j: Vec<f64> = current.iter().map(|c| c[j]).collect();
-            let up = |kind: Kind| range(kind.effect(), kind.param(), j);
-            let jr = JointRun {
-                j,
-                current: &cur_j,
-                g,
-                slope: joints.slope[j],
-            };
-            let p = propose(sig, sp, &jr, &set, &up);
-            if p.is_empty() {
-                continue;
-            }
-            for (kind, x, s) in &p {
-                set_value(&mut proposal, *kind, j, *x, *s);
-            }
-            changes.push((j, p));
-        }
-        if changes.is_empty() {
-            break;
-        }
-        let next = resim(&proposal)?.0;
-        let mut reverted = Vec::new();
-        let mut improved = Vec::new();
-        for (j, p) in changes {
-            let (before, after) = (
-                train_mae(&sig.y, &current, sp, j),
-                train_mae(&sig.y, &next, sp, j),
-            );
-            if after < before * (1.0 - KEEP_GAIN) && before - after > MIN_GAIN_ABS {
-                improved.push((j, p, before, after));
-            } else {
-                reverted.push(j);
-            }
-        }
-        if improved.is_empty() {
-            break;
-        }
-        // Joints whose re-simulation did not improve keep their old values.
-        let mut out = set.clone();
-        let mut said = Vec::new();
-        for (j, p, before, after) in &improved {
-            let what: Vec<String> = p
-                .iter()
-                .map(|(kind, x, _)| {
-                    let old = get(&set, kind.effect(), kind.param(), *j);
-                    match old {
-                        Some(o) => format!("{} {:.4} → {:.4}", kind.effect(), o, x),
-                        None => format!("{} {:.4} (added)", kind.effect(), x),
-                    }
-                })
-                .collect();
-            for (kind, x, s) in p {
-                set_value(&mut out, *kind, *j, *x, *s);
-            }
-            said.push(format!(
-                "joint {j}: {} (training re-sim MAE {:.4} → {:.4} A)",
-                what.join(", "),
-                before,
-                after
-            ));
-        }
-        set = out;
-        current = if reverted.is_empty() {
-            next
-        } else {
-            resim(&set)?.0
-        };
-        notes.push(format!(
-            "refined through the re-simulation, round {round}: {}",
-            said.join("; ")
-        ));
-    }
-    let (set, swapped) = prefer_coulomb(set, sig, sp, k, &resim, &current)?;
-    notes.extend(swapped);
-    Ok((set, notes))
+/// The refinement's fixed inputs: the recording and its splits, the drive gains, what each
+/// joint allows, the plausible ranges and the re-simulation.
+pub struct Refiner<'a, F, R> {
+    sig: &'a Signals,
+    sp: &'a Splits,
+    k: [f64; DOF],
+    joints: Joints,
+    /// `range(kind, param, j)`: the plausible range of a value.
+    range: F,
+    /// A set of effects → its re-simulation.
+    resim: R,
+    /// Per joint, the smallest validation-MAE reduction (A) that adds a kind (`min_gains`).
+    min_gain: [f64; DOF],
 }
 
-/// Dry friction with and without a load dependence confound wherever a joint's torque barely
-/// changes (`identify::confounders`): load friction μ·|τ| at a near-constant |τ| is a Coulomb
-/// torque. Coulomb friction is the standard model and load friction has to earn its place: on
-/// every joint with load friction and no Coulomb term, the load term is replaced by the Coulomb
-/// torque that the re-simulation without it asks for, and the swap is kept where the
-/// re-simulated current over the training split is within [`MIN_GAIN`] of the load version's.
-fn prefer_coulomb<E: Send>(
-    set: Vec<IdentifiedEffect>,
-    sig: &Signals,
-    sp: &Splits,
-    k: &[f64; DOF],
-    resim: &(impl Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync),
-    current: &[[f64; DOF]],
-) -> Result<(Vec<IdentifiedEffect>, Vec<String>), E> {
-    let load_only: Vec<usize> = (0..DOF)
-        .filter(|&j| {
-            get(&set, "load_friction", "coeff", j).is_some()
-                && get(&set, "coulomb", "torque", j).is_none()
+impl<'a, F, R> Refiner<'a, F, R>
+where
+    F: Fn(&str, &str, usize) -> [f64; 2] + Sync,
+{
+    /// A refiner over recording `sig` with drive gains `k`; re-simulates the nominal simulator
+    /// once for the joints' gaps.
+    pub fn new<E: Send>(
+        sig: &'a Signals,
+        sp: &'a Splits,
+        k: [f64; DOF],
+        joints: Joints,
+        range: F,
+        resim: R,
+    ) -> Result<Self, E>
+    where
+        R: Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
+    {
+        let min_gain = min_gains(&resim(&[])?.0, sig, sp);
+        Ok(Refiner {
+            sig,
+            sp,
+            k,
+            joints,
+            range,
+            resim,
+            min_gain,
         })
-        .collect();
-    if load_only.is_empty() {
-        return Ok((set, Vec::new()));
     }
-    let mut without = set.clone();
-    for &j in &load_only {
-        set_value(&mut without, Kind::Load, j, 0.0, 0.0);
+
+    /// Refine `set` through the re-simulation: the backlash widths, the rounds from Coulomb
+    /// friction (`coulomb_first`), the dry-friction choice (`dry_friction`), and rounds again
+    /// where that changed. Returns the refined set and a note per step that changed it.
+    pub fn refine<E: Send>(
+        &self,
+        set: Vec<IdentifiedEffect>,
+    ) -> Result<(Vec<IdentifiedEffect>, Vec<String>), E>
+    where
+        R: Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
+    {
+        let mut notes = Vec::new();
+        let (set, width_note) = backlash_widths(set, self.sig, self.sp, &self.resim)?;
+        notes.extend(width_note);
+        let (set, load_joints) = coulomb_first(set, self.sig, self.sp);
+        let sim = (self.resim)(&set)?;
+        let mut round = 0;
+        let (set, sim, n1) = self.rounds(set, sim, &mut round, ROUNDS, true)?;
+        notes.extend(n1);
+        let (set, sim, n2, changed) = dry_friction(self, set, sim, &load_joints)?;
+        notes.extend(n2);
+        if !changed {
+            return Ok((set, notes));
+        }
+        // Rounds again: the viscous and lag terms beside the dry friction were fitted to the
+        // other curve.
+        let (set, _, n3) = self.rounds(set, sim, &mut round, ROUNDS, true)?;
+        notes.extend(n3);
+        Ok((set, notes))
     }
-    let (cur_wo, _) = resim(&without)?;
-    let mut candidate = without.clone();
-    let mut tried = Vec::new();
-    for &j in &load_only {
-        let g = k[j] * get(&set, "torque_constant", "scale", j).unwrap_or(1.0);
-        let cur_j: Vec<f64> = cur_wo.iter().map(|c| c[j]).collect();
-        let r: Vec<f64> = (0..sig.n).map(|t| sig.y[j][t] - cur_j[t]).collect();
-        let cols = columns(sig, j, &cur_j, g, Kind::Coulomb);
-        if let Some(th) = lstsq(&cols, &r, sp.train()) {
-            if th[0] > 0.0 {
-                let sd = bootstrap(&cols, &r, sp, 20, 4343 + j as u64);
-                set_value(&mut candidate, Kind::Coulomb, j, th[0], sd[0]);
-                tried.push((j, th[0], sd[0]));
+
+    /// One round of corrections of the kinds `set` has (an identified set with something
+    /// changed, such as an effect taken out; nothing is added): the set and its re-simulation.
+    pub fn correct<E: Send>(
+        &self,
+        set: Vec<IdentifiedEffect>,
+    ) -> Result<(Vec<IdentifiedEffect>, Resimulated), E>
+    where
+        R: Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
+    {
+        let sim = (self.resim)(&set)?;
+        let (set, sim, _) = self.rounds(set, sim, &mut 0, 1, false)?;
+        Ok((set, sim))
+    }
+
+    /// Up to `max` refinement rounds (numbered on from `round`; `add`: kinds a joint lacks may
+    /// be added): the set, its re-simulation and a note per round that changed it.
+    fn rounds<E: Send>(
+        &self,
+        mut set: Vec<IdentifiedEffect>,
+        mut sim: Resimulated,
+        round: &mut usize,
+        max: usize,
+        add: bool,
+    ) -> Result<(Vec<IdentifiedEffect>, Resimulated, Vec<String>), E>
+    where
+        R: Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
+    {
+        let mut notes = Vec::new();
+        for _ in 0..max {
+            *round += 1;
+            let round = *round;
+            let (sig, sp, k, joints) = (self.sig, self.sp, &self.k, &self.joints);
+            let (range, resim, min_gain) = (&self.range, &self.resim, &self.min_gain);
+            let mut proposal = set.clone();
+            let mut changes: Vec<(usize, Proposal)> = Vec::new();
+            for j in (0..DOF).filter(|&j| joints.moving[j]) {
+                let scale = get(&set, "torque_constant", "scale", j).unwrap_or(1.0);
+                let g = k[j] * scale;
+                let cur_j: Vec<f64> = sim.0.iter().map(|c| c[j]).collect();
+                let up = |kind: Kind| range(kind.effect(), kind.param(), j);
+                let jr = JointRun {
+                    j,
+                    current: &cur_j,
+                    g,
+                    slope: joints.slope[j],
+                    min_gain: min_gain[j],
+                    add,
+                };
+                let p = propose(sig, sp, &jr, &set, &up);
+                if p.is_empty() {
+                    continue;
+                }
+                for (kind, x, s) in &p {
+                    set_value(&mut proposal, *kind, j, *x, *s);
+                }
+                changes.push((j, p));
+            }
+            if changes.is_empty() {
+                break;
+            }
+            let next = resim(&proposal)?;
+            let mut reverted = Vec::new();
+            let mut improved = Vec::new();
+            for (j, p) in changes {
+                let (before, after) = (
+                    train_mae(&sig.y, &sim.0, sp, j),
+                    train_mae(&sig.y, &next.0, sp, j),
+                );
+                if after < before * (1.0 - KEEP_GAIN) && before - after > MIN_GAIN_ABS {
+                    improved.push((j, p, before, after));
+                } else {
+                    reverted.push(j);
+                }
+            }
+            if improved.is_empty() {
+                break;
+            }
+            // Joints whose re-simulation did not improve keep their old values.
+            let mut out = set.clone();
+            let mut said = Vec::new();
+            for (j, p, before, after) in &improved {
+                let what: Vec<String> = p
+                    .iter()
+                    .map(|(kind, x, _)| {
+                        let old = get(&set, kind.effect(), kind.param(), *j);
+                        let name = if *kind == Kind::Hump {
+                            "stribeck hump"
+                        } else {
+                            kind.effect()
+                        };
+                        match old {
+                            Some(_) if *x == 0.0 => format!("{name} removed"),
+                            Some(o) => format!("{name} {o:.4} → {x:.4}"),
+                            None => format!("{name} {x:.4} (added)"),
+                        }
+                    })
+                    .collect();
+                for (kind, x, s) in p {
+                    set_value(&mut out, *kind, *j, *x, *s);
+                }
+                said.push(format!(
+                    "joint {j}: {} (training re-sim MAE {:.4} → {:.4} A)",
+                    what.join(", "),
+                    before,
+                    after
+                ));
+            }
+            set = out;
+            sim = if reverted.is_empty() {
+                next
+            } else {
+                resim(&set)?
+            };
+            notes.push(format!(
+                "refined through the re-simulation, round {round}: {}",
+                said.join("; ")
+            ));
+        }
+        Ok((set, sim, notes))
+    }
+}
+
+/// Per joint, the smallest validation-MAE reduction (A) that adds a kind: as in the regression
+/// (`identify::MIN_GAIN_OF_GAP`), a share of the gap the nominal simulator leaves there, and at
+/// least `MIN_GAIN_ABS`.
+fn min_gains(nominal: &[[f64; DOF]], sig: &Signals, sp: &Splits) -> [f64; DOF] {
+    let v = sp.val();
+    let n = v.len().max(1) as f64;
+    std::array::from_fn(|j| {
+        let gap = v.clone().map(|t| (sig.y[j][t] - nominal[t][j]).abs()).sum::<f64>() / n;
+        (MIN_GAIN_OF_GAP * gap).max(MIN_GAIN_ABS)
+    })
+}
+
+/// Whether joint `j` has a Stribeck curve in `set`.
+fn has_stribeck(set: &[IdentifiedEffect], j: usize) -> bool {
+    get_raw(set, "stribeck", "static_torque", j).is_some()
+}
+
+/// Take joint `j` out of effect `kind` (every parameter), dropping the effect when empty.
+fn remove_joint(set: &mut Vec<IdentifiedEffect>, kind: &str, j: usize) {
+    let Some(pos) = set.iter().position(|e| e.kind == kind) else {
+        return;
+    };
+    let e = &mut set[pos];
+    let Some(i) = e.joints.iter().position(|x| *x == j) else {
+        return;
+    };
+    e.joints.remove(i);
+    for m in [&mut e.params, &mut e.uncertainty] {
+        for v in m.values_mut() {
+            if let Some(a) = v.as_array_mut() {
+                if i < a.len() {
+                    a.remove(i);
+                }
             }
         }
     }
-    if tried.is_empty() {
-        return Ok((set, Vec::new()));
+    if e.joints.is_empty() {
+        set.remove(pos);
     }
-    let (cur_c, _) = resim(&candidate)?;
-    let mut out = set.clone();
-    let mut notes = Vec::new();
-    for (j, torque, sd) in tried {
-        let (with_load, with_coulomb) = (
-            train_mae(&sig.y, current, sp, j),
-            train_mae(&sig.y, &cur_c, sp, j),
-        );
-        if with_coulomb <= with_load * (1.0 + MIN_GAIN) {
-            set_value(&mut out, Kind::Load, j, 0.0, 0.0);
-            set_value(&mut out, Kind::Coulomb, j, torque, sd);
-            notes.push(format!(
-                "joint {j}: load friction and a Coulomb torque of {torque:.4} N·m re-simulate the \
-                 current equally (training MAE {with_load:.4} vs {with_coulomb:.4} A): the simpler \
-                 Coulomb friction is reported; constant-velocity sweeps under two loads would \
-                 separate them"
-            ));
+}
+
+/// A joint's Stribeck curve: static and Coulomb torques (N·m), velocity scale (rad/s), and the
+/// standard deviations of the two torques.
+#[derive(Debug, Clone, Copy)]
+struct Curve {
+    static_torque: f64,
+    coulomb_torque: f64,
+    velocity: f64,
+    sd: [f64; 2],
+}
+
+/// Put joint `j`'s dry friction as Stribeck curve `c` (its Coulomb term goes).
+fn set_stribeck(set: &mut Vec<IdentifiedEffect>, j: usize, c: Curve) {
+    remove_joint(set, "coulomb", j);
+    remove_joint(set, "stribeck", j);
+    let pos = match set.iter().position(|e| e.kind == "stribeck") {
+        Some(p) => p,
+        None => {
+            set.push(IdentifiedEffect {
+                kind: "stribeck".into(),
+                joints: Vec::new(),
+                params: Map::new(),
+                uncertainty: Map::new(),
+                heldout_mae_before: f64::NAN,
+                heldout_mae_after: f64::NAN,
+            });
+            set.len() - 1
+        }
+    };
+    let e = &mut set[pos];
+    let i = e.joints.partition_point(|x| *x < j);
+    e.joints.insert(i, j);
+    let values = [
+        ("static_torque", c.static_torque, c.sd[0]),
+        ("coulomb_torque", c.coulomb_torque, c.sd[1]),
+        ("velocity", c.velocity, 0.0),
+    ];
+    for (name, x, sd) in values {
+        for (m, v) in [(&mut e.params, x), (&mut e.uncertainty, sd)] {
+            let entry = m.entry(name).or_insert_with(|| json!([]));
+            if let Some(a) = entry.as_array_mut() {
+                a.insert(i.min(a.len()), json!(v));
+            }
         }
     }
-    Ok((out, notes))
+}
+
+/// The Stribeck hump's column on joint `j` while it moves: exp(−(v/v_s)²)·sgn(v)/g.
+fn hump(sig: &Signals, j: usize, g: f64, vs: f64) -> Vec<f64> {
+    sig.v[j]
+        .iter()
+        .map(|&v| {
+            if v.abs() > REST_V {
+                (-(v / vs).powi(2)).exp() * (v / SIGN_V).tanh() / g
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// The dry friction the refinement starts from: Coulomb friction on every joint that has dry
+/// friction. A Stribeck curve keeps its sliding level; load friction μ·|τ| becomes the Coulomb
+/// torque of its mean over the moving training samples. The richer curves then have to earn
+/// their place through the re-simulation (`dry_friction`). Returns the set and the joints on
+/// which the regression found load friction (only there is it tried again: beside Coulomb
+/// friction it is confounded, `identify::confounders`).
+fn coulomb_first(mut set: Vec<IdentifiedEffect>, sig: &Signals, sp: &Splits) -> (Vec<IdentifiedEffect>, Vec<usize>) {
+    let mut load_joints = Vec::new();
+    for j in 0..DOF {
+        if let Some(sc) = get_raw(&set, "stribeck", "coulomb_torque", j) {
+            remove_joint(&mut set, "stribeck", j);
+            set_value(&mut set, Kind::Coulomb, j, sc, 0.0);
+        }
+        if let Some(mu) = get_raw(&set, "load_friction", "coeff", j) {
+            load_joints.push(j);
+            remove_joint(&mut set, "load_friction", j);
+            let moving: Vec<usize> = sp.train().filter(|&t| sig.v[j][t].abs() > REST_V).collect();
+            let mean_tau = moving.iter().map(|&t| sig.tau[j][t].abs()).sum::<f64>()
+                / moving.len().max(1) as f64;
+            let tc = get_raw(&set, "coulomb", "torque", j).unwrap_or(0.0) + mu * mean_tau;
+            set_value(&mut set, Kind::Coulomb, j, tc, 0.0);
+        }
+    }
+    (set, load_joints)
+}
+
+/// A joint's dry-friction alternatives, simplest first.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Dry {
+    Coulomb,
+    Stribeck,
+    Load,
+    CoulombLoad,
+}
+
+impl Dry {
+    fn complexity(self) -> usize {
+        match self {
+            Dry::Coulomb => 0,
+            Dry::Stribeck | Dry::Load => 1,
+            Dry::CoulombLoad => 2,
+        }
+    }
+    fn name(self) -> &'static str {
+        match self {
+            Dry::Coulomb => "Coulomb friction",
+            Dry::Stribeck => "a Stribeck curve",
+            Dry::Load => "load friction",
+            Dry::CoulombLoad => "Coulomb and load friction",
+        }
+    }
+}
+
+/// Dry friction decided through the re-simulation. The regression sees the dry friction
+/// through the nominal simulator's motion, where a breakaway hump, a load dependence and a
+/// higher Coulomb level with more viscous friction look alike; the re-simulated residual has
+/// the friction's own effect on the motion in it. From the Coulomb friction of
+/// [`coulomb_first`], each moving joint's alternatives are fitted on the re-simulated residual
+/// and re-simulated (all joints of one alternative together):
+///
+/// - a Stribeck hump (the velocity scale of `identify::STRIBECK_VS` that fits best), proposed
+///   only where it lowers the residual's validation MAE on both halves by [`REFINE_GAIN`] with
+///   a plausible breakaway ratio (`plausible::STRIBECK_RATIO`);
+/// - load friction instead of the Coulomb torque, and beside it, on the joints where the
+///   regression found load friction.
+///
+/// Each joint takes the simplest alternative whose re-simulated training current is within
+/// [`MIN_GAIN`] of the best one's, and a note names the experiment that would separate a close
+/// call.
+fn dry_friction<E: Send, F, R>(
+    rf: &Refiner<F, R>,
+    set: Vec<IdentifiedEffect>,
+    sim: Resimulated,
+    load_joints: &[usize],
+) -> Result<(Vec<IdentifiedEffect>, Resimulated, Vec<String>, bool), E>
+where
+    F: Fn(&str, &str, usize) -> [f64; 2] + Sync,
+    R: Fn(&[IdentifiedEffect]) -> Result<Resimulated, E> + Sync,
+{
+    let (sig, sp, k, joints) = (rf.sig, rf.sp, &rf.k, &rf.joints);
+    let (range, resim, min_gain) = (&rf.range, &rf.resim, &rf.min_gain);
+    let current = &sim.0;
+    let g_of = |j: usize| k[j] * get(&set, "torque_constant", "scale", j).unwrap_or(1.0);
+    let v = sp.val();
+    let mid = v.start + v.len() / 2;
+    // Per alternative: the set with every joint's proposal, and which joints it changed.
+    let mut alt: Vec<(Dry, Vec<IdentifiedEffect>, Vec<usize>)> = [Dry::Stribeck, Dry::Load, Dry::CoulombLoad]
+        .into_iter()
+        .map(|d| (d, set.clone(), Vec::new()))
+        .collect();
+    for j in (0..DOF).filter(|&j| joints.moving[j]) {
+        let Some(tc0) = get_raw(&set, "coulomb", "torque", j) else {
+            continue;
+        };
+        let g = g_of(j);
+        let cur_j: Vec<f64> = current.iter().map(|c| c[j]).collect();
+        let r: Vec<f64> = (0..sig.n).map(|t| sig.y[j][t] - cur_j[t]).collect();
+        let coulomb = columns(sig, &set, j, &cur_j, g, Kind::Coulomb);
+        let halves = |cols: &[Vec<f64>], r: &[f64]| -> Option<([f64; 2], Vec<f64>)> {
+            let th = lstsq(cols, r, sp.fit())?;
+            Some((
+                [
+                    mae(cols, &th, r, v.start..mid),
+                    mae(cols, &th, r, mid..v.end),
+                ],
+                th,
+            ))
+        };
+        let Some((base, _)) = halves(&coulomb, &r) else {
+            continue;
+        };
+        // A Stribeck hump on the Coulomb level.
+        let smax = range("stribeck", "static_torque", j)[1];
+        let best = STRIBECK_VS
+            .iter()
+            .filter_map(|&vs| {
+                let mut cols = coulomb.clone();
+                cols.push(hump(sig, j, g, vs));
+                let (h, th) = halves(&cols, &r)?;
+                let (tc, dh) = (tc0 + th[0], th[2]);
+                let ok = (0..2).all(|i| h[i] < base[i] * (1.0 - REFINE_GAIN))
+                    && base[0] + base[1] - h[0] - h[1] > 2.0 * min_gain[j]
+                    && tc > 0.0
+                    && dh > 0.0
+                    && tc + dh <= smax
+                    && (tc + dh) / tc <= STRIBECK_RATIO[1];
+                ok.then_some((vs, h[0] + h[1], cols))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((vs, _, cols)) = best {
+            if let Some(th) = lstsq(&cols, &r, sp.train()) {
+                let sd = bootstrap(&cols, &r, sp, 20, 4545 + j as u64);
+                let tc = tc0 + th[0];
+                let curve = Curve {
+                    static_torque: tc + th[2].max(0.0),
+                    coulomb_torque: tc.max(0.0),
+                    velocity: vs,
+                    sd: [sd[0].hypot(sd[2]), sd[0]],
+                };
+                set_stribeck(&mut alt[0].1, j, curve);
+                alt[0].2.push(j);
+            }
+        }
+        if !load_joints.contains(&j) {
+            continue;
+        }
+        let load = columns(sig, &set, j, &cur_j, g, Kind::Load);
+        let mu_max = range("load_friction", "coeff", j)[1];
+        // Load friction instead of the Coulomb torque: the residual with that torque put back.
+        let r_wo: Vec<f64> = (0..sig.n)
+            .map(|t| r[t] + tc0 * (coulomb[0][t] + coulomb[1][t]))
+            .collect();
+        let cols = vec![load[0].clone(), coulomb[1].clone()];
+        if let Some(th) = lstsq(&cols, &r_wo, sp.train()) {
+            if th[0] > 0.0 && th[0] <= mu_max {
+                let sd = bootstrap(&cols, &r_wo, sp, 20, 4747 + j as u64);
+                let a = &mut alt[1].1;
+                remove_joint(a, "coulomb", j);
+                set_value(a, Kind::Load, j, th[0], sd[0]);
+                alt[1].2.push(j);
+            }
+        }
+        // And beside it.
+        let mut cols = coulomb.clone();
+        cols.push(load[0].clone());
+        if let Some(th) = lstsq(&cols, &r, sp.train()) {
+            if th[2] > 0.0 && th[2] <= mu_max && tc0 + th[0] > 0.0 {
+                let sd = bootstrap(&cols, &r, sp, 20, 4848 + j as u64);
+                let a = &mut alt[2].1;
+                set_value(a, Kind::Coulomb, j, tc0 + th[0], sd[0]);
+                set_value(a, Kind::Load, j, th[2], sd[2]);
+                alt[2].2.push(j);
+            }
+        }
+    }
+    // Re-simulate each alternative that changed a joint.
+    let mut scored: Vec<(Dry, Vec<[f64; DOF]>, &[IdentifiedEffect], &[usize])> = Vec::new();
+    for (d, a, js) in &alt {
+        if !js.is_empty() {
+            scored.push((*d, resim(a)?.0, a, js));
+        }
+    }
+    let mut out = set.clone();
+    let mut notes = Vec::new();
+    for j in 0..DOF {
+        let mut options: Vec<(Dry, f64)> = vec![(Dry::Coulomb, train_mae(&sig.y, current, sp, j))];
+        for (d, cur, _, js) in &scored {
+            if js.contains(&j) {
+                options.push((*d, train_mae(&sig.y, cur, sp, j)));
+            }
+        }
+        if options.len() == 1 {
+            continue;
+        }
+        let best = options.iter().map(|o| o.1).fold(f64::INFINITY, f64::min);
+        let pick = options
+            .iter()
+            .filter(|o| o.1 <= best * (1.0 + MIN_GAIN) || o.1 - best <= MIN_GAIN_ABS)
+            .min_by(|a, b| {
+                a.0.complexity()
+                    .cmp(&b.0.complexity())
+                    .then(a.1.total_cmp(&b.1))
+            })
+            .copied()
+            .unwrap_or(options[0]);
+        let close: Vec<String> = options
+            .iter()
+            .filter(|o| o.0 != pick.0 && o.1 <= best * (1.0 + MIN_GAIN))
+            .map(|o| format!("{} {:.4} A", o.0.name(), o.1))
+            .collect();
+        if pick.0 != Dry::Coulomb {
+            let (_, _, a, _) = scored.iter().find(|s| s.0 == pick.0).expect("scored");
+            for kind in ["coulomb", "stribeck", "load_friction"] {
+                remove_joint(&mut out, kind, j);
+            }
+            copy_joint(&mut out, a, j);
+        }
+        let all: Vec<String> = options
+            .iter()
+            .map(|o| format!("{} {:.4}", o.0.name(), o.1))
+            .collect();
+        let mut note = format!(
+            "joint {j}: dry friction through the re-simulation: {} (training re-sim MAE [A]: {})",
+            pick.0.name(),
+            all.join(", ")
+        );
+        if !close.is_empty() {
+            note.push_str(&format!(
+                "; {} {} it as well and the simpler is reported: slow constant-velocity sweeps \
+                 under two loads (`--excitation friction-sweeps`) would separate them",
+                close.join(", "),
+                if close.len() == 1 {
+                    "re-simulates"
+                } else {
+                    "re-simulate"
+                }
+            ));
+        }
+        if pick.0 != Dry::Coulomb || !close.is_empty() {
+            notes.push(note);
+        }
+    }
+    let changed = (0..DOF).any(|j| {
+        ["stribeck", "load_friction", "coulomb"]
+            .iter()
+            .any(|kind| get_raw(&out, kind, kind_param(kind), j) != get_raw(&set, kind, kind_param(kind), j))
+    });
+    let sim = if changed { resim(&out)? } else { sim };
+    Ok((out, sim, notes, changed))
+}
+
+/// The parameter that says whether a joint has a dry-friction kind.
+fn kind_param(kind: &str) -> &'static str {
+    match kind {
+        "coulomb" => "torque",
+        "stribeck" => "static_torque",
+        _ => "coeff",
+    }
+}
+
+/// Copy joint `j`'s dry friction (Coulomb, Stribeck, load) from `from` into `set`.
+fn copy_joint(set: &mut Vec<IdentifiedEffect>, from: &[IdentifiedEffect], j: usize) {
+    if let (Some(st), Some(sc), Some(vs)) = (
+        get_raw(from, "stribeck", "static_torque", j),
+        get_raw(from, "stribeck", "coulomb_torque", j),
+        get_raw(from, "stribeck", "velocity", j),
+    ) {
+        let sd = |p: &str| uncertainty(from, "stribeck", p, j).unwrap_or(0.0);
+        let curve = Curve {
+            static_torque: st,
+            coulomb_torque: sc,
+            velocity: vs,
+            sd: [sd("static_torque"), sd("coulomb_torque")],
+        };
+        set_stribeck(set, j, curve);
+    }
+    for kind in [Kind::Coulomb, Kind::Load] {
+        if let Some(x) = get_raw(from, kind.effect(), kind.param(), j) {
+            let sd = uncertainty(from, kind.effect(), kind.param(), j).unwrap_or(0.0);
+            set_value(set, kind, j, x, sd);
+        }
+    }
+}
+
+/// The standard deviation of `kind.param` on joint `j` in `set`.
+fn uncertainty(set: &[IdentifiedEffect], kind: &str, param: &str, j: usize) -> Option<f64> {
+    let e = set.iter().find(|e| e.kind == kind)?;
+    let i = e.joints.iter().position(|x| *x == j)?;
+    e.uncertainty.get(param)?.as_array()?.get(i)?.as_f64()
 }
 
 #[cfg(test)]
@@ -644,5 +1184,54 @@ mod tests {
         // A zero for a kind the set lacks adds nothing.
         set_value(&mut set, Kind::Lag, 3, 0.0, 0.0);
         assert!(set.iter().all(|e| e.kind != "current_lag"));
+    }
+
+    #[test]
+    fn a_stribeck_curve_moves_with_its_coulomb_level_and_its_hump() {
+        let mut set = vec![effect("coulomb", vec![0], "torque", vec![3.0])];
+        let curve = Curve {
+            static_torque: 5.0,
+            coulomb_torque: 3.2,
+            velocity: 0.05,
+            sd: [0.1, 0.1],
+        };
+        set_stribeck(&mut set, 1, curve);
+        // Joint 1's Coulomb level is its curve's sliding level.
+        assert_eq!(get(&set, "coulomb", "torque", 1), Some(3.2));
+        assert!((get(&set, "stribeck", "hump", 1).unwrap() - 1.8).abs() < 1e-12);
+        // A Coulomb correction moves the whole curve; a hump correction the static level.
+        set_value(&mut set, Kind::Coulomb, 1, 3.0, 0.1);
+        assert!((get_raw(&set, "stribeck", "static_torque", 1).unwrap() - 4.8).abs() < 1e-12);
+        set_value(&mut set, Kind::Hump, 1, 1.0, 0.1);
+        assert_eq!(get_raw(&set, "stribeck", "static_torque", 1), Some(4.0));
+        assert_eq!(get_raw(&set, "coulomb", "torque", 1), None);
+        // A hump of zero leaves Coulomb friction at the sliding level.
+        set_value(&mut set, Kind::Hump, 1, 0.0, 0.0);
+        assert!(!has_stribeck(&set, 1));
+        assert_eq!(get_raw(&set, "coulomb", "torque", 1), Some(3.0));
+        assert_eq!(set.iter().filter(|e| e.kind == "stribeck").count(), 0);
+    }
+
+    #[test]
+    fn a_joint_leaves_every_parameter_of_a_multi_parameter_effect() {
+        let mut set = Vec::new();
+        for (j, st) in [(1, 5.0), (2, 3.5)] {
+            let curve = Curve {
+                static_torque: st,
+                coulomb_torque: st - 1.0,
+                velocity: 0.05,
+                sd: [0.0, 0.0],
+            };
+            set_stribeck(&mut set, j, curve);
+        }
+        remove_joint(&mut set, "stribeck", 1);
+        assert_eq!(set[0].joints, vec![2]);
+        for p in ["static_torque", "coulomb_torque", "velocity"] {
+            assert_eq!(set[0].params[p].as_array().unwrap().len(), 1, "{p}");
+        }
+        assert_eq!(get_raw(&set, "stribeck", "static_torque", 2), Some(3.5));
+        let mut copy = Vec::new();
+        copy_joint(&mut copy, &set, 2);
+        assert_eq!(get_raw(&copy, "stribeck", "coulomb_torque", 2), Some(2.5));
     }
 }

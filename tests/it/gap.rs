@@ -527,3 +527,54 @@ fn slow_viscous_beside_coulomb_is_separated_by_the_resimulation() {
         d.shrink.resim_shrink
     );
 }
+
+#[test]
+fn slow_stribeck_and_load_friction_are_told_from_coulomb_through_the_resimulation() {
+    // Dry friction of three shapes on three joints: the regression against the nominal torque
+    // confounds them (a hump or a load dependence with a Coulomb level and viscous friction);
+    // the re-simulation (`gap/refine.rs`, `dry_friction`) must give each joint its own.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = Config::profile("quick").unwrap();
+    let rec = PairedRecording::load(&record(
+        dir.path(),
+        "dry-friction",
+        "[[effect]]\nkind = \"coulomb\"\njoints = [0]\ntorque = [3.0]\n\
+         [[effect]]\nkind = \"stribeck\"\njoints = [1]\nstatic_torque = [5.0]\n\
+         coulomb_torque = [3.2]\nvelocity = [0.05]\n\
+         [[effect]]\nkind = \"load_friction\"\njoints = [2]\ncoeff = [0.1]\n",
+        180.0,
+        14,
+    ))
+    .unwrap();
+    let d = diagnose(&rec, &cfg).unwrap();
+    let found: Vec<(String, Vec<usize>)> = d
+        .effects
+        .iter()
+        .filter(|e| e.kind != "current_noise")
+        .map(|e| (e.kind.clone(), e.joints.clone()))
+        .collect();
+    let want = [
+        ("coulomb".to_string(), vec![0]),
+        ("load_friction".to_string(), vec![2]),
+        ("stribeck".to_string(), vec![1]),
+    ];
+    let mut sorted = found.clone();
+    sorted.sort();
+    assert_eq!(sorted, want.to_vec(), "{found:?}");
+    let value = |kind: &str, param: &str| -> f64 {
+        d.effects.iter().find(|e| e.kind == kind).unwrap().params[param][0]
+            .as_f64()
+            .unwrap()
+    };
+    assert!((value("stribeck", "static_torque") - 5.0).abs() < 0.25);
+    assert!((value("stribeck", "coulomb_torque") - 3.2).abs() < 0.2);
+    assert!((value("load_friction", "coeff") - 0.1).abs() < 0.01);
+    assert!((value("coulomb", "torque") - 3.0).abs() < 0.15);
+    assert!(
+        d.notes
+            .iter()
+            .any(|n| n.contains("dry friction through the re-simulation")),
+        "{:?}",
+        d.notes
+    );
+}
