@@ -24,8 +24,9 @@ pub enum Term {
     Armature,
     /// Torque at this joint from body i+1 (the link joint i drives).
     LinkMass(usize),
-    /// Gravity of a point mass at the flange origin (its mass; the centre-of-mass offset is
-    /// below what free-space excitation resolves and is reported as 0).
+    /// Gravity of a point mass at the flange origin (its mass). Per joint the centre-of-mass
+    /// offset is not resolved; the payload group fit (`groups.rs`) adds it from the first-moment
+    /// columns shared by the gravity joints.
     Payload,
 }
 

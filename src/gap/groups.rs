@@ -21,6 +21,10 @@ pub struct PayloadGroup {
     /// The common payload mass (kg) with the documented drive gains, and its standard error.
     pub mass: f64,
     pub mass_sd: f64,
+    /// Its centre of mass in the flange frame (m), from the first moment m·c the static
+    /// gravity columns resolve, and the standard errors.
+    pub com: [f64; 3],
+    pub com_sd: [f64; 3],
     /// Validation MAE summed over the joints: one payload vs a free slope per joint.
     pub val_payload: f64,
     pub val_torque_constants: f64,
@@ -29,8 +33,10 @@ pub struct PayloadGroup {
     pub prefer_payload: bool,
 }
 
-/// Fit one payload mass shared by the gravity joints (slopes fixed at 1/k, every other term of
-/// each joint's selected model free) against the per-joint models with their free slopes.
+/// Fit one payload shared by the gravity joints — its mass and first moment m·c (slopes fixed
+/// at 1/k, every other term of each joint's selected model free) — against the per-joint models
+/// with their free slopes. A tool's centre of mass sits centimetres off the flange: without it
+/// the mass comes out wrong and a link mass takes up the difference.
 /// `None` when fewer than two of those joints move with an identifiable slope.
 pub fn payload_group(
     sig: &Signals,
@@ -58,9 +64,11 @@ pub fn payload_group(
             design(sig, mf, j, &m)
         })
         .collect();
-    // Unknowns: the mass, then each joint's columns other than τ^sim and the payload.
+    // Unknowns: the mass, the first moment (3), then each joint's columns other than τ^sim and
+    // the payload.
+    const SHARED: usize = 4;
     let widths: Vec<usize> = designs.iter().map(|c| c.len() - 2).collect();
-    let p = 1 + widths.iter().sum::<usize>();
+    let p = SHARED + widths.iter().sum::<usize>();
     let mut a = nalgebra::DMatrix::<f64>::zeros(p, p);
     let mut b = nalgebra::DVector::<f64>::zeros(p);
     let mut row = nalgebra::DVector::<f64>::zeros(p);
@@ -69,7 +77,10 @@ pub fn payload_group(
         row.fill(0.0);
         let last = cols.len() - 1;
         row[0] = cols[last][t] / k[j];
-        let off = 1 + widths[..g].iter().sum::<usize>();
+        for i in 0..3 {
+            row[1 + i] = mf.payload[j][1 + i][t] / k[j];
+        }
+        let off = SHARED + widths[..g].iter().sum::<usize>();
         for c in 1..last {
             row[off + c - 1] = cols[c][t];
         }
@@ -102,7 +113,9 @@ pub fn payload_group(
         }
     }
     let sigma2 = sse / (m_fit.saturating_sub(p)).max(1) as f64;
-    let mass_sd = (sigma2 * chol.inverse()[(0, 0)]).sqrt();
+    let inv = chol.inverse();
+    let sd = |i: usize| (sigma2 * inv[(i, i)]).sqrt();
+    let mass_sd = sd(0);
     // The free-slope models, as selected (their own payload term, if any, left out).
     let mut val_torque_constants = 0.0;
     for (g, &j) in joints.iter().enumerate() {
@@ -116,10 +129,13 @@ pub fn payload_group(
             / n;
     }
     let mass = th[0];
+    let per_kg = |x: f64| if mass > 0.0 { x / mass } else { 0.0 };
     Some(PayloadGroup {
         joints,
         mass,
         mass_sd,
+        com: std::array::from_fn(|i| per_kg(th[1 + i])),
+        com_sd: std::array::from_fn(|i| per_kg(sd(1 + i))),
         val_payload,
         val_torque_constants,
         prefer_payload: mass > 3.0 * mass_sd

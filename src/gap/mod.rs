@@ -941,22 +941,22 @@ fn assemble(
     let grouped = group.filter(|g| g.prefer_payload && !motion_only).map(|g| {
         let f = &fits[g.joints[0]];
         (
-            vec![g.mass, 0.0, 0.0, 0.0],
-            vec![g.mass_sd, 1.0, 1.0, 1.0],
+            vec![g.mass, g.com[0], g.com[1], g.com[2]],
+            vec![g.mass_sd, g.com_sd[0], g.com_sd[1], g.com_sd[2]],
             f.held_mae_calibrated,
             f.held_mae_final,
         )
     });
-    let payloads = match grouped {
-        Some(p) => vec![p],
-        None => asm.payloads.clone(),
+    let (payloads, com) = match grouped {
+        Some(p) => (vec![p], true),
+        None => (asm.payloads.clone(), false),
     };
-    out.extend(payload_effect(&payloads, notes));
+    out.extend(payload_effect(&payloads, com, notes));
     out
 }
 
-/// One joint's payload estimate: values and standard deviations (mass, then three unused
-/// columns), held-out MAE before and after.
+/// A payload estimate: values and standard deviations (mass, then the centre of mass in the
+/// flange frame, 0 with sd 1 where the estimate has none), held-out MAE before and after.
 type PayloadFit = (Vec<f64>, Vec<f64>, f64, f64);
 
 /// Effects under assembly: per kind, plus the link-mass terms (pooled by link) and the payload
@@ -1244,7 +1244,13 @@ fn render(acc: &BTreeMap<EffectKind, Acc>) -> Vec<IdentifiedEffect> {
 
 /// The payload: the inverse-variance average over the joints that selected it, reported when
 /// its mass is positive.
-fn payload_effect(payloads: &[PayloadFit], notes: &mut Vec<String>) -> Option<IdentifiedEffect> {
+/// The payload effect of the per-joint or grouped estimates; `with_com`: the estimates carry a
+/// centre of mass (the group fit), else it is reported as 0.
+fn payload_effect(
+    payloads: &[PayloadFit],
+    with_com: bool,
+    notes: &mut Vec<String>,
+) -> Option<IdentifiedEffect> {
     if payloads.is_empty() {
         return None;
     }
@@ -1267,7 +1273,11 @@ fn payload_effect(payloads: &[PayloadFit], notes: &mut Vec<String>) -> Option<Id
         ));
         return None;
     }
-    let com = [0.0, 0.0, 0.0];
+    let (com, com_sd) = if with_com {
+        ([est[1], est[2], est[3]], [sd[1], sd[2], sd[3]])
+    } else {
+        ([0.0; 3], [f64::NAN; 3])
+    };
     let hb = payloads.iter().map(|p| p.2).sum::<f64>() / payloads.len() as f64;
     let ha = payloads.iter().map(|p| p.3).sum::<f64>() / payloads.len() as f64;
     let mut params = Map::new();
@@ -1275,7 +1285,7 @@ fn payload_effect(payloads: &[PayloadFit], notes: &mut Vec<String>) -> Option<Id
     params.insert("com".into(), json!(com));
     let mut unc = Map::new();
     unc.insert("mass".into(), json!([sd[0]]));
-    unc.insert("com".into(), json!([f64::NAN, f64::NAN, f64::NAN]));
+    unc.insert("com".into(), json!(com_sd));
     Some(IdentifiedEffect {
         kind: "payload".into(),
         joints: vec![],

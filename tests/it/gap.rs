@@ -434,6 +434,9 @@ fn slow_a_payload_is_told_from_torque_constants_as_a_group() {
         .unwrap_or_else(|| panic!("payload not found: {:?} {:?}", kinds(&d), d.notes));
     let m = p.params["mass"][0].as_f64().unwrap();
     assert!((m - 1.5).abs() < 0.15, "payload mass {m}");
+    // Its centre of mass, 3 cm out along the flange axis, from the group fit.
+    let cz = p.params["com"][2].as_f64().unwrap();
+    assert!((cz - 0.03).abs() < 0.015, "payload centre of mass z {cz}");
     assert!(
         !d.effects.iter().any(|e| e.kind == "torque_constant"),
         "torque constants beside the payload: {:?}",
