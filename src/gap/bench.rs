@@ -181,7 +181,9 @@ pub fn load_scenario(path: &Path) -> Result<(Effects, Excitation), GapError> {
         None => Excitation::Random,
         Some(toml::Value::Table(t)) => {
             if let Some(k) = t.keys().find(|k| *k != "excitation") {
-                return Err(bad(format!("[bench]: unknown key '{k}' (only `excitation`)")));
+                return Err(bad(format!(
+                    "[bench]: unknown key '{k}' (only `excitation`)"
+                )));
             }
             match t.get("excitation").map(|v| v.as_str()) {
                 None | Some(Some("random")) => Excitation::Random,
@@ -399,7 +401,10 @@ mod tests {
         assert_eq!(ex.name(), "fourier");
         for (name, text) in [
             ("key.toml", format!("[bench]\nminutes = 3\n{effect}")),
-            ("value.toml", format!("[bench]\nexcitation = \"task\"\n{effect}")),
+            (
+                "value.toml",
+                format!("[bench]\nexcitation = \"task\"\n{effect}"),
+            ),
             ("top.toml", format!("seed = 3\n{effect}")),
         ] {
             let err = load_scenario(&write(name, &text)).unwrap_err().to_string();

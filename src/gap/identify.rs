@@ -9,8 +9,8 @@ use rand_chacha::ChaCha8Rng;
 
 use super::features::{design, JointModel, ModelFeatures, Term, REST_V, SIGN_V};
 use super::linalg::{lstsq, mae, predict};
-use super::signals::{Signals, Splits};
 use super::plausible::STRIBECK_RATIO;
+use super::signals::{Signals, Splits};
 
 /// Smallest relative validation-MAE reduction that admits a term.
 pub const MIN_GAIN: f64 = 0.02;

@@ -1314,15 +1314,28 @@ mod tests {
             Some(12.0),
             Some(12.0),
         ]));
-        assert!(d.iter().all(|x| (x.unwrap() - 0.012).abs() < 1e-12), "{d:?}");
+        assert!(
+            d.iter().all(|x| (x.unwrap() - 0.012).abs() < 1e-12),
+            "{d:?}"
+        );
         // A joint that showed none is behind the same pipeline.
         let d = common_delay(ms(&[Some(4.0), None, Some(5.0), Some(4.0), None, None]));
-        assert!(d.iter().all(|x| (x.unwrap() - 0.004).abs() < 1e-12), "{d:?}");
+        assert!(
+            d.iter().all(|x| (x.unwrap() - 0.004).abs() < 1e-12),
+            "{d:?}"
+        );
         // Two joints are not a controller.
         let d = common_delay(ms(&[Some(4.0), None, Some(4.0), None, None, None]));
         assert!(d.iter().all(|x| x.is_none()), "{d:?}");
         // No majority: each joint keeps its own.
-        let two_groups = ms(&[Some(4.0), Some(4.0), Some(4.0), Some(20.0), Some(20.0), Some(20.0)]);
+        let two_groups = ms(&[
+            Some(4.0),
+            Some(4.0),
+            Some(4.0),
+            Some(20.0),
+            Some(20.0),
+            Some(20.0),
+        ]);
         assert_eq!(common_delay(two_groups.clone()), two_groups);
     }
 }

@@ -40,8 +40,8 @@
 
 use super::features::{REST_V, SIGN_V};
 use super::identify::{bootstrap, MIN_GAIN, MIN_GAIN_ABS, MIN_GAIN_OF_GAP, STRIBECK_VS};
-use super::plausible::STRIBECK_RATIO;
 use super::linalg::{lstsq, mae};
+use super::plausible::STRIBECK_RATIO;
 use super::signals::{Signals, Splits};
 use super::{IdentifiedEffect, TORQUE_CONSTANT_MIN};
 use crate::robot::DOF;
@@ -777,7 +777,11 @@ fn min_gains(nominal: &[[f64; DOF]], sig: &Signals, sp: &Splits) -> [f64; DOF] {
     let v = sp.val();
     let n = v.len().max(1) as f64;
     std::array::from_fn(|j| {
-        let gap = v.clone().map(|t| (sig.y[j][t] - nominal[t][j]).abs()).sum::<f64>() / n;
+        let gap = v
+            .clone()
+            .map(|t| (sig.y[j][t] - nominal[t][j]).abs())
+            .sum::<f64>()
+            / n;
         (MIN_GAIN_OF_GAP * gap).max(MIN_GAIN_ABS)
     })
 }
@@ -877,7 +881,11 @@ fn hump(sig: &Signals, j: usize, g: f64, vs: f64) -> Vec<f64> {
 /// their place through the re-simulation (`dry_friction`). Returns the set and the joints on
 /// which the regression found load friction (only there is it tried again: beside Coulomb
 /// friction it is confounded, `identify::confounders`).
-fn coulomb_first(mut set: Vec<IdentifiedEffect>, sig: &Signals, sp: &Splits) -> (Vec<IdentifiedEffect>, Vec<usize>) {
+fn coulomb_first(
+    mut set: Vec<IdentifiedEffect>,
+    sig: &Signals,
+    sp: &Splits,
+) -> (Vec<IdentifiedEffect>, Vec<usize>) {
     let mut load_joints = Vec::new();
     for j in 0..DOF {
         if let Some(sc) = get_raw(&set, "stribeck", "coulomb_torque", j) {
@@ -895,6 +903,14 @@ fn coulomb_first(mut set: Vec<IdentifiedEffect>, sig: &Signals, sp: &Splits) -> 
         }
     }
     (set, load_joints)
+}
+
+/// One dry-friction alternative re-simulated: the set with it on `joints`, and its current.
+struct Scored<'a> {
+    dry: Dry,
+    current: Vec<[f64; DOF]>,
+    set: &'a [IdentifiedEffect],
+    joints: &'a [usize],
 }
 
 /// A joint's dry-friction alternatives, simplest first.
@@ -957,10 +973,11 @@ where
     let v = sp.val();
     let mid = v.start + v.len() / 2;
     // Per alternative: the set with every joint's proposal, and which joints it changed.
-    let mut alt: Vec<(Dry, Vec<IdentifiedEffect>, Vec<usize>)> = [Dry::Stribeck, Dry::Load, Dry::CoulombLoad]
-        .into_iter()
-        .map(|d| (d, set.clone(), Vec::new()))
-        .collect();
+    let mut alt: Vec<(Dry, Vec<IdentifiedEffect>, Vec<usize>)> =
+        [Dry::Stribeck, Dry::Load, Dry::CoulombLoad]
+            .into_iter()
+            .map(|d| (d, set.clone(), Vec::new()))
+            .collect();
     for j in (0..DOF).filter(|&j| joints.moving[j]) {
         let Some(tc0) = get_raw(&set, "coulomb", "torque", j) else {
             continue;
@@ -1047,20 +1064,23 @@ where
         }
     }
     // Re-simulate each alternative that changed a joint.
-    let mut scored: Vec<(Dry, Vec<[f64; DOF]>, &[IdentifiedEffect], &[usize])> = Vec::new();
-    for (d, a, js) in &alt {
-        if !js.is_empty() {
-            scored.push((*d, resim(a)?.0, a, js));
+    let mut scored: Vec<Scored> = Vec::new();
+    for (dry, set, joints) in &alt {
+        if !joints.is_empty() {
+            scored.push(Scored {
+                dry: *dry,
+                current: resim(set)?.0,
+                set,
+                joints,
+            });
         }
     }
     let mut out = set.clone();
     let mut notes = Vec::new();
     for j in 0..DOF {
         let mut options: Vec<(Dry, f64)> = vec![(Dry::Coulomb, train_mae(&sig.y, current, sp, j))];
-        for (d, cur, _, js) in &scored {
-            if js.contains(&j) {
-                options.push((*d, train_mae(&sig.y, cur, sp, j)));
-            }
+        for sc in scored.iter().filter(|sc| sc.joints.contains(&j)) {
+            options.push((sc.dry, train_mae(&sig.y, &sc.current, sp, j)));
         }
         if options.len() == 1 {
             continue;
@@ -1082,7 +1102,11 @@ where
             .map(|o| format!("{} {:.4} A", o.0.name(), o.1))
             .collect();
         if pick.0 != Dry::Coulomb {
-            let (_, _, a, _) = scored.iter().find(|s| s.0 == pick.0).expect("scored");
+            let a = scored
+                .iter()
+                .find(|sc| sc.dry == pick.0)
+                .expect("a picked alternative was scored")
+                .set;
             for kind in ["coulomb", "stribeck", "load_friction"] {
                 remove_joint(&mut out, kind, j);
             }
@@ -1114,9 +1138,9 @@ where
         }
     }
     let changed = (0..DOF).any(|j| {
-        ["stribeck", "load_friction", "coulomb"]
-            .iter()
-            .any(|kind| get_raw(&out, kind, kind_param(kind), j) != get_raw(&set, kind, kind_param(kind), j))
+        ["stribeck", "load_friction", "coulomb"].iter().any(|kind| {
+            get_raw(&out, kind, kind_param(kind), j) != get_raw(&set, kind, kind_param(kind), j)
+        })
     });
     let sim = if changed { resim(&out)? } else { sim };
     Ok((out, sim, notes, changed))
