@@ -16,7 +16,7 @@
 //! | `stribeck` static / Coulomb torque | 1–3 ([`STRIBECK_RATIO`]) | breakaway friction is typically 1.1–2× the sliding level; friction that vanishes at speed is not a gear's |
 //! | `backlash` | ≤ 5 mrad | strain-wave gears have almost none (< 1 arcmin ≈ 0.3 mrad) |
 //! | `delay` | ≤ 30 ms | the controller cycle is 2 ms (500 Hz), plus the interface |
-//! | `current_lag` | ≤ 10 ms | a servo drive's current loop closes at kHz rates; what RTDE reports is at most filtered over a few cycles |
+//! | `current_lag` | ≤ 50 ms | a servo drive's current loop closes at kHz rates, but what RTDE reports is filtered: on the real UR3e recording `actual_current` trails the controller's own `target_current` by 3 samples (24 ms at 125 Hz; `tools/ur_current_lag.py`) |
 //! | `torque_constant` | k_drive · scale in 0.6–1.6 × k_drive | UR publishes none; 8–11 N·m/A on a real UR10e's big joints |
 //! | `ripple` | ≤ 5 % of τ_max | |
 //! | `armature` (reflected rotor inertia) | ≤ τ_max / 60 kg·m² (τ_max in N·m): 0.9 on a 56 N·m UR3e joint, 2.5 at 150 N·m, 5.5 at 330 N·m | a rotor of 10⁻⁵–10⁻⁴ kg·m² behind a ~100:1 gear reflects 0.1–1 kg·m² |
@@ -62,7 +62,7 @@ pub fn range(
         ("load_friction", "coeff") => [0.0, 0.3],
         ("backlash", "width") => [0.0, 0.005],
         ("delay", "seconds") => [0.0, 0.030],
-        ("current_lag", "time_constant") => [0.0, 0.010],
+        ("current_lag", "time_constant") => [0.0, 0.050],
         ("torque_constant", "scale") => [0.6, 1.6],
         ("ripple", "amplitude") => [0.0, 0.05 * tau_max],
         ("armature", "inertia") => [0.0, tau_max / 60.0],
@@ -143,7 +143,7 @@ mod tests {
         let a10 = range("armature", "inertia", 1, &big, ModelName::Ur10e).unwrap();
         assert!(a10[1] > 5.0 * a3[1] && a3[1] > 0.5 && a3[1] < 1.5);
         let mut p = serde_json::Map::new();
-        p.insert("time_constant".into(), serde_json::json!([0.032, 0.002]));
+        p.insert("time_constant".into(), serde_json::json!([0.08, 0.002]));
         let v = violations("current_lag", &[1, 2], &p, &small, ModelName::Ur3e);
         assert_eq!(v.len(), 1);
         assert_eq!(v[0].0, 1);
