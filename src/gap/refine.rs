@@ -53,6 +53,11 @@ pub const REFINE_GAIN: f64 = 0.05;
 /// A joint's refined values are kept only if its re-simulated current MAE over the training
 /// split falls by this fraction.
 pub const KEEP_GAIN: f64 = 0.01;
+/// The longest current lag (s) a round adds: a drive's own current loop. A
+/// longer one (a filter of the reported signal, plausible up to `plausible.rs`'s bound) is the
+/// regression's to find from the current alone; here it would stand in for the viscous
+/// friction that shapes the same residual.
+pub const LAG_MAX: f64 = 0.010;
 /// Rounds of re-simulation and correction.
 pub const ROUNDS: usize = 6;
 
@@ -687,7 +692,13 @@ where
                 let scale = get(&set, "torque_constant", "scale", j).unwrap_or(1.0);
                 let g = k[j] * scale;
                 let cur_j: Vec<f64> = sim.0.iter().map(|c| c[j]).collect();
-                let up = |kind: Kind| range(kind.effect(), kind.param(), j);
+                let up = |kind: Kind| {
+                    let r = range(kind.effect(), kind.param(), j);
+                    match kind {
+                        Kind::Lag => [r[0], r[1].min(LAG_MAX)],
+                        _ => r,
+                    }
+                };
                 let jr = JointRun {
                     j,
                     current: &cur_j,
