@@ -37,22 +37,6 @@ struct Item {
     joint: Option<usize>,
 }
 
-/// `e` without its `i`-th joint (and that joint's parameter and uncertainty values).
-fn without_joint(e: &IdentifiedEffect, i: usize) -> IdentifiedEffect {
-    let mut out = e.clone();
-    out.joints.remove(i);
-    for map in [&mut out.params, &mut out.uncertainty] {
-        for v in map.values_mut() {
-            if let Some(a) = v.as_array_mut() {
-                if i < a.len() {
-                    a.remove(i);
-                }
-            }
-        }
-    }
-    out
-}
-
 /// The identified set with `item` taken out.
 fn without(effects: &[IdentifiedEffect], item: Item) -> Vec<IdentifiedEffect> {
     let mut out = Vec::with_capacity(effects.len());
@@ -64,7 +48,7 @@ fn without(effects: &[IdentifiedEffect], item: Item) -> Vec<IdentifiedEffect> {
         if let Some(j) = item.joint {
             let i = e.joints.iter().position(|x| *x == j).unwrap_or(0);
             if e.joints.len() > 1 {
-                out.push(without_joint(e, i));
+                out.push(e.without_joint(i));
             }
         }
     }
@@ -162,7 +146,7 @@ pub fn confirm<E: Send>(
         let mut e = e;
         for j in gone.into_iter().flatten() {
             if let Some(i) = e.joints.iter().position(|x| *x == j) {
-                e = without_joint(&e, i);
+                e = e.without_joint(i);
             }
         }
         // An effect without joints (a payload) is kept whole unless it was dropped above.

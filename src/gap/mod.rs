@@ -117,6 +117,22 @@ pub struct IdentifiedEffect {
 }
 
 impl IdentifiedEffect {
+    /// The effect without its `i`-th joint (and that joint's parameter and uncertainty values).
+    pub(crate) fn without_joint(&self, i: usize) -> IdentifiedEffect {
+        let mut out = self.clone();
+        out.joints.remove(i);
+        for map in [&mut out.params, &mut out.uncertainty] {
+            for v in map.values_mut() {
+                if let Some(a) = v.as_array_mut() {
+                    if i < a.len() {
+                        a.remove(i);
+                    }
+                }
+            }
+        }
+        out
+    }
+
     /// Its TOML table (docs/CONTRACT.md §5).
     pub fn toml(&self) -> String {
         let num = |v: &Value| v.as_f64().map(|x| format!("{x:.6}")).unwrap_or("0".into());

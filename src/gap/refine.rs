@@ -189,23 +189,10 @@ fn set_value(set: &mut Vec<IdentifiedEffect>, kind: Kind, j: usize, value: f64, 
         return;
     }
     let (name, param) = (kind.effect(), kind.param());
-    let pos = match set.iter().position(|e| e.kind == name) {
-        Some(p) => p,
-        None => {
-            if value <= 0.0 {
-                return;
-            }
-            set.push(IdentifiedEffect {
-                kind: name.into(),
-                joints: Vec::new(),
-                params: Map::new(),
-                uncertainty: Map::new(),
-                heldout_mae_before: f64::NAN,
-                heldout_mae_after: f64::NAN,
-            });
-            set.len() - 1
-        }
-    };
+    if value <= 0.0 && !set.iter().any(|e| e.kind == name) {
+        return;
+    }
+    let pos = effect_index(set, name);
     let e = &mut set[pos];
     let arr = |m: &mut Map<String, Value>| -> Vec<f64> {
         m.get(param)
@@ -797,6 +784,22 @@ fn min_gains(nominal: &[[f64; DOF]], sig: &Signals, sp: &Splits) -> [f64; DOF] {
     })
 }
 
+/// The position of effect `kind` in `set`, added without joints where missing.
+fn effect_index(set: &mut Vec<IdentifiedEffect>, kind: &str) -> usize {
+    if let Some(p) = set.iter().position(|e| e.kind == kind) {
+        return p;
+    }
+    set.push(IdentifiedEffect {
+        kind: kind.into(),
+        joints: Vec::new(),
+        params: Map::new(),
+        uncertainty: Map::new(),
+        heldout_mae_before: f64::NAN,
+        heldout_mae_after: f64::NAN,
+    });
+    set.len() - 1
+}
+
 /// Whether joint `j` has a Stribeck curve in `set`.
 fn has_stribeck(set: &[IdentifiedEffect], j: usize) -> bool {
     get_raw(set, "stribeck", "static_torque", j).is_some()
@@ -807,21 +810,11 @@ fn remove_joint(set: &mut Vec<IdentifiedEffect>, kind: &str, j: usize) {
     let Some(pos) = set.iter().position(|e| e.kind == kind) else {
         return;
     };
-    let e = &mut set[pos];
-    let Some(i) = e.joints.iter().position(|x| *x == j) else {
+    let Some(i) = set[pos].joints.iter().position(|x| *x == j) else {
         return;
     };
-    e.joints.remove(i);
-    for m in [&mut e.params, &mut e.uncertainty] {
-        for v in m.values_mut() {
-            if let Some(a) = v.as_array_mut() {
-                if i < a.len() {
-                    a.remove(i);
-                }
-            }
-        }
-    }
-    if e.joints.is_empty() {
+    set[pos] = set[pos].without_joint(i);
+    if set[pos].joints.is_empty() {
         set.remove(pos);
     }
 }
@@ -840,20 +833,7 @@ struct Curve {
 fn set_stribeck(set: &mut Vec<IdentifiedEffect>, j: usize, c: Curve) {
     remove_joint(set, "coulomb", j);
     remove_joint(set, "stribeck", j);
-    let pos = match set.iter().position(|e| e.kind == "stribeck") {
-        Some(p) => p,
-        None => {
-            set.push(IdentifiedEffect {
-                kind: "stribeck".into(),
-                joints: Vec::new(),
-                params: Map::new(),
-                uncertainty: Map::new(),
-                heldout_mae_before: f64::NAN,
-                heldout_mae_after: f64::NAN,
-            });
-            set.len() - 1
-        }
-    };
+    let pos = effect_index(set, "stribeck");
     let e = &mut set[pos];
     let i = e.joints.partition_point(|x| *x < j);
     e.joints.insert(i, j);
