@@ -1067,6 +1067,7 @@ where
         }
     }
     let mut out = set.clone();
+    let mut changed = false;
     let mut notes = Vec::new();
     for j in 0..DOF {
         let mut options: Vec<(Dry, f64)> = vec![(Dry::Coulomb, train_mae(&sig.y, current, sp, j))];
@@ -1093,6 +1094,7 @@ where
             .map(|o| format!("{} {:.4} A", o.0.name(), o.1))
             .collect();
         if pick.0 != Dry::Coulomb {
+            changed = true;
             let a = scored
                 .iter()
                 .find(|sc| sc.dry == pick.0)
@@ -1128,22 +1130,8 @@ where
             notes.push(note);
         }
     }
-    let changed = (0..DOF).any(|j| {
-        ["stribeck", "load_friction", "coulomb"].iter().any(|kind| {
-            get_raw(&out, kind, kind_param(kind), j) != get_raw(&set, kind, kind_param(kind), j)
-        })
-    });
     let sim = if changed { resim(&out)? } else { sim };
     Ok((out, sim, notes, changed))
-}
-
-/// The parameter that says whether a joint has a dry-friction kind.
-fn kind_param(kind: &str) -> &'static str {
-    match kind {
-        "coulomb" => "torque",
-        "stribeck" => "static_torque",
-        _ => "coeff",
-    }
 }
 
 /// Copy joint `j`'s dry friction (Coulomb, Stribeck, load) from `from` into `set`.
