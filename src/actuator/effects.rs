@@ -26,10 +26,11 @@ pub enum EffectKind {
     LinkMass,
     Armature,
     ControllerGains,
+    Feedforward,
 }
 
 impl EffectKind {
-    pub const ALL: [EffectKind; 14] = [
+    pub const ALL: [EffectKind; 15] = [
         EffectKind::Coulomb,
         EffectKind::Viscous,
         EffectKind::Stribeck,
@@ -44,6 +45,7 @@ impl EffectKind {
         EffectKind::LinkMass,
         EffectKind::Armature,
         EffectKind::ControllerGains,
+        EffectKind::Feedforward,
     ];
 
     pub fn name(self) -> &'static str {
@@ -62,6 +64,7 @@ impl EffectKind {
             EffectKind::LinkMass => "link_mass",
             EffectKind::Armature => "armature",
             EffectKind::ControllerGains => "controller_gains",
+            EffectKind::Feedforward => "feedforward",
         }
     }
 
@@ -91,6 +94,7 @@ impl EffectKind {
             EffectKind::LinkMass => &[("scale", Pos)],
             EffectKind::Armature => &[("inertia", NonNeg)],
             EffectKind::ControllerGains => &[("kp_scale", Pos), ("kd_scale", Pos)],
+            EffectKind::Feedforward => &[("scale", NonNeg)],
         }
     }
 }

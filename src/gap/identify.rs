@@ -60,6 +60,10 @@ pub struct JointFit {
     pub held_mae_calibrated: f64,
     pub held_mae_final: f64,
     pub residual_std: f64,
+    /// Standard deviation of the joint's τ^sim over the training split (N·m): how much its
+    /// load varies, moving or not (a resting elbow's gravity torque changes as the shoulder
+    /// swings).
+    pub tau_spread: f64,
     pub moving: bool,
     /// Terms of the final model that a confounded alternative explains as well.
     pub ambiguous: Vec<Ambiguity>,
@@ -440,6 +444,14 @@ pub fn select_joint(
     let residual_std =
         (resid.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / resid.len().max(1) as f64).sqrt();
     let theta_std = bootstrap(&cols, &sig.y[j], sp, 30, 1000 + j as u64);
+    let tau_train: Vec<f64> = sp.train().map(|k| sig.tau[j][k]).collect();
+    let tau_mean = tau_train.iter().sum::<f64>() / tau_train.len().max(1) as f64;
+    let tau_spread = (tau_train
+        .iter()
+        .map(|t| (t - tau_mean).powi(2))
+        .sum::<f64>()
+        / tau_train.len().max(1) as f64)
+        .sqrt();
     JointFit {
         joint: j,
         model: m,
@@ -449,6 +461,7 @@ pub fn select_joint(
         held_mae_calibrated: held_cal,
         held_mae_final: held_final,
         residual_std,
+        tau_spread,
         moving,
         ambiguous,
     }

@@ -1,26 +1,29 @@
-//! The position loop of the recording, and the kinematic replay used where it is not the
-//! simulator's.
+//! The position loop of the recording, and the model-based servo the twin re-simulates it with
+//! where it is not the simulator's PD.
 //!
-//! Every effect the twin models makes the arm follow its command *less* closely than the
+//! Every joint effect the twin models makes the arm follow its command *less* closely than the
 //! nominal simulator's PD (a delay, backlash, softer gains, friction). A recording whose joints
-//! track the command markedly *closer* than the simulator does (a real UR's position loop is
-//! far stiffer than the PD the policies train with) has a controller outside what the twin can
-//! reproduce: re-simulating its commands gives the simulator's looser motion and the torques of
-//! that motion, not the recording's. For such a recording the diagnosis fits the current
-//! against the inverse dynamics of the *measured* motion, and the re-simulated twin replays
-//! that motion kinematically: the twin's rigid-body model (link masses, payload), its armature
-//! and viscous terms, dry friction and ripple give the drive torque, and the torque constant and
-//! current lag turn it into current. The nominal simulator's PD stays as it is for training.
+//! track the command markedly *closer* than the simulator does has another kind of position
+//! loop: a real UR's servo adds the model torque of the commanded motion to its feedback, so
+//! its feedback only corrects what the model misses (a real UR3e's shoulder: 0.4 mrad RMS at
+//! 1.5 rad/s, ~20× closer than the PD; a 20× stiffer PD would not be stable at 120 Hz). For
+//! such a recording:
+//! - the current is fitted against the torque of the nominal simulator run with such a servo
+//!   (`gap::diagnose`), which is what a loop that tracks this closely applies;
+//! - the re-simulated twin runs the recorded commands through the twin's `feedforward` servo
+//!   (`twin::TwinActuation`: the PD tracks the commanded trajectory and the drive adds the model
+//!   torque of the commanded motion) with the identified joint effects, so its motion is
+//!   *simulated* and compared with the recording's;
+//! - the servo's one parameter, the share of the model torque it feeds forward, is identified
+//!   from the motion channel ([`fit_feedforward`]): the scale whose re-simulated motion is
+//!   closest to the recording's on the training split.
+//!
+//! The nominal simulator's own PD stays as it is for training.
 
 use serde::Serialize;
 
-use super::features::{REST_V, SIGN_V};
 use super::signals::{Signals, Splits};
-use crate::actuator::models::{ripple, stribeck_magnitude, FirstOrderLag};
-use crate::actuator::Effects;
-use crate::config::Config;
-use crate::robot::{Joints, RobotModel, DOF};
-use crate::twin::{resolve, twin_config, twin_model};
+use crate::robot::{Joints, DOF};
 
 /// The recording tracks its command this many times closer than the simulator (RMS over the
 /// moving joints of the training split) before its position loop counts as not the simulator's.
@@ -30,8 +33,17 @@ use crate::twin::{resolve, twin_config, twin_model};
 pub const TIGHTER_FACTOR: f64 = 5.0;
 
 /// The `controller_gains` kp scales the twin re-simulates: up to [`TIGHTER_FACTOR`] stiffer (and
-/// down to a fifth). Beyond it the loop is replayed kinematically.
+/// down to a fifth). Beyond it the loop is a model-based servo (`feedforward`).
 pub const KP_SCALE: [f64; 2] = [0.2, TIGHTER_FACTOR];
+
+/// The `feedforward` scales the servo is identified over (and their plausible range): a servo
+/// feeds forward about its whole model torque; a half or one and a half would be a model
+/// error the joint effects should carry instead.
+pub const FF_SCALE: [f64; 2] = [0.5, 1.5];
+
+/// Golden-section steps of [`fit_feedforward`]: the bracket shrinks to 0.618⁹ ≈ 1.3 % of
+/// [`FF_SCALE`], a scale to ±0.007.
+const FF_STEPS: usize = 9;
 
 /// How the recording's position loop compares with the simulator's.
 #[derive(Debug, Clone, Serialize)]
@@ -41,9 +53,16 @@ pub struct PositionLoop {
     pub hw_tracking_rms: f64,
     /// sim / hw: above [`TIGHTER_FACTOR`] the recording's loop is stiffer than the simulator's.
     pub tighter_by: f64,
-    /// The current was fitted against the measured motion's inverse dynamics and the twin
-    /// replays the measured motion (true), or the simulator's PD re-simulates the commands.
-    pub kinematic_replay: bool,
+    /// The loop tracks more than [`TIGHTER_FACTOR`] closer than the simulator's PD: the current
+    /// was fitted against the torque of the nominal simulator with a model-based servo and the
+    /// twin re-simulates the commands through that servo (true), or through the simulator's PD
+    /// (false).
+    pub servo: bool,
+    /// The servo's identified feed-forward scale ([`fit_feedforward`]; `None` without a servo).
+    pub feedforward_scale: Option<f64>,
+    /// RMS of recording − re-simulated motion over the moving joints, training split, with
+    /// that scale (rad; `None` without a servo).
+    pub servo_tracking_rms: Option<f64>,
 }
 
 /// Compare the tracking of the recording and of the simulator on the moving joints.
@@ -66,92 +85,89 @@ pub fn position_loop(sig: &Signals, sp: &Splits, moving: &[bool; DOF]) -> Positi
         sim_tracking_rms: sim,
         hw_tracking_rms: hw,
         tighter_by: if n > 0 { tighter_by } else { 1.0 },
-        kinematic_replay: n > 0 && tighter_by > TIGHTER_FACTOR,
+        servo: n > 0 && tighter_by > TIGHTER_FACTOR,
+        feedforward_scale: None,
+        servo_tracking_rms: None,
     }
 }
 
-/// The nominal drive torque of the measured motion: the rigid-body inverse dynamics of the
-/// recorded q, q̇, q̈ plus the simulator's armature and passive damping (what τ^sim would be if
-/// the simulator moved exactly as the recording did).
-pub fn measured_motion_torque(sig: &Signals, model: &RobotModel, cfg: &Config) -> [Vec<f64>; DOF] {
-    let mut out: [Vec<f64>; DOF] = std::array::from_fn(|_| vec![0.0; sig.n]);
-    for k in 0..sig.n {
-        let (q, qd, qdd) = motion_at(sig, k);
-        let tau = model.inverse_dynamics(&q, &qd, &qdd, None);
-        for j in 0..DOF {
-            out[j][k] = tau[j] + cfg.sim.armature[j] * qdd[j] + cfg.sim.joint_damping[j] * qd[j];
+/// RMS of the recording's motion − `q` (one joint vector per sample) over the moving joints of
+/// the training split (rad).
+pub fn motion_rms(sig: &Signals, sp: &Splits, moving: &[bool; DOF], q: &[Joints]) -> f64 {
+    let (mut se, mut n) = (0.0, 0usize);
+    for j in (0..DOF).filter(|&j| moving[j]) {
+        for k in sp.train() {
+            se += (sig.q[j][k] - q[k][j]).powi(2);
+            n += 1;
         }
     }
-    out
-}
-
-fn motion_at(sig: &Signals, k: usize) -> (Joints, Joints, Joints) {
-    (
-        std::array::from_fn(|j| sig.q[j][k]),
-        std::array::from_fn(|j| sig.v[j][k]),
-        std::array::from_fn(|j| sig.acc[j][k]),
-    )
-}
-
-/// The current of the twin with `fx` replaying the measured motion of `sig` (A per sample):
-/// drive torque = inverse dynamics of the twin's bodies + its armature and damping + viscous +
-/// dry friction (Coulomb, Stribeck, load; the sign of the motion, held while the joint rests)
-/// − ripple; current = the drive torque through k_drive × torque-constant scale and the current
-/// lag. A command delay and the motion effects (backlash, gains) do not enter: the motion is
-/// the measured one.
-pub fn replay_current(
-    sig: &Signals,
-    base: &RobotModel,
-    cfg: &Config,
-    fx: &Effects,
-    k_drive: &Joints,
-) -> Vec<Joints> {
-    let model = twin_model(base, fx);
-    let tcfg = twin_config(cfg, fx);
-    let r = resolve(fx);
-    let mut lags: Vec<FirstOrderLag> = (0..DOF)
-        .map(|j| FirstOrderLag::new(r.lag[j], sig.dt))
-        .collect();
-    let mut latched = [0.0f64; DOF];
-    let mut out = Vec::with_capacity(sig.n);
-    for k in 0..sig.n {
-        let (q, qd, qdd) = motion_at(sig, k);
-        let rigid = model.inverse_dynamics(&q, &qd, &qdd, None);
-        let mut cur = [0.0; DOF];
-        for j in 0..DOF {
-            let body = rigid[j] + tcfg.sim.armature[j] * qdd[j] + tcfg.sim.joint_damping[j] * qd[j];
-            let sgn = if qd[j].abs() > REST_V {
-                latched[j] = qd[j].signum();
-                (qd[j] / SIGN_V).tanh()
-            } else {
-                latched[j]
-            };
-            let strib = r.stribeck[j]
-                .map(|(st, sc, sv)| stribeck_magnitude(qd[j], st, sc, sv))
-                .unwrap_or(0.0);
-            let dry = (r.coulomb[j] + strib + r.load[j] * body.abs()) * sgn;
-            let drive = body + dry - ripple(q[j], r.ripple[j].0, r.ripple[j].1);
-            cur[j] = lags[j].update(drive / (k_drive[j] * r.kt_scale[j]));
-        }
-        out.push(cur);
+    if n > 0 {
+        (se / n as f64).sqrt()
+    } else {
+        0.0
     }
-    out
+}
+
+/// The feed-forward scale in [`FF_SCALE`] whose re-simulated motion is closest to the
+/// recording's: golden-section search over `motion_error(scale)` (the training split's motion
+/// RMS of a re-simulation, [`motion_rms`]), which is unimodal in the scale — too little feed-
+/// forward leaves the PD a lag, too much drives the arm ahead of its command. Returns the scale
+/// and its error.
+pub fn fit_feedforward<E>(
+    mut motion_error: impl FnMut(f64) -> Result<f64, E>,
+) -> Result<(f64, f64), E> {
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    let [mut a, mut b] = FF_SCALE;
+    let mut c = b - g * (b - a);
+    let mut d = a + g * (b - a);
+    let (mut fc, mut fd) = (motion_error(c)?, motion_error(d)?);
+    for _ in 0..FF_STEPS {
+        if fc <= fd {
+            b = d;
+            (d, fd) = (c, fc);
+            c = b - g * (b - a);
+            fc = motion_error(c)?;
+        } else {
+            a = c;
+            (c, fc) = (d, fd);
+            d = a + g * (b - a);
+            fd = motion_error(d)?;
+        }
+    }
+    Ok(if fc <= fd { (c, fc) } else { (d, fd) })
+}
+
+/// The recording's position loop as the twin's model-based servo: `feedforward` with `scale` on
+/// every joint (a controller-wide effect; its uncertainty is the search's resolution).
+pub fn servo_effect(scale: f64) -> super::IdentifiedEffect {
+    let resolution = (FF_SCALE[1] - FF_SCALE[0]) * 0.618f64.powi(FF_STEPS as i32) / 2.0;
+    let mut params = serde_json::Map::new();
+    params.insert("scale".into(), serde_json::json!(vec![scale; DOF]));
+    let mut uncertainty = serde_json::Map::new();
+    uncertainty.insert("scale".into(), serde_json::json!(vec![resolution; DOF]));
+    super::IdentifiedEffect {
+        kind: "feedforward".into(),
+        joints: (0..DOF).collect(),
+        params,
+        uncertainty,
+        heldout_mae_before: f64::NAN,
+        heldout_mae_after: f64::NAN,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actuator::drive_gains;
+    use crate::actuator::{drive_gains, Effects};
     use crate::collect::replay_config;
     use crate::hardware::{Hardware, JointCommand};
     use crate::record::paired::{PairedInfo, PairedRecording, PairedSample};
-    use crate::robot::ModelName;
+    use crate::robot::{ModelName, RobotModel};
     use crate::twin::Twin;
 
-    /// A robot whose position loop tracks its command exactly (far stiffer than the
-    /// simulator's PD) swinging its shoulder, with Coulomb friction and a torque-constant error
-    /// there: its current is the kinematic model of the measured motion.
-    fn stiff_robot_recording(fx: &Effects) -> PairedRecording {
+    /// A robot with a model-based servo (the twin with `feedforward` and the joint effects
+    /// `fx`) and the nominal simulator, both swinging the shoulder and elbow.
+    fn servo_robot_recording(fx: &str) -> PairedRecording {
         let cfg = crate::config::Config::profile("quick").unwrap();
         let model = ModelName::Ur7e;
         let h = std::f64::consts::FRAC_PI_2;
@@ -159,7 +175,10 @@ mod tests {
         let replay = replay_config(&cfg, model, home);
         let rate = cfg.sim.physics_hz;
         let n = (40.0 * rate) as usize;
+        let truth =
+            format!("[[effect]]\nkind = \"feedforward\"\nscale = [1, 1, 1, 1, 1, 1]\n\n{fx}");
         let mut sim = Twin::new(&replay, Effects::none(), 0).unwrap();
+        let mut robot = Twin::new(&replay, Effects::parse(&truth, "<test>").unwrap(), 0).unwrap();
         let mut samples = Vec::with_capacity(n);
         for i in 0..n {
             let t = i as f64 / rate;
@@ -171,9 +190,9 @@ mod tests {
             qd[1] = a1 * w1 * (w1 * t).cos();
             q[2] += a2 * (w2 * t).sin();
             qd[2] = a2 * w2 * (w2 * t).cos();
-            let st = sim.exchange(&JointCommand { q, qd }).unwrap();
-            // The robot follows to 0.05 mrad.
-            let wobble = 5e-5 * (37.0 * t).sin();
+            let cmd = JointCommand { q, qd };
+            let st = sim.exchange(&cmd).unwrap();
+            let hw = robot.exchange(&cmd).unwrap();
             samples.push(PairedSample {
                 t,
                 cmd_q: q,
@@ -181,46 +200,63 @@ mod tests {
                 sim_q: st.q,
                 sim_qd: st.qd,
                 sim_tau: *sim.world().tau(),
-                hw_q: q.map(|v| v + wobble),
-                hw_qd: qd,
-                hw_current: [0.0; DOF],
+                hw_q: hw.q,
+                hw_qd: hw.qd,
+                hw_current: hw.current,
             });
         }
-        let mut rec = PairedRecording {
+        PairedRecording {
             info: PairedInfo {
                 model: "ur7e".into(),
-                hardware: "robot".into(),
+                hardware: "twin".into(),
                 rate_hz: rate,
                 k_drive: drive_gains(model),
-                effects_toml: String::new(),
+                effects_toml: truth,
                 seed: 0,
-                source: "test: stiff position loop".into(),
+                source: "test: model-based servo".into(),
                 excitation: "robot".into(),
             },
             samples,
-        };
-        let base = RobotModel::builtin(model);
-        let sig = Signals::from(&rec, &base);
-        let cur = replay_current(&sig, &base, &replay, fx, &rec.info.k_drive);
-        for (s, c) in rec.samples.iter_mut().zip(cur) {
-            s.hw_current = c;
         }
-        rec
     }
 
     #[test]
-    fn a_stiffer_loop_is_replayed_kinematically_and_its_joint_effects_found() {
-        let truth = Effects::parse(
+    fn the_feed_forward_search_finds_the_minimum_of_a_unimodal_error() {
+        let (s, e) = fit_feedforward(|x| Ok::<_, ()>((x - 0.93).powi(2) + 0.1)).unwrap();
+        assert!((s - 0.93).abs() < 0.01, "{s}");
+        assert!((e - 0.1).abs() < 1e-4);
+        // At the bracket's edge the search stays inside it.
+        let (s, _) = fit_feedforward(Ok::<_, ()>).unwrap();
+        assert!((FF_SCALE[0]..FF_SCALE[0] + 0.02).contains(&s), "{s}");
+    }
+
+    #[test]
+    fn the_twin_servo_tracks_far_closer_than_the_pd() {
+        let rec = servo_robot_recording("");
+        let base = RobotModel::builtin(ModelName::Ur7e);
+        let sig = Signals::from(&rec, &base);
+        let sp = Splits::new(sig.n, 120);
+        let moving: [bool; DOF] = std::array::from_fn(|j| sig.moves(j, &sp, true));
+        let pl = position_loop(&sig, &sp, &moving);
+        assert!(pl.servo && pl.tighter_by > 10.0, "{pl:?}");
+    }
+
+    #[test]
+    fn a_servo_loop_is_identified_and_its_motion_and_joint_effects_re_simulated() {
+        let rec = servo_robot_recording(
             "[[effect]]\nkind = \"coulomb\"\njoints = [1]\ntorque = [4.0]\n\n\
              [[effect]]\nkind = \"torque_constant\"\njoints = [1]\nscale = [0.9]\n",
-            "<test>",
-        )
-        .unwrap();
-        let rec = stiff_robot_recording(&truth);
+        );
         let cfg = crate::config::Config::profile("quick").unwrap();
         let d = super::super::diagnose(&rec, &cfg).unwrap();
-        assert!(d.position_loop.kinematic_replay, "{:?}", d.position_loop);
-        assert!(d.position_loop.tighter_by > TIGHTER_FACTOR);
+        let pl = &d.position_loop;
+        assert!(pl.servo && pl.tighter_by > TIGHTER_FACTOR, "{pl:?}");
+        let ff = pl.feedforward_scale.unwrap();
+        assert!((ff - 1.0).abs() < 0.05, "feed-forward scale {ff}, true 1");
+        assert!(d
+            .effects
+            .iter()
+            .any(|e| e.kind == "feedforward" && e.joints.len() == DOF));
         let coulomb = d
             .effects
             .iter()
@@ -229,8 +265,8 @@ mod tests {
         let i = coulomb.joints.iter().position(|&j| j == 1).unwrap();
         let torque = coulomb.params["torque"][i].as_f64().unwrap();
         assert!((torque - 4.0).abs() < 0.4, "Coulomb {torque} N·m, true 4.0");
-        // The kinematic re-simulation reproduces the current far better than the calibrated
-        // simulator torque, and no motion error is claimed for a replayed motion.
+        // The re-simulated servo reproduces the current far better than the calibrated
+        // simulator torque, and the motion far better than the nominal simulator.
         let s = &d.shrink;
         assert!(
             s.resim_current_mae_after < 0.3 * s.current_mae_before,
@@ -238,6 +274,11 @@ mod tests {
             s.resim_current_mae_after,
             s.current_mae_before
         );
-        assert!(s.q_mae_after.is_nan());
+        assert!(
+            s.q_mae_after < 0.2 * s.q_mae_before,
+            "re-sim motion {} vs nominal {}",
+            s.q_mae_after,
+            s.q_mae_before
+        );
     }
 }

@@ -338,36 +338,55 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     // position loop turns out to be.
     let tau_sim = sig.tau.clone();
     let moving: [bool; DOF] = std::array::from_fn(|j| sig.moves(j, &sp, true));
-    let position_loop = kinematic::position_loop(&sig, &sp, &moving);
-    if position_loop.kinematic_replay {
-        // The recording's loop is stiffer than anything the twin models: fit the current
-        // against the torque of the measured motion, and compare the motion with itself (no
-        // motion effect can be read off a motion that is replayed).
-        sig.tau = kinematic::measured_motion_torque(&sig, &model, cfg);
-        sig.sim_q = sig.q.clone();
+    let mut position_loop = kinematic::position_loop(&sig, &sp, &moving);
+    // The recording's loop is stiffer than any PD the twin runs: a model-based servo. The
+    // current is fitted against the torque of the nominal simulator with such a servo (the
+    // torque of the commanded motion and what its feedback adds), and the motion channel
+    // compares the recording's motion with the servo's (its own parameter is fitted below).
+    let servo_loop: Vec<IdentifiedEffect> = if position_loop.servo {
+        vec![kinematic::servo_effect(1.0)]
+    } else {
+        Vec::new()
+    };
+    if position_loop.servo {
+        let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
+        let fx = Effects::parse(&effects_text(&servo_loop), "<servo>")?;
+        simulate_into(rec, &mut sig, fx, &replay)?;
     }
     let excitation = excitation::assess(&sig, &sp, &model, &k);
     let fits = fit_currents(&sig, &mf, &sp, &calib, cfg, &bounds);
     let motions: Vec<MotionFit> = (0..DOF)
         .into_par_iter()
         .map(|j| {
-            select_motion(
+            let mut m = select_motion(
                 &sig,
                 j,
                 fits[j].theta[0],
                 cfg.sim.kp[j],
                 fits[j].model.delay,
                 &sp,
-            )
+            );
+            if position_loop.servo {
+                // A servo's tracking is not a PD's: no PD gain scale to read off it.
+                m.kp_scale = None;
+            }
+            m
         })
         .collect();
-    let fits = if !position_loop.kinematic_replay
-        && motions
-            .iter()
-            .any(|m| m.backlash.is_some() || m.kp_scale.is_some())
+    let fits = if motions
+        .iter()
+        .any(|m| m.backlash.is_some() || m.kp_scale.is_some())
     {
         let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
-        refit_with_motion_effects(rec, &mut sig, &fits, &motions, &k, cfg, &replay)?;
+        refit_with_motion_effects(
+            rec,
+            &mut sig,
+            (&fits, &motions),
+            &servo_loop,
+            &k,
+            cfg,
+            &replay,
+        )?;
         fit_currents(&sig, &mf, &sp, &calib, cfg, &bounds)
     } else {
         fits
@@ -452,16 +471,53 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     // Re-simulate the recorded commands through the nominal simulator plus a set of effects
     // (without the noise, which only adds to any MAE).
     let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
-    let run = |set: &[IdentifiedEffect]| -> Result<Resim, GapError> {
-        let fx = Effects::parse(&effects_text(set), "<identified>")?;
-        if position_loop.kinematic_replay {
-            Ok(Resim {
-                current: kinematic::replay_current(&sig, &model, &replay, &fx, &k),
-                q: Vec::new(),
+    // A servo loop: the share of the model torque it feeds forward, from the motion channel
+    // (the regression's effects beside it).
+    let servo = if position_loop.servo {
+        let joint_effects = effects_text(&effects);
+        let (scale, rms) = kinematic::fit_feedforward(|scale| -> Result<f64, GapError> {
+            let text = format!("{}\n{joint_effects}", kinematic::servo_effect(scale).toml());
+            let r = resimulate(rec, &replay, Effects::parse(&text, "<servo>")?)?;
+            Ok(kinematic::motion_rms(&sig, &sp, &moving, &r.q))
+        })?;
+        position_loop.feedforward_scale = Some(scale);
+        position_loop.servo_tracking_rms = Some(rms);
+        // Its held-out current MAE: the joint effects through the simulator's PD, and through
+        // the servo.
+        let held_mae = |r: &Resim| {
+            let held = sp.held();
+            let n = (held.len() * DOF).max(1) as f64;
+            held.map(|t| {
+                (0..DOF)
+                    .map(|j| (sig.y[j][t] - r.current[t][j]).abs())
+                    .sum::<f64>()
             })
-        } else {
-            resimulate(rec, &replay, fx)
+            .sum::<f64>()
+                / n
+        };
+        let mut servo = kinematic::servo_effect(scale);
+        let text = format!("{}\n{joint_effects}", servo.toml());
+        servo.heldout_mae_before = held_mae(&resimulate(
+            rec,
+            &replay,
+            Effects::parse(&joint_effects, "<pd>")?,
+        )?);
+        servo.heldout_mae_after = held_mae(&resimulate(
+            rec,
+            &replay,
+            Effects::parse(&text, "<servo>")?,
+        )?);
+        Some(servo)
+    } else {
+        None
+    };
+    let run = |set: &[IdentifiedEffect]| -> Result<Resim, GapError> {
+        let mut text = effects_text(set);
+        if let Some(s) = &servo {
+            text = format!("{}\n{text}", s.toml());
         }
+        let fx = Effects::parse(&text, "<identified>")?;
+        resimulate(rec, &replay, fx)
     };
     // What the re-simulation of the regression's set still misses (`refine.rs`), then what it
     // does not need (`confirm.rs`).
@@ -508,6 +564,10 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         }
     }
     let effects = controller_wide(effects, &mut notes);
+    let resim = run(&effects)?;
+    // The servo is the loop the joint effects were refined and confirmed inside; it is reported
+    // first.
+    let effects: Vec<IdentifiedEffect> = servo.iter().cloned().chain(effects).collect();
     let ambiguous: Vec<Ambiguous> = ambiguous_groups
         .into_iter()
         .chain(fits.iter().flat_map(|f| {
@@ -555,19 +615,34 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     all.extend(noise_table(&noise_floor, &sig));
     let effects_toml = all.join("\n");
 
-    if position_loop.kinematic_replay {
+    if let (Some(scale), Some(rms)) = (
+        position_loop.feedforward_scale,
+        position_loop.servo_tracking_rms,
+    ) {
         notes.push(format!(
             "position loop: the recording follows its command {:.1}× closer than the simulator's \
-             PD (tracking RMS {:.2} vs {:.2} mrad): a stiffer controller than the twin models, so \
-             the current is fitted against the measured motion's inverse dynamics and the \
-             re-simulation replays the measured motion (its motion is not simulated)",
+             PD (tracking RMS {:.2} vs {:.2} mrad), more than any PD the twin runs: a model-based \
+             servo. The current is fitted against the torque of the nominal simulator with a servo, \
+             and the re-simulation runs the commands through the twin's servo (`feedforward`), its \
+             feed-forward scale {scale:.3} identified from the motion (training-split motion RMS \
+             {:.3} mrad)",
             position_loop.tighter_by,
             1e3 * position_loop.hw_tracking_rms,
-            1e3 * position_loop.sim_tracking_rms
+            1e3 * position_loop.sim_tracking_rms,
+            1e3 * rms
         ));
     }
-    let resim = run(&effects)?;
-    let shrink = measure_shrink(rec, &sig, &tau_sim, &where_, &sp, &k, &fits, &resim);
+    let shrink = measure_shrink(
+        rec,
+        &sig,
+        &tau_sim,
+        &where_,
+        &sp,
+        &k,
+        &fits,
+        &resim,
+        position_loop.servo,
+    );
     let traces = traces(&sig, &tau_sim, &sp, &where_, &resim);
     Ok(Diagnosis {
         traces,
@@ -640,19 +715,32 @@ fn fit_currents(
 /// Motion effects (backlash, softer gains) also shape the drive torque. Re-simulate the commands
 /// with them and replace the simulated torque and position in `sig`, so the current channel,
 /// refit against that torque, does not invent terms for what the motion effects already account
-/// for (and a dead band no longer looks like a delay).
+/// for (and a dead band no longer looks like a delay). `servo_loop` is the recording's servo
+/// where it has one (the motion effects act inside it).
 fn refit_with_motion_effects(
     rec: &PairedRecording,
     sig: &mut Signals,
-    fits: &[JointFit],
-    motions: &[MotionFit],
+    (fits, motions): (&[JointFit], &[MotionFit]),
+    servo_loop: &[IdentifiedEffect],
     k: &[f64; DOF],
     cfg: &Config,
     replay: &Config,
 ) -> Result<(), GapError> {
     let mut noop = Vec::new();
-    let motion = assemble(fits, motions, None, k, cfg, &mut noop, true);
+    let mut motion = servo_loop.to_vec();
+    motion.extend(assemble(fits, motions, None, k, cfg, &mut noop, true));
     let fx = Effects::parse(&effects_text(&motion), "<motion effects>")?;
+    simulate_into(rec, sig, fx, replay)
+}
+
+/// Re-simulate the recording's commands through the nominal simulator plus `fx` and put the
+/// simulated torque and position in `sig` in place of the nominal simulator's.
+fn simulate_into(
+    rec: &PairedRecording,
+    sig: &mut Signals,
+    fx: Effects,
+    replay: &Config,
+) -> Result<(), GapError> {
     let mut tw = Twin::new(replay, fx, 0)?;
     for (n, s) in rec.samples.iter().enumerate() {
         let st = tw.exchange(&JointCommand {
@@ -724,20 +812,20 @@ fn measure_shrink(
     k: &[f64; DOF],
     fits: &[JointFit],
     resim: &Resim,
+    measured_motion: bool,
 ) -> Shrink {
     let held = sp.held();
     let hn = held.len().max(1) as f64;
     let mae = |f: &dyn Fn(usize) -> f64| held.clone().map(f).sum::<f64>() / hn;
     // The calibrated baseline is on the simulator's torque; where the fits ran on another
-    // torque (the measured motion's), it is recomputed from the located calibration.
-    let replayed = resim.q.is_empty();
+    // torque (the servo simulator's), it is recomputed from the located calibration.
     let per_joint: Vec<JointShrink> = (0..DOF)
         .map(|j| {
             let [a, c] = [where_.calibration[j][0], where_.calibration[j][1]];
             JointShrink {
                 joint: j,
                 current_mae_nominal: mae(&|t| (sig.y[j][t] - tau_sim[j][t] / k[j]).abs()),
-                current_mae_before: if replayed {
+                current_mae_before: if measured_motion {
                     mae(&|t| (sig.y[j][t] - (a * tau_sim[j][t] + c)).abs())
                 } else {
                     fits[j].held_mae_calibrated
@@ -745,12 +833,7 @@ fn measure_shrink(
                 current_mae_after: fits[j].held_mae_final,
                 resim_current_mae_after: mae(&|t| (sig.y[j][t] - resim.current[t][j]).abs()),
                 q_mae_before: mae(&|t| (sig.q[j][t] - rec.samples[t].sim_q[j]).abs()),
-                // A replayed motion is not simulated: no motion error to report.
-                q_mae_after: if replayed {
-                    f64::NAN
-                } else {
-                    mae(&|t| (sig.q[j][t] - resim.q[t][j]).abs())
-                },
+                q_mae_after: mae(&|t| (sig.q[j][t] - resim.q[t][j]).abs()),
             }
         })
         .collect();
@@ -988,12 +1071,21 @@ struct Assembly {
     group_payload: bool,
 }
 
-/// Whether a joint's current/torque slope is identifiable: the joint moves and the fitted slope
-/// is positive within 10 % (a joint whose τ^sim barely varies has no slope to read).
+/// Whether a joint's current/torque slope is identifiable: the joint moves or its load varies
+/// enough ([`STATIC_SLOPE_SPREAD`]), and the fitted slope is positive within 10 % (a joint whose
+/// τ^sim barely varies has no slope to read).
 fn slope_identifiable(f: &JointFit) -> bool {
     let (a, sa) = (f.theta[0], f.theta_std[0]);
-    f.moving && a > 0.0 && sa < 0.1 * a
+    let load_varies = f.moving || a * f.tau_spread >= STATIC_SLOPE_SPREAD * f.residual_std;
+    a > 0.0 && sa < 0.1 * a && load_varies
 }
+
+/// A joint that does not move still shows its current/torque slope where its load varies (a
+/// resting elbow holds a gravity torque that changes as the shoulder swings): when the current
+/// that variation drives (slope × the spread of τ^sim) is at least this many times the fit's
+/// residual noise. Below it, a bootstrap-precise slope can still be a correlate of something
+/// else (the resting base of a swinging UR3e: a "torque constant" of 0.15).
+pub const STATIC_SLOPE_SPREAD: f64 = 3.0;
 
 /// The torque-constant scale a joint's fitted slope implies, with its standard deviation, when
 /// it departs from the documented drive gain by more than [`TORQUE_CONSTANT_MIN`] and 3 σ.
@@ -1315,6 +1407,36 @@ fn payload_effect(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_resting_joint_has_a_slope_to_read_only_where_its_load_varies() {
+        let fit = |moving: bool, tau_spread: f64| JointFit {
+            joint: 2,
+            model: features::JointModel {
+                delay: 0.0,
+                lag: 0.0,
+                terms: Vec::new(),
+            },
+            theta: vec![0.12],
+            theta_std: vec![0.001],
+            steps: Vec::new(),
+            held_mae_calibrated: 0.05,
+            held_mae_final: 0.05,
+            residual_std: 0.07,
+            tau_spread,
+            moving,
+            ambiguous: Vec::new(),
+        };
+        // A resting elbow whose gravity torque swings by 6 N·m (0.76 A against 0.07 A of
+        // noise), and a resting base whose torque barely moves (0.02 A).
+        assert!(slope_identifiable(&fit(false, 6.3)));
+        assert!(!slope_identifiable(&fit(false, 0.15)));
+        // A moving joint needs no load spread; an imprecise slope is never read.
+        assert!(slope_identifiable(&fit(true, 0.15)));
+        let mut imprecise = fit(true, 6.3);
+        imprecise.theta_std[0] = 0.02;
+        assert!(!slope_identifiable(&imprecise));
+    }
 
     #[test]
     fn a_delay_most_joints_agree_on_is_the_controllers() {

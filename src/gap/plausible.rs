@@ -22,7 +22,8 @@
 //! | `armature` (reflected rotor inertia) | ≤ τ_max / 60 kg·m² (τ_max in N·m): 0.9 on a 56 N·m UR3e joint, 2.5 at 150 N·m, 5.5 at 330 N·m | a rotor of 10⁻⁵–10⁻⁴ kg·m² behind a ~100:1 gear reflects 0.1–1 kg·m² |
 //! | `link_mass` scale | 0.7–1.3 | published link masses are within tens of percent |
 //! | `payload` mass | ≤ 1.2 × the rated payload (3 / 7.5 / 12.5 kg) | |
-//! | `controller_gains` kp_scale | 0.2–5 | beyond 5× the loop is replayed kinematically (`kinematic.rs`) |
+//! | `controller_gains` kp_scale | 0.2–5 | beyond 5× the loop is a model-based servo (`feedforward`, `kinematic.rs`) |
+//! | `feedforward` scale | 0.5–1.5 | a servo feeds forward about its whole model torque; further off, the joint effects carry a model error |
 
 use crate::robot::{ModelName, RobotModel, DOF};
 
@@ -70,6 +71,7 @@ pub fn range(
         ("payload", "mass") => [0.0, 1.2 * rated_payload(name)],
         ("controller_gains", "kp_scale") => super::kinematic::KP_SCALE,
         ("controller_gains", "kd_scale") => [0.2, 5.0],
+        ("feedforward", "scale") => super::kinematic::FF_SCALE,
         ("current_noise", "std") => [0.0, 0.1],
         _ => return None,
     })
@@ -100,6 +102,7 @@ pub fn meaning(kind: &str) -> &'static str {
         }
         "backlash" => "far more play than a strain-wave gear has",
         "controller_gains" => "a position loop outside what the twin can run",
+        "feedforward" => "a servo whose model is far off the twin's bodies and joint effects",
         _ => "outside the physically plausible range",
     }
 }

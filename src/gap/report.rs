@@ -156,21 +156,23 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
         1e3 * pl.sim_tracking_rms,
         pl.tighter_by,
         if pl.tighter_by >= 1.0 { "closer" } else { "looser" },
-        if pl.kinematic_replay {
-            "That is a stiffer loop than the twin can run: the current is fitted against the \
-             inverse dynamics of the measured motion, and the re-simulation replays the measured \
-             motion through the twin's bodies and the identified joint effects (the motion itself \
-             is not simulated)."
-        } else {
-            "The re-simulation runs the recorded commands through the simulator's PD with the \
-             identified effects."
+        match (pl.feedforward_scale, pl.servo_tracking_rms) {
+            (Some(scale), Some(rms)) => format!(
+                "That is a model-based servo, stiffer than any PD the twin runs: the current is \
+                 fitted against the torque of the nominal simulator with such a servo, and the \
+                 re-simulation runs the recorded commands through the twin's servo \
+                 (`feedforward`: the PD tracks the commanded trajectory and the drive adds the \
+                 model torque of the commanded motion) with the identified joint effects. Its \
+                 feed-forward scale, identified from the motion, is {scale:.3}; the re-simulated \
+                 motion is then {:.3} mrad RMS from the recording's (training split).",
+                1e3 * rms
+            ),
+            _ => "The re-simulation runs the recorded commands through the simulator's PD with the \
+                  identified effects."
+                .into(),
         }
     );
-    let q_after = if s.q_mae_after.is_finite() {
-        format!("{:.3} mrad", 1e3 * s.q_mae_after)
-    } else {
-        "replayed, not simulated".into()
-    };
+    let q_after = format!("{:.3} mrad", 1e3 * s.q_mae_after);
     md += &format!("## How far it shrinks\n\n| measure | before | after |\n|---|---|---|\n| held-out current MAE, nominal τ/k | {:.4} A | |\n| held-out current MAE, calibrated → identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| re-simulation with the identified effects | {:.4} A | {:.4} A ({:.0} % shrink) |\n| q tracking gap (sim vs hardware → re-simulation vs hardware) | {:.3} mrad | {} |\n\n![shrink](shrink.png)\n\n![traces](traces.png)\n\n",
         s.current_mae_nominal, s.current_mae_before, s.current_mae_after, 100.0 * s.shrink, s.current_mae_before, s.resim_current_mae_after, 100.0 * s.resim_shrink, 1e3 * s.q_mae_before, q_after);
     let missing: Vec<_> = d

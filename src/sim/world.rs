@@ -45,6 +45,11 @@ pub struct SimWorld {
     contacts: BoxContacts,
     /// Joint-side torque not produced by the drive (twin effects such as ripple), N·m.
     disturbance: Joints,
+    /// Torque the drive adds to its PD law (a model-based feed-forward), N·m; part of τ^sim.
+    feedforward: Joints,
+    /// The rotor inertia and passive damping of each joint (the configuration's).
+    armature: Joints,
+    passive_damping: Joints,
 }
 
 /// The engine with gravity, the rapier step (dt / pd_updates), solver iterations and friction
@@ -336,6 +341,9 @@ impl SimWorld {
             time: 0.0,
             contacts: BoxContacts::default(),
             disturbance: [0.0; DOF],
+            feedforward: [0.0; DOF],
+            armature: cfg.sim.armature,
+            passive_damping: cfg.sim.joint_damping,
         };
         w.read_joint_state();
         w.tau = w.pd_torque();
@@ -375,6 +383,13 @@ impl SimWorld {
         self.disturbance = *torque;
     }
 
+    /// A torque the drive adds to its PD law, held until changed (zero by default): a
+    /// model-based feed-forward. Unlike a disturbance it is the drive's own torque, so it is
+    /// part of τ^sim, and it saturates with the PD at the torque limit.
+    pub fn set_feedforward(&mut self, torque: &Joints) {
+        self.feedforward = *torque;
+    }
+
     /// Advance one physics step (1/120 s with the contract's rates) as `pd_updates` rapier
     /// steps. The PD law `clamp(kp(q* − q) + kd(q̇* − q̇), ±τmax)` is split so that it stays
     /// stable at UR gains: its damping `−kd·q̇` is integrated implicitly by the engine (joint
@@ -402,11 +417,12 @@ impl SimWorld {
         self.contacts = self.read_contacts();
     }
 
-    /// Saturated PD law at the current state.
+    /// Saturated PD law (plus the feed-forward torque) at the current state.
     fn pd_torque(&self) -> Joints {
         std::array::from_fn(|i| {
             let raw = self.params.kp[i] * (self.target_q[i] - self.q[i])
-                + self.params.kd[i] * (self.target_qd[i] - self.qd[i]);
+                + self.params.kd[i] * (self.target_qd[i] - self.qd[i])
+                + self.feedforward[i];
             raw.clamp(-self.tau_max[i], self.tau_max[i])
         })
     }
@@ -538,6 +554,14 @@ impl SimWorld {
     }
     pub fn model(&self) -> &RobotModel {
         &self.model
+    }
+    /// Rotor inertia per joint (kg·m²), as the engine runs it.
+    pub fn armature(&self) -> &Joints {
+        &self.armature
+    }
+    /// Passive joint damping per joint (N·m·s/rad), besides the PD's.
+    pub fn passive_damping(&self) -> &Joints {
+        &self.passive_damping
     }
     /// Robot base pose in the world.
     pub fn mount(&self) -> &Isometry3<f64> {

@@ -8,7 +8,9 @@
 //!   `viscous` (implicit joint damping), `ripple` (a position-dependent joint torque),
 //!   `payload`, `link_mass`, `armature` (the twin's own body parameters), `backlash` (a play
 //!   operator between the commanded and the link-side target: the link stands still until the
-//!   command has crossed the dead band), `controller_gains` (the twin's own PD gains);
+//!   command has crossed the dead band), `controller_gains` (the twin's own PD gains),
+//!   `feedforward` (a model-based position loop: the PD tracks the commanded trajectory at the
+//!   step's start and adds the model torque of the commanded motion);
 //! - command: `delay` (pure delay of the commanded q, q̇, linearly interpolated);
 //! - measured current: `torque_constant` (I = τ_motor / (k_drive·scale)), `current_lag`
 //!   (first-order lag), `current_noise` (white noise, then quantisation).
@@ -27,6 +29,9 @@ use crate::config::Config;
 use crate::hardware::{CheckedCommand, Hardware, HardwareError, HardwareState};
 use crate::robot::{Joints, Payload, RobotModel, DOF};
 use crate::sim::{Actuation, EpisodeParams, Plant, SimError, SimWorld};
+
+/// The commanded speed (rad/s) over which the feed-forward's dry friction turns on (tanh).
+const FF_SIGN_V: f64 = 1e-3;
 
 /// Per-joint effect parameters resolved from an effects file (zero, or none, where a joint has
 /// no effect of a kind; torque-constant scale 1).
@@ -108,6 +113,10 @@ pub struct TwinActuation {
     k_drive: Joints,
     kp_scale: Joints,
     kd_scale: Joints,
+    /// `feedforward` scale per joint (0: the plain PD).
+    ff_scale: Joints,
+    /// The last commanded velocity after delay and backlash (for the commanded acceleration).
+    last_qd: Joints,
     delay_q: Vec<DelayLine>,
     delay_qd: Vec<DelayLine>,
     backlash: Vec<Backlash>,
@@ -125,6 +134,8 @@ impl TwinActuation {
             k_drive: drive_gains(cfg.robot.model),
             kp_scale: effects.per_joint(K::ControllerGains, "kp_scale", 1.0),
             kd_scale: effects.per_joint(K::ControllerGains, "kd_scale", 1.0),
+            ff_scale: effects.per_joint(K::Feedforward, "scale", 0.0),
+            last_qd: [0.0; DOF],
             delay_q: vec![],
             delay_qd: vec![],
             backlash: vec![],
@@ -152,6 +163,38 @@ impl TwinActuation {
             .map(|j| FirstOrderLag::new(fx.lag[j], dt))
             .collect();
         self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7475_7769_6e00);
+        self.last_qd = [0.0; DOF];
+    }
+
+    /// The dry friction magnitude of each joint at velocity `qd` and drive torque `tau`.
+    fn dry_friction(&self, qd: &Joints, tau: &Joints) -> Joints {
+        std::array::from_fn(|j| {
+            let s = self.fx.stribeck[j]
+                .map(|(st, sc, v)| stribeck_magnitude(qd[j], st, sc, v))
+                .unwrap_or(0.0);
+            self.fx.coulomb[j] + s + self.fx.load[j] * tau[j].abs()
+        })
+    }
+
+    /// A model-based position loop (`feedforward`, scale s per joint) on the target (q*, q̇*):
+    /// the PD tracks the commanded trajectory where it is at the step's start, q* − s·q̇*·dt
+    /// (the plain PD chases the step's end point, a step behind), and the drive adds s × the
+    /// model torque of the commanded motion — the inverse dynamics of the twin's bodies at
+    /// (q*, q̇*, q̈*) with q̈* the backward difference of q̇*, plus its rotor inertia, passive
+    /// damping and dry friction at q̇*. The PD then only corrects what the model misses, which
+    /// is how an industrial arm's servo tracks ~20× closer than a PD of the same gains.
+    fn feedforward(&mut self, world: &SimWorld, tq: &mut Joints, tqd: &Joints) -> Joints {
+        let acc: Joints = std::array::from_fn(|j| (tqd[j] - self.last_qd[j]) / self.dt);
+        self.last_qd = *tqd;
+        let rigid = world.model().inverse_dynamics(tq, tqd, &acc, None);
+        let (arm, damp) = (world.armature(), world.passive_damping());
+        let body: Joints = std::array::from_fn(|j| rigid[j] + arm[j] * acc[j] + damp[j] * tqd[j]);
+        let dry = self.dry_friction(tqd, &body);
+        std::array::from_fn(|j| {
+            let s = self.ff_scale[j];
+            tq[j] -= s * tqd[j] * self.dt;
+            s * (body[j] + dry[j] * (tqd[j] / FF_SIGN_V).tanh())
+        })
     }
 
     /// The twin's own PD gains from the episode's.
@@ -183,16 +226,14 @@ impl Actuation for TwinActuation {
             tq[j] = ql;
             tqd[j] = if engaged { qdc } else { 0.0 };
         }
+        if self.ff_scale.iter().any(|&s| s > 0.0) {
+            let ff = self.feedforward(world, &mut tq, &tqd);
+            world.set_feedforward(&ff);
+        }
         world.set_joint_targets(&tq, &tqd);
         let q = *world.q();
         let qd = *world.qd();
-        let tau_prev = *world.tau();
-        let dry: Joints = std::array::from_fn(|j| {
-            let s = self.fx.stribeck[j]
-                .map(|(st, sc, v)| stribeck_magnitude(qd[j], st, sc, v))
-                .unwrap_or(0.0);
-            self.fx.coulomb[j] + s + self.fx.load[j] * tau_prev[j].abs()
-        });
+        let dry = self.dry_friction(&qd, world.tau());
         world.set_dry_friction(&dry);
         let dist: Joints =
             std::array::from_fn(|j| ripple(q[j], self.fx.ripple[j].0, self.fx.ripple[j].1));

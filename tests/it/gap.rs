@@ -164,7 +164,7 @@ fn slow_cli_prints_the_contract_json_and_writes_a_report() {
         assert!(v.get(k).is_some(), "missing {k}");
     }
     // A twin runs the simulator's own loop: no kinematic replay, nothing implausible.
-    assert_eq!(v["position_loop"]["kinematic_replay"], false);
+    assert_eq!(v["position_loop"]["servo"], false);
     assert!(
         v["implausible"].as_array().unwrap().is_empty(),
         "{}",
