@@ -64,6 +64,9 @@ pub struct JointFit {
     /// load varies, moving or not (a resting elbow's gravity torque changes as the shoulder
     /// swings).
     pub tau_spread: f64,
+    /// The final slope implies a torque constant inside its plausible range
+    /// ([`Bounds::slope`]).
+    pub slope_in_range: bool,
     pub moving: bool,
     /// Terms of the final model that a confounded alternative explains as well.
     pub ambiguous: Vec<Ambiguity>,
@@ -444,6 +447,9 @@ pub fn select_joint(
     let residual_std =
         (resid.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / resid.len().max(1) as f64).sqrt();
     let theta_std = bootstrap(&cols, &sig.y[j], sp, 30, 1000 + j as u64);
+    let slope_in_range = theta
+        .first()
+        .is_some_and(|a| (bounds.slope[0]..=bounds.slope[1]).contains(a));
     let tau_train: Vec<f64> = sp.train().map(|k| sig.tau[j][k]).collect();
     let tau_mean = tau_train.iter().sum::<f64>() / tau_train.len().max(1) as f64;
     let tau_spread = (tau_train
@@ -462,6 +468,7 @@ pub fn select_joint(
         held_mae_final: held_final,
         residual_std,
         tau_spread,
+        slope_in_range,
         moving,
         ambiguous,
     }

@@ -1071,20 +1071,22 @@ struct Assembly {
     group_payload: bool,
 }
 
-/// Whether a joint's current/torque slope is identifiable: the joint moves or its load varies
-/// enough ([`STATIC_SLOPE_SPREAD`]), and the fitted slope is positive within 10 % (a joint whose
+/// Whether a joint's current/torque slope is identifiable: the joint moves, or its load varies
+/// enough and the slope is plausible ([`STATIC_SLOPE_SPREAD`]), and the fitted slope is positive within 10 % (a joint whose
 /// τ^sim barely varies has no slope to read).
 fn slope_identifiable(f: &JointFit) -> bool {
     let (a, sa) = (f.theta[0], f.theta_std[0]);
-    let load_varies = f.moving || a * f.tau_spread >= STATIC_SLOPE_SPREAD * f.residual_std;
+    let load_varies =
+        f.moving || (f.slope_in_range && a * f.tau_spread >= STATIC_SLOPE_SPREAD * f.residual_std);
     a > 0.0 && sa < 0.1 * a && load_varies
 }
 
 /// A joint that does not move still shows its current/torque slope where its load varies (a
 /// resting elbow holds a gravity torque that changes as the shoulder swings): when the current
 /// that variation drives (slope × the spread of τ^sim) is at least this many times the fit's
-/// residual noise. Below it, a bootstrap-precise slope can still be a correlate of something
-/// else (the resting base of a swinging UR3e: a "torque constant" of 0.15).
+/// residual noise, and the slope is a plausible torque constant. Otherwise a bootstrap-precise
+/// slope can still be a correlate of something else (the resting base of a swinging UR3e: a
+/// "torque constant" of 0.15).
 pub const STATIC_SLOPE_SPREAD: f64 = 3.0;
 
 /// The torque-constant scale a joint's fitted slope implies, with its standard deviation, when
@@ -1424,6 +1426,7 @@ mod tests {
             held_mae_final: 0.05,
             residual_std: 0.07,
             tau_spread,
+            slope_in_range: true,
             moving,
             ambiguous: Vec::new(),
         };
@@ -1436,6 +1439,10 @@ mod tests {
         let mut imprecise = fit(true, 6.3);
         imprecise.theta_std[0] = 0.02;
         assert!(!slope_identifiable(&imprecise));
+        // A resting joint's slope that no plausible torque constant gives is not read.
+        let mut implausible = fit(false, 6.3);
+        implausible.slope_in_range = false;
+        assert!(!slope_identifiable(&implausible));
     }
 
     #[test]

@@ -6,6 +6,27 @@ use super::locate::REGIMES;
 use super::{Diagnosis, GapError};
 use crate::report::{grouped_bars, line_panels, write_atomic};
 
+/// The plausibility section: every identified value against its documented range
+/// (`plausible.rs`), the ones outside it with what they would mean.
+fn plausibility(d: &Diagnosis) -> String {
+    let mut md = String::from("## Plausibility\n\n");
+    if d.implausible.is_empty() {
+        md += "Every identified value is inside its documented plausible range \
+               (`src/gap/plausible.rs`, scaled by the arm's rated torques, speeds and payload).\n\n";
+        return md;
+    }
+    md += "Outside the documented plausible range (`src/gap/plausible.rs`):\n\n\
+           | effect | joint | parameter | value | plausible range | what it would mean |\n\
+           |---|---|---|---|---|---|\n";
+    for v in &d.implausible {
+        md += &format!(
+            "| {} | {} | {} | {:.4} | {:.4}–{:.4} | {} |\n",
+            v.kind, v.joint, v.param, v.value, v.range[0], v.range[1], v.meaning
+        );
+    }
+    md + "\n"
+}
+
 pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapError> {
     std::fs::create_dir_all(dir).map_err(|e| GapError::io(dir, e))?;
     let joints: Vec<String> = (0..6).map(crate::robot::joint_label).collect();
@@ -147,6 +168,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
         "\nNoise floor (held-out residual std after the effects) [A]: {:?}\n\n",
         d.noise_floor.map(|x| (x * 1e4).round() / 1e4)
     );
+    md += &plausibility(d);
     let s = &d.shrink;
     let pl = &d.position_loop;
     md += &format!(

@@ -210,6 +210,10 @@ fn slow_cli_prints_the_contract_json_and_writes_a_report() {
     assert!(!fx.effects.is_empty() && toml.contains("viscous"), "{toml}");
     let md = std::fs::read_to_string(report.join("summary.md")).unwrap();
     assert!(md.contains("## Where the gap lies") && md.contains("viscous"));
+    // Plausibility is stated either way: in range, or a table of what is not.
+    let plausible = v["implausible"].as_array().unwrap().is_empty();
+    assert!(md.contains("## Plausibility"));
+    assert_eq!(md.contains("Every identified value is inside"), plausible);
     Effects::load(&report.join("effects.toml"))
         .expect("the identified effects file is a valid effects file");
 }
