@@ -58,6 +58,15 @@ pub struct PositionLoop {
     /// twin re-simulates the commands through that servo (true), or through the simulator's PD
     /// (false).
     pub servo: bool,
+    /// The delay (s) of the command that the recording's motion follows most closely
+    /// ([`best_delay`]), and the RMS left with the recording's and the simulator's own best
+    /// delays (rad).
+    pub motion_delay: f64,
+    pub sim_delayed_rms: f64,
+    pub hw_delayed_rms: f64,
+    /// A servo's command delay (s): [`Self::motion_delay`] where it is at least
+    /// [`SERVO_DELAY_MIN`]; re-simulated as a `delay` on every joint.
+    pub command_delay: Option<f64>,
     /// The servo's identified feed-forward scale ([`fit_feedforward`]; `None` without a servo).
     pub feedforward_scale: Option<f64>,
     /// RMS of recording − re-simulated motion over the moving joints, training split, with
@@ -66,29 +75,101 @@ pub struct PositionLoop {
 }
 
 /// Compare the tracking of the recording and of the simulator on the moving joints.
+///
+/// A servo behind a command delay (an interface's latency) trails its command by the delay and
+/// still follows the *delayed* command closely; a PD behind the same delay does not. So the
+/// loop is a servo when the recording tracks its command more than [`TIGHTER_FACTOR`] closer
+/// than the simulator, or when, each compared with the command delayed by its own best-fitting
+/// delay ([`best_delay`]), it does and its delay is at least [`SERVO_DELAY_MIN`] (which is then
+/// the servo's command delay).
 pub fn position_loop(sig: &Signals, sp: &Splits, moving: &[bool; DOF]) -> PositionLoop {
-    let (mut se_sim, mut se_hw, mut n) = (0.0, 0.0, 0usize);
-    for j in (0..DOF).filter(|&j| moving[j]) {
-        for k in sp.train() {
-            se_sim += (sig.cmd_q[j][k] - sig.sim_q[j][k]).powi(2);
-            se_hw += (sig.cmd_q[j][k] - sig.q[j][k]).powi(2);
-            n += 1;
-        }
-    }
-    let (sim, hw) = if n > 0 {
-        ((se_sim / n as f64).sqrt(), (se_hw / n as f64).sqrt())
+    let sim = delayed_rms(sig, sp, moving, &sig.sim_q, 0.0);
+    let hw = delayed_rms(sig, sp, moving, &sig.q, 0.0);
+    let any = moving.iter().any(|&m| m);
+    let tighter_by = if !any {
+        1.0
+    } else if hw > 0.0 {
+        sim / hw
     } else {
-        (0.0, 0.0)
+        f64::INFINITY
     };
-    let tighter_by = if hw > 0.0 { sim / hw } else { f64::INFINITY };
+    let (_, sim_d) = best_delay(sig, sp, moving, &sig.sim_q);
+    let (d_hw, hw_d) = best_delay(sig, sp, moving, &sig.q);
+    let tighter_delayed = if hw_d > 0.0 {
+        sim_d / hw_d
+    } else {
+        f64::INFINITY
+    };
+    let delayed_servo = any && d_hw >= SERVO_DELAY_MIN && tighter_delayed > TIGHTER_FACTOR;
+    let servo = any && tighter_by > TIGHTER_FACTOR || delayed_servo;
     PositionLoop {
         sim_tracking_rms: sim,
         hw_tracking_rms: hw,
-        tighter_by: if n > 0 { tighter_by } else { 1.0 },
-        servo: n > 0 && tighter_by > TIGHTER_FACTOR,
+        tighter_by,
+        motion_delay: d_hw,
+        sim_delayed_rms: sim_d,
+        hw_delayed_rms: hw_d,
+        servo,
+        command_delay: (servo && d_hw >= SERVO_DELAY_MIN).then_some(d_hw),
         feedforward_scale: None,
         servo_tracking_rms: None,
     }
+}
+
+/// A servo's motion that trails its command by less than this (s) has no command delay: the
+/// trail is its own tracking lag (a real UR3e's: ~0.5 ms at 1.5 rad/s). One 500 Hz controller
+/// cycle.
+pub const SERVO_DELAY_MIN: f64 = 0.002;
+
+/// The longest command delay [`best_delay`] searches (s), and its step (samples).
+const DELAY_SEARCH_S: f64 = 0.05;
+const DELAY_STEP: f64 = 0.1;
+
+/// RMS over the moving joints' training split of `q` − the command delayed by `d` samples.
+fn delayed_rms(
+    sig: &Signals,
+    sp: &Splits,
+    moving: &[bool; DOF],
+    q: &[Vec<f64>; DOF],
+    d: f64,
+) -> f64 {
+    let (mut se, mut n) = (0.0, 0usize);
+    for j in (0..DOF).filter(|&j| moving[j]) {
+        let cmd = if d > 0.0 {
+            super::linalg::shift(&sig.cmd_q[j], d)
+        } else {
+            sig.cmd_q[j].clone()
+        };
+        for k in sp.train() {
+            se += (cmd[k] - q[j][k]).powi(2);
+            n += 1;
+        }
+    }
+    if n > 0 {
+        (se / n as f64).sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// The delay (s, 0–[`DELAY_SEARCH_S`] in steps of a tenth of a sample) of the command that `q`
+/// follows most closely over the moving joints, and the RMS left at it.
+pub fn best_delay(
+    sig: &Signals,
+    sp: &Splits,
+    moving: &[bool; DOF],
+    q: &[Vec<f64>; DOF],
+) -> (f64, f64) {
+    let steps = (DELAY_SEARCH_S / sig.dt / DELAY_STEP).round() as usize;
+    (0..=steps)
+        .map(|i| {
+            let d = i as f64 * DELAY_STEP;
+            (d * sig.dt, delayed_rms(sig, sp, moving, q, d))
+        })
+        .fold(
+            (0.0, f64::INFINITY),
+            |best, c| if c.1 < best.1 { c } else { best },
+        )
 }
 
 /// RMS of the recording's motion − `q` (one joint vector per sample) over the moving joints of
@@ -140,13 +221,31 @@ pub fn fit_feedforward<E>(
 /// The recording's position loop as the twin's model-based servo: `feedforward` with `scale` on
 /// every joint (a controller-wide effect; its uncertainty is the search's resolution).
 pub fn servo_effect(scale: f64) -> super::IdentifiedEffect {
-    let resolution = (FF_SCALE[1] - FF_SCALE[0]) * 0.618f64.powi(FF_STEPS as i32) / 2.0;
+    effect_on_all("feedforward", "scale", scale, resolution_of_scale())
+}
+
+/// The servo and its command delay where it has one ([`PositionLoop::command_delay`], its
+/// uncertainty the delay search's step).
+pub fn servo_loop(scale: f64, command_delay: Option<f64>, dt: f64) -> Vec<super::IdentifiedEffect> {
+    let mut out = vec![servo_effect(scale)];
+    if let Some(d) = command_delay {
+        out.push(effect_on_all("delay", "seconds", d, DELAY_STEP * dt / 2.0));
+    }
+    out
+}
+
+fn resolution_of_scale() -> f64 {
+    (FF_SCALE[1] - FF_SCALE[0]) * 0.618f64.powi(FF_STEPS as i32) / 2.0
+}
+
+/// One effect with one parameter, the same value and uncertainty on every joint.
+fn effect_on_all(kind: &str, param: &str, value: f64, sd: f64) -> super::IdentifiedEffect {
     let mut params = serde_json::Map::new();
-    params.insert("scale".into(), serde_json::json!(vec![scale; DOF]));
+    params.insert(param.into(), serde_json::json!(vec![value; DOF]));
     let mut uncertainty = serde_json::Map::new();
-    uncertainty.insert("scale".into(), serde_json::json!(vec![resolution; DOF]));
+    uncertainty.insert(param.into(), serde_json::json!(vec![sd; DOF]));
     super::IdentifiedEffect {
-        kind: "feedforward".into(),
+        kind: kind.into(),
         joints: (0..DOF).collect(),
         params,
         uncertainty,
@@ -239,6 +338,46 @@ mod tests {
         let moving: [bool; DOF] = std::array::from_fn(|j| sig.moves(j, &sp, true));
         let pl = position_loop(&sig, &sp, &moving);
         assert!(pl.servo && pl.tighter_by > 10.0, "{pl:?}");
+    }
+
+    #[test]
+    fn a_servo_behind_a_command_delay_is_a_servo_with_that_delay_and_a_pd_behind_one_is_not() {
+        let base = RobotModel::builtin(ModelName::Ur7e);
+        let delay =
+            "[[effect]]\nkind = \"delay\"\nseconds = [0.008, 0.008, 0.008, 0.008, 0.008, 0.008]\n";
+        let loop_of = |rec: &PairedRecording| {
+            let sig = Signals::from(rec, &base);
+            let sp = Splits::new(sig.n, 120);
+            let moving: [bool; DOF] = std::array::from_fn(|j| sig.moves(j, &sp, true));
+            position_loop(&sig, &sp, &moving)
+        };
+        let pl = loop_of(&servo_robot_recording(delay));
+        // Behind the delay the servo trails its command further than the PD does...
+        assert!(pl.tighter_by < TIGHTER_FACTOR, "{pl:?}");
+        // ...but follows the delayed command closely.
+        assert!(pl.servo, "{pl:?}");
+        let d = pl.command_delay.expect("a command delay");
+        assert!((d - 0.008).abs() < 0.001, "command delay {d}, true 0.008");
+        // Without a delay the servo has none.
+        assert_eq!(loop_of(&servo_robot_recording("")).command_delay, None);
+        // The simulator's PD behind the same delay is no servo.
+        let mut pd = servo_robot_recording("");
+        let cfg = crate::config::Config::profile("quick").unwrap();
+        let h = std::f64::consts::FRAC_PI_2;
+        let replay = replay_config(&cfg, ModelName::Ur7e, [0.0, -1.2, 1.2, -h, -h, 0.0]);
+        let mut twin = Twin::new(&replay, Effects::parse(delay, "<test>").unwrap(), 0).unwrap();
+        for s in &mut pd.samples {
+            let st = twin
+                .exchange(&JointCommand {
+                    q: s.cmd_q,
+                    qd: s.cmd_qd,
+                })
+                .unwrap();
+            s.hw_q = st.q;
+            s.hw_qd = st.qd;
+        }
+        let pl = loop_of(&pd);
+        assert!(!pl.servo, "{pl:?}");
     }
 
     #[test]

@@ -344,7 +344,7 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     // torque of the commanded motion and what its feedback adds), and the motion channel
     // compares the recording's motion with the servo's (its own parameter is fitted below).
     let servo_loop: Vec<IdentifiedEffect> = if position_loop.servo {
-        vec![kinematic::servo_effect(1.0)]
+        kinematic::servo_loop(1.0, position_loop.command_delay, sig.dt)
     } else {
         Vec::new()
     };
@@ -468,16 +468,27 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
         }
     }
     let effects = assemble(&fits, &motions, group.as_ref(), &k, cfg, &mut notes, false);
+    // A servo's command delay is read off its motion (`PositionLoop::command_delay`); the
+    // current channel's delay model is a PD's.
+    let effects: Vec<IdentifiedEffect> = if position_loop.servo {
+        effects.into_iter().filter(|e| e.kind != "delay").collect()
+    } else {
+        effects
+    };
     // Re-simulate the recorded commands through the nominal simulator plus a set of effects
     // (without the noise, which only adds to any MAE).
     let replay = replay_config(cfg, model_name, rec.samples[0].cmd_q);
     // A servo loop: the share of the model torque it feeds forward, from the motion channel
     // (the regression's effects beside it).
-    let servo = if position_loop.servo {
+    let servo: Vec<IdentifiedEffect> = if position_loop.servo {
         let joint_effects = effects_text(&effects);
+        let delay = position_loop.command_delay;
+        let with_servo = |scale: f64| {
+            let servo = kinematic::servo_loop(scale, delay, sig.dt);
+            format!("{}\n{joint_effects}", effects_text(&servo))
+        };
         let (scale, rms) = kinematic::fit_feedforward(|scale| -> Result<f64, GapError> {
-            let text = format!("{}\n{joint_effects}", kinematic::servo_effect(scale).toml());
-            let r = resimulate(rec, &replay, Effects::parse(&text, "<servo>")?)?;
+            let r = resimulate(rec, &replay, Effects::parse(&with_servo(scale), "<servo>")?)?;
             Ok(kinematic::motion_rms(&sig, &sp, &moving, &r.q))
         })?;
         position_loop.feedforward_scale = Some(scale);
@@ -495,26 +506,29 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
             .sum::<f64>()
                 / n
         };
-        let mut servo = kinematic::servo_effect(scale);
-        let text = format!("{}\n{joint_effects}", servo.toml());
-        servo.heldout_mae_before = held_mae(&resimulate(
+        let mut servo = kinematic::servo_loop(scale, delay, sig.dt);
+        let before = held_mae(&resimulate(
             rec,
             &replay,
             Effects::parse(&joint_effects, "<pd>")?,
         )?);
-        servo.heldout_mae_after = held_mae(&resimulate(
+        let after = held_mae(&resimulate(
             rec,
             &replay,
-            Effects::parse(&text, "<servo>")?,
+            Effects::parse(&with_servo(scale), "<servo>")?,
         )?);
-        Some(servo)
+        for e in &mut servo {
+            e.heldout_mae_before = before;
+            e.heldout_mae_after = after;
+        }
+        servo
     } else {
-        None
+        Vec::new()
     };
     let run = |set: &[IdentifiedEffect]| -> Result<Resim, GapError> {
         let mut text = effects_text(set);
-        if let Some(s) = &servo {
-            text = format!("{}\n{text}", s.toml());
+        if !servo.is_empty() {
+            text = format!("{}\n{text}", effects_text(&servo));
         }
         let fx = Effects::parse(&text, "<identified>")?;
         resimulate(rec, &replay, fx)
@@ -621,15 +635,30 @@ pub fn diagnose(rec: &PairedRecording, cfg: &Config) -> Result<Diagnosis, GapErr
     ) {
         notes.push(format!(
             "position loop: the recording follows its command {:.1}× closer than the simulator's \
-             PD (tracking RMS {:.2} vs {:.2} mrad), more than any PD the twin runs: a model-based \
-             servo. The current is fitted against the torque of the nominal simulator with a servo, \
-             and the re-simulation runs the commands through the twin's servo (`feedforward`), its \
+             PD (tracking RMS {:.2} vs {:.2} mrad; {:.1}× behind their best-fitting command \
+             delays): a model-based servo, which no PD the twin runs reproduces. The current is \
+             fitted against the torque of the nominal simulator with a servo, and the \
+             re-simulation runs the commands through the twin's servo (`feedforward`), its \
              feed-forward scale {scale:.3} identified from the motion (training-split motion RMS \
-             {:.3} mrad)",
+             {:.3} mrad); {}",
             position_loop.tighter_by,
             1e3 * position_loop.hw_tracking_rms,
             1e3 * position_loop.sim_tracking_rms,
-            1e3 * rms
+            position_loop.sim_delayed_rms / position_loop.hw_delayed_rms.max(1e-12),
+            1e3 * rms,
+            match position_loop.command_delay {
+                Some(d) => format!(
+                    "the motion trails the command by {:.1} ms: a command delay in front of the \
+                     servo, re-simulated as a `delay` on every joint",
+                    1e3 * d
+                ),
+                None => format!(
+                    "no command delay (the motion trails the command by {:.1} ms, under {:.0} ms: \
+                     the servo's own tracking lag)",
+                    1e3 * position_loop.motion_delay,
+                    1e3 * kinematic::SERVO_DELAY_MIN
+                ),
+            }
         ));
     }
     let shrink = measure_shrink(

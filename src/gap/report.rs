@@ -186,8 +186,16 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
                  (`feedforward`: the PD tracks the commanded trajectory and the drive adds the \
                  model torque of the commanded motion) with the identified joint effects. Its \
                  feed-forward scale, identified from the motion, is {scale:.3}; the re-simulated \
-                 motion is then {:.3} mrad RMS from the recording's (training split).",
-                1e3 * rms
+                 motion is then {:.3} mrad RMS from the recording's (training split). {}",
+                1e3 * rms,
+                match pl.command_delay {
+                    Some(d) => format!(
+                        "The motion trails the command by {:.1} ms, a command delay in front of \
+                         the servo, re-simulated as a `delay` on every joint.",
+                        1e3 * d
+                    ),
+                    None => "It has no command delay in front of it.".into(),
+                }
             ),
             _ => "The re-simulation runs the recorded commands through the simulator's PD with the \
                   identified effects."
