@@ -298,12 +298,24 @@ fn slow_deploy_completes_an_episode_on_the_served_twin() {
     let pose = UdpPoseSource::bind(SocketAddr::new(loopback(4), 0)).unwrap();
     let pose_addr = pose.local_addr().unwrap();
     drop(pose);
-    let tw = serve(loopback(4), 0, Some(pose_addr));
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("deploy.mcap");
-    let o = calm_deploy(&deploy_args(&tw, 4, pose_addr, "12", &log, &[]));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The served twin's watchdog stops the program when the client is silent for 50 ms of
+    // wall-clock time, which is right for a starved client; on a loaded 2-core test machine
+    // the parallel tests can starve this one (seen once in a full CI run, never alone). Such a
+    // stop is run once more, on a fresh twin; anything else fails at once.
+    let mut attempt = 0;
+    let v: serde_json::Value = loop {
+        let tw = serve(loopback(4), 0, Some(pose_addr));
+        let o = calm_deploy(&deploy_args(&tw, 4, pose_addr, "12", &log, &[]));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        attempt += 1;
+        if v["per_episode"][0]["stop_key"] != "program_stopped" || attempt == 2 {
+            break v;
+        }
+        eprintln!("watchdog stop on a starved client, run once more: {v}");
+    };
     assert_eq!(v["episodes"], 1);
     assert_eq!(v["robot"], "calm twin");
     let ep = &v["per_episode"][0];
