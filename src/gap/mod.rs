@@ -770,16 +770,11 @@ fn simulate_into(
     fx: Effects,
     replay: &Config,
 ) -> Result<(), GapError> {
-    let mut tw = Twin::new(replay, fx, 0)?;
-    for (n, s) in rec.samples.iter().enumerate() {
-        let st = tw.exchange(&JointCommand {
-            q: s.cmd_q,
-            qd: s.cmd_qd,
-        })?;
-        let tau = tw.world().tau();
+    let r = resimulate(rec, replay, fx)?;
+    for (n, (tau, q)) in r.tau.iter().zip(&r.q).enumerate() {
         for j in 0..DOF {
             sig.tau[j][n] = tau[j];
-            sig.sim_q[j][n] = st.q[j];
+            sig.sim_q[j][n] = q[j];
         }
     }
     Ok(())
@@ -810,6 +805,8 @@ fn noise_table(noise_floor: &[f64; DOF], sig: &Signals) -> Option<String> {
 struct Resim {
     current: Vec<[f64; DOF]>,
     q: Vec<[f64; DOF]>,
+    /// The drive torque τ^sim of each step.
+    tau: Vec<[f64; DOF]>,
 }
 
 fn resimulate(rec: &PairedRecording, replay: &Config, fx: Effects) -> Result<Resim, GapError> {
@@ -818,6 +815,7 @@ fn resimulate(rec: &PairedRecording, replay: &Config, fx: Effects) -> Result<Res
     let mut out = Resim {
         current: vec![[0.0; DOF]; n],
         q: vec![[0.0; DOF]; n],
+        tau: vec![[0.0; DOF]; n],
     };
     for (i, s) in rec.samples.iter().enumerate() {
         let st = twin.exchange(&JointCommand {
@@ -826,6 +824,7 @@ fn resimulate(rec: &PairedRecording, replay: &Config, fx: Effects) -> Result<Res
         })?;
         out.current[i] = st.current;
         out.q[i] = st.q;
+        out.tau[i] = *twin.world().tau();
     }
     Ok(out)
 }
