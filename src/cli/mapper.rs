@@ -50,15 +50,16 @@ pub struct TrainArgs {
     /// Seed of the initial weights and the window shuffling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Override the profile's wall-clock budget (minutes).
+    /// Override the profile's wall-clock safety cap (minutes). A run it stops depends on the
+    /// machine's load; the epoch budget is what makes runs repeatable.
     #[arg(long)]
     pub max_minutes: Option<f64>,
-    /// Override the profile's epoch limit.
+    /// Override the epoch budget (every model's, the profile's per-model budgets included).
     #[arg(long)]
     pub max_epochs: Option<usize>,
     /// Override the learning-rate schedule (every model's): `plateau` halves it after every
     /// second epoch without a better held-out loss; `budget` decays it linearly to zero over
-    /// the epochs the time budget holds (for runs the budget ends, as on hours of data).
+    /// the epoch budget (for runs the budget ends, as on hours of data).
     #[arg(long, value_enum)]
     pub lr_schedule: Option<ScheduleArg>,
     #[arg(long)]
@@ -107,7 +108,9 @@ pub fn train(a: TrainArgs) -> Result<()> {
         cfg.mapper.max_minutes = m;
     }
     if let Some(e) = a.max_epochs {
-        cfg.mapper.max_epochs = e.max(1);
+        let m = &mut cfg.mapper;
+        m.max_epochs = e.max(1);
+        (m.mlp.max_epochs, m.gru.max_epochs, m.transformer.max_epochs) = (None, None, None);
     }
     if let Some(sch) = a.lr_schedule {
         let m = &mut cfg.mapper;

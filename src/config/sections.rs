@@ -347,8 +347,8 @@ pub enum LrSchedule {
     /// Halved after every second epoch without a better held-out loss.
     #[default]
     Plateau,
-    /// Linear decay to zero over the run's budget: at epoch e of the E the budget holds
-    /// (min of `max_epochs` and `max_minutes` / the mean epoch so far), lr·(1 − (e − 1)/E).
+    /// Linear decay to zero over the model's epoch budget E (`max_epochs`):
+    /// lr·(1 − (e − 1)/E) at epoch e, never below lr·0.5/E.
     Budget,
 }
 
@@ -372,6 +372,8 @@ pub struct MapperSection {
     pub history: usize,
     pub horizon: usize,
     pub batch: usize,
+    /// The epoch budget (each model's own where its section sets `max_epochs`): the same
+    /// number of epochs, so the same trajectory, on any machine and under any load.
     pub max_epochs: usize,
     /// Early stopping: epochs without a better held-out loss before stopping.
     pub patience: usize,
@@ -388,8 +390,10 @@ pub struct MapperSection {
     /// Likewise at most about this many held-out windows per held-out loss (default: no cap).
     #[serde(default)]
     pub eval_windows: Option<usize>,
-    /// Wall-clock budget: no epoch starts that would end past it (judged by the longest epoch
-    /// so far); the last checkpoint stays for `--resume`.
+    /// Wall-clock safety cap: no epoch starts that would end past it (judged by the longest
+    /// epoch so far); the last checkpoint stays for `--resume`. The profiles set it well above
+    /// what their epoch budgets take on a quiet machine, so that the epochs, not the machine's
+    /// load, decide where a run ends; a run it stops reports `time_budget`.
     pub max_minutes: f64,
     /// Loss: Huber(δ) on normalised currents + λ_Δ·Huber on first differences + λ_Δ²·second.
     pub huber_delta: f64,
@@ -430,6 +434,9 @@ pub struct MlpSection {
     /// This model's schedule where it differs from `[mapper] lr_schedule`.
     #[serde(default)]
     pub lr_schedule: Option<LrSchedule>,
+    /// This model's epoch budget where it differs from `[mapper] max_epochs` (default: none).
+    #[serde(default)]
+    pub max_epochs: Option<usize>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -445,6 +452,9 @@ pub struct GruSection {
     /// This model's schedule where it differs from `[mapper] lr_schedule`.
     #[serde(default)]
     pub lr_schedule: Option<LrSchedule>,
+    /// This model's epoch budget where it differs from `[mapper] max_epochs` (default: none).
+    #[serde(default)]
+    pub max_epochs: Option<usize>,
 }
 
 fn one() -> usize {
@@ -469,6 +479,9 @@ pub struct TransformerSection {
     /// This model's schedule where it differs from `[mapper] lr_schedule`.
     #[serde(default)]
     pub lr_schedule: Option<LrSchedule>,
+    /// This model's epoch budget where it differs from `[mapper] max_epochs` (default: none).
+    #[serde(default)]
+    pub max_epochs: Option<usize>,
 }
 
 impl MapperSection {
@@ -527,6 +540,15 @@ impl MapperSection {
         }
         if self.mlp.hidden.is_empty() || self.mlp.hidden.contains(&0) {
             return check::err("mapper.mlp.hidden", "must list one or more positive widths");
+        }
+        for (key, e) in [
+            ("mapper.mlp.max_epochs", self.mlp.max_epochs),
+            ("mapper.gru.max_epochs", self.gru.max_epochs),
+            ("mapper.transformer.max_epochs", self.transformer.max_epochs),
+        ] {
+            if e == Some(0) {
+                return check::err(key, "must be ≥ 1");
+            }
         }
         check::positive("mapper.max_minutes", &[self.max_minutes])?;
         if !(0.0..0.9).contains(&self.transformer.dropout) {

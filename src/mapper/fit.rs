@@ -85,6 +85,7 @@ pub fn fit(job: FitJob, progress: Progress) -> Result<(MapperModel, FolderMetric
                 lr: r.lr,
                 dense: r.dense,
                 schedule: r.schedule,
+                max_epochs: r.max_epochs,
                 cfg,
                 seed: job.seed,
                 checkpoint: job.out.join("checkpoint"),

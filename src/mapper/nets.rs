@@ -47,6 +47,8 @@ pub struct Recipe {
     pub lr: f64,
     pub dense: usize,
     pub schedule: crate::config::LrSchedule,
+    /// The epoch budget (the model's own, else `[mapper] max_epochs`).
+    pub max_epochs: usize,
 }
 
 fn legacy_pos_init_std() -> f64 {
@@ -55,10 +57,11 @@ fn legacy_pos_init_std() -> f64 {
 
 impl Recipe {
     /// The profile's recipe for a learned kind: architecture, lr, dense-supervision positions
-    /// (the MLP: 1) and schedule (the model's own, else `[mapper]`'s).
+    /// (the MLP: 1), schedule and epoch budget (the model's own, else `[mapper]`'s).
     pub fn for_kind(kind: LearnedKind, cfg: &crate::config::MapperSection) -> Recipe {
         let t = &cfg.transformer;
         let own = |s: Option<crate::config::LrSchedule>| s.unwrap_or(cfg.lr_schedule);
+        let epochs = |e: Option<usize>| e.unwrap_or(cfg.max_epochs);
         match kind {
             LearnedKind::Mlp => Recipe {
                 arch: Arch::Mlp {
@@ -67,6 +70,7 @@ impl Recipe {
                 lr: cfg.mlp.lr,
                 dense: 1,
                 schedule: own(cfg.mlp.lr_schedule),
+                max_epochs: epochs(cfg.mlp.max_epochs),
             },
             LearnedKind::Gru => Recipe {
                 arch: Arch::Gru {
@@ -76,6 +80,7 @@ impl Recipe {
                 lr: cfg.gru.lr,
                 dense: cfg.gru.dense_positions,
                 schedule: own(cfg.gru.lr_schedule),
+                max_epochs: epochs(cfg.gru.max_epochs),
             },
             LearnedKind::Transformer => Recipe {
                 arch: Arch::Transformer {
@@ -89,6 +94,7 @@ impl Recipe {
                 lr: t.lr,
                 dense: t.dense_positions,
                 schedule: own(t.lr_schedule),
+                max_epochs: epochs(t.max_epochs),
             },
         }
     }

@@ -106,9 +106,10 @@ struct State {
 pub enum StopReason {
     /// `patience` epochs without a better held-out loss.
     EarlyStopping,
-    /// `max_epochs` trained.
+    /// The epoch budget (`max_epochs`, the model's own where set) trained.
     MaxEpochs,
-    /// The next epoch would end past `max_minutes`.
+    /// The next epoch would end past the `max_minutes` safety cap (a result that depends on
+    /// the machine's speed and load).
     TimeBudget,
 }
 
@@ -144,6 +145,8 @@ pub struct TrainJob<'a> {
     pub dense: usize,
     /// The learning-rate schedule (the profile's, or the model's own: `Recipe::for_kind`).
     pub schedule: LrSchedule,
+    /// The epoch budget (the profile's, or the model's own: `Recipe::for_kind`).
+    pub max_epochs: usize,
     pub cfg: &'a MapperSection,
     pub seed: u64,
     /// Checkpoint folder (created).
@@ -237,22 +240,11 @@ fn skip_from_linear(
     (gain, bias)
 }
 
-/// The budget schedule's lr for `epoch` (1-based): linear decay to zero over the epochs the run
-/// holds — `max_epochs`, or fewer where the time budget at the mean epoch so far ends sooner
-/// (the first epoch, with no mean yet, runs at the full rate).
-pub fn budget_lr(
-    lr: f64,
-    epoch: usize,
-    max_epochs: usize,
-    budget_s: f64,
-    mean_epoch_s: f64,
-) -> f64 {
-    let by_time = if mean_epoch_s > 0.0 {
-        (budget_s / mean_epoch_s).floor().max(1.0) as usize
-    } else {
-        max_epochs
-    };
-    let total = max_epochs.min(by_time).max(1);
+/// The budget schedule's lr for `epoch` (1-based): linear decay to zero over the run's
+/// `epochs` (its epoch budget), never below half the last step. It depends on epochs only, so a
+/// run follows the same trajectory on a busy machine as on a quiet one.
+pub fn budget_lr(lr: f64, epoch: usize, epochs: usize) -> f64 {
+    let total = epochs.max(1);
     lr * (1.0 - (epoch.saturating_sub(1) as f64 / total as f64))
         .max(0.0)
         .max(0.5 / total as f64)
@@ -309,6 +301,8 @@ fn fingerprint(job: &TrainJob) -> Fingerprint {
                 "lr_schedule".into(),
                 serde_json::to_value(job.schedule).unwrap_or_default(),
             );
+            // The budget schedule's decay is laid out over the epoch budget.
+            m.insert("budget_epochs".into(), job.max_epochs.into());
         }
         // Window caps: unset leaves older fingerprints as they were.
         for k in ["epoch_windows", "eval_windows"] {
@@ -439,7 +433,7 @@ impl<'a> Session<'a> {
     /// to 1,201 s of 1,200); a fresh run trains at least one epoch.
     fn stop_before_next(&self) -> Option<StopReason> {
         let cfg = self.job.cfg;
-        if self.state.epochs_done >= cfg.max_epochs {
+        if self.state.epochs_done >= self.job.max_epochs {
             return Some(StopReason::MaxEpochs);
         }
         if self.state.bad_epochs >= cfg.patience {
@@ -474,13 +468,7 @@ impl<'a> Session<'a> {
         let (job, cfg) = (self.job, self.job.cfg);
         let (h, f, k) = (cfg.history, cfg.horizon, job.dense);
         if job.schedule == LrSchedule::Budget {
-            self.state.lr = budget_lr(
-                job.lr,
-                epoch,
-                cfg.max_epochs,
-                cfg.max_minutes * 60.0,
-                self.mean_epoch_s(),
-            );
+            self.state.lr = budget_lr(job.lr, epoch, job.max_epochs);
         }
         let mut rng =
             ChaCha8Rng::seed_from_u64(job.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
@@ -661,11 +649,11 @@ pub fn train(job: TrainJob, progress: Progress) -> Result<(MapperModel, TrainOut
         s.end_epoch(epoch, loss, secs, samples, epoch_start)?;
     };
     // A run that reached max_epochs with its patience spent stopped early.
-    let stopped =
-        if s.state.epochs_done >= job.cfg.max_epochs && s.state.bad_epochs >= job.cfg.patience {
-            StopReason::EarlyStopping
-        } else {
-            stopped
-        };
+    let stopped = if s.state.epochs_done >= job.max_epochs && s.state.bad_epochs >= job.cfg.patience
+    {
+        StopReason::EarlyStopping
+    } else {
+        stopped
+    };
     s.finish(stopped)
 }

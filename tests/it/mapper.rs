@@ -229,6 +229,7 @@ fn train_tiny(
         lr: 1e-3,
         dense: 1,
         schedule: cfg.lr_schedule,
+        max_epochs: cfg.max_epochs,
         cfg,
         seed,
         checkpoint: ck.to_path_buf(),
@@ -288,6 +289,7 @@ fn kill_in_epoch_3(data: &MapperData, cfg: &calm::config::MapperSection, part: &
             lr: 1e-3,
             dense: 1,
             schedule: cfg.lr_schedule,
+            max_epochs: cfg.max_epochs,
             cfg,
             seed: 5,
             checkpoint: part.to_path_buf(),
@@ -354,28 +356,53 @@ fn slow_a_killed_weight_averaged_run_resumes_onto_the_same_trajectory() {
     assert!(err.to_string().contains("other settings"), "{err}");
 }
 
-/// The budget schedule decays linearly to zero over the epochs the budget holds (the time
-/// budget at the mean epoch, or max_epochs if fewer), never below half the last step.
+/// The budget schedule decays linearly to zero over the epoch budget, never below half the
+/// last step, and depends on nothing else (no clock).
 #[test]
-fn budget_schedule_decays_linearly_over_the_epochs_the_budget_holds() {
+fn budget_schedule_decays_linearly_over_the_epoch_budget() {
     use calm::mapper::train::budget_lr;
     assert_eq!(
-        budget_lr(2e-3, 1, 60, 1200.0, 0.0),
+        budget_lr(2e-3, 1, 30),
         2e-3,
         "epoch 1 runs at the full rate"
     );
-    // 1,200 s at 40 s per epoch: 30 epochs.
-    assert!((budget_lr(1.0, 16, 60, 1200.0, 40.0) - 0.5).abs() < 1e-12);
-    assert!((budget_lr(1.0, 30, 60, 1200.0, 40.0) - 1.0 / 30.0).abs() < 1e-12);
+    assert!((budget_lr(1.0, 16, 30) - 0.5).abs() < 1e-12);
+    assert!((budget_lr(1.0, 30, 30) - 1.0 / 30.0).abs() < 1e-12);
     assert!(
-        (budget_lr(1.0, 45, 60, 1200.0, 40.0) - 0.5 / 30.0).abs() < 1e-12,
-        "past the estimate: the floor"
+        (budget_lr(1.0, 45, 30) - 0.5 / 30.0).abs() < 1e-12,
+        "past the budget (a resumed run with a larger one): the floor"
     );
-    // max_epochs binds first.
-    assert!((budget_lr(1.0, 6, 10, 1200.0, 40.0) - 0.5).abs() < 1e-12);
+    assert!((budget_lr(1.0, 6, 10) - 0.5).abs() < 1e-12);
     for e in 1..40 {
-        assert!(budget_lr(1.0, e + 1, 60, 1200.0, 40.0) <= budget_lr(1.0, e, 60, 1200.0, 40.0));
+        assert!(budget_lr(1.0, e + 1, 30) <= budget_lr(1.0, e, 30));
     }
+}
+
+/// A model's own epoch budget overrides `[mapper] max_epochs`, and the quick profile's
+/// budgets are epochs, not wall-clock minutes: the time cap sits far above them.
+#[test]
+fn per_model_epoch_budgets_override_the_profile_and_bind_before_the_time_cap() {
+    use calm::mapper::{LearnedKind, Recipe};
+    let quick = Config::profile("quick").unwrap();
+    let m = &quick.mapper;
+    let e = |k| Recipe::for_kind(k, m).max_epochs;
+    assert_eq!(
+        (
+            e(LearnedKind::Mlp),
+            e(LearnedKind::Gru),
+            e(LearnedKind::Transformer)
+        ),
+        (m.max_epochs, 45, 27)
+    );
+    assert!(m.max_minutes >= 60.0, "the wall clock is a safety cap only");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/quick.toml"))
+        .unwrap()
+        .replace("max_epochs = 27", "max_epochs = 0");
+    let err = Config::from_toml(&text, "quick0.toml").unwrap_err();
+    assert!(
+        err.to_string().contains("mapper.transformer.max_epochs"),
+        "{err}"
+    );
 }
 
 /// Dense supervision (the loss on the last k tokens' forecasts) trains, keeps positions relative
@@ -399,6 +426,7 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
         lr: 1e-3,
         dense,
         schedule: cfg.lr_schedule,
+        max_epochs: cfg.max_epochs,
         cfg: &cfg,
         seed: 2,
         checkpoint: ck.clone(),
@@ -586,6 +614,7 @@ fn slow_train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
         lr: 1e-3,
         dense_positions: 1,
         lr_schedule: None,
+        max_epochs: None,
     };
     let cfg_path = dir.path().join("tiny.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
