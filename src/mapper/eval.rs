@@ -24,6 +24,54 @@ pub struct Metrics {
     pub horizon_mae: f64,
     /// Held-out windows evaluated.
     pub windows: usize,
+    /// First-step MAE by what the arm was doing (`Motion`): where the error lies. Absent in
+    /// metrics written before it existed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub by_motion: Vec<MotionMae>,
+}
+
+/// What the commanded arm does in a window: moving at its end, pausing (still at its end, but
+/// not for the whole history), or holding (still for the whole history, so the window shows
+/// nothing of how the arm came to rest).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Motion {
+    Moving,
+    Pause,
+    Hold,
+}
+
+impl Motion {
+    pub const ALL: [Motion; 3] = [Motion::Moving, Motion::Pause, Motion::Hold];
+
+    /// The window ending at `t` (inputs `x[t + 1 − h ..= t]`).
+    pub fn of(x: &[[f64; super::X_DIM]], t: usize, h: usize) -> Motion {
+        let still = |r: &[f64; super::X_DIM]| r[6..12].iter().all(|v| v.abs() < STILL_SPEED);
+        if !still(&x[t]) {
+            Motion::Moving
+        } else if x[t + 1 - h.min(t + 1)..=t].iter().all(still) {
+            Motion::Hold
+        } else {
+            Motion::Pause
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// A commanded joint speed below this (rad/s) on every joint counts as still.
+pub const STILL_SPEED: f64 = 1e-3;
+
+/// First-step MAE (A) of the windows of one [`Motion`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MotionMae {
+    pub motion: Motion,
+    pub windows: usize,
+    /// Mean over joints (0 where there are no such windows).
+    pub mae: f64,
+    pub mae_per_joint: Vec<f64>,
 }
 
 /// Error sums over windows, pooled across recordings before they become [`Metrics`].
@@ -34,17 +82,24 @@ struct Sums {
     horizon_ae: f64,
     horizon_terms: f64,
     windows: usize,
+    /// Per [`Motion`]: absolute first-step errors per joint, and windows.
+    motion_ae: [[f64; 6]; 3],
+    motion_n: [usize; 3],
 }
 
 impl Sums {
     fn of(model: &MapperModel, data: &MapperData, wins: &[usize]) -> Sums {
         let mut s = Sums::default();
         let all = model.forecast_batch(&data.x, wins);
+        let h = model.windows().0;
         for (&t, fc) in wins.iter().zip(&all) {
+            let m = Motion::of(&data.x, t, h).index();
+            s.motion_n[m] += 1;
             for j in 0..6 {
                 let e = fc[0][j] - data.y[t][j];
                 s.ae[j] += e.abs();
                 s.se[j] += e * e;
+                s.motion_ae[m][j] += e.abs();
             }
             for (k, p) in fc.iter().enumerate() {
                 for j in 0..6 {
@@ -65,6 +120,12 @@ impl Sums {
         self.horizon_ae += o.horizon_ae;
         self.horizon_terms += o.horizon_terms;
         self.windows += o.windows;
+        for m in 0..3 {
+            for j in 0..6 {
+                self.motion_ae[m][j] += o.motion_ae[m][j];
+            }
+            self.motion_n[m] += o.motion_n[m];
+        }
     }
 
     fn metrics(&self) -> Metrics {
@@ -78,6 +139,20 @@ impl Sums {
             rmse_per_joint: rmse_j,
             horizon_mae: self.horizon_ae / self.horizon_terms.max(1.0),
             windows: self.windows,
+            by_motion: Motion::ALL
+                .iter()
+                .map(|&motion| {
+                    let i = motion.index();
+                    let n = self.motion_n[i].max(1) as f64;
+                    let per: Vec<f64> = self.motion_ae[i].iter().map(|v| v / n).collect();
+                    MotionMae {
+                        motion,
+                        windows: self.motion_n[i],
+                        mae: per.iter().sum::<f64>() / 6.0,
+                        mae_per_joint: per,
+                    }
+                })
+                .collect(),
         }
     }
 }
@@ -177,6 +252,19 @@ impl EvalReport {
                 })
                 .collect(),
         );
+        for motion in Motion::ALL {
+            let cell = |m: &Metrics| {
+                m.by_motion
+                    .iter()
+                    .find(|b| b.motion == motion)
+                    .map(|b| format!("{:.4} ({})", b.mae, b.windows))
+                    .unwrap_or_else(|| "-".into())
+            };
+            out += &row(
+                &format!("all, {motion:?} (windows)").to_lowercase(),
+                self.pooled.iter().map(|(_, m)| cell(m)).collect(),
+            );
+        }
         out
     }
 }
@@ -363,4 +451,35 @@ pub fn plot_learning_curve(path: &Path, o: &TrainOutcome) -> Result<(), crate::r
         ),
     ];
     crate::report::line_panels_x(path, "Mapper training", "epoch", &t, &panels, "loss / lr")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A window is a hold only when its whole history is still, a pause when only its end is,
+    /// and any joint's commanded speed above the threshold makes it moving.
+    #[test]
+    fn motion_of_a_window_reads_the_commanded_speeds_of_its_history() {
+        let h = 5;
+        let mut x = vec![[0.0; super::super::X_DIM]; 12];
+        // Moving until sample 6, then still.
+        for r in x.iter_mut().take(7) {
+            r[6 + 3] = 0.2;
+        }
+        assert_eq!(Motion::of(&x, 6, h), Motion::Moving);
+        assert_eq!(Motion::of(&x, 7, h), Motion::Pause);
+        assert_eq!(Motion::of(&x, 10, h), Motion::Pause, "x[6] is in view");
+        assert_eq!(Motion::of(&x, 11, h), Motion::Hold, "x[7..=11] all still");
+        x[6][6 + 3] = 0.5 * STILL_SPEED;
+        assert_eq!(Motion::of(&x, 10, h), Motion::Hold, "below the threshold");
+        // Position and torque channels do not count, only commanded speeds.
+        x[11][0] = 1.0;
+        x[11][24] = 30.0;
+        assert_eq!(Motion::of(&x, 11, h), Motion::Hold);
+        x[11][6] = -2.0 * STILL_SPEED;
+        assert_eq!(Motion::of(&x, 11, h), Motion::Moving);
+        // A window longer than the data so far looks at what there is.
+        assert_eq!(Motion::of(&x, 1, h), Motion::Moving);
+    }
 }
