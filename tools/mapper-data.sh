@@ -3,17 +3,31 @@
 # task seeds 21-23, 10 minutes each, plus runs/paired-default.mcap, seed 7, if present) under
 # runs/mapper-data/ and the test set (random seeds 9001-9003, task seed 9101) under
 # runs/mapper-test/, all on the ur7e-default twin. Recordings that exist are kept.
-# Usage: bash tools/mapper-data.sh [CALM_BINARY]   (about 1 minute on 2 cores)
+# Usage: bash tools/mapper-data.sh [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 calm=${1:-target/release/calm}
 fx=configs/effects/ur7e-default.toml
 mkdir -p runs/mapper-data runs/mapper-test
+# The task recordings replay routed episodes of teachers pinned by commit (the teachers of
+# 9fb726a, both boxes), so that retraining models/teacher-* does not move the test set.
+pin=9fb726a
+teachers=runs/mapper-teachers-$pin
+if [ ! -f "$teachers/models/teacher-lift/policy.bpk" ]; then
+  if ! git cat-file -e "$pin^{commit}" 2>/dev/null; then
+    echo "mapper-data: commit $pin (the pinned task teachers) is not in this clone; fetch the full history (git fetch --unshallow)" >&2
+    exit 1
+  fi
+  mkdir -p "$teachers"
+  git archive "$pin" models/teacher-reposition models/teacher-grasp models/teacher-lift | tar -x -C "$teachers"
+fi
 record() { # dir excitation seed
   local out="runs/$1/$2-$3.mcap"
   [ -f "$out" ] && return 0
+  local extra=()
+  [ "$2" = task ] && extra=(--teachers "$teachers/models/teacher-reposition" "$teachers/models/teacher-grasp" "$teachers/models/teacher-lift")
   "$calm" collect-current --effects "$fx" --minutes 10 --seed "$3" --excitation "$2" \
-    --out "$out" --json > "runs/$1/$2-$3.json"
+    "${extra[@]}" --out "$out" --json > "runs/$1/$2-$3.json"
 }
 for s in 11 12 13 14 15 16; do record mapper-data random "$s"; done
 for s in 21 22 23; do record mapper-data task "$s"; done
