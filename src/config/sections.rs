@@ -719,7 +719,7 @@ pub struct TaskSection {
     /// region turned by the φ of the box's bearing, clamped to the range). Absent: φ = 0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub region_pan: Option<[f64; 2]>,
-    /// Reposition success: |ε_x|, |ε_y| (m), yaw error mod 90° (rad), box speed (m/s), for settle_steps.
+    /// Reposition success: |ε_x|, |ε_y| (m), yaw error mod 180° (rad), box speed (m/s), for settle_steps.
     pub region_tol_xy: [f64; 2],
     pub yaw_tol: f64,
     pub settle_speed: f64,

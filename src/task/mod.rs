@@ -24,4 +24,4 @@ pub use obs::{
     PRIVILEGED_BASE,
 };
 pub use scripted::scripted_action;
-pub use state::{wrap_quarter, TaskGeometry, TaskState, FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};
+pub use state::{wrap_half, TaskGeometry, TaskState, FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};

@@ -93,7 +93,7 @@ impl TaskGeometry {
         })
     }
 
-    /// The planar target error and the yaw error (mod 90°) of a box centred at `xy` in T with
+    /// The planar target error and the yaw error (mod 180°) of a box centred at `xy` in T with
     /// yaw `yaw`, against the grasp region centred at `centre` in T turned about the robot base
     /// by `pan` (rad), measured in the turned region's axes.
     pub fn region_errors(
@@ -109,7 +109,7 @@ impl TaskGeometry {
         let (s, c) = pan.sin_cos();
         // The box centre turned back by the pan about the base, relative to the unturned centre.
         let back = [c * rb[0] + s * rb[1], -s * rb[0] + c * rb[1]];
-        ([back[0] - rc[0], back[1] - rc[1]], wrap_quarter(yaw - pan))
+        ([back[0] - rc[0], back[1] - rc[1]], wrap_half(yaw - pan))
     }
 }
 
@@ -141,7 +141,8 @@ pub struct TaskState {
     /// axes of the region the arm squeezes in at its present shoulder pan (`task.region_pan`;
     /// without it the one region, T's axes).
     pub eps_xy: [f64; 2],
-    /// Box yaw error modulo 90°, in (−π/4, π/4], against the same region.
+    /// Box yaw error modulo 180°, in [−π/2, π/2], against the same region (the observation
+    /// carries it as sin/cos 4ε, the paper's encoding, which cannot tell ε from ε ± 90°).
     pub yaw_err: f64,
     /// Planar distance (m) of the box centre from the nearest grasp region (the one at the
     /// box's own bearing, within `task.region_pan`): how far the box is from being graspable
@@ -151,10 +152,12 @@ pub struct TaskState {
     pub tilt: f64,
 }
 
-/// Wrap an angle to (−π/4, π/4] (a box is symmetric under quarter turns).
-pub fn wrap_quarter(a: f64) -> f64 {
-    let q = std::f64::consts::FRAC_PI_2;
-    a - q * (a / q).round()
+/// Wrap an angle to [−π/2, π/2]: a box standing on the table is symmetric under a half turn
+/// about the vertical, not under a quarter turn (its two footprint sides differ: 31 × 26 cm and
+/// 18.5 × 15.5 cm for the paper's boxes), so a box turned by 60° is 60° from its grasp, not −30°.
+pub fn wrap_half(a: f64) -> f64 {
+    let h = std::f64::consts::PI;
+    a - h * (a / h).round()
 }
 
 impl TaskState {
@@ -223,5 +226,30 @@ impl TaskState {
     }
     pub fn total_force(&self) -> f64 {
         self.f_wrist3.norm() + self.f_upper.norm() + self.f_other.norm()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::wrap_half;
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    /// A box turned by more than 45° is that far from its grasp (a quarter turn would present
+    /// its other side); a half turn is the same box.
+    #[test]
+    fn yaw_wraps_by_half_turns_not_quarter_turns() {
+        assert!((wrap_half(1.05) - 1.05).abs() < 1e-12, "60° stays 60°");
+        assert!((wrap_half(-1.05) + 1.05).abs() < 1e-12);
+        assert!(
+            (wrap_half(PI + 0.1) - 0.1).abs() < 1e-12,
+            "a half turn is the same box"
+        );
+        assert!((wrap_half(-PI - 0.1) + 0.1).abs() < 1e-12);
+        assert!((wrap_half(3.0 * PI + 0.2) - 0.2).abs() < 1e-9);
+        for a in [-7.0, -3.0, -FRAC_PI_2, 0.0, 0.3, FRAC_PI_2, 2.0, 9.0] {
+            let w = wrap_half(a);
+            assert!(w.abs() <= FRAC_PI_2 + 1e-12, "{a} → {w}");
+            assert!(((a - w) / PI - ((a - w) / PI).round()).abs() < 1e-9);
+        }
     }
 }
