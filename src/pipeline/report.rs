@@ -52,17 +52,47 @@ pub fn write_pipeline_report(
     }
     // Current alignment (Fig. 5).
     if let Some(m) = find(outputs, "eval-mapper") {
-        md += "\n## Current alignment (held-out 20 % of the paired recording)\n\n| model | MAE (A) | RMSE (A) | × linear |\n|---|---|---|---|\n";
+        md += "\n## Current alignment (held-out 20 % of the paired recording)\n\n| model | MAE (A) | RMSE (A) | × linear | in holds (A, windows) | epochs (best) | ended by |\n|---|---|---|---|---|---|---|\n";
         let lin = m["models"]["linear"]["mae"].as_f64().unwrap_or(f64::NAN);
+        let mut clock_stopped = vec![];
         for k in ["linear", "mlp", "gru", "transformer"] {
             let v = &m["models"][k];
-            if let Some(mae) = v["mae"].as_f64() {
-                md += &format!(
-                    "| {k} | {mae:.4} | {:.4} | {:.3} |\n",
-                    v["rmse"].as_f64().unwrap_or(f64::NAN),
-                    mae / lin
-                );
-            }
+            let Some(mae) = v["mae"].as_f64() else {
+                continue;
+            };
+            let hold = v["by_motion"]
+                .as_array()
+                .and_then(|b| b.iter().find(|x| x["motion"] == "hold"))
+                .map(|h| {
+                    format!(
+                        "{:.4} ({})",
+                        h["mae"].as_f64().unwrap_or(f64::NAN),
+                        h["windows"]
+                    )
+                })
+                .unwrap_or_else(|| "–".into());
+            let t = find(outputs, &format!("train-mapper-{k}")).map(|o| &o["training"]);
+            let (epochs, ended) = match t {
+                Some(t) if t.is_object() => {
+                    let ended = t["stopped"].as_str().unwrap_or("–").to_string();
+                    if ended == "time_budget" {
+                        clock_stopped.push(k);
+                    }
+                    (format!("{} ({})", t["epochs"], t["best_epoch"]), ended)
+                }
+                _ => ("–".into(), "–".into()),
+            };
+            md += &format!(
+                "| {k} | {mae:.4} | {:.4} | {:.3} | {hold} | {epochs} | {ended} |\n",
+                v["rmse"].as_f64().unwrap_or(f64::NAN),
+                mae / lin
+            );
+        }
+        if !clock_stopped.is_empty() {
+            md += &format!(
+                "\n**{}: stopped by the wall-clock safety cap (`mapper.max_minutes`), not by its epoch budget or early stopping; this result depends on the machine's speed and load and will not reproduce elsewhere.**\n",
+                clock_stopped.join(", ")
+            );
         }
         md += "\n![fig5a](mapper/fig5a.png)\n\n![fig5b](mapper/fig5b.png)\n";
     }
@@ -173,4 +203,49 @@ pub fn write_pipeline_report(
         source,
     })?;
     Ok(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn mapper_outputs(transformer_stopped: &str) -> Vec<(String, Value)> {
+        let m = |mae: f64, hold: f64| {
+            json!({"mae": mae, "rmse": 2.0 * mae,
+                   "by_motion": [{"motion": "moving", "mae": mae, "windows": 900},
+                                 {"motion": "hold", "mae": hold, "windows": 40}]})
+        };
+        vec![
+            (
+                "eval-mapper".into(),
+                json!({"models": {"linear": m(0.28, 0.25), "transformer": m(0.03, 0.27)}}),
+            ),
+            (
+                "train-mapper-transformer".into(),
+                json!({"training": {"epochs": 27, "best_epoch": 25, "stopped": transformer_stopped}}),
+            ),
+        ]
+    }
+
+    /// The alignment table names how each learned mapper's training ended and its error in
+    /// holds, and a run the wall clock stopped is called out as not reproducible.
+    #[test]
+    fn the_report_says_how_each_mapper_run_ended_and_flags_a_clock_stop() {
+        let dir = tempfile::tempdir().unwrap();
+        let md = write_pipeline_report(dir.path(), &mapper_outputs("max_epochs"), &[]).unwrap();
+        let text = std::fs::read_to_string(md).unwrap();
+        assert!(text.contains("| transformer | 0.0300 |"), "{text}");
+        assert!(
+            text.contains("| 0.2700 (40) | 27 (25) | max_epochs |"),
+            "{text}"
+        );
+        assert!(!text.contains("wall-clock safety cap"), "{text}");
+        let md = write_pipeline_report(dir.path(), &mapper_outputs("time_budget"), &[]).unwrap();
+        let text = std::fs::read_to_string(md).unwrap();
+        assert!(
+            text.contains("transformer: stopped by the wall-clock safety cap"),
+            "{text}"
+        );
+    }
 }
