@@ -63,12 +63,45 @@ fn log_path(out: &Path, name: &str) -> PathBuf {
     out.join("logs").join(format!("{name}.json"))
 }
 
-/// The summary of a step that completed, if it did and its artefact is there.
-fn completed(out: &Path, step: &Step) -> Option<Value> {
-    let text = std::fs::read_to_string(log_path(out, &step.name)).ok()?;
-    let v: Value = serde_json::from_str(&text).ok()?;
-    let artefact_ok = step.artefact.as_ref().is_none_or(|a| a.exists());
-    artefact_ok.then_some(v)
+/// The command a completed step ran, beside its summary.
+fn command_path(out: &Path, name: &str) -> PathBuf {
+    out.join("logs").join(format!("{name}.command"))
+}
+
+/// The command line a step runs (as recorded and reported).
+fn command_line(step: &Step) -> String {
+    format!("calm {} --json", step.args.join(" "))
+}
+
+/// The summary of a step that completed, if it did and its artefact is there. A step that
+/// completed with another command (the plan changed between runs: another version of calm, or
+/// other options on the same OUT) is an error, not a skip: its outputs are not this plan's.
+/// Summaries written before commands were recorded are taken as they are.
+fn completed(out: &Path, step: &Step) -> Result<Option<Value>, PipelineError> {
+    let Ok(text) = std::fs::read_to_string(log_path(out, &step.name)) else {
+        return Ok(None);
+    };
+    let Ok(v) = serde_json::from_str::<Value>(&text) else {
+        return Ok(None);
+    };
+    if !step.artefact.as_ref().is_none_or(|a| a.exists()) {
+        return Ok(None);
+    }
+    if let Ok(was) = std::fs::read_to_string(command_path(out, &step.name)) {
+        let now = command_line(step);
+        if was.trim() != now {
+            return Err(PipelineError::Invalid(format!(
+                "step {} in {} was completed with another command:\n  then: {}\n  now:  {}\n\
+                 its outputs belong to another plan; use a new --out (or remove {} to run it again)",
+                step.name,
+                out.display(),
+                was.trim(),
+                now,
+                log_path(out, &step.name).display()
+            )));
+        }
+    }
+    Ok(Some(v))
 }
 
 fn io(path: &Path, source: std::io::Error) -> PipelineError {
@@ -118,6 +151,9 @@ fn run_step(job: &PipelineJob, step: &Step, lock: &Lock) -> Result<Value, Pipeli
             )));
         }
     }
+    // The command first: the summary is what marks the step complete.
+    let c = command_path(out, &step.name);
+    crate::report::write_atomic(&c, &command_line(step)).map_err(|e| io(&c, e))?;
     let p = log_path(out, &step.name);
     let text = serde_json::to_string_pretty(&v).unwrap_or_default();
     crate::report::write_atomic(&p, &text).map_err(|e| io(&p, e))?;
@@ -194,13 +230,13 @@ pub fn run_pipeline(
                 .steps(outputs)
                 .iter()
                 .skip(from)
-                .filter(|s| completed(out, s).is_none())
+                .filter(|s| !matches!(completed(out, s), Ok(Some(_))))
                 .map(|s| s.estimate_s)
                 .sum()
         };
-        let command = format!("calm {} --json", step.args.join(" "));
+        let command = command_line(&step);
         let t0 = Instant::now();
-        let (v, status) = match completed(out, &step) {
+        let (v, status) = match completed(out, &step)? {
             Some(v) => (v, "skipped"),
             None => {
                 progress(Progress::Start {

@@ -81,60 +81,8 @@ impl Plan<'_> {
             a.extend(pa.iter().cloned());
             a
         };
-        let data = o.join("paired.mcap");
-        let mut st = vec![Step {
-            name: s("collect-current"),
-            args: vec![
-                s("collect-current"),
-                s("--hardware"),
-                s("twin"),
-                s("--effects"),
-                p(self.effects),
-                s("--minutes"),
-                s("10"),
-                s("--seed"),
-                s("7"),
-                s("--out"),
-                p(&data),
-            ],
-            artefact: Some(data.clone()),
-            estimate_s: 60.0,
-        }];
-        let kinds = [
-            ("linear", 5.0),
-            ("mlp", 170.0),
-            ("gru", 1200.0),
-            ("transformer", 1200.0),
-        ];
-        for (k, est) in kinds {
-            let dir = o.join("mapper").join(k);
-            st.push(Step {
-                name: format!("train-mapper-{k}"),
-                args: with(vec![
-                    s("train-mapper"),
-                    s("--data"),
-                    p(&data),
-                    s("--model"),
-                    s(k),
-                    s("--seed"),
-                    self.seed.to_string(),
-                    s("--resume"),
-                    s("--out"),
-                    p(&dir),
-                ]),
-                artefact: Some(dir.join("metrics.json")),
-                estimate_s: est,
-            });
-        }
-        let mut em = vec![s("eval-mapper"), s("--data"), p(&data), s("--models")];
-        em.extend(kinds.iter().map(|(k, _)| p(&o.join("mapper").join(k))));
-        em.extend([s("--plot"), p(&o.join("report").join("mapper"))]);
-        st.push(Step {
-            name: s("eval-mapper"),
-            args: em,
-            artefact: None,
-            estimate_s: 60.0,
-        });
+        let mut st = vec![];
+        // The teachers first: the task-excitation recordings replay their routed episodes.
         let [tr, tg, tl] = self.teacher_dirs();
         if self.teachers == TeacherSource::Train {
             let hand = |stage: &str| p(&o.join("teachers").join(format!("handoff-{stage}.json")));
@@ -187,6 +135,92 @@ impl Plan<'_> {
                 });
             }
         }
+        // The mapper's recordings (docs/MAPPER.md's training set): the random-waypoint seed 7
+        // (`paired.mcap`, also the gap diagnosis's data), random seeds 11–16 and task seeds
+        // 21–23 with the pipeline's teachers, 10 minutes each. Ten recordings, not one: at the
+        // same epoch budget, one 10-minute recording with long holds trained an MLP to 0.0588 A
+        // on the test recording 9001 and 0.167 A on the task one; the hundred minutes to
+        // 0.0545 and 0.0757 (docs/MAPPER.md).
+        let data = o.join("paired.mcap");
+        let extra = o.join("mapper-data");
+        let mut recordings = vec![("collect-current".to_string(), "random", 7u64, data.clone())];
+        for seed in 11..=16 {
+            let f = extra.join(format!("random-{seed}.mcap"));
+            recordings.push((format!("collect-current-random-{seed}"), "random", seed, f));
+        }
+        for seed in 21..=23 {
+            let f = extra.join(format!("task-{seed}.mcap"));
+            recordings.push((format!("collect-current-task-{seed}"), "task", seed, f));
+        }
+        for (name, excitation, seed, file) in &recordings {
+            let mut a = vec![
+                s("collect-current"),
+                s("--hardware"),
+                s("twin"),
+                s("--effects"),
+                p(self.effects),
+                s("--minutes"),
+                s("10"),
+                s("--seed"),
+                seed.to_string(),
+                s("--excitation"),
+                s(excitation),
+                s("--out"),
+                p(file),
+            ];
+            if *excitation == "task" {
+                a.extend([s("--teachers"), tr.clone(), tg.clone(), tl.clone()]);
+            }
+            st.push(Step {
+                name: name.clone(),
+                args: with(a),
+                artefact: Some(file.clone()),
+                estimate_s: if *excitation == "task" { 60.0 } else { 10.0 },
+            });
+        }
+        let all: Vec<String> = recordings.iter().map(|r| p(&r.3)).collect();
+        let kinds = [
+            ("linear", 10.0),
+            ("mlp", 600.0),
+            ("gru", 1300.0),
+            ("transformer", 1300.0),
+        ];
+        for (k, est) in kinds {
+            let dir = o.join("mapper").join(k);
+            let mut a = vec![s("train-mapper"), s("--data")];
+            a.extend(all.iter().cloned());
+            a.extend([
+                s("--model"),
+                s(k),
+                s("--seed"),
+                self.seed.to_string(),
+                s("--resume"),
+                s("--out"),
+                p(&dir),
+            ]);
+            st.push(Step {
+                name: format!("train-mapper-{k}"),
+                args: with(a),
+                artefact: Some(dir.join("metrics.json")),
+                estimate_s: est,
+            });
+        }
+        let mut em = vec![s("eval-mapper"), s("--data")];
+        em.extend(all.iter().cloned());
+        em.push(s("--models"));
+        em.extend(kinds.iter().map(|(k, _)| p(&o.join("mapper").join(k))));
+        em.extend([
+            s("--stride"),
+            s("4"),
+            s("--plot"),
+            p(&o.join("report").join("mapper")),
+        ]);
+        st.push(Step {
+            name: s("eval-mapper"),
+            args: em,
+            artefact: None,
+            estimate_s: 300.0,
+        });
         let teachers = [s("--teachers"), tr.clone(), tg.clone(), tl.clone()];
         let mut route = vec![s("route"), s("--episodes"), s("1000"), s("--seed"), s("0")];
         route.extend(teachers.iter().cloned());

@@ -77,6 +77,15 @@ fn a_failed_step_stops_the_pipeline_and_a_rerun_continues_there() {
         subs,
         [
             "collect-current",
+            "collect-current",
+            "collect-current",
+            "collect-current",
+            "collect-current",
+            "collect-current",
+            "collect-current",
+            "collect-current",
+            "collect-current",
+            "collect-current",
             "train-mapper",
             "train-mapper",
             "train-mapper",
@@ -87,6 +96,25 @@ fn a_failed_step_stops_the_pipeline_and_a_rerun_continues_there() {
         ]
     );
     assert!(!out.join("logs/collect-demos.json").exists());
+    // The mappers train on ten recordings: random seeds 7 and 11–16, task seeds 21–23 (the
+    // task ones replaying the pipeline's teachers).
+    let tasks: Vec<&String> = first
+        .iter()
+        .filter(|c| c.starts_with("collect-current") && c.contains("--excitation task"))
+        .collect();
+    assert_eq!(tasks.len(), 3, "{first:?}");
+    assert!(tasks
+        .iter()
+        .all(|c| c.contains("--teachers models/teacher-reposition")));
+    let tm = first
+        .iter()
+        .find(|c| c.starts_with("train-mapper"))
+        .unwrap();
+    assert_eq!(tm.matches(".mcap").count(), 10, "{tm}");
+    assert!(
+        tm.contains("mapper-data/task-23.mcap") && tm.contains("paired.mcap"),
+        "{tm}"
+    );
     // The demonstrations use the pipeline's own Transformer mapper and the shipped teachers.
     let cd = first.last().unwrap();
     assert!(cd.contains(&format!(
@@ -102,7 +130,7 @@ fn a_failed_step_stops_the_pipeline_and_a_rerun_continues_there() {
     assert!(second[0].starts_with("collect-demos"), "{second:?}");
     assert!(second.iter().all(|c| !c.starts_with("train-mapper")));
     let skipped = s.steps.iter().filter(|r| r.status == "skipped").count();
-    assert_eq!(skipped, 7, "{:?}", s.steps);
+    assert_eq!(skipped, 16, "{:?}", s.steps);
     // Later steps take the student DAgger selected.
     let best = out.join("dagger/student-3").display().to_string();
     let evals: Vec<&String> = second.iter().filter(|c| c.contains(&best)).collect();
@@ -118,4 +146,21 @@ fn a_failed_step_stops_the_pipeline_and_a_rerun_continues_there() {
     let s = run_pipeline(&job, |_| {}).unwrap();
     assert_eq!(calls(&out).len(), before);
     assert!(s.steps.iter().all(|r| r.status == "skipped"));
+    // The same OUT under another plan (here another seed) is refused at the first step whose
+    // command changed, naming both commands, instead of reusing outputs of the other plan.
+    let other = PipelineJob {
+        plan: Plan {
+            seed: 1,
+            ..job.plan
+        },
+        exe: job.exe.clone(),
+    };
+    let e = run_pipeline(&other, |_| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("step train-mapper-linear")
+            && e.contains("another command")
+            && e.contains("--seed 1"),
+        "{e}"
+    );
+    assert_eq!(calls(&out).len(), before, "nothing ran");
 }
