@@ -18,7 +18,7 @@ mod test_set;
 pub mod train;
 
 pub use dataset::{DataError, MapperData, Normalization, Part, TRAIN_FRACTION, X_DIM};
-pub use eval::{Metrics, Motion, MotionMae, STILL_SPEED};
+pub use eval::{Metrics, Motion, MotionMae};
 pub use fit::{fit, FitError, FitJob, FolderMetrics, Provenance};
 pub use folder::{load_model, save_model, MapperModel, ModelFolderError, ModelSpec};
 pub use frozen::FrozenNet;
