@@ -8,8 +8,10 @@ use super::error::{CalmError, Result};
 use super::output::emit;
 use crate::pipeline::{run_pipeline, PipelineJob, Plan, Progress, TeacherSource};
 
-/// The DAgger schedule of the shipped student (15 rounds).
-pub const SHIPPED_BETAS: &str = "0.5,0.3,0.1,0.1,0.05,0,0,0,0,0,0,0,0,0,0";
+/// The pipeline's DAgger schedule: the first six rounds of the shipped student's 15-round
+/// schedule (`models/student-quick` is its round 5, the best of rounds 1–9). Six rounds keep
+/// the quick pipeline inside one sitting on 2 cores; `--beta` gives the whole schedule.
+pub const PIPELINE_BETAS: &str = "0.5,0.3,0.1,0.1,0.05,0";
 
 #[derive(Debug, Args)]
 pub struct PipelineArgs {
@@ -26,8 +28,8 @@ pub struct PipelineArgs {
     /// Effects file of the hardware twin [default: configs/effects/ur7e-default.toml].
     #[arg(long)]
     pub effects: Option<PathBuf>,
-    /// β per DAgger round.
-    #[arg(long, default_value = SHIPPED_BETAS)]
+    /// β per DAgger round (the number of rounds is the number of values).
+    #[arg(long, default_value = PIPELINE_BETAS)]
     pub beta: String,
     /// Mixed-control episodes and training epochs per DAgger round.
     #[arg(long, default_value_t = 200)]
