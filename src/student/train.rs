@@ -179,6 +179,8 @@ pub struct StudentOutcome {
     pub train_samples: usize,
     pub heldout_samples: usize,
     pub stage_weights: [f32; 3],
+    /// λ_z, the stage cross-entropy's weight in the loss (0 without a stage head).
+    pub stage_loss_weight: f64,
     pub resumed: bool,
     pub curve: Vec<EpochRecord>,
 }
@@ -379,6 +381,7 @@ pub fn train_student(
             train_samples: train.len(),
             heldout_samples: held.len(),
             stage_weights: w_stage,
+            stage_loss_weight: stage_weight,
             resumed,
             curve: state.curve,
         },

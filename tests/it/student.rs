@@ -79,6 +79,9 @@ fn slow_a_killed_student_training_resumes_onto_the_same_trajectory() {
     let (_, full) = train_student(job("full", false), |_, _, _, _| {}).unwrap();
     assert_eq!(full.epochs, 3);
     assert!(full.curve.iter().all(|c| c.heldout_loss.is_finite()));
+    // The run reports the stage loss weight it trained with (λ_z; 0 without a stage head).
+    assert!(cfg.stage_loss_weight > 0.0);
+    assert!((full.stage_loss_weight - cfg.stage_loss_weight).abs() < 1e-12);
     // Killed in epoch 3, after two epochs' checkpoints.
     let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         train_student(job("part", false), |epoch, _, _, _| {
