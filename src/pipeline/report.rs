@@ -52,7 +52,14 @@ pub fn write_pipeline_report(
     }
     // Current alignment (Fig. 5).
     if let Some(m) = find(outputs, "eval-mapper") {
-        md += "\n## Current alignment (held-out 20 % of the paired recording)\n\n| model | MAE (A) | RMSE (A) | × linear | in holds (A, windows) | epochs (best) | ended by |\n|---|---|---|---|---|---|---|\n";
+        let recs = m["recordings"].as_array().map_or(&[][..], |v| v.as_slice());
+        md += &format!(
+            "\n## Current alignment (held-out 20 % of {}, pooled)\n\n| model | MAE (A) | RMSE (A) | × linear | in holds (A, windows) | epochs (best) | ended by |\n|---|---|---|---|---|---|---|\n",
+            match recs.len() {
+                0 | 1 => "the paired recording".to_string(),
+                n => format!("each of the {n} paired recordings"),
+            }
+        );
         let lin = m["models"]["linear"]["mae"].as_f64().unwrap_or(f64::NAN);
         let mut clock_stopped = vec![];
         for k in ["linear", "mlp", "gru", "transformer"] {
@@ -93,6 +100,26 @@ pub fn write_pipeline_report(
                 "\n**{}: stopped by the wall-clock safety cap (`mapper.max_minutes`), not by its epoch budget or early stopping; this result depends on the machine's speed and load and will not reproduce elsewhere.**\n",
                 clock_stopped.join(", ")
             );
+        }
+        if recs.len() > 1 {
+            md += "\nPer recording (MAE in A, × linear):\n\n| recording | linear | MLP | GRU | Transformer |\n|---|---|---|---|---|\n";
+            for r in recs {
+                let name = r["data"].as_str().unwrap_or("–");
+                let name = Path::new(name)
+                    .file_name()
+                    .map_or(name.into(), |f| f.to_string_lossy());
+                let lin = r["models"]["linear"]["mae"].as_f64().unwrap_or(f64::NAN);
+                let cell = |k: &str| match r["models"][k]["mae"].as_f64() {
+                    Some(v) => format!("{v:.4} ({:.3})", v / lin),
+                    None => "–".into(),
+                };
+                md += &format!(
+                    "| {name} | {lin:.4} | {} | {} | {} |\n",
+                    cell("mlp"),
+                    cell("gru"),
+                    cell("transformer")
+                );
+            }
         }
         md += "\n![fig5a](mapper/fig5a.png)\n\n![fig5b](mapper/fig5b.png)\n";
     }
@@ -219,7 +246,12 @@ mod tests {
         vec![
             (
                 "eval-mapper".into(),
-                json!({"models": {"linear": m(0.28, 0.25), "transformer": m(0.03, 0.27)}}),
+                json!({"models": {"linear": m(0.28, 0.25), "transformer": m(0.03, 0.27)},
+                       "recordings": [
+                           {"data": "runs/x/paired.mcap",
+                            "models": {"linear": {"mae": 0.25}, "transformer": {"mae": 0.025}}},
+                           {"data": "runs/x/mapper-data/task-21.mcap",
+                            "models": {"linear": {"mae": 0.31}, "transformer": {"mae": 0.062}}}]}),
             ),
             (
                 "train-mapper-transformer".into(),
@@ -241,6 +273,15 @@ mod tests {
             "{text}"
         );
         assert!(!text.contains("wall-clock safety cap"), "{text}");
+        // Several recordings: the heading says so and each recording has its row.
+        assert!(
+            text.contains("held-out 20 % of each of the 2 paired recordings"),
+            "{text}"
+        );
+        assert!(
+            text.contains("| task-21.mcap | 0.3100 | – | – | 0.0620 (0.200) |"),
+            "{text}"
+        );
         let md = write_pipeline_report(dir.path(), &mapper_outputs("time_budget"), &[]).unwrap();
         let text = std::fs::read_to_string(md).unwrap();
         assert!(
