@@ -43,11 +43,16 @@ pub fn write_pipeline_report(
         source,
     })?;
     let mut md = String::from("# calm pipeline report\n\n");
-    md += &format!("Output folder `{}`. Steps:\n\n| step | status | wall (s) | expected (s) | command |\n|---|---|---|---|---|\n", out.display());
+    md += &format!("Output folder `{}`. Steps (ran: the wall time of the run that completed the step):\n\n| step | status | wall (s) | ran (s) | expected (s) | command |\n|---|---|---|---|---|---|\n", out.display());
     for r in records {
         md += &format!(
-            "| {} | {} | {:.0} | {:.0} | `{}` |\n",
-            r.name, r.status, r.seconds, r.estimate_s, r.command
+            "| {} | {} | {:.0} | {} | {:.0} | `{}` |\n",
+            r.name,
+            r.status,
+            r.seconds,
+            r.ran_s.map_or("–".into(), |s| format!("{s:.0}")),
+            r.estimate_s,
+            r.command
         );
     }
     // Current alignment (Fig. 5).
@@ -78,7 +83,14 @@ pub fn write_pipeline_report(
                     )
                 })
                 .unwrap_or_else(|| "–".into());
-            let t = find(outputs, &format!("train-mapper-{k}")).map(|o| &o["training"]);
+            // `train-mapper --json` nests the training record in its held-out evaluation.
+            let t = find(outputs, &format!("train-mapper-{k}")).map(|o| {
+                if o["training"].is_object() {
+                    &o["training"]
+                } else {
+                    &o["heldout"]["training"]
+                }
+            });
             let (epochs, ended) = match t {
                 Some(t) if t.is_object() => {
                     let ended = t["stopped"].as_str().unwrap_or("–").to_string();
@@ -255,7 +267,7 @@ mod tests {
             ),
             (
                 "train-mapper-transformer".into(),
-                json!({"training": {"epochs": 27, "best_epoch": 25, "stopped": transformer_stopped}}),
+                json!({"heldout": {"training": {"epochs": 27, "best_epoch": 25, "stopped": transformer_stopped}}}),
             ),
         ]
     }

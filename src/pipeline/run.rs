@@ -22,6 +22,9 @@ pub struct StepRecord {
     /// `done` (ran now), `skipped` (complete from an earlier run).
     pub status: String,
     pub seconds: f64,
+    /// The wall time of the run that completed the step (`logs/STEP.seconds`; the same as
+    /// `seconds` when it ran now, absent for steps completed before the times were kept).
+    pub ran_s: Option<f64>,
     pub estimate_s: f64,
     pub command: String,
 }
@@ -66,6 +69,11 @@ fn log_path(out: &Path, name: &str) -> PathBuf {
 /// The command a completed step ran, beside its summary.
 fn command_path(out: &Path, name: &str) -> PathBuf {
     out.join("logs").join(format!("{name}.command"))
+}
+
+/// The wall time of the run that completed a step, beside its summary.
+fn seconds_path(out: &Path, name: &str) -> PathBuf {
+    out.join("logs").join(format!("{name}.seconds"))
 }
 
 /// The command line a step runs (as recorded and reported).
@@ -113,6 +121,7 @@ fn io(path: &Path, source: std::io::Error) -> PipelineError {
 
 /// Run one step: `exe args --json`, stdout to its summary, stderr to `logs/STEP.err`.
 fn run_step(job: &PipelineJob, step: &Step, lock: &Lock) -> Result<Value, PipelineError> {
+    let t0 = Instant::now();
     let out = job.plan.out;
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).map_err(|e| io(&logs, e))?;
@@ -154,6 +163,9 @@ fn run_step(job: &PipelineJob, step: &Step, lock: &Lock) -> Result<Value, Pipeli
     // The command first: the summary is what marks the step complete.
     let c = command_path(out, &step.name);
     crate::report::write_atomic(&c, &command_line(step)).map_err(|e| io(&c, e))?;
+    let w = seconds_path(out, &step.name);
+    crate::report::write_atomic(&w, &format!("{:.1}\n", t0.elapsed().as_secs_f64()))
+        .map_err(|e| io(&w, e))?;
     let p = log_path(out, &step.name);
     let text = serde_json::to_string_pretty(&v).unwrap_or_default();
     crate::report::write_atomic(&p, &text).map_err(|e| io(&p, e))?;
@@ -249,10 +261,14 @@ pub fn run_pipeline(
                 (run_step(job, &step, &lock)?, "done")
             }
         };
+        let ran_s = std::fs::read_to_string(seconds_path(out, &step.name))
+            .ok()
+            .and_then(|t| t.trim().parse::<f64>().ok());
         let rec = StepRecord {
             name: step.name.clone(),
             status: status.into(),
             seconds: t0.elapsed().as_secs_f64(),
+            ran_s,
             estimate_s: step.estimate_s,
             command,
         };

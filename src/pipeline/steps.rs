@@ -22,7 +22,8 @@ pub struct Step {
     pub args: Vec<String>,
     /// A file or folder that must exist after the step (besides its JSON summary).
     pub artefact: Option<PathBuf>,
-    /// Expected wall time on this project's 2-core reference machine, quick profile (s).
+    /// Expected wall time on this project's 2-core reference machine, quick profile (s): what
+    /// the quick pipeline of 2026-12-22 measured (the teachers: `tools/train_teachers.sh`).
     pub estimate_s: f64,
 }
 
@@ -131,7 +132,7 @@ impl Plan<'_> {
                     name: format!("eval-teacher-{stage}"),
                     args: with(e),
                     artefact: save.map(|h| PathBuf::from(hand(h))),
-                    estimate_s: 300.0,
+                    estimate_s: 15.0,
                 });
             }
         }
@@ -175,15 +176,15 @@ impl Plan<'_> {
                 name: name.clone(),
                 args: with(a),
                 artefact: Some(file.clone()),
-                estimate_s: if *excitation == "task" { 60.0 } else { 10.0 },
+                estimate_s: if *excitation == "task" { 10.0 } else { 5.0 },
             });
         }
         let all: Vec<String> = recordings.iter().map(|r| p(&r.3)).collect();
         let kinds = [
             ("linear", 10.0),
-            ("mlp", 600.0),
-            ("gru", 1300.0),
-            ("transformer", 1300.0),
+            ("mlp", 260.0),
+            ("gru", 1170.0),
+            ("transformer", 1450.0),
         ];
         for (k, est) in kinds {
             let dir = o.join("mapper").join(k);
@@ -219,7 +220,7 @@ impl Plan<'_> {
             name: s("eval-mapper"),
             args: em,
             artefact: None,
-            estimate_s: 300.0,
+            estimate_s: 120.0,
         });
         let teachers = [s("--teachers"), tr.clone(), tg.clone(), tl.clone()];
         let mut route = vec![s("route"), s("--episodes"), s("1000"), s("--seed"), s("0")];
@@ -228,7 +229,7 @@ impl Plan<'_> {
             name: s("route"),
             args: with(route),
             artefact: None,
-            estimate_s: 300.0,
+            estimate_s: 30.0,
         });
         let demos = o.join("demos");
         let mut cd = vec![
@@ -245,7 +246,7 @@ impl Plan<'_> {
             name: s("collect-demos"),
             args: with(cd),
             artefact: Some(demos.clone()),
-            estimate_s: 200.0,
+            estimate_s: 100.0,
         });
         let student = o.join("student");
         let ao = o.join("student-action-only");
@@ -260,7 +261,7 @@ impl Plan<'_> {
                 p(&student),
             ]),
             artefact: Some(student.join("student.json")),
-            estimate_s: 120.0,
+            estimate_s: 55.0,
         });
         st.push(Step {
             name: s("train-student-action-only"),
@@ -274,7 +275,7 @@ impl Plan<'_> {
                 p(&ao),
             ]),
             artefact: Some(ao.join("student.json")),
-            estimate_s: 120.0,
+            estimate_s: 55.0,
         });
         for (name, dir) in [
             ("eval-bc-action-only", &ao),
@@ -292,7 +293,7 @@ impl Plan<'_> {
                     s("1"),
                 ]),
                 artefact: None,
-                estimate_s: 100.0,
+                estimate_s: 20.0,
             });
         }
         let dagger_out = o.join("dagger");
@@ -319,7 +320,7 @@ impl Plan<'_> {
             name: s("dagger"),
             args: with(dg),
             artefact: Some(dagger_out.clone()),
-            estimate_s: 480.0 * rounds,
+            estimate_s: 230.0 * rounds,
         });
         // The steps below use the student DAgger selected.
         // Until DAgger has run they are listed (for the count and the time estimate) without
@@ -339,7 +340,7 @@ impl Plan<'_> {
                 s("1"),
             ]),
             artefact: None,
-            estimate_s: 510.0,
+            estimate_s: 330.0,
         });
         st.push(Step {
             name: s("eval-twin"),
@@ -357,7 +358,7 @@ impl Plan<'_> {
                 s("2"),
             ]),
             artefact: None,
-            estimate_s: 60.0,
+            estimate_s: 25.0,
         });
         st.push(Step {
             name: s("deploy-twin"),
@@ -375,7 +376,7 @@ impl Plan<'_> {
                 p(&o.join("deploy")),
             ]),
             artefact: Some(o.join("deploy").join("report.md")),
-            estimate_s: 300.0,
+            estimate_s: 320.0,
         });
         let mut gap = vec![
             s("gap"),

@@ -146,6 +146,12 @@ fn a_failed_step_stops_the_pipeline_and_a_rerun_continues_there() {
     let s = run_pipeline(&job, |_| {}).unwrap();
     assert_eq!(calls(&out).len(), before);
     assert!(s.steps.iter().all(|r| r.status == "skipped"));
+    // A skipped step still reports how long the run that completed it took.
+    assert!(
+        s.steps.iter().all(|r| r.ran_s.is_some_and(|t| t >= 0.0)),
+        "{:?}",
+        s.steps
+    );
     // The same OUT under another plan (here another seed) is refused at the first step whose
     // command changed, naming both commands, instead of reusing outputs of the other plan.
     let other = PipelineJob {
