@@ -84,13 +84,7 @@ pub fn write_pipeline_report(
                 })
                 .unwrap_or_else(|| "–".into());
             // `train-mapper --json` nests the training record in its held-out evaluation.
-            let t = find(outputs, &format!("train-mapper-{k}")).map(|o| {
-                if o["training"].is_object() {
-                    &o["training"]
-                } else {
-                    &o["heldout"]["training"]
-                }
-            });
+            let t = find(outputs, &format!("train-mapper-{k}")).map(|o| &o["heldout"]["training"]);
             let (epochs, ended) = match t {
                 Some(t) if t.is_object() => {
                     let ended = t["stopped"].as_str().unwrap_or("–").to_string();
