@@ -1,5 +1,6 @@
 //! Trace one scripted stage episode step by step (diagnostics):
-//! `cargo run --release --example trace_stage -- reposition|grasp|lift SEED EVERY [HANDOFF.json]`.
+//! `cargo run --release --example trace_stage -- reposition|grasp|lift SEED EVERY [HANDOFF.json]`
+//! (`CALM_CONFIG=FILE` for a TOML config instead of the quick profile).
 
 use calm::config::Config;
 use calm::ppo::VecEnv;
@@ -13,7 +14,11 @@ fn main() {
     };
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let every: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(5);
-    let cfg = Config::profile("quick").unwrap();
+    // CALM_CONFIG=FILE: a TOML config instead of the quick profile.
+    let cfg = match std::env::var("CALM_CONFIG") {
+        Ok(p) => Config::load(std::path::Path::new(&p)).unwrap(),
+        Err(_) => Config::profile("quick").unwrap(),
+    };
     let resets = if stage == Stage::Reposition {
         vec![]
     } else {

@@ -11,6 +11,16 @@ use crate::robot::Joints;
 
 /// Nominal squeeze posture of the layout (rad): shoulder pan and lift stay near it.
 pub const SQUEEZE_Q: Joints = super::squeeze_lift::GRASP_Q;
+/// Reposition succeeds only with the arm ready to squeeze ([`Episode::arm_ready`]): every joint
+/// but wrist 1 (and a turning pan) within `READY_TOL` (rad) of the squeeze posture, and the
+/// wrist-3 region within `READY_FACE` (m, along the box's x) of the box's far face, where the
+/// sweep leaves it (≈ 0.05). An arm that starts in the squeeze posture and sweeps (the
+/// profiles) always ends so; from home, a box placed inside its region counted as repositioned
+/// with the arm still up or wrist 1 fully open, and the grasp stage (120 steps) timed out
+/// before wrist 3 reached the box (69 of 300 scripted grasps from such handoffs,
+/// `configs/wide-home.toml`, seed 5).
+pub const READY_TOL: f64 = 0.2;
+pub const READY_FACE: f64 = 0.08;
 /// Lift: confirmation steps before lifting counts as confirmed.
 pub const CONFIRM_STEPS: usize = 5;
 /// Counter normalisation for losses.
@@ -172,6 +182,16 @@ impl Episode {
         (r, out)
     }
 
+    /// The arm is ready to squeeze: every joint but wrist 1 (and the pan, where grasp regions
+    /// turn with it) within [`READY_TOL`] of the squeeze posture, and the wrist-3 region at most
+    /// [`READY_FACE`] beyond the box's far face.
+    pub fn arm_ready(t: &TaskSection, s: &TaskState) -> bool {
+        (0..6)
+            .filter(|&j| j != 3 && !(j == 0 && t.region_pan.is_some()))
+            .all(|j| (s.q[j] - SQUEEZE_Q[j]).abs() <= READY_TOL)
+            && s.p_wrist3.x - s.box_size[0] / 2.0 <= READY_FACE
+    }
+
     fn in_region(t: &TaskSection, s: &TaskState) -> bool {
         s.eps_xy[0].abs() <= t.region_tol_xy[0]
             && s.eps_xy[1].abs() <= t.region_tol_xy[1]
@@ -209,8 +229,9 @@ impl Episode {
             }
             r.penalty -= 0.01 * (s.f_wrist3.norm() - 25.0).max(0.0);
         }
-        // Settling in the region.
-        let settled = Self::in_region(t, s) && s.box_speed() < t.settle_speed;
+        // Settling in the region, the arm come down to it.
+        let settled =
+            Self::in_region(t, s) && s.box_speed() < t.settle_speed && Self::arm_ready(t, s);
         if settled {
             self.hold += 1;
             r.hold += 1.0;

@@ -7,10 +7,11 @@
 //! wrist 1 open (every joint but wrist 1 within [`APPROACH_TOL`] of it), then closes wrist 1 so
 //! that wrist 3 sweeps the box's far face toward the robot until the
 //! box is inside the grasp region (or rests against the upper arm's elbow housing), then backs
-//! off a centimetre; grasp keeps closing until wrist 3 presses
+//! off a centimetre (the shoulder held [`SWEEP_RAISE`] higher while the box is still beyond
+//! the region); grasp keeps closing until wrist 3 presses
 //! with the grasp force; lift swings the shoulder once the grasp is confirmed and stops above h*.
 
-use super::episode::SQUEEZE_Q;
+use super::episode::{READY_FACE, READY_TOL, SQUEEZE_Q};
 use super::obs::Stage;
 use super::state::{FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};
 use crate::config::TaskSection;
@@ -27,15 +28,36 @@ const XI: usize = 51;
 
 /// The approach phase of reposition lasts while a joint other than wrist 1 is farther than this
 /// from the squeeze posture (rad); wrist 1 meanwhile heads for the squeeze posture opened by
-/// [`APPROACH_OPEN`], so that wrist 3 comes down behind the box's far face.
-pub const APPROACH_TOL: f64 = 0.2;
+/// [`APPROACH_OPEN`], so that wrist 3 comes down behind the box's far face (the tolerance is
+/// the one the reposition's success test asks of the arm, [`READY_TOL`]).
+pub const APPROACH_TOL: f64 = READY_TOL;
 pub const APPROACH_OPEN: f64 = 1.2;
+/// The approach opens wrist 1 by a further [`OPEN_PER_M`] rad per metre that the box lies more
+/// than [`OPEN_FROM`] beyond its region (planar target error along the region's x), up to
+/// [`APPROACH_OPEN_MAX`] in all: at 1.2 rad wrist 3 comes down about 13 cm beyond the region's
+/// far face, and onto the top edge of a box farther out. Arm from home, box 3–12 cm beyond
+/// (`configs/wide-home.toml` with `start_dx = [0.03, 0.12]`, `start_dyaw = [-0.1, 0.1]`, 200
+/// episodes, seed 5, with [`SWEEP_RAISE`]): 165/200 succeeded without it (33 excessive force on
+/// the top edge), 195 at 3 rad/m, 198 at 6 and 10.
+pub const OPEN_PER_M: f64 = 10.0;
+pub const OPEN_FROM: f64 = 0.05;
+pub const APPROACH_OPEN_MAX: f64 = 2.0;
 /// With grasp regions that turn with the pan (`task.region_pan`), reposition pans toward the
 /// region the box is in (grasp and lift keep their pan): the lateral target error over this
 /// radius (m, about the grasp region's distance from the base) is the pan error; the approach from home holds the other joints
 /// (the arm up, clear of the box) until the lateral error is under [`PAN_TOL`] (m).
 pub const PAN_RADIUS: f64 = 0.6;
 pub const PAN_TOL: f64 = 0.03;
+/// Reposition holds the shoulder lift this far above the squeeze posture (rad) while the box is
+/// more than [`RAISE_FROM`] + [`RAISE_RAMP`] beyond its region (m, planar target error along
+/// the region's x), and lowers it linearly to the posture over the ramp. In the squeeze
+/// posture wrist 1's housing sits below the box top just beyond the region's far face, so
+/// coming down onto a box that is still beyond the region grazed its far top edge: with the
+/// arm from home (`configs/arc-home.toml`, 200 episodes, seed 5) 39 episodes had wrist-1
+/// contact without the raise, 13 with 0.05 rad, 3 with 0.08 and 0 with 0.12.
+pub const SWEEP_RAISE: f64 = 0.12;
+pub const RAISE_FROM: f64 = 0.015;
+pub const RAISE_RAMP: f64 = 0.04;
 
 fn norm3(o: &[f32], at: usize) -> f64 {
     (o[at] as f64)
@@ -63,6 +85,13 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
             0.0
         };
     }
+    if stage == Stage::Reposition {
+        // Keep the arm raised while the box is still beyond its region (wrist 1 clears the
+        // far top edge), lowering into the squeeze posture as the sweep brings the box in.
+        let ex = o[EPS] as f64 * TARGET_SCALE;
+        let beyond = ((ex - RAISE_FROM) / RAISE_RAMP).clamp(0.0, 1.0);
+        a[1] = toward(1, SQUEEZE_Q[1] + SWEEP_RAISE * beyond);
+    }
     let fw = norm3(o, F_W) * FORCE_SCALE;
     let fu = norm3(o, F_U) * FORCE_SCALE;
     match stage {
@@ -71,7 +100,10 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
                 .filter(|&i| i != 3 && !(i == 0 && t.region_pan.is_some()))
                 .any(|i| (SQUEEZE_Q[i] - q(i)).abs() > APPROACH_TOL) =>
         {
-            a[3] = toward(3, SQUEEZE_Q[3] + APPROACH_OPEN);
+            // A box farther beyond its region needs wrist 3 to come down farther out.
+            let ex = o[EPS] as f64 * TARGET_SCALE;
+            let open = APPROACH_OPEN + OPEN_PER_M * (ex - OPEN_FROM).max(0.0);
+            a[3] = toward(3, SQUEEZE_Q[3] + open.min(APPROACH_OPEN_MAX));
             if t.region_pan.is_some() && ey.abs() > PAN_TOL {
                 // Turn toward the box first, the arm where it is.
                 a[1..].fill(0.0);
@@ -93,6 +125,10 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
                 }
             } else if pw < sx / 2.0 + 0.05 {
                 0.15
+            } else if pw > sx / 2.0 + READY_FACE {
+                // A box that needed no sweep (placed in its region): close wrist 1 to just
+                // behind its far face, where the sweep would have left it (`READY_FACE`).
+                -0.3
             } else {
                 0.0
             };

@@ -666,3 +666,41 @@ fn slow_reposition_from_home_pans_to_a_box_anywhere_along_the_arc() {
     let (g, _) = scripted_on(&c, Stage::Grasp, 12, 7, rep);
     assert!(g.successes >= 10, "{g:?}");
 }
+
+/// `configs/wide-home.toml`: from home, a box standing 12–18 cm beyond its grasp region (the
+/// far end of that placement region, at the edge of the arm's reach behind its far face) is
+/// pulled into the region: the approach opens wrist 1 farther for a farther box, so wrist 3
+/// comes down behind the far face instead of onto its top edge, and the shoulder stays raised
+/// until the box is in, so wrist 1's housing clears the far top edge.
+#[test]
+fn slow_reposition_from_home_pulls_a_far_box_without_touching_its_top() {
+    let text = include_str!("../../configs/wide-home.toml")
+        .replace("start_dx = [-0.02, 0.18]", "start_dx = [0.12, 0.18]");
+    let c = Config::from_toml(&text, "far.toml").unwrap();
+    assert_eq!(c.task.start_dx, [0.12, 0.18]);
+    // 200 episodes of seed 3 here: 168 succeed, 39 with unintended contact, none with
+    // excessive force; without the wider opening and the raise 0, 175 and 59.
+    let (r, _) = scripted_on(&c, Stage::Reposition, 16, 3, vec![]);
+    assert!(r.successes >= 10, "{r:?}");
+    assert!(r.unintended_contact_episodes <= 8, "{r:?}");
+    assert_eq!(r.failures.get("excessive_force"), None, "{r:?}");
+}
+
+/// From home, a box placed inside its grasp region needs no sweep, but reposition still ends
+/// only with the arm ready to squeeze (`Episode::arm_ready`: the squeeze posture, wrist 3 just
+/// behind the far face), so the grasp starts where it was trained to and latches in time. Before
+/// that test a reposition "succeeded" with the arm still up or wrist 1 fully open, and the
+/// scripted grasp from such handoffs timed out (69 of 300 on `configs/wide-home.toml`, seed 5).
+#[test]
+fn slow_reposition_of_a_box_already_in_its_region_ends_with_the_arm_at_it() {
+    let text = include_str!("../../configs/wide-home.toml")
+        .replace("start_dx = [-0.02, 0.18]", "start_dx = [-0.02, 0.02]")
+        .replace("start_dyaw = [-0.30, 0.30]", "start_dyaw = [-0.10, 0.10]");
+    let c = Config::from_toml(&text, "in-region.toml").unwrap();
+    let (r, rep) = scripted_on(&c, Stage::Reposition, 12, 4, vec![]);
+    assert!(r.successes >= 10, "{r:?}");
+    // Settling alone takes 10 steps; coming down from home takes well over 100.
+    assert!(r.mean_episode_steps > 100.0, "{r:?}");
+    let (g, _) = scripted_on(&c, Stage::Grasp, 12, 4, rep);
+    assert!(g.successes >= 10, "{g:?}");
+}
