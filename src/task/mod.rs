@@ -14,7 +14,7 @@ mod state;
 pub mod teacher;
 
 pub use env::{reposition_start, task_config, Finished, StageEnv, TaskError};
-pub use episode::{Episode, Outcome, RewardTerms, CONFIRM_STEPS, SQUEEZE_Q};
+pub use episode::{Episode, Outcome, RewardTerms, CONFIRM_STEPS, READY_FACE, READY_TOL, SQUEEZE_Q};
 pub use eval::{
     box_counts, evaluate, plot_success_map, BoxCounts, EpisodeStart, EvalJob, EvalReport, Handoff,
     NetworkTeacher, ScriptedTeacher, TeacherPolicy, HANDOFF_FORMAT,

@@ -704,3 +704,35 @@ fn slow_reposition_of_a_box_already_in_its_region_ends_with_the_arm_at_it() {
     let (g, _) = scripted_on(&c, Stage::Grasp, 12, 4, rep);
     assert!(g.successes >= 10, "{g:?}");
 }
+
+/// `Episode::arm_ready`: the squeeze posture up to `READY_TOL` on every joint but wrist 1 (and
+/// the pan where regions turn with it), with wrist 3 within `READY_FACE` of the far face.
+#[test]
+fn arm_ready_asks_the_squeeze_posture_and_wrist_3_at_the_far_face() {
+    let c = cfg();
+    let env = StageEnv::new(&c, Stage::Reposition, 1, 0, 1, vec![]).unwrap();
+    let mut s = env.states()[0];
+    let face = s.box_size[0] / 2.0;
+    s.q = calm::task::SQUEEZE_Q;
+    s.p_wrist3.x = face + 0.05;
+    let t = &c.task;
+    assert!(Episode::arm_ready(t, &s));
+    // Wrist 1 is free: it closes during the grasp.
+    let mut w1 = s;
+    w1.q[3] += 1.0;
+    assert!(Episode::arm_ready(t, &w1));
+    // The shoulder raised beyond the tolerance, or wrist 3 far behind the face: not ready.
+    let mut up = s;
+    up.q[1] += calm::task::READY_TOL + 0.05;
+    assert!(!Episode::arm_ready(t, &up));
+    let mut far = s;
+    far.p_wrist3.x = face + calm::task::READY_FACE + 0.02;
+    assert!(!Episode::arm_ready(t, &far));
+    // A pan away from the squeeze posture counts only where the regions do not turn with it.
+    let mut panned = s;
+    panned.q[0] += 0.4;
+    assert!(!Episode::arm_ready(t, &panned));
+    let mut turning = t.clone();
+    turning.region_pan = Some([-0.5, 0.5]);
+    assert!(Episode::arm_ready(&turning, &panned));
+}
