@@ -83,7 +83,7 @@ fn main() {
             }
             bodies |= ub;
             if let Some((k, every)) = frames {
-                if k == ep && step % every == 0 {
+                if k == ep && step.is_multiple_of(every) {
                     println!("FRAME {}", frame(&env, &model, &s, step));
                 }
             }
