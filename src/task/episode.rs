@@ -21,6 +21,14 @@ pub const SQUEEZE_Q: Joints = super::squeeze_lift::GRASP_Q;
 /// `configs/wide-home.toml`, seed 5).
 pub const READY_TOL: f64 = 0.2;
 pub const READY_FACE: f64 = 0.08;
+/// Every joint but wrist 1 (and the pan, where grasp regions turn with it) within [`READY_TOL`]
+/// of the squeeze posture: the posture half of [`Episode::arm_ready`], and the end of the
+/// scripted reposition's approach.
+pub fn in_squeeze_posture(t: &TaskSection, q: &Joints) -> bool {
+    (0..6)
+        .filter(|&j| j != 3 && !(j == 0 && t.region_pan.is_some()))
+        .all(|j| (q[j] - SQUEEZE_Q[j]).abs() <= READY_TOL)
+}
 /// Lift: confirmation steps before lifting counts as confirmed.
 pub const CONFIRM_STEPS: usize = 5;
 /// Counter normalisation for losses.
@@ -186,10 +194,7 @@ impl Episode {
     /// turn with it) within [`READY_TOL`] of the squeeze posture, and the wrist-3 region at most
     /// [`READY_FACE`] beyond the box's far face.
     pub fn arm_ready(t: &TaskSection, s: &TaskState) -> bool {
-        (0..6)
-            .filter(|&j| j != 3 && !(j == 0 && t.region_pan.is_some()))
-            .all(|j| (s.q[j] - SQUEEZE_Q[j]).abs() <= READY_TOL)
-            && s.p_wrist3.x - s.box_size[0] / 2.0 <= READY_FACE
+        in_squeeze_posture(t, &s.q) && s.p_wrist3.x - s.box_size[0] / 2.0 <= READY_FACE
     }
 
     fn in_region(t: &TaskSection, s: &TaskState) -> bool {

@@ -4,14 +4,14 @@
 //! the pipeline uses are the trained networks.
 //!
 //! Reposition first brings the arm from wherever it starts (home) to the squeeze posture with
-//! wrist 1 open (every joint but wrist 1 within [`APPROACH_TOL`] of it), then closes wrist 1 so
+//! wrist 1 open (every joint but wrist 1 within `READY_TOL` of it), then closes wrist 1 so
 //! that wrist 3 sweeps the box's far face toward the robot until the
 //! box is inside the grasp region (or rests against the upper arm's elbow housing), then backs
 //! off a centimetre (the shoulder held [`SWEEP_RAISE`] higher while the box is still beyond
 //! the region); grasp keeps closing until wrist 3 presses
 //! with the grasp force; lift swings the shoulder once the grasp is confirmed and stops above h*.
 
-use super::episode::{READY_FACE, READY_TOL, SQUEEZE_Q};
+use super::episode::{in_squeeze_posture, READY_FACE, SQUEEZE_Q};
 use super::obs::Stage;
 use super::state::{FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};
 use crate::config::TaskSection;
@@ -26,11 +26,10 @@ const F_W: usize = 42;
 const F_U: usize = 45;
 const XI: usize = 51;
 
-/// The approach phase of reposition lasts while a joint other than wrist 1 is farther than this
-/// from the squeeze posture (rad); wrist 1 meanwhile heads for the squeeze posture opened by
-/// [`APPROACH_OPEN`], so that wrist 3 comes down behind the box's far face (the tolerance is
-/// the one the reposition's success test asks of the arm, [`READY_TOL`]).
-pub const APPROACH_TOL: f64 = READY_TOL;
+/// The approach phase of reposition lasts while the arm is not yet in the squeeze posture
+/// (`episode::in_squeeze_posture`: every joint but wrist 1 within `READY_TOL`, the tolerance
+/// the reposition's success test asks); wrist 1 meanwhile heads for the squeeze posture opened
+/// by [`APPROACH_OPEN`], so that wrist 3 comes down behind the box's far face.
 pub const APPROACH_OPEN: f64 = 1.2;
 /// The approach opens wrist 1 by a further [`OPEN_PER_M`] rad per metre that the box lies more
 /// than [`OPEN_FROM`] beyond its region (planar target error along the region's x), up to
@@ -85,23 +84,18 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
             0.0
         };
     }
+    let ex = o[EPS] as f64 * TARGET_SCALE;
     if stage == Stage::Reposition {
         // Keep the arm raised while the box is still beyond its region (wrist 1 clears the
         // far top edge), lowering into the squeeze posture as the sweep brings the box in.
-        let ex = o[EPS] as f64 * TARGET_SCALE;
         let beyond = ((ex - RAISE_FROM) / RAISE_RAMP).clamp(0.0, 1.0);
         a[1] = toward(1, SQUEEZE_Q[1] + SWEEP_RAISE * beyond);
     }
     let fw = norm3(o, F_W) * FORCE_SCALE;
     let fu = norm3(o, F_U) * FORCE_SCALE;
     match stage {
-        Stage::Reposition
-            if (0..6)
-                .filter(|&i| i != 3 && !(i == 0 && t.region_pan.is_some()))
-                .any(|i| (SQUEEZE_Q[i] - q(i)).abs() > APPROACH_TOL) =>
-        {
+        Stage::Reposition if !in_squeeze_posture(t, &std::array::from_fn(q)) => {
             // A box farther beyond its region needs wrist 3 to come down farther out.
-            let ex = o[EPS] as f64 * TARGET_SCALE;
             let open = APPROACH_OPEN + OPEN_PER_M * (ex - OPEN_FROM).max(0.0);
             a[3] = toward(3, SQUEEZE_Q[3] + open.min(APPROACH_OPEN_MAX));
             if t.region_pan.is_some() && ey.abs() > PAN_TOL {
@@ -111,7 +105,6 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
         }
         Stage::Reposition => {
             let sx = o[SIZE] as f64 * SIZE_SCALE;
-            let ex = o[EPS] as f64 * TARGET_SCALE;
             let pw = o[P_W] as f64;
             // Push until the box centre is well inside the region, then back wrist 3 off the
             // face by about a centimetre and keep still, so the box settles untouched.
