@@ -6,7 +6,8 @@
 //! Reposition first brings the arm from wherever it starts (home) to the squeeze posture with
 //! wrist 1 open (every joint but wrist 1 within `READY_TOL` of it), then closes wrist 1 so
 //! that wrist 3 sweeps the box's far face toward the robot until the
-//! box is inside the grasp region (or rests against the upper arm's elbow housing), then backs
+//! box is inside the grasp region (or rests against the upper arm's elbow housing; a box still
+//! turned is pressed on against it until square, [`ALIGN_FRACTION`]), then backs
 //! off a centimetre (the shoulder held [`SWEEP_RAISE`] higher while the box is still beyond
 //! the region); grasp keeps closing until wrist 3 presses
 //! with the grasp force; lift swings the shoulder once the grasp is confirmed and stops above h*.
@@ -58,6 +59,17 @@ pub const SWEEP_RAISE: f64 = 0.12;
 pub const RAISE_FROM: f64 = 0.015;
 pub const RAISE_RAMP: f64 = 0.04;
 
+/// The sweep goes on pressing the box against the elbow housing while its yaw error (read
+/// from ξ^R = sin/cos 4ε, so modulo 90°) is above this fraction of `task.yaw_tol`, with the
+/// upper arm's contact force under [`ALIGN_FORCE`] (N; wrist 3 backs off above 20 N anyway).
+/// Before, a turned box was left once its centre was inside the region, often still 0.26–0.30
+/// rad off, and timed out. `configs/wide-home.toml` turned ±0.785 rad, 200 episodes:
+/// 117 → 133 successes (seed 5, where the fraction was chosen), 110 → 121 (seed 11); at ±0.3
+/// rad 188 → 190 and 181 → 181. Pressed boxes settle about 0.11 rad off, so at 0.5 some kept
+/// being pressed until they timed out (8 of 200 at ±0.3 rad); 0.7 and 0.8 scored the same.
+pub const ALIGN_FRACTION: f64 = 0.7;
+pub const ALIGN_FORCE: f64 = 25.0;
+
 fn norm3(o: &[f32], at: usize) -> f64 {
     (o[at] as f64)
         .hypot(o[at + 1] as f64)
@@ -106,9 +118,14 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
         Stage::Reposition => {
             let sx = o[SIZE] as f64 * SIZE_SCALE;
             let pw = o[P_W] as f64;
-            // Push until the box centre is well inside the region, then back wrist 3 off the
-            // face by about a centimetre and keep still, so the box settles untouched.
-            a[3] = if ex > 0.6 * t.region_tol_xy[0] && fu < 1.0 {
+            // Push until the box centre is well inside the region and, while it is still
+            // turned, on against the elbow housing (a line contact across the arm's plane that
+            // turns the near face square to it); then back wrist 3 off the face by about a
+            // centimetre and keep still, so the box settles untouched.
+            let eps4 = (o[XI] as f64).atan2(o[XI + 1] as f64) / 4.0;
+            let sweep = ex > 0.6 * t.region_tol_xy[0] && fu < 1.0;
+            let align = eps4.abs() > ALIGN_FRACTION * t.yaw_tol && fu < ALIGN_FORCE;
+            a[3] = if sweep || align {
                 if fw > 20.0 {
                     0.1
                 } else if pw < sx / 2.0 + 0.05 || fw > 0.5 {

@@ -705,6 +705,21 @@ fn slow_reposition_of_a_box_already_in_its_region_ends_with_the_arm_at_it() {
     assert!(g.successes >= 10, "{g:?}");
 }
 
+/// A box turned 0.35–0.5 rad needs more than the sweep: pressed on against the elbow housing
+/// (a line contact across the arm's plane) until its yaw error is under
+/// `ALIGN_FRACTION` × `task.yaw_tol`, it turns square to the arm. Without the press (the sweep
+/// stopping once the centre is in the region) 14 of these 24 episodes succeeded, 12–17 over
+/// seeds 4–7; with it 21 (16–22).
+#[test]
+fn slow_reposition_presses_a_turned_box_square_against_the_elbow_housing() {
+    let text = include_str!("../../configs/wide-home.toml")
+        .replace("start_dx = [-0.02, 0.18]", "start_dx = [0.03, 0.06]")
+        .replace("start_dyaw = [-0.30, 0.30]", "start_dyaw = [0.35, 0.50]");
+    let c = Config::from_toml(&text, "turned.toml").unwrap();
+    let (r, _) = scripted_on(&c, Stage::Reposition, 24, 5, vec![]);
+    assert!(r.successes >= 18, "{r:?}");
+}
+
 /// `Episode::arm_ready`: the squeeze posture up to `READY_TOL` on every joint but wrist 1 (and
 /// the pan where regions turn with it), with wrist 3 within `READY_FACE` of the far face.
 #[test]
