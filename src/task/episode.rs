@@ -243,9 +243,14 @@ impl Episode {
         } else {
             self.hold = 0;
         }
-        r.penalty -= 0.01 * a2
-            + 0.02 * da2
-            + 0.5 * ((s.q[0] - SQUEEZE_Q[0]).abs() + (s.q[1] - SQUEEZE_Q[1]).abs());
+        // Shoulder deviation: the lift always; the pan only where the grasp regions do not turn
+        // with it (with `task.region_pan` the reposition has to pan toward the box).
+        let pan_dev = if t.region_pan.is_none() {
+            (s.q[0] - SQUEEZE_Q[0]).abs()
+        } else {
+            0.0
+        };
+        r.penalty -= 0.01 * a2 + 0.02 * da2 + 0.5 * (pan_dev + (s.q[1] - SQUEEZE_Q[1]).abs());
         if out.is_none() {
             if s.tilt > 0.35 {
                 *out = Some(Outcome::BoxTipped);

@@ -160,6 +160,31 @@ fn stage_episode_ends_unsafe_states_and_timeouts() {
     }
 }
 
+/// The reposition's shoulder-deviation penalty counts the pan only where the grasp regions do
+/// not turn with it: with `task.region_pan` the arm has to pan toward the box, and the penalty
+/// used to push it back.
+#[test]
+fn reposition_penalises_the_pan_only_where_regions_do_not_turn_with_it() {
+    let c = cfg();
+    let env = StageEnv::new(&c, Stage::Reposition, 1, 0, 1, vec![]).unwrap();
+    let s0 = env.states()[0];
+    let mut panned = s0;
+    panned.q[0] += 0.4;
+    let penalty = |t: &calm::config::TaskSection, s: &TaskState| {
+        let mut e = Episode::new(Stage::Reposition);
+        e.start(&s0);
+        e.step(t, &[0.0; 6], s).0.penalty
+    };
+    let fixed = c.task.clone();
+    assert!(fixed.region_pan.is_none());
+    let d_fixed = penalty(&fixed, &s0) - penalty(&fixed, &panned);
+    assert!((d_fixed - 0.5 * 0.4).abs() < 1e-9, "{d_fixed}");
+    let mut turning = c.task.clone();
+    turning.region_pan = Some([-0.6, 0.6]);
+    let d_turning = penalty(&turning, &s0) - penalty(&turning, &panned);
+    assert!(d_turning.abs() < 1e-9, "{d_turning}");
+}
+
 #[test]
 fn stage_env_rejects_non_finite_actions_and_needs_resets_for_grasp() {
     let c = cfg();
