@@ -8,6 +8,16 @@ use crate::report::{grouped_bars, line_panels, write_atomic};
 
 /// The plausibility section: every identified value against its documented range
 /// (`plausible.rs`), the ones outside it with what they would mean.
+/// The held-out MAE cell of one effect. Effects that the re-simulation refinement adds have no
+/// before/after of their own (NaN): the cell says so instead of printing `NaN → NaN`.
+fn heldout_cell(before: f64, after: f64) -> String {
+    if before.is_finite() && after.is_finite() {
+        format!("{before:.4} → {after:.4}")
+    } else {
+        "not measured alone (added by the re-simulation refinement)".to_string()
+    }
+}
+
 fn plausibility(d: &Diagnosis) -> String {
     let mut md = String::from("## Plausibility\n\n");
     if d.implausible.is_empty() {
@@ -156,12 +166,11 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
             })
             .collect();
         md += &format!(
-            "| {} | {:?} | {} | {:.4} → {:.4} |\n",
+            "| {} | {:?} | {} | {} |\n",
             e.kind,
             e.joints,
             params.join("; "),
-            e.heldout_mae_before,
-            e.heldout_mae_after
+            heldout_cell(e.heldout_mae_before, e.heldout_mae_after)
         );
     }
     md += &format!(
@@ -257,4 +266,21 @@ pub fn write_report(d: &Diagnosis, dir: &Path, source: &str) -> Result<(), GapEr
     let effects = dir.join("effects.toml");
     write_atomic(&effects, &d.effects_toml).map_err(|e| GapError::io(&effects, e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::heldout_cell;
+
+    #[test]
+    fn heldout_cell_says_when_an_effect_was_not_measured_alone() {
+        assert_eq!(heldout_cell(0.2713, 0.0536), "0.2713 → 0.0536");
+        for (b, a) in [(f64::NAN, f64::NAN), (0.1, f64::NAN)] {
+            let c = heldout_cell(b, a);
+            assert!(
+                !c.contains("NaN") && c.contains("not measured alone"),
+                "{c}"
+            );
+        }
+    }
 }
