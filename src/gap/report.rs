@@ -6,8 +6,6 @@ use super::locate::REGIMES;
 use super::{Diagnosis, GapError};
 use crate::report::{grouped_bars, line_panels, write_atomic};
 
-/// The plausibility section: every identified value against its documented range
-/// (`plausible.rs`), the ones outside it with what they would mean.
 /// The held-out MAE cell of one effect. Effects that the re-simulation refinement adds have no
 /// before/after of their own (NaN): the cell says so instead of printing `NaN → NaN`.
 fn heldout_cell(before: f64, after: f64) -> String {
@@ -18,6 +16,8 @@ fn heldout_cell(before: f64, after: f64) -> String {
     }
 }
 
+/// The plausibility section: every identified value against its documented range
+/// (`plausible.rs`), the ones outside it with what they would mean.
 fn plausibility(d: &Diagnosis) -> String {
     let mut md = String::from("## Plausibility\n\n");
     if d.implausible.is_empty() {

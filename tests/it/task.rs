@@ -692,6 +692,18 @@ fn slow_reposition_from_home_pans_to_a_box_anywhere_along_the_arc() {
     assert!(g.successes >= 10, "{g:?}");
 }
 
+/// `configs/wide-home.toml` with the box's start band (beyond its region, m) and turn (rad).
+fn wide_home_start(dx: [f64; 2], dyaw: [f64; 2]) -> Config {
+    let mut c = Config::from_toml(
+        include_str!("../../configs/wide-home.toml"),
+        "wide-home.toml",
+    )
+    .unwrap();
+    c.task.start_dx = dx;
+    c.task.start_dyaw = dyaw;
+    c
+}
+
 /// `configs/wide-home.toml`: from home, a box standing 12–18 cm beyond its grasp region (the
 /// far end of that placement region, at the edge of the arm's reach behind its far face) is
 /// pulled into the region: the approach opens wrist 1 farther for a farther box, so wrist 3
@@ -699,9 +711,7 @@ fn slow_reposition_from_home_pans_to_a_box_anywhere_along_the_arc() {
 /// until the box is in, so wrist 1's housing clears the far top edge.
 #[test]
 fn slow_reposition_from_home_pulls_a_far_box_without_touching_its_top() {
-    let text = include_str!("../../configs/wide-home.toml")
-        .replace("start_dx = [-0.02, 0.18]", "start_dx = [0.12, 0.18]");
-    let c = Config::from_toml(&text, "far.toml").unwrap();
+    let c = wide_home_start([0.12, 0.18], [-0.30, 0.30]);
     assert_eq!(c.task.start_dx, [0.12, 0.18]);
     // 200 episodes of seed 3 here: 168 succeed, 39 with unintended contact, none with
     // excessive force; without the wider opening and the raise 0, 175 and 59.
@@ -718,10 +728,7 @@ fn slow_reposition_from_home_pulls_a_far_box_without_touching_its_top() {
 /// scripted grasp from such handoffs timed out (69 of 300 on `configs/wide-home.toml`, seed 5).
 #[test]
 fn slow_reposition_of_a_box_already_in_its_region_ends_with_the_arm_at_it() {
-    let text = include_str!("../../configs/wide-home.toml")
-        .replace("start_dx = [-0.02, 0.18]", "start_dx = [-0.02, 0.02]")
-        .replace("start_dyaw = [-0.30, 0.30]", "start_dyaw = [-0.10, 0.10]");
-    let c = Config::from_toml(&text, "in-region.toml").unwrap();
+    let c = wide_home_start([-0.02, 0.02], [-0.10, 0.10]);
     let (r, rep) = scripted_on(&c, Stage::Reposition, 12, 4, vec![]);
     assert!(r.successes >= 10, "{r:?}");
     // Settling alone takes 10 steps; coming down from home takes well over 100.
@@ -737,10 +744,7 @@ fn slow_reposition_of_a_box_already_in_its_region_ends_with_the_arm_at_it() {
 /// seeds 4–7; with it 21 (16–22).
 #[test]
 fn slow_reposition_presses_a_turned_box_square_against_the_elbow_housing() {
-    let text = include_str!("../../configs/wide-home.toml")
-        .replace("start_dx = [-0.02, 0.18]", "start_dx = [0.03, 0.06]")
-        .replace("start_dyaw = [-0.30, 0.30]", "start_dyaw = [0.35, 0.50]");
-    let c = Config::from_toml(&text, "turned.toml").unwrap();
+    let c = wide_home_start([0.03, 0.06], [0.35, 0.50]);
     let (r, _) = scripted_on(&c, Stage::Reposition, 24, 5, vec![]);
     assert!(r.successes >= 18, "{r:?}");
 }
