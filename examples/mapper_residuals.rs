@@ -11,11 +11,11 @@ fn main() {
     let rec = PairedRecording::load(Path::new(&a[1])).unwrap();
     let data = MapperData::from_recording(&rec);
     let model = load_model(Path::new(&a[2])).unwrap();
-    let (h, f) = model.windows();
+    let (span, f) = (model.span(), model.windows().1);
     let wins = if a.get(3).map(|s| s == "train").unwrap_or(false) {
-        data.train_windows(h, f, 1)
+        data.train_windows(span, f, 1)
     } else {
-        data.held_windows(h, f, 1)
+        data.held_windows(span, f, 1)
     };
     let pred = model.forecast_batch(&data.x, &wins);
     // time since command velocity was last zero (per joint)

@@ -137,13 +137,13 @@ pub fn train(a: TrainArgs) -> Result<()> {
     }
     let data = MapperData::from_recordings(&recs.iter().collect::<Vec<_>>(), TRAIN_FRACTION)
         .map_err(|e| CalmError::arg("--data", e.to_string()))?;
-    if data.len() < 10 * (mc.history + mc.horizon) {
+    let span = mapper::train::dilation(mc).span(mc.history);
+    if data.len() < 10 * (span + mc.horizon) {
         return Err(CalmError::arg(
             "--data",
             format!(
-                "{} samples is too short for windows of {}+{}",
+                "{} samples is too short for windows of {span}+{} samples",
                 data.len(),
-                mc.history,
                 mc.horizon
             ),
         ));

@@ -368,9 +368,20 @@ pub enum Mirror {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapperSection {
-    /// History H and forecast horizon F in 120 Hz samples (the paper: 120 and 60).
+    /// History H (rows of a window) and forecast horizon F in 120 Hz samples (the paper: 120
+    /// and 60).
     pub history: usize,
     pub horizon: usize,
+    /// A longer history at the same cost: with `history_step` > 1 the window's newest
+    /// `history_recent` rows are consecutive samples and its older rows `history_step` samples
+    /// apart, so H rows reach back `history_recent + (H − history_recent)·history_step`
+    /// samples (default 1: H consecutive samples, one second at H = 120).
+    #[serde(default = "one")]
+    pub history_step: usize,
+    /// The consecutive newest rows of a dilated window (required when `history_step` > 1;
+    /// dense supervision needs its positions among them).
+    #[serde(default)]
+    pub history_recent: Option<usize>,
     pub batch: usize,
     /// The epoch budget (each model's own where its section sets `max_epochs`): the same
     /// number of epochs, so the same trajectory, on any machine and under any load.
@@ -514,6 +525,27 @@ impl MapperSection {
                 return check::err(key, "must be ≥ 1");
             }
         }
+        if self.history_step == 0 {
+            return check::err("mapper.history_step", "must be ≥ 1");
+        }
+        // The rows dense supervision may use: all of a contiguous window, the recent ones of
+        // a dilated one.
+        let consecutive = if self.history_step > 1 {
+            match self.history_recent {
+                Some(r) if (1..=self.history).contains(&r) => r,
+                Some(_) => {
+                    return check::err(
+                        "mapper.history_recent",
+                        format!("must be in 1..={} (the history)", self.history),
+                    )
+                }
+                None => {
+                    return check::err("mapper.history_recent", "must be set when history_step > 1")
+                }
+            }
+        } else {
+            self.history
+        };
         for (key, k) in [
             ("mapper.gru.dense_positions", self.gru.dense_positions),
             (
@@ -521,10 +553,10 @@ impl MapperSection {
                 self.transformer.dense_positions,
             ),
         ] {
-            if k == 0 || k > self.history {
+            if k == 0 || k > consecutive {
                 return check::err(
                     key,
-                    format!("must be in 1..={} (the history)", self.history),
+                    format!("must be in 1..={consecutive} (the history's consecutive rows)"),
                 );
             }
         }

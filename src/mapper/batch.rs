@@ -1,4 +1,5 @@
-//! Mini-batches of normalised windows: inputs `[B, H, 30]` ending at each t, targets `[B, F, 6]`
+//! Mini-batches of normalised windows: inputs `[B, H, 30]` ending at each t (their rows taken
+//! as the normalisation's [`super::dataset::Dilation`] says), targets `[B, F, 6]`
 //! starting at t; optionally mirrored (a joint's channels and current negated before the
 //! z-score), window by window.
 
@@ -33,8 +34,11 @@ pub fn windows_tensor_mirrored(
     dev: &Device,
 ) -> Tensor<3> {
     let mut v = Vec::with_capacity(ts.len() * h * X_DIM);
+    let mut rows = Vec::with_capacity(h);
     for (i, &t) in ts.iter().enumerate() {
-        norm.encode_window_signed(&x[t + 1 - h..=t], &signs(mirror, i), &mut v);
+        rows.clear();
+        norm.dilation.gather(x, t, h, &mut rows);
+        norm.encode_window_signed(&rows, &signs(mirror, i), &mut v);
     }
     crate::nn::tensor3(v, [ts.len(), h, X_DIM], dev)
 }

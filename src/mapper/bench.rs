@@ -95,6 +95,8 @@ pub fn bench_model(
         velocity_scale: None,
         relative_positions: false,
         anchor_lag: 0,
+        // The profile's window layout: the ring the streaming mapper keeps (same cost per push).
+        dilation: super::train::dilation(cfg),
         x_mean: vec![0.0; X_DIM],
         x_std: vec![1.0; X_DIM],
         y_mean: vec![0.0; 6],

@@ -15,6 +15,72 @@ pub fn is_velocity(c: usize) -> bool {
     (6..12).contains(&c) || (18..24).contains(&c)
 }
 
+/// Which past samples a window's H rows are: the newest `recent` are consecutive samples, the
+/// older ones `step` samples apart, so H rows reach back [`Dilation::span`] samples at the
+/// cost of H. A hold of the arm outlasts a one-second window, and the twin's current in it
+/// depends on how the arm came to rest (docs/MAPPER.md, "A longer history"). `step = 1` is
+/// the contiguous window, the default and what folders that predate the setting hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Dilation {
+    /// Consecutive newest rows (≥ 1 when `step` > 1; unused when `step` = 1).
+    pub recent: usize,
+    /// Samples between the older rows (1 = contiguous).
+    pub step: usize,
+}
+
+impl Default for Dilation {
+    fn default() -> Self {
+        Dilation::CONTIGUOUS
+    }
+}
+
+impl Dilation {
+    pub const CONTIGUOUS: Dilation = Dilation { recent: 0, step: 1 };
+
+    pub fn is_contiguous(self) -> bool {
+        self.step <= 1
+    }
+
+    fn is_contiguous_ref(&self) -> bool {
+        self.is_contiguous()
+    }
+
+    /// Samples between row `i` of a window (counted from the newest, 0) and its newest row.
+    #[inline]
+    pub fn lag(self, i: usize) -> usize {
+        if self.is_contiguous() || i < self.recent {
+            i
+        } else {
+            i + (i + 1 - self.recent) * (self.step - 1)
+        }
+    }
+
+    /// Samples a window of `h` rows covers, from its oldest row to its newest.
+    pub fn span(self, h: usize) -> usize {
+        h.checked_sub(1).map_or(0, |i| self.lag(i) + 1)
+    }
+
+    /// The `h` rows of the window ending at sample `t` of `x`, oldest first, appended to `out`
+    /// (`t + 1 ≥ span(h)`).
+    pub fn gather(self, x: &[[f64; X_DIM]], t: usize, h: usize, out: &mut Vec<[f64; X_DIM]>) {
+        out.extend((0..h).rev().map(|i| x[t - self.lag(i)]));
+    }
+
+    /// A dilation must keep its newest row the latest sample and fit the window.
+    pub fn validate(self, h: usize) -> Result<(), InvalidModel> {
+        if self.step == 0 {
+            return Err(InvalidModel("dilation step must be ≥ 1".into()));
+        }
+        if !self.is_contiguous() && !(1..=h).contains(&self.recent) {
+            return Err(InvalidModel(format!(
+                "dilation: {} recent rows do not fit a history of {h} (1..={h})",
+                self.recent
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// Per-channel mean and standard deviation (from the training split only).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Normalization {
@@ -35,6 +101,9 @@ pub struct Normalization {
     /// k − 1, and so the deployed model reads its windows (absent in older folders = 0).
     #[serde(default)]
     pub anchor_lag: usize,
+    /// Which past samples the window's rows are (absent in older folders = contiguous).
+    #[serde(default, skip_serializing_if = "Dilation::is_contiguous_ref")]
+    pub dilation: Dilation,
     pub x_mean: Vec<f64>,
     pub x_std: Vec<f64>,
     pub y_mean: Vec<f64>,
@@ -96,6 +165,11 @@ impl Normalization {
                     as f32
             }));
         }
+    }
+
+    /// Samples a window of `h` rows covers ([`Dilation::span`]).
+    pub fn span(&self, h: usize) -> usize {
+        self.dilation.span(h)
     }
 
     pub fn validate(&self) -> Result<(), InvalidModel> {
@@ -226,20 +300,22 @@ impl MapperData {
         self.parts.iter().flat_map(|p| p.start..p.train_end)
     }
 
-    /// Window end indices t (inputs t−H+1..=t, targets t..t+F) inside a training part.
-    pub fn train_windows(&self, h: usize, f: usize, stride: usize) -> Vec<usize> {
-        self.windows(h, f, stride, |p| (p.start, p.train_end))
+    /// Window end indices t (inputs from t − span + 1 to t, targets t..t+F) inside a training
+    /// part; `span` is the samples a window covers (H for a contiguous one, [`Dilation::span`]).
+    pub fn train_windows(&self, span: usize, f: usize, stride: usize) -> Vec<usize> {
+        self.windows(span, f, stride, |p| (p.start, p.train_end))
     }
 
-    /// Window end indices entirely inside a held-out part.
-    pub fn held_windows(&self, h: usize, f: usize, stride: usize) -> Vec<usize> {
-        self.windows(h, f, stride, |p| (p.train_end, p.end))
+    /// Window end indices entirely inside a held-out part (`span` as for
+    /// [`Self::train_windows`]).
+    pub fn held_windows(&self, span: usize, f: usize, stride: usize) -> Vec<usize> {
+        self.windows(span, f, stride, |p| (p.train_end, p.end))
     }
 
     /// The held-out windows of part `k` only.
-    pub fn held_windows_of(&self, k: usize, h: usize, f: usize, stride: usize) -> Vec<usize> {
+    pub fn held_windows_of(&self, k: usize, span: usize, f: usize, stride: usize) -> Vec<usize> {
         let p = &self.parts[k];
-        Self::range_windows(p.train_end, p.end, h, f, stride)
+        Self::range_windows(p.train_end, p.end, span, f, stride)
     }
 
     fn windows(
@@ -258,7 +334,7 @@ impl MapperData {
             .collect()
     }
 
-    /// Window ends t with inputs and targets inside `a..b`: t − H + 1 ≥ a and t + F ≤ b.
+    /// Window ends t with inputs and targets inside `a..b`: t − span + 1 ≥ a and t + F ≤ b.
     fn range_windows(a: usize, b: usize, h: usize, f: usize, stride: usize) -> Vec<usize> {
         let first = a + h.saturating_sub(1);
         let last = b.saturating_sub(f.max(1)); // t + F ≤ b
@@ -276,21 +352,24 @@ impl MapperData {
         velocity_scale: Option<f64>,
         relative_window: Option<usize>,
     ) -> Normalization {
-        self.normalization_anchored(velocity_scale, relative_window, 0)
+        self.normalization_anchored(velocity_scale, relative_window, 0, Dilation::CONTIGUOUS)
     }
 
     /// [`Self::normalization`] with positions relative to the row `anchor_lag` samples before
-    /// each window's latest (see [`Normalization::anchor_lag`]).
+    /// each window's latest (see [`Normalization::anchor_lag`]), for windows of `dilation`
+    /// (`relative_window` counts rows).
     pub fn normalization_anchored(
         &self,
         velocity_scale: Option<f64>,
         relative_window: Option<usize>,
         anchor_lag: usize,
+        dilation: Dilation,
     ) -> Normalization {
         let enc = Normalization {
             velocity_scale,
             relative_positions: false,
             anchor_lag,
+            dilation,
             x_mean: vec![],
             x_std: vec![],
             y_mean: vec![],
@@ -319,7 +398,7 @@ impl MapperData {
         }
         if let Some(h) = relative_window {
             // Every 8th training window; each row relative to its window's latest q^sim.
-            let wins = self.train_windows(h, 1, 8);
+            let wins = self.train_windows(dilation.span(h), 1, 8);
             let rows = (wins.len() * h).max(1) as f64;
             let rel = Normalization {
                 relative_positions: true,
@@ -327,10 +406,12 @@ impl MapperData {
             };
             let pos: Vec<usize> = (0..6).chain(12..18).collect();
             let (mut m, mut m2) = ([0.0; X_DIM], [0.0; X_DIM]);
+            let mut win = Vec::with_capacity(h);
             for &t in &wins {
-                let win = &self.x[t + 1 - h..=t];
-                let anchor = rel.anchor(win).expect("h ≥ 1");
-                for r in win {
+                win.clear();
+                dilation.gather(&self.x, t, h, &mut win);
+                let anchor = rel.anchor(&win).expect("h ≥ 1");
+                for r in &win {
                     for &c in &pos {
                         let v = r[c] - rel.reference(c, anchor);
                         m[c] += v / rows;
@@ -348,10 +429,36 @@ impl MapperData {
             velocity_scale: enc.velocity_scale,
             relative_positions: relative_window.is_some(),
             anchor_lag,
+            dilation,
             x_mean: xm,
             x_std: fix(xs),
             y_mean: ym,
             y_std: fix(ys),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_dilation_keeps_its_recent_rows_consecutive_and_spaces_the_rest() {
+        let d = Dilation { recent: 3, step: 4 };
+        let lags: Vec<usize> = (0..6).map(|i| d.lag(i)).collect();
+        assert_eq!(lags, [0, 1, 2, 6, 10, 14]);
+        assert_eq!(d.span(6), 15);
+        assert_eq!(Dilation::CONTIGUOUS.span(6), 6);
+        assert_eq!(Dilation::CONTIGUOUS.lag(5), 5);
+        let x: Vec<[f64; X_DIM]> = (0..20).map(|k| [k as f64; X_DIM]).collect();
+        let mut rows = vec![];
+        d.gather(&x, 19, 6, &mut rows);
+        let firsts: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+        assert_eq!(firsts, [5.0, 9.0, 13.0, 17.0, 18.0, 19.0], "oldest first");
+        assert!(d.validate(6).is_ok());
+        assert!(Dilation { recent: 0, step: 4 }.validate(6).is_err());
+        assert!(Dilation { recent: 7, step: 4 }.validate(6).is_err());
+        assert!(Dilation { recent: 3, step: 0 }.validate(6).is_err());
+        assert!(Dilation::CONTIGUOUS.validate(6).is_ok());
     }
 }

@@ -159,8 +159,8 @@ impl Sums {
 
 /// Metrics of `model` on every `stride`-th held-out window of `data` (all its recordings).
 pub fn evaluate(model: &MapperModel, data: &MapperData, stride: usize) -> Metrics {
-    let (h, f) = model.windows();
-    Sums::of(model, data, &data.held_windows(h, f, stride)).metrics()
+    let f = model.windows().1;
+    Sums::of(model, data, &data.held_windows(model.span(), f, stride)).metrics()
 }
 
 /// One recording's evaluation.
@@ -276,14 +276,16 @@ pub fn evaluate_recordings(
     names: &[&str],
     stride: usize,
 ) -> EvalReport {
+    // One window set for every model (the longest span and horizon among them), so that the
+    // models are compared on the same windows.
+    let span = models.iter().map(|(_, m)| m.span()).max().unwrap_or(1);
+    let f = models.iter().map(|(_, m)| m.windows().1).max().unwrap_or(1);
+    let wins: Vec<Vec<usize>> = (0..data.parts.len())
+        .map(|k| data.held_windows_of(k, span, f, stride))
+        .collect();
     let sums: Vec<Vec<Sums>> = models
         .iter()
-        .map(|(_, m)| {
-            let (h, f) = m.windows();
-            (0..data.parts.len())
-                .map(|k| Sums::of(m, data, &data.held_windows_of(k, h, f, stride)))
-                .collect()
-        })
+        .map(|(_, m)| wins.iter().map(|w| Sums::of(m, data, w)).collect())
         .collect();
     let linear = models.iter().position(|(_, m)| m.kind() == Kind::Linear);
     let recordings: Vec<RecordingEval> = (0..data.parts.len())

@@ -102,8 +102,13 @@ pub fn fit(job: FitJob, progress: Progress) -> Result<(MapperModel, FolderMetric
         }
     };
     // Every held-out window up to ~36,000 (10 minutes of data hold ~14,000), then a stride.
-    let (h, f) = model.windows();
-    let stride = job.data.held_windows(h, f, 1).len().div_ceil(36_000).max(1);
+    let (span, f) = (model.span(), model.windows().1);
+    let stride = job
+        .data
+        .held_windows(span, f, 1)
+        .len()
+        .div_ceil(36_000)
+        .max(1);
     let metrics = FolderMetrics {
         heldout: evaluate(&model, job.data, stride),
         provenance: job.provenance,

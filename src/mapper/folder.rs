@@ -113,6 +113,11 @@ impl MapperModel {
             } => (*history, *horizon),
         }
     }
+    /// Samples a window covers: H for a contiguous window, more for a dilated one
+    /// ([`super::dataset::Dilation::span`]).
+    pub fn span(&self) -> usize {
+        self.norm().span(self.windows().0)
+    }
     pub fn norm(&self) -> &Normalization {
         match self {
             MapperModel::Linear { norm, .. } | MapperModel::Learned { norm, .. } => norm,
@@ -158,7 +163,8 @@ impl MapperModel {
         }
     }
 
-    /// F-step forecasts (A) for the windows ending at each `t` (inputs `x[t−H+1 ..= t]`).
+    /// F-step forecasts (A) for the windows ending at each `t` (inputs: the window's H rows up
+    /// to `x[t]`, `t + 1 ≥` [`Self::span`]).
     pub fn forecast_batch(&self, x: &[[f64; X_DIM]], ts: &[usize]) -> Vec<Vec<[f64; 6]>> {
         match self {
             MapperModel::Linear {
@@ -279,6 +285,13 @@ pub fn load_model(dir: &Path) -> Result<MapperModel, ModelFolderError> {
             format!("window sizes must be positive (history {h}, horizon {f})"),
         ));
     }
+    norm.dilation
+        .validate(h)
+        .map_err(|source| ModelFolderError::Invalid {
+            dir: dir.to_path_buf(),
+            file: "normalization.json",
+            source,
+        })?;
     if norm.anchor_lag >= h {
         return Err(ModelFolderError::invalid(
             dir,

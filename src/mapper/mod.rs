@@ -17,7 +17,7 @@ mod streaming;
 mod test_set;
 pub mod train;
 
-pub use dataset::{DataError, MapperData, Normalization, Part, TRAIN_FRACTION, X_DIM};
+pub use dataset::{DataError, Dilation, MapperData, Normalization, Part, TRAIN_FRACTION, X_DIM};
 pub use eval::{Metrics, Motion, MotionMae};
 pub use fit::{fit, FitError, FitJob, FolderMetrics, Provenance};
 pub use folder::{load_model, save_model, MapperModel, ModelFolderError, ModelSpec};

@@ -1,8 +1,8 @@
 //! Streaming inference: a frozen mapper fed one x_m at a time at 120 Hz, returning the latest
-//! mapped current every `decimation` updates (4: the student's 30 Hz). The history lives in a
-//! preallocated ring and the network runs as a [`FrozenNet`] over scratch sized once: no push
-//! allocates, and inference runs on the calling thread. Until H samples have arrived the window
-//! is padded with the episode's first sample.
+//! mapped current every `decimation` updates (4: the student's 30 Hz). The samples a window
+//! spans live in a preallocated ring and the network runs as a [`FrozenNet`] over scratch sized
+//! once: no push allocates, and inference runs on the calling thread. Until the span has
+//! arrived the window is padded with the episode's first sample.
 
 use super::dataset::{Normalization, X_DIM};
 use super::folder::MapperModel;
@@ -51,24 +51,26 @@ pub struct StreamingNet {
     norm: Normalization,
     history: usize,
     decimation: usize,
-    /// Ring of raw samples, `history` rows.
+    /// Ring of raw samples: the window's span ([`Normalization::span`]), `history` rows for a
+    /// contiguous window.
     ring: Vec<[f64; X_DIM]>,
-    /// Index of the oldest row.
+    /// Index of the oldest sample.
     head: usize,
     count: usize,
-    /// The window in time order (reused), and encoded for the network (reused).
+    /// The window's rows in time order (reused), and encoded for the network (reused).
     ordered: Vec<[f64; X_DIM]>,
     window: Vec<f32>,
 }
 
 impl StreamingNet {
     pub fn new(net: Net, norm: Normalization, history: usize, decimation: usize) -> Self {
+        let span = norm.span(history).max(1);
         StreamingNet {
             net: net.freeze(history),
             norm,
             history,
             decimation: decimation.max(1),
-            ring: vec![[0.0; X_DIM]; history],
+            ring: vec![[0.0; X_DIM]; span],
             head: 0,
             count: 0,
             ordered: Vec::with_capacity(history),
@@ -77,10 +79,13 @@ impl StreamingNet {
     }
 
     fn infer(&mut self) -> [f64; 6] {
-        let h = self.history;
+        let (h, n) = (self.history, self.ring.len());
+        // The newest sample sits just before the oldest; row i from the newest, lag(i) before it.
+        let newest = self.head + n - 1;
         self.ordered.clear();
+        let d = self.norm.dilation;
         self.ordered
-            .extend((0..h).map(|r| self.ring[(self.head + r) % h]));
+            .extend((0..h).rev().map(|i| self.ring[(newest - d.lag(i)) % n]));
         self.window.clear();
         self.norm.encode_window(&self.ordered, &mut self.window);
         let y = self.net.forward_first(&self.window);
@@ -90,14 +95,14 @@ impl StreamingNet {
 
 impl StreamingMapper for StreamingNet {
     fn push(&mut self, x: &[f64; X_DIM]) -> Option<[f64; 6]> {
-        let h = self.history;
+        let n = self.ring.len();
         if self.count == 0 {
             self.ring.fill(*x);
             self.head = 0;
         } else {
-            // Overwrite the oldest row; it becomes the newest.
+            // Overwrite the oldest sample; it becomes the newest.
             self.ring[self.head] = *x;
-            self.head = (self.head + 1) % h;
+            self.head = (self.head + 1) % n;
         }
         self.count += 1;
         self.count

@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::batch::{targets_tensor, targets_tensor_dense, windows_tensor, windows_tensor_mirrored};
-use super::dataset::{MapperData, Normalization};
+use super::dataset::{Dilation, MapperData, Normalization};
 use super::folder::MapperModel;
 use super::nets::{Arch, Net};
 use crate::config::MapperSection;
@@ -42,8 +42,8 @@ pub enum TrainError {
         batch: usize,
     },
     #[error(
-        "mapper training: dense supervision over {positions} positions: needs 1..={history}, \
-         and 1 for the MLP"
+        "mapper training: dense supervision over {positions} positions: needs 1..={history} \
+         (the window's consecutive newest rows), and 1 for the MLP"
     )]
     DensePositions { positions: usize, history: usize },
     #[error(
@@ -195,8 +195,9 @@ fn scalar(t: Tensor<1>) -> f64 {
 /// Held-out loss of a frozen network (every `stride`-th held-out window).
 fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &MapperSection) -> f64 {
     let dev = crate::nn::cpu();
-    let all = data.held_windows(cfg.history, cfg.horizon, 1).len();
-    let wins = data.held_windows(cfg.history, cfg.horizon, cfg.eval_stride_for(all));
+    let span = norm.span(cfg.history);
+    let all = data.held_windows(span, cfg.horizon, 1).len();
+    let wins = data.held_windows(span, cfg.horizon, cfg.eval_stride_for(all));
     let (mut sum, mut n) = (0.0, 0usize);
     for chunk in wins.chunks(256) {
         let pred = net.forward(windows_tensor(&data.x, chunk, cfg.history, norm, &dev));
@@ -250,12 +251,24 @@ pub fn budget_lr(lr: f64, epoch: usize, epochs: usize) -> f64 {
         .max(0.5 / total as f64)
 }
 
+/// The window's rows as `[mapper]` lays them out (`history_recent`, `history_step`).
+pub fn dilation(cfg: &MapperSection) -> Dilation {
+    match cfg.history_step {
+        0 | 1 => Dilation::CONTIGUOUS,
+        step => Dilation {
+            recent: cfg.history_recent.unwrap_or(cfg.history),
+            step,
+        },
+    }
+}
+
 /// Reject a job the data cannot train: too few windows, or dense supervision out of range.
 pub fn check_job(job: &TrainJob) -> Result<Vec<usize>, TrainError> {
     let (cfg, data) = (job.cfg, job.data);
     let (h, f) = (cfg.history, cfg.horizon);
-    let train_wins = data.train_windows(h, f, 1);
-    if train_wins.len() < cfg.batch || data.held_windows(h, f, 1).is_empty() {
+    let span = dilation(cfg).span(h);
+    let train_wins = data.train_windows(span, f, 1);
+    if train_wins.len() < cfg.batch || data.held_windows(span, f, 1).is_empty() {
         return Err(TrainError::TooFewWindows {
             samples: data.len(),
             windows: train_wins.len(),
@@ -265,10 +278,16 @@ pub fn check_job(job: &TrainJob) -> Result<Vec<usize>, TrainError> {
         });
     }
     let k = job.dense;
-    if k == 0 || k > h || (k > 1 && matches!(job.arch, Arch::Mlp { .. })) {
+    let d = dilation(cfg);
+    let consecutive = if d.is_contiguous() {
+        h
+    } else {
+        d.recent.min(h)
+    };
+    if k == 0 || k > consecutive || (k > 1 && matches!(job.arch, Arch::Mlp { .. })) {
         return Err(TrainError::DensePositions {
             positions: k,
-            history: h,
+            history: consecutive,
         });
     }
     Ok(train_wins)
@@ -309,6 +328,11 @@ fn fingerprint(job: &TrainJob) -> Fingerprint {
             if m.get(k).is_some_and(|v| v.is_null()) {
                 m.remove(k);
             }
+        }
+        // Likewise a contiguous window.
+        if cfg.history_step <= 1 {
+            m.remove("history_step");
+            m.remove("history_recent");
         }
         // Likewise weight averaging: off leaves older fingerprints as they were.
         if cfg.ema_decay == 0.0 {
@@ -362,6 +386,7 @@ impl<'a> Session<'a> {
             Some(cfg.velocity_scale),
             cfg.relative_positions.then_some(h),
             if cfg.relative_positions { k - 1 } else { 0 },
+            dilation(cfg),
         );
         let fingerprint = fingerprint(job);
         let ck = Checkpoint::new(&job.checkpoint);

@@ -210,3 +210,31 @@ fn both_paper_boxes_with_their_own_grasp_regions_and_bad_box_lists_are_errors() 
         .to_string();
     assert!(e.contains("task.boxes[0].weight"), "{e}");
 }
+
+#[test]
+fn a_dilated_mapper_history_needs_its_recent_rows_and_dense_supervision_among_them() {
+    let with = |step: usize, recent: Option<usize>, dense: usize| {
+        let mut c = Config::profile("quick").unwrap();
+        c.mapper.history_step = step;
+        c.mapper.history_recent = recent;
+        c.mapper.gru.dense_positions = dense;
+        Config::from_toml(&toml::to_string(&c).unwrap(), "long.toml")
+    };
+    assert!(with(8, Some(60), 1).is_ok());
+    assert!(with(8, Some(60), 60).is_ok());
+    for (step, recent, dense, key) in [
+        (0, None, 1, "mapper.history_step"),
+        (8, None, 1, "mapper.history_recent"),
+        (8, Some(0), 1, "mapper.history_recent"),
+        (8, Some(121), 1, "mapper.history_recent"),
+        (8, Some(60), 61, "mapper.gru.dense_positions"),
+    ] {
+        let s = with(step, recent, dense).unwrap_err().to_string();
+        assert!(
+            s.contains(key) && s.contains("long.toml"),
+            "{step} {recent:?} {dense}: {s}"
+        );
+    }
+    // A contiguous window ignores history_recent and lets dense supervision use all H rows.
+    assert!(with(1, None, 120).is_ok());
+}

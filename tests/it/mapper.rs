@@ -179,6 +179,9 @@ fn tiny_cfg() -> calm::config::MapperSection {
     let mut c = Config::profile("quick").unwrap().mapper;
     c.history = 24;
     c.horizon = 8;
+    // A contiguous window whatever the profile's layout (its recent rows may exceed 24).
+    c.history_step = 1;
+    c.history_recent = None;
     c.batch = 32;
     c.max_epochs = 2;
     c.train_stride = 8;
@@ -506,6 +509,76 @@ fn slow_training_resumes_after_an_interruption_and_continues_the_same_run() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("other settings"), "{e}");
+}
+
+/// A dilated window (`history_step` > 1) reads samples older than H: its folder records the
+/// layout, its windows start once the whole span has arrived, streaming gives the batch
+/// forecast, and a sample between two taps changes nothing while the oldest tap does.
+#[test]
+fn a_dilated_window_reaches_past_h_samples_and_streams_as_it_trains() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let data = twin_data(
+        dir.path(),
+        "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
+        30.0,
+    );
+    let mut cfg = tiny_cfg();
+    cfg.max_epochs = 1;
+    cfg.history_step = 3;
+    cfg.history_recent = Some(8);
+    // 8 consecutive rows, then 16 three samples apart: lags 0..=7, 10, 13, …, 55.
+    let span = 8 + 16 * 3;
+    let (model, _) = train_tiny(&data, &cfg, &dir.path().join("ck"), 2, false).unwrap();
+    let out = dir.path().join("dil");
+    save_model(&out, &model, &serde_json::json!({})).unwrap();
+    let loaded = load_model(&out).unwrap();
+    assert_eq!(loaded.span(), span);
+    assert_eq!(loaded.norm().dilation, model.norm().dilation);
+    let held = data.held_windows(loaded.span(), cfg.horizon, 1);
+    assert_eq!(held[0], data.parts[0].train_end + span - 1);
+
+    let mut s = StreamingNet::new(
+        loaded.net().cloned().unwrap(),
+        loaded.norm().clone(),
+        cfg.history,
+        4,
+    );
+    let mut checked = 0;
+    for t in 0..300 {
+        if let Some(c) = s.push(&data.x[t]) {
+            if t + 1 >= span {
+                let want = loaded.forecast(&data.x, t)[0];
+                for j in 0..6 {
+                    assert!(
+                        (c[j] - want[j]).abs() < 1e-5,
+                        "t {t} joint {j}: stream {} vs batch {}",
+                        c[j],
+                        want[j]
+                    );
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 50);
+
+    let t = 400;
+    let base = loaded.forecast(&data.x, t)[0];
+    let moved = |lag: usize| {
+        let mut x = data.x.clone();
+        for v in x[t - lag].iter_mut() {
+            *v += 0.5;
+        }
+        let f = loaded.forecast(&x, t)[0];
+        (0..6).map(|j| (f[j] - base[j]).abs()).fold(0.0, f64::max)
+    };
+    assert_eq!(moved(9), 0.0, "lag 9 lies between the taps 7 and 10");
+    assert!(
+        moved(span - 1) > 1e-6,
+        "the oldest tap, 55 samples back, is read"
+    );
+    assert_eq!(moved(span), 0.0, "nothing before the span is read");
 }
 
 #[test]
