@@ -99,7 +99,9 @@ fn train_and_eval_cli_and_corrupt_folders() {
     let data = recording(
         dir.path(),
         "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
-        40.0,
+        // 50 s: the quick profile's windows reach 540 samples back, and train-mapper wants ten
+        // windows' worth of samples (6,000).
+        50.0,
     );
     let out = dir.path().join("linear");
     let o = calm(&[
@@ -1007,7 +1009,8 @@ fn several_recordings_keep_their_own_splits_and_pool_the_training_statistics() {
 fn test_set_recordings_are_refused_for_training_and_reported_one_by_one() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
-    let train = super::common::twin_recording(p, "train", "", 20.0, 2);
+    // 50 s: ten of the quick profile's 540 + 60-sample windows (train-mapper's minimum).
+    let train = super::common::twin_recording(p, "train", "", 50.0, 2);
     let test_a = super::common::twin_recording(p, "test-a", "", 10.0, 9001);
     let test_b = super::common::twin_recording(p, "test-b", "", 10.0, 9002);
     let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
