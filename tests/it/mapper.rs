@@ -192,6 +192,42 @@ fn tiny_cfg() -> calm::config::MapperSection {
     c
 }
 
+/// Streams the first `pushes` samples of `data` through `model` (a forecast every 4th push) and
+/// checks each forecast made once `span` samples have arrived against the batch forecast of the
+/// window ending there; returns how many it checked.
+fn streams_as_batch(
+    model: &calm::mapper::MapperModel,
+    data: &MapperData,
+    history: usize,
+    pushes: usize,
+    span: usize,
+) -> usize {
+    let mut s = StreamingNet::new(
+        model.net().cloned().unwrap(),
+        model.norm().clone(),
+        history,
+        4,
+    );
+    let mut checked = 0;
+    for t in 0..pushes {
+        if let Some(c) = s.push(&data.x[t]) {
+            if t + 1 >= span {
+                let want = model.forecast(&data.x, t)[0];
+                for j in 0..6 {
+                    assert!(
+                        (c[j] - want[j]).abs() < 1e-5,
+                        "t {t} joint {j}: stream {} vs batch {}",
+                        c[j],
+                        want[j]
+                    );
+                }
+                checked += 1;
+            }
+        }
+    }
+    checked
+}
+
 fn tiny_transformer() -> Arch {
     Arch::Transformer {
         d_model: 16,
@@ -540,30 +576,7 @@ fn a_dilated_window_reaches_past_h_samples_and_streams_as_it_trains() {
     let held = data.held_windows(loaded.span(), cfg.horizon, 1);
     assert_eq!(held[0], data.parts[0].train_end + span - 1);
 
-    let mut s = StreamingNet::new(
-        loaded.net().cloned().unwrap(),
-        loaded.norm().clone(),
-        cfg.history,
-        4,
-    );
-    let mut checked = 0;
-    for t in 0..300 {
-        if let Some(c) = s.push(&data.x[t]) {
-            if t + 1 >= span {
-                let want = loaded.forecast(&data.x, t)[0];
-                for j in 0..6 {
-                    assert!(
-                        (c[j] - want[j]).abs() < 1e-5,
-                        "t {t} joint {j}: stream {} vs batch {}",
-                        c[j],
-                        want[j]
-                    );
-                }
-                checked += 1;
-            }
-        }
-    }
-    assert!(checked > 50);
+    assert!(streams_as_batch(&loaded, &data, cfg.history, 300, span) > 50);
 
     let t = 400;
     let base = loaded.forecast(&data.x, t)[0];
@@ -616,30 +629,7 @@ fn learned_folder_round_trips_streaming_matches_batch_and_corruption_is_named() 
 
     // Streaming from the episode start: every 4th push equals the batch forecast's first step
     // of the window ending there (once a full history has arrived).
-    let mut s = StreamingNet::new(
-        loaded.net().cloned().unwrap(),
-        loaded.norm().clone(),
-        cfg.history,
-        4,
-    );
-    let mut checked = 0;
-    for t in 0..200 {
-        if let Some(c) = s.push(&data.x[t]) {
-            if t + 1 >= cfg.history {
-                let want = loaded.forecast(&data.x, t)[0];
-                for j in 0..6 {
-                    assert!(
-                        (c[j] - want[j]).abs() < 1e-5,
-                        "t {t} joint {j}: stream {} vs batch {}",
-                        c[j],
-                        want[j]
-                    );
-                }
-                checked += 1;
-            }
-        }
-    }
-    assert!(checked > 30);
+    assert!(streams_as_batch(&loaded, &data, cfg.history, 200, cfg.history) > 30);
 
     // Corruption: garbage weights, an architecture that does not match the weights, a
     // normalization with a bad velocity scale.
