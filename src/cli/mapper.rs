@@ -62,6 +62,15 @@ pub struct TrainArgs {
     /// the epoch budget (for runs the budget ends, as on hours of data).
     #[arg(long, value_enum)]
     pub lr_schedule: Option<ScheduleArg>,
+    /// Override `[mapper] history_step`: a window's older rows this many samples apart, so its
+    /// H rows reach further back at the same cost (1 = contiguous; > 1 needs
+    /// `--history-recent` or the profile's `history_recent`).
+    #[arg(long)]
+    pub history_step: Option<usize>,
+    /// Override `[mapper] history_recent`: the consecutive newest rows of a dilated window
+    /// (1..=H).
+    #[arg(long)]
+    pub history_recent: Option<usize>,
     #[arg(long)]
     pub json: bool,
 }
@@ -123,6 +132,13 @@ pub fn train(a: TrainArgs) -> Result<()> {
             m.gru.lr_schedule,
             m.transformer.lr_schedule,
         ) = (None, None, None);
+    }
+    if a.history_step.is_some() || a.history_recent.is_some() {
+        let m = &mut cfg.mapper;
+        let step = a.history_step.unwrap_or(m.history_step);
+        let recent = a.history_recent.or(m.history_recent);
+        m.set_history_layout(step, recent)
+            .map_err(|e| CalmError::arg("--history-step/--history-recent", e))?;
     }
     let mc = &cfg.mapper;
     let recs = a

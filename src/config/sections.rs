@@ -496,6 +496,18 @@ pub struct TransformerSection {
 }
 
 impl MapperSection {
+    /// Lay the window out as `step` / `recent` (`history_step`, `history_recent`; a command
+    /// line's override), checked as a config file's values are; unchanged on error.
+    pub fn set_history_layout(&mut self, step: usize, recent: Option<usize>) -> Result<(), String> {
+        let mut m = self.clone();
+        m.history_step = step;
+        m.history_recent = recent;
+        m.validate()
+            .map_err(|e| format!("{}: {}", e.key, e.message))?;
+        *self = m;
+        Ok(())
+    }
+
     /// The training stride on `windows` training windows ([`MapperSection::epoch_windows`]).
     pub fn train_stride_for(&self, windows: usize) -> usize {
         capped_stride(self.train_stride, self.epoch_windows, windows)

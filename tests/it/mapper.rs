@@ -99,9 +99,7 @@ fn train_and_eval_cli_and_corrupt_folders() {
     let data = recording(
         dir.path(),
         "[[effect]]\nkind = \"coulomb\"\ntorque = [3, 3, 2, 1, 1, 1]\n",
-        // 50 s: the quick profile's windows reach 540 samples back, and train-mapper wants ten
-        // windows' worth of samples (6,000).
-        50.0,
+        40.0,
     );
     let out = dir.path().join("linear");
     let o = calm(&[
@@ -118,6 +116,29 @@ fn train_and_eval_cli_and_corrupt_folders() {
     for f in ["model.json", "normalization.json", "metrics.json"] {
         assert!(out.join(f).exists(), "{f}");
     }
+    // A window layout from the command line is checked as a config file's is, and lands in
+    // the folder's normalization.
+    let dil = dir.path().join("dilated");
+    let train_with = |extra: &[&str]| {
+        let mut args = vec!["train-mapper", "--data", data.to_str().unwrap(), "--model"];
+        args.extend(["mlp", "--max-epochs", "1", "--out", dil.to_str().unwrap()]);
+        args.extend(extra);
+        calm(&args)
+    };
+    let o = train_with(&["--history-step", "8"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("history_recent"), "{e}");
+    assert!(!dil.exists(), "a refused run wrote its folder");
+    let o = train_with(&["--history-step", "2", "--history-recent", "60"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let norm: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dil.join("normalization.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        norm["dilation"],
+        serde_json::json!({"recent": 60, "step": 2})
+    );
     let plot = dir.path().join("plots");
     let o = calm(&[
         "eval-mapper",
@@ -999,8 +1020,7 @@ fn several_recordings_keep_their_own_splits_and_pool_the_training_statistics() {
 fn test_set_recordings_are_refused_for_training_and_reported_one_by_one() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
-    // 50 s: ten of the quick profile's 540 + 60-sample windows (train-mapper's minimum).
-    let train = super::common::twin_recording(p, "train", "", 50.0, 2);
+    let train = super::common::twin_recording(p, "train", "", 20.0, 2);
     let test_a = super::common::twin_recording(p, "test-a", "", 10.0, 9001);
     let test_b = super::common::twin_recording(p, "test-b", "", 10.0, 9002);
     let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
