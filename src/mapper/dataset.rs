@@ -55,6 +55,16 @@ impl Dilation {
         }
     }
 
+    /// The newest rows of an `h`-row window that are consecutive samples (all `h` when
+    /// contiguous).
+    pub fn consecutive(self, h: usize) -> usize {
+        if self.is_contiguous() {
+            h
+        } else {
+            self.recent.min(h)
+        }
+    }
+
     /// Samples a window of `h` rows covers, from its oldest row to its newest.
     pub fn span(self, h: usize) -> usize {
         h.checked_sub(1).map_or(0, |i| self.lag(i) + 1)
@@ -450,6 +460,10 @@ mod tests {
         assert_eq!(d.span(6), 15);
         assert_eq!(Dilation::CONTIGUOUS.span(6), 6);
         assert_eq!(Dilation::CONTIGUOUS.lag(5), 5);
+        assert_eq!(
+            (d.consecutive(6), Dilation::CONTIGUOUS.consecutive(6)),
+            (3, 6)
+        );
         let x: Vec<[f64; X_DIM]> = (0..20).map(|k| [k as f64; X_DIM]).collect();
         let mut rows = vec![];
         d.gather(&x, 19, 6, &mut rows);

@@ -266,7 +266,8 @@ pub fn dilation(cfg: &MapperSection) -> Dilation {
 pub fn check_job(job: &TrainJob) -> Result<Vec<usize>, TrainError> {
     let (cfg, data) = (job.cfg, job.data);
     let (h, f) = (cfg.history, cfg.horizon);
-    let span = dilation(cfg).span(h);
+    let d = dilation(cfg);
+    let span = d.span(h);
     let train_wins = data.train_windows(span, f, 1);
     if train_wins.len() < cfg.batch || data.held_windows(span, f, 1).is_empty() {
         return Err(TrainError::TooFewWindows {
@@ -278,12 +279,7 @@ pub fn check_job(job: &TrainJob) -> Result<Vec<usize>, TrainError> {
         });
     }
     let k = job.dense;
-    let d = dilation(cfg);
-    let consecutive = if d.is_contiguous() {
-        h
-    } else {
-        d.recent.min(h)
-    };
+    let consecutive = d.consecutive(h);
     if k == 0 || k > consecutive || (k > 1 && matches!(job.arch, Arch::Mlp { .. })) {
         return Err(TrainError::DensePositions {
             positions: k,
