@@ -5,7 +5,9 @@
 //! `cargo run --release --example rep_sweep -- CONFIG.toml EPISODES SEED [K EVERY]`
 //! With `K EVERY` it also prints episode K's frames every EVERY steps as `FRAME {json}` lines
 //! (box pose, every collision shape's pose, contact forces) for `tools/rep_frames.py`, which
-//! draws them from above and from the side.
+//! draws them from above and from the side. With `REP_SWEEP_WITHOUT_PUSH` set in the
+//! environment it runs the stage law without the outward push (`scripted_action`), for
+//! comparison.
 
 use calm::config::Config;
 use calm::ppo::VecEnv;
@@ -35,6 +37,16 @@ fn frame(env: &StageEnv, model: &RobotModel, s: &TaskState, step: usize) -> serd
     })
 }
 
+/// The target and yaw errors of a state's box against its own region (the region at its
+/// bearing), as the push-out sees them.
+fn own_errors(g: &TaskGeometry, s: &TaskState) -> ([f64; 2], f64) {
+    let t = s.box_in_task.translation.vector;
+    let x = s.box_in_task.rotation * Vector3::x();
+    let c = calm::config::region_centre(g.region_reference, &s.box_size);
+    let own = g.box_region_pan(&c, [t.x, t.y]);
+    g.region_errors(&c, [t.x, t.y], x.y.atan2(x.x), own)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.len() < 4 {
@@ -52,6 +64,8 @@ fn main() {
         _ => None,
     };
     let model = RobotModel::builtin(cfg.robot.model);
+    let script = Script::new(&cfg);
+    let without_push = std::env::var_os("REP_SWEEP_WITHOUT_PUSH").is_some();
     let mut env = StageEnv::new(&cfg, Stage::Reposition, 1, seed, 1, vec![]).unwrap();
     let od = env.obs_dim();
     for ep in 0..n {
@@ -59,18 +73,23 @@ fn main() {
         let mut obs = env.observations();
         let (mut last, mut bodies, mut first) = (s0, 0u8, None);
         loop {
-            let a = scripted_action(
-                Stage::Reposition,
-                &cfg.task,
-                cfg.sim.action_scale,
-                &obs[..od],
-            );
+            let a = if without_push {
+                scripted_action(
+                    Stage::Reposition,
+                    &cfg.task,
+                    cfg.sim.action_scale,
+                    &obs[..od],
+                )
+            } else {
+                script.action(Stage::Reposition, &obs[..od])
+            };
             let r = env.step_checked(&a).unwrap();
             if r.done[0] {
                 let f = &env.take_finished()[0];
+                let own = own_errors(env.geometry(), &s0);
                 println!(
-                    "fam {} start eps [{:6.3} {:6.3}] yaw {:6.3} | {:?} steps {} end eps [{:6.3} {:6.3}] yaw {:6.3} bodies {:07b} first {:?} unintended {}",
-                    f.family, s0.eps_xy[0], s0.eps_xy[1], s0.yaw_err, f.outcome, f.steps,
+                    "own [{:6.3} {:6.3}] yaw {:6.3} fam {} start eps [{:6.3} {:6.3}] yaw {:6.3} | {:?} steps {} end eps [{:6.3} {:6.3}] yaw {:6.3} bodies {:07b} first {:?} unintended {}",
+                    own.0[0], own.0[1], own.1, f.family, s0.eps_xy[0], s0.eps_xy[1], s0.yaw_err, f.outcome, f.steps,
                     last.eps_xy[0], last.eps_xy[1], last.yaw_err, bodies, first, f.unintended_steps
                 );
                 break;

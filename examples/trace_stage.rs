@@ -26,6 +26,7 @@ fn main() {
             .unwrap()
             .states
     };
+    let script = Script::new(&cfg);
     let mut env = StageEnv::new(&cfg, stage, 1, seed, 1, resets).unwrap();
     let od = env.obs_dim();
     let mut obs = env.observations();
@@ -35,7 +36,7 @@ fn main() {
         s.box_size, s.eps_xy, s.yaw_err
     );
     for k in 0..400 {
-        let a = scripted_action(stage, &cfg.task, cfg.sim.action_scale, &obs[..od]);
+        let a = script.action(stage, &obs[..od]);
         let r = env.step_checked(&a).unwrap();
         let s = env.states()[0];
         let e = &env.episodes()[0];

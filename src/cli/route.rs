@@ -56,10 +56,7 @@ pub fn teacher(
     cfg: &crate::config::Config,
 ) -> Result<Box<dyn TeacherPolicy>> {
     Ok(if spec == "scripted" {
-        Box::new(ScriptedTeacher {
-            stage,
-            cfg: cfg.clone(),
-        })
+        Box::new(ScriptedTeacher::new(stage, cfg))
     } else {
         Box::new(load_teacher(&PathBuf::from(spec), stage)?)
     })

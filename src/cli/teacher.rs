@@ -95,13 +95,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| format!("models/teacher-{}", stage_name(stage)));
     let (mut policy, folder): (Box<dyn TeacherPolicy>, Option<PathBuf>) = if spec == "scripted" {
-        (
-            Box::new(ScriptedTeacher {
-                stage,
-                cfg: cfg.clone(),
-            }),
-            None,
-        )
+        (Box::new(ScriptedTeacher::new(stage, &cfg)), None)
     } else {
         let dir = PathBuf::from(&spec);
         (

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::env::{StageEnv, TaskError};
 use super::obs::Stage;
-use super::scripted::scripted_action;
+use super::scripted::Script;
 use crate::config::Config;
 use crate::ppo::{ActorCritic, Ppo, RunningNorm, VecEnv};
 use crate::sim::SimSnapshot;
@@ -22,15 +22,22 @@ pub trait TeacherPolicy {
 
 /// The stage's scripted controller.
 pub struct ScriptedTeacher {
-    pub stage: Stage,
-    pub cfg: Config,
+    stage: Stage,
+    script: Script,
+}
+
+impl ScriptedTeacher {
+    pub fn new(stage: Stage, cfg: &Config) -> Self {
+        ScriptedTeacher {
+            stage,
+            script: Script::new(cfg),
+        }
+    }
 }
 
 impl TeacherPolicy for ScriptedTeacher {
     fn act(&mut self, obs: &[f32], od: usize) -> Vec<f32> {
-        obs.chunks(od)
-            .flat_map(|o| scripted_action(self.stage, &self.cfg.task, self.cfg.sim.action_scale, o))
-            .collect()
+        self.script.actions(self.stage, obs, od)
     }
     fn name(&self) -> String {
         "scripted".into()

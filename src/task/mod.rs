@@ -8,6 +8,7 @@ mod env;
 mod episode;
 mod eval;
 mod obs;
+mod push_out;
 mod scripted;
 pub mod squeeze_lift;
 mod state;
@@ -23,5 +24,6 @@ pub use obs::{
     DeployableObs, ObsHistory, Stage, CORE_DIM, HISTORY_K, OBS_D, OBS_G, OBS_L, OBS_R,
     PRIVILEGED_BASE,
 };
-pub use scripted::scripted_action;
+pub use push_out::{BoxReading, PushOut};
+pub use scripted::{scripted_action, Script};
 pub use state::{wrap_half, TaskGeometry, TaskState, FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};

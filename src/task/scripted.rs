@@ -14,8 +14,44 @@
 
 use super::episode::{in_squeeze_posture, READY_FACE, SQUEEZE_Q};
 use super::obs::Stage;
+use super::push_out::PushOut;
 use super::state::{FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};
-use crate::config::TaskSection;
+use crate::config::{Config, TaskSection};
+
+/// The scripted controller of every stage, with what it needs besides the observation: the
+/// task section, the action scale and, for reposition, the outward push of boxes placed
+/// nearer than their region ([`PushOut`], which needs the kinematic model and the regions).
+#[derive(Debug, Clone)]
+pub struct Script {
+    task: TaskSection,
+    scale: f64,
+    push_out: PushOut,
+}
+
+impl Script {
+    pub fn new(cfg: &Config) -> Self {
+        Script {
+            task: cfg.task.clone(),
+            scale: cfg.sim.action_scale,
+            push_out: PushOut::new(cfg),
+        }
+    }
+
+    /// The scripted action of `stage` for one raw teacher observation.
+    pub fn action(&self, stage: Stage, o: &[f32]) -> [f32; 6] {
+        if stage == Stage::Reposition {
+            if let Some(a) = self.push_out.action(&self.task, o) {
+                return a;
+            }
+        }
+        scripted_action(stage, &self.task, self.scale, o)
+    }
+
+    /// [`Script::action`] for a batch of observations of width `od`, flattened.
+    pub fn actions(&self, stage: Stage, obs: &[f32], od: usize) -> Vec<f32> {
+        obs.chunks(od).flat_map(|o| self.action(stage, o)).collect()
+    }
+}
 
 /// Observation offsets (docs/CONTRACT.md §3).
 const Q: usize = 0;
@@ -77,6 +113,7 @@ fn norm3(o: &[f32], at: usize) -> f64 {
 }
 
 /// The scripted action of `stage` for one raw teacher observation; `scale` = sim.action_scale.
+/// Without the outward push ([`Script`] adds it).
 pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> [f32; 6] {
     let q = |i: usize| o[Q + i] as f64;
     // Move joint i toward `target` (the joint target integrates the error); hold it at the

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::env::{StageEnv, TaskError};
 use super::eval::{evaluate, EvalJob, EvalReport, Handoff, NetworkTeacher, HANDOFF_FORMAT};
 use super::obs::Stage;
-use super::scripted::scripted_action;
+use super::scripted::Script;
 use crate::config::Config;
 use crate::nn::Checkpoint;
 use crate::ppo::{IterationStats, PolicyArch, Ppo, PpoError, VecEnv};
@@ -187,16 +187,13 @@ fn warm_start(
         collect_success: vec![],
         wall_s: 0.0,
     };
-    let scale = job.cfg.sim.action_scale;
+    let script = Script::new(&job.cfg);
     for round in 0..tc.bc_rounds {
         let mut obs = env.observations();
         let (mut ok, mut ended) = (0usize, 0usize);
         let policy = ppo.policy();
         for _ in 0..tc.bc_steps {
-            let labels: Vec<f32> = obs
-                .chunks(od)
-                .flat_map(|o| scripted_action(job.stage, &job.cfg.task, scale, o))
-                .collect();
+            let labels = script.actions(job.stage, &obs, od);
             let exec = if round == 0 {
                 labels.clone()
             } else {
@@ -485,13 +482,9 @@ fn run_ppo(
         job.resets.clone(),
     )?;
     // The stage's scripted controller, the anchor of the fine-tuning.
-    let (stage, task, scale) = (job.stage, job.cfg.task.clone(), job.cfg.sim.action_scale);
+    let (stage, scripted) = (job.stage, Script::new(&job.cfg));
     let od = stage.teacher_obs_dim();
-    let script = move |obs: &[f32]| -> Vec<f32> {
-        obs.chunks(od)
-            .flat_map(|o| scripted_action(stage, &task, scale, o))
-            .collect()
-    };
+    let script = move |obs: &[f32]| -> Vec<f32> { scripted.actions(stage, obs, od) };
     let metrics = &files.metrics;
     let mut file = std::fs::OpenOptions::new()
         .create(true)

@@ -60,14 +60,8 @@ fn scripted_controllers_route_too_and_a_nan_action_is_an_error() {
         }
     }
     let mut r = Nan;
-    let mut g = ScriptedTeacher {
-        stage: Stage::Grasp,
-        cfg: cfg.clone(),
-    };
-    let mut l = ScriptedTeacher {
-        stage: Stage::Lift,
-        cfg: cfg.clone(),
-    };
+    let mut g = ScriptedTeacher::new(Stage::Grasp, &cfg);
+    let mut l = ScriptedTeacher::new(Stage::Lift, &cfg);
     let job = RouteJob {
         cfg: &cfg,
         episodes: 2,
