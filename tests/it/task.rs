@@ -701,16 +701,18 @@ fn slow_reposition_from_home_pans_to_a_box_anywhere_along_the_arc() {
     assert!(g.successes >= 10, "{g:?}");
 }
 
-/// `configs/wide-home.toml` with the box's start band (beyond its region, m) and turn (rad).
-fn wide_home_start(dx: [f64; 2], dyaw: [f64; 2]) -> Config {
-    let mut c = Config::from_toml(
-        include_str!("../../configs/wide-home.toml"),
-        "wide-home.toml",
-    )
-    .unwrap();
+/// A config file's text with the box's start band (along its region's x, m) and turn (rad).
+fn with_start(text: &str, name: &str, dx: [f64; 2], dyaw: [f64; 2]) -> Config {
+    let mut c = Config::from_toml(text, name).unwrap();
     c.task.start_dx = dx;
     c.task.start_dyaw = dyaw;
     c
+}
+
+/// `configs/wide-home.toml` with the box's start band (beyond its region, m) and turn (rad).
+fn wide_home_start(dx: [f64; 2], dyaw: [f64; 2]) -> Config {
+    let text = include_str!("../../configs/wide-home.toml");
+    with_start(text, "wide-home.toml", dx, dyaw)
 }
 
 /// `configs/wide-home.toml`: from home, a box standing 12–18 cm beyond its grasp region (the
@@ -796,14 +798,8 @@ fn arm_ready_asks_the_squeeze_posture_and_wrist_3_at_the_far_face() {
 /// `configs/table-home.toml` (from home, the 32 cm deep placement at ±45°) with the box's start
 /// band (along its region's x, m) and turn (rad).
 fn table_home_start(dx: [f64; 2], dyaw: [f64; 2]) -> Config {
-    let mut c = Config::from_toml(
-        include_str!("../../configs/table-home.toml"),
-        "table-home.toml",
-    )
-    .unwrap();
-    c.task.start_dx = dx;
-    c.task.start_dyaw = dyaw;
-    c
+    let text = include_str!("../../configs/table-home.toml");
+    with_start(text, "table-home.toml", dx, dyaw)
 }
 
 /// The scripted reposition without the outward push: the stage law alone
@@ -830,7 +826,7 @@ impl calm::task::TeacherPolicy for WithoutPushOut {
 /// its target and yaw errors against its own region (the one at its bearing).
 #[test]
 fn push_out_reads_the_box_pose_and_its_own_region_errors_off_the_observation() {
-    let c = table_home_start([-0.14, 0.18], [-0.785, 0.785]);
+    let c = table_home_start([-0.17, 0.18], [-0.785, 0.785]);
     let env = StageEnv::new(&c, Stage::Reposition, 48, 9, 1, vec![]).unwrap();
     let push = calm::task::PushOut::new(&c);
     let (od, obs) = (env.obs_dim(), env.observations());
