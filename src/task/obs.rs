@@ -13,6 +13,28 @@ pub const OBS_R: usize = PRIVILEGED_BASE + 2;
 pub const OBS_G: usize = PRIVILEGED_BASE + 3;
 /// o^L = base + [γ, κ, ñ_confirm, ñ_loss, ñ_hold, 𝟙[h ≥ h*]].
 pub const OBS_L: usize = PRIVILEGED_BASE + 6;
+/// Offsets into the teacher observation (docs/CONTRACT.md §3), for the scripted controllers.
+pub(super) mod at {
+    /// Joint positions q (6).
+    pub const Q: usize = 0;
+    /// Normalised box dimensions (3).
+    pub const SIZE: usize = 24;
+    /// Wrist-3 region in the box frame (3, m).
+    pub const P_W: usize = 27;
+    /// Upper-arm region in the box frame (3, m).
+    pub const P_U: usize = 30;
+    /// Normalised box clearance.
+    pub const H: usize = 39;
+    /// Normalised planar target error (2).
+    pub const EPS: usize = 40;
+    /// Normalised contact force from wrist 3, box frame (3).
+    pub const F_W: usize = 42;
+    /// Normalised contact force from the upper arm, box frame (3).
+    pub const F_U: usize = 45;
+    /// Stage terms ξ.
+    pub const XI: usize = super::PRIVILEGED_BASE;
+}
+
 /// Deployable observation o^D.
 pub const OBS_D: usize = 34;
 /// History length of the student (one second at 30 Hz).

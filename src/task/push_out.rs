@@ -17,6 +17,8 @@ use std::f64::consts::FRAC_PI_2;
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 
 use super::episode::in_squeeze_posture;
+use super::obs::at::{P_U, P_W, Q, SIZE};
+use super::scripted::joint_step;
 use super::state::{TaskGeometry, SIZE_SCALE};
 use crate::config::{Config, TaskSection};
 use crate::robot::{Joints, RobotModel};
@@ -42,6 +44,9 @@ pub const STANDOFF: f64 = 0.07;
 /// The push's target lies this far (m) inside the near face: the arm follows it at a speed set
 /// by the joint-target rate.
 pub const PUSH_DEPTH: f64 = 0.02;
+/// Figures below: `cargo run --release --example rep_sweep -- C 200 5` with the named start
+/// band in `C`, the constant temporarily changed (this 2-core AMD EPYC, 2026-12-23).
+///
 /// The pushing point moves this far (m) sideways per radian of box yaw error, so that the push
 /// turns the box square (a push off the centre line turns the box away from the pusher's side),
 /// at most to [`EDGE_MARGIN`] from the face's edge. Boxes 4–12 cm nearer than their region,
@@ -71,12 +76,6 @@ pub const RATE: f64 = 0.6;
 pub const PUSH_Q: Joints = [0.0, 4.498, -2.507, 4.292, -1.570, -1.571];
 /// The default home pose when the config has no `[task.start_home]`.
 const HOME_Q: Joints = [0.0, 3.0 * FRAC_PI_2, 0.0, 3.0 * FRAC_PI_2, FRAC_PI_2, 0.0];
-
-/// Observation offsets (docs/CONTRACT.md §3).
-const Q: usize = 0;
-const SIZE: usize = 24;
-const P_W: usize = 27;
-const P_U: usize = 30;
 
 /// What the push-out needs besides the observation: the kinematic model, the task frame and
 /// the regions, the home pose.
@@ -163,6 +162,10 @@ impl PushOut {
     pub fn action(&self, t: &TaskSection, o: &[f32]) -> Option<[f32; 6]> {
         let q: Joints = std::array::from_fn(|i| o[Q + i] as f64);
         let folded = q[2] < FOLDED;
+        if !folded && in_squeeze_posture(t, &q) {
+            // Sweeping (and every step of the profiles' reposition): no kinematics needed.
+            return None;
+        }
         let b = self.read(o);
         let [sx, _, sz] = b.size;
         let half_len = self.w3_in_flange.z.abs();
@@ -171,7 +174,7 @@ impl PushOut {
         let in_front = p.x < face + 0.03;
         let turned = b.yaw_err.abs() > TURNED && b.ex_own < SQUARE_LIMIT;
         if !folded {
-            if (b.ex_own < NEAR || turned) && !in_squeeze_posture(t, &q) {
+            if b.ex_own < NEAR || turned {
                 return Some(self.push(&q, &b, face));
             }
             return None;
@@ -237,6 +240,6 @@ impl PushOut {
     }
 
     fn toward(&self, q: &Joints, target: &Joints) -> [f32; 6] {
-        std::array::from_fn(|i| ((0.3 * (target[i] - q[i]) / self.scale).clamp(-RATE, RATE)) as f32)
+        std::array::from_fn(|i| joint_step(q[i], target[i], self.scale, RATE))
     }
 }

@@ -13,6 +13,7 @@
 //! with the grasp force; lift swings the shoulder once the grasp is confirmed and stops above h*.
 
 use super::episode::{in_squeeze_posture, READY_FACE, SQUEEZE_Q};
+use super::obs::at::{EPS, F_U, F_W, H, P_W, Q, SIZE, XI};
 use super::obs::Stage;
 use super::push_out::PushOut;
 use super::state::{FORCE_SCALE, SIZE_SCALE, TARGET_SCALE};
@@ -53,15 +54,11 @@ impl Script {
     }
 }
 
-/// Observation offsets (docs/CONTRACT.md §3).
-const Q: usize = 0;
-const SIZE: usize = 24;
-const P_W: usize = 27;
-const H: usize = 39;
-const EPS: usize = 40;
-const F_W: usize = 42;
-const F_U: usize = 45;
-const XI: usize = 51;
+/// The action that moves a joint from `q` toward `target` (rad): the joint target integrates
+/// 0.3 of the error per step, at most `limit` in action units (`scale` = sim.action_scale).
+pub(super) fn joint_step(q: f64, target: f64, scale: f64, limit: f64) -> f32 {
+    ((0.3 * (target - q) / scale).clamp(-limit, limit)) as f32
+}
 
 /// The approach phase of reposition lasts while the arm is not yet in the squeeze posture
 /// (`episode::in_squeeze_posture`: every joint but wrist 1 within `READY_TOL`, the tolerance
@@ -118,7 +115,7 @@ pub fn scripted_action(stage: Stage, t: &TaskSection, scale: f64, o: &[f32]) -> 
     let q = |i: usize| o[Q + i] as f64;
     // Move joint i toward `target` (the joint target integrates the error); hold it at the
     // squeeze posture.
-    let toward = |i: usize, target: f64| ((0.3 * (target - q(i)) / scale).clamp(-0.3, 0.3)) as f32;
+    let toward = |i: usize, target: f64| joint_step(q(i), target, scale, 0.3);
     let hold = |i: usize| toward(i, SQUEEZE_Q[i]);
     let mut a = [hold(0), hold(1), hold(2), 0.0, hold(4), hold(5)];
     let ey = o[EPS + 1] as f64 * TARGET_SCALE;
