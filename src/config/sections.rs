@@ -763,6 +763,13 @@ pub struct TaskSection {
     /// region turned by the φ of the box's bearing, clamped to the range). Absent: φ = 0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub region_pan: Option<[f64; 2]>,
+    /// Grasp and lift episodes that start from a stored handoff state (the previous stage's
+    /// success) first hold it for this many policy steps (zero actions, not counted in the
+    /// episode), so that the stage begins in a world whose contacts have been solved for a few
+    /// steps, as when the router hands over mid-episode; a freshly restored world starts its
+    /// contact solver cold. Absent: 0, the stage begins at the restored state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub handoff_settle_steps: Option<usize>,
     /// Reposition success: |ε_x|, |ε_y| (m), yaw error mod 180° (rad), box speed (m/s), for settle_steps.
     pub region_tol_xy: [f64; 2],
     pub yaw_tol: f64,
@@ -904,6 +911,12 @@ impl TaskSection {
                     return check::err(k, "must lie within ±1.2 rad");
                 }
             }
+        }
+        if self.handoff_settle_steps.is_some_and(|n| n > 30) {
+            return check::err(
+                "task.handoff_settle_steps",
+                "must be at most 30 policy steps",
+            );
         }
         check::positive("task.region_tol_xy", &self.region_tol_xy)?;
         check::positive(

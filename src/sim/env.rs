@@ -43,9 +43,10 @@ pub struct StepOut {
     pub executed_action: Joints,
 }
 
-/// A restorable state of an episode: its parameters, the arm at rest at `q` with PD target
-/// `target_q`, and the box pose. Velocities are not kept (stored states are settled ones: the
-/// stage successes that seed the next stage require the box at rest).
+/// A restorable state of an episode: its parameters, the arm at `q` moving at `qd` with PD
+/// target `target_q`, and the box pose and velocity. What is not kept: the contact solver's
+/// warm start, the pending delayed action, an actuation's internal state. Files written before
+/// the velocities were kept load with the arm and the box at rest.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SimSnapshot {
     pub params: EpisodeParams,
@@ -54,6 +55,14 @@ pub struct SimSnapshot {
     /// Box centre (m) and orientation quaternion `[w, x, y, z]` in the world.
     pub box_position: [f64; 3],
     pub box_quaternion: [f64; 4],
+    /// Joint velocities (rad/s); zero in older files.
+    #[serde(default)]
+    pub qd: Joints,
+    /// Box linear (m/s) and angular (rad/s) velocity in the world; zero in older files.
+    #[serde(default)]
+    pub box_linvel: [f64; 3],
+    #[serde(default)]
+    pub box_angvel: [f64; 3],
 }
 
 impl SimSnapshot {
@@ -74,6 +83,9 @@ impl SimSnapshot {
             .chain(&self.target_q)
             .chain(&self.box_position)
             .chain(&self.box_quaternion)
+            .chain(&self.qd)
+            .chain(&self.box_linvel)
+            .chain(&self.box_angvel)
             .copied()
             .collect();
         if all.iter().any(|v| !v.is_finite()) {
@@ -173,6 +185,11 @@ impl Env {
         self.reset_with(snap.params.clone(), &snap.q)?;
         self.world.set_joint_targets(&snap.target_q, &[0.0; DOF]);
         self.world.set_box_pose(&snap.box_pose());
+        self.world.set_velocities(
+            &snap.qd,
+            &Vector3::from(snap.box_linvel),
+            &Vector3::from(snap.box_angvel),
+        );
         Ok(())
     }
 
@@ -193,12 +210,16 @@ impl Env {
     pub fn snapshot(&self) -> SimSnapshot {
         let p = self.world.box_pose();
         let c = p.rotation.coords;
+        let (lin, ang) = self.world.box_velocity();
         SimSnapshot {
             params: self.world.params().clone(),
             q: *self.world.q(),
             target_q: *self.world.target_q(),
             box_position: p.translation.vector.into(),
             box_quaternion: [c[3], c[0], c[1], c[2]],
+            qd: *self.world.qd(),
+            box_linvel: lin.into(),
+            box_angvel: ang.into(),
         }
     }
 

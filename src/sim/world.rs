@@ -367,6 +367,41 @@ impl SimWorld {
         b.wake_up(true);
     }
 
+    /// Set the arm's joint velocities (rad/s) and the box's linear and angular velocity (world
+    /// frame): restoring a stored state that was moving.
+    pub fn set_velocities(&mut self, qd: &Joints, box_lin: &Vector3<f64>, box_ang: &Vector3<f64>) {
+        let ids: Vec<Option<usize>> = (0..DOF)
+            .map(|i| {
+                self.world
+                    .multibody_joints
+                    .get(self.joints[i])
+                    .map(|(_, id)| id)
+            })
+            .collect();
+        if let Some((mb, _)) = self.world.multibody_joints.get_mut(self.joints[0]) {
+            // A link's generalized-velocity index is the degrees of freedom of the links before
+            // it (links are stored parent first).
+            let offsets: Vec<usize> = mb
+                .links()
+                .scan(0, |n, l| {
+                    let at = *n;
+                    *n += l.joint.ndofs();
+                    Some(at)
+                })
+                .collect();
+            let mut v = mb.generalized_velocity_mut();
+            for (i, id) in ids.iter().enumerate() {
+                if let Some(&at) = id.and_then(|id| offsets.get(id)) {
+                    v[at] = qd[i] as Real;
+                }
+            }
+        }
+        let b = &mut self.world.bodies[self.box_body];
+        b.set_linvel(vec_to_rapier(box_lin), true);
+        b.set_angvel(vec_to_rapier(box_ang), true);
+        self.read_joint_state();
+    }
+
     /// Dry (Coulomb-type) joint friction, N·m per joint: the largest torque friction may exert,
     /// solved by the engine as a constraint (exact stick and slip). The nominal simulator has
     /// none; the twin sets it every step.

@@ -231,6 +231,9 @@ impl StageEnv {
                 // Per-episode noise streams differ even when a stored state repeats.
                 snap.params.seed = seed;
                 env.restore(&snap)?;
+                for _ in 0..self.cfg.task.handoff_settle_steps.unwrap_or(0) {
+                    env.step(&[0.0; 6])?;
+                }
             }
         }
         self.seeds[i] = seed;
@@ -260,6 +263,11 @@ impl StageEnv {
     }
     pub fn episodes(&self) -> &[Episode] {
         &self.episodes
+    }
+
+    /// Env `i`'s simulated world.
+    pub fn world(&self, i: usize) -> &crate::sim::SimWorld {
+        self.batch.envs()[i].world()
     }
 
     /// Bit mask of the bodies (0 = base … 6 = wrist 3) in unintended contact with the box in env `i`.

@@ -57,16 +57,24 @@ pub const PUSH_DEPTH: f64 = 0.02;
 pub const STEER: f64 = 0.3;
 pub const EDGE_MARGIN: f64 = 0.04;
 /// A box turned more than this (rad, against its own region) and less than [`SQUARE_LIMIT`]
-/// beyond its region is pushed too, until its yaw error is under [`SQUARED`] (the sweep and
+/// (m) beyond its region is pushed too, until its yaw error is under [`SQUARED`] (the sweep and
 /// its press handle ±0.3 rad): coming down onto a box turned past ≈ 0.45 rad the forearm or
 /// wrist 1 meets its corner. A box farther out has no room to be pushed: the arm reaches behind
 /// a far face only to ≈ 0.18 m beyond the region. Band −12…+18 cm, ±0.785 rad, 200 episodes,
 /// seed 5: 149 successes without it, 163 with it at 0.3 rad (161–164 for limits 0.12–0.19
 /// and 0.15 or 0.25 for the squared yaw), 164 at 0.35 and 0.4; at 0.3 it cost
 /// `configs/wide-home.toml` (±0.3 rad) 4 of its 190, at 0.35 one (seed 11: 181 → 181).
+///
+/// [`SQUARE_LIMIT`] was 0.16 until 2026-12-24: a box that squared slowly (in the failures seen,
+/// mostly boxes turned clockwise, negative yaw error) was pushed out to ≈ 0.19 m beyond its region,
+/// where the sweep can no longer pull it in, and timed out. On `configs/table-home.toml` (the band
+/// from 21 cm nearer to 12 cm beyond, ±0.45 rad of arc, ±0.785 rad of yaw), 200 episodes, seeds 5 /
+/// 11: 184 / 176 at 0.16, 182 / 176 at 0.20, **188 / 182** at 0.12, 186 / 183 at 0.10, 183 / 183 at
+/// 0.08; on seed 23 (not used to choose) 181 at 0.16, 189 at 0.12. `configs/wide-home.toml` at seed
+/// 5: 189 at both.
 pub const TURNED: f64 = 0.35;
 pub const SQUARED: f64 = 0.25;
-pub const SQUARE_LIMIT: f64 = 0.16;
+pub const SQUARE_LIMIT: f64 = 0.12;
 /// The elbow joint below this (rad) means the arm is in the push posture's family (the squeeze
 /// and home have it at 0.509 and 0).
 pub const FOLDED: f64 = -0.4;

@@ -58,6 +58,34 @@ fn profiles_round_trip_through_their_toml_and_the_paper_profile_has_the_papers_s
     assert_eq!((c.sim.pd_updates, c.sim.solver_iterations), (1, 2));
 }
 
+/// The paper profile carries issue 17's task, the same as `configs/table-home.toml` (whose
+/// teachers are in `models/table-home/`): the arm from home, both boxes anywhere in the 33 cm deep
+/// placement region, turned ±45°. The quick profile keeps the squeeze-pose start it says it
+/// shrinks the task to (the shipped teachers and student were trained on it).
+#[test]
+fn the_paper_profile_has_issue_17s_task_and_quick_shrinks_it() {
+    let paper = Config::profile("paper").unwrap();
+    let table_home = Config::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/table-home.toml"
+    )))
+    .unwrap();
+    assert_eq!(paper.task, table_home.task);
+    assert_eq!(paper.router.max_steps, table_home.router.max_steps);
+    assert_eq!(
+        (paper.teacher.bc_rounds, paper.teacher.bc_steps),
+        (table_home.teacher.bc_rounds, table_home.teacher.bc_steps)
+    );
+    let t = &paper.task;
+    assert!(t.start_home.is_some());
+    assert_eq!(t.start_dyaw, [-0.785, 0.785]);
+    assert!(t.start_dx[1] - t.start_dx[0] >= 0.30);
+    assert_eq!(t.boxes.len(), 2);
+    let quick = Config::profile("quick").unwrap();
+    assert!(quick.task.start_home.is_none() && quick.task.start_dx[0] > 0.0);
+    assert_eq!(quick.task.boxes, t.boxes);
+}
+
 fn quick_with(from: &str, to: &str) -> String {
     let text = calm::config::PROFILES[0].1;
     assert!(text.contains(from), "fixture: {from}");

@@ -129,6 +129,62 @@ fn restored_handoff_state_keeps_the_grasp() {
     assert!(k.wrist3.in_contact() && k.upper_arm.in_contact(), "{k:?}");
 }
 
+/// A snapshot of a moving state keeps the arm's joint velocities and the box's velocity, and a
+/// stored state written before they were kept (no `qd`, `box_linvel`, `box_angvel`) loads at
+/// rest.
+#[test]
+fn a_snapshot_keeps_the_arm_and_box_velocities_and_older_files_load_at_rest() {
+    let c = calm::task::task_config(&cfg());
+    let mut env = calm::sim::Env::new(&c, 3).unwrap();
+    for _ in 0..5 {
+        env.step(&[0.6, -0.4, 0.5, 0.3, -0.2, 0.4]).unwrap();
+    }
+    let snap = env.snapshot();
+    assert!(snap.qd.iter().any(|v| v.abs() > 0.05), "{:?}", snap.qd);
+    let mut other = calm::sim::Env::new(&c, 4).unwrap();
+    other.restore(&snap).unwrap();
+    for (a, b) in other.world().qd().iter().zip(&snap.qd) {
+        assert!((a - b).abs() < 1e-4, "restored q̇ {a} against stored {b}");
+    }
+    let (lin, ang) = other.world().box_velocity();
+    let stored = nalgebra::Vector3::from(snap.box_linvel);
+    let stored_ang = nalgebra::Vector3::from(snap.box_angvel);
+    assert!((lin - stored).norm() < 1e-5 && (ang - stored_ang).norm() < 1e-5);
+    let mut json = serde_json::to_value(&snap).unwrap();
+    for k in ["qd", "box_linvel", "box_angvel"] {
+        json.as_object_mut().unwrap().remove(k);
+    }
+    let old: calm::sim::SimSnapshot = serde_json::from_value(json).unwrap();
+    assert_eq!((old.qd, old.box_linvel), ([0.0; 6], [0.0; 3]));
+    other.restore(&old).unwrap();
+    assert!(other.world().qd().iter().all(|v| v.abs() < 1e-9));
+}
+
+/// With `task.handoff_settle_steps`, a grasp episode that starts from a stored state begins
+/// after holding it that many policy steps: the world has stepped, the episode has not.
+#[test]
+fn handoff_starts_hold_the_stored_state_for_the_settle_steps_first() {
+    let (_, rep) = scripted_states(Stage::Reposition, 2, vec![]);
+    let mut c = cfg();
+    let cold = StageEnv::new(&c, Stage::Grasp, 1, 0, 1, rep.clone()).unwrap();
+    c.task.handoff_settle_steps = Some(3);
+    let warm = StageEnv::new(&c, Stage::Grasp, 1, 0, 1, rep).unwrap();
+    assert_eq!(warm.episodes()[0].steps, 0);
+    let dt = 1.0 / c.sim.policy_hz;
+    let (tc, tw) = (cold.world(0).time(), warm.world(0).time());
+    assert!(
+        (tw - tc - 3.0 * dt).abs() < 1e-6,
+        "cold {tc} s, warm {tw} s"
+    );
+    let text = toml::to_string(&c)
+        .unwrap()
+        .replace("handoff_settle_steps = 3", "handoff_settle_steps = 31");
+    let e = Config::from_toml(&text, "settle.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("task.handoff_settle_steps"), "{e}");
+}
+
 #[test]
 fn stage_episode_ends_unsafe_states_and_timeouts() {
     let c = cfg();
@@ -795,7 +851,7 @@ fn arm_ready_asks_the_squeeze_posture_and_wrist_3_at_the_far_face() {
     assert!(Episode::arm_ready(&turning, &panned));
 }
 
-/// `configs/table-home.toml` (from home, the 32 cm deep placement at ±45°) with the box's start
+/// `configs/table-home.toml` (from home, the 33 cm deep placement at ±45°) with the box's start
 /// band (along its region's x, m) and turn (rad).
 fn table_home_start(dx: [f64; 2], dyaw: [f64; 2]) -> Config {
     let text = include_str!("../../configs/table-home.toml");
@@ -826,7 +882,7 @@ impl calm::task::TeacherPolicy for WithoutPushOut {
 /// its target and yaw errors against its own region (the one at its bearing).
 #[test]
 fn push_out_reads_the_box_pose_and_its_own_region_errors_off_the_observation() {
-    let c = table_home_start([-0.17, 0.18], [-0.785, 0.785]);
+    let c = table_home_start([-0.21, 0.12], [-0.785, 0.785]);
     let env = StageEnv::new(&c, Stage::Reposition, 48, 9, 1, vec![]).unwrap();
     let push = calm::task::PushOut::new(&c);
     let (od, obs) = (env.obs_dim(), env.observations());
@@ -856,7 +912,7 @@ fn push_out_reads_the_box_pose_and_its_own_region_errors_off_the_observation() {
         );
         assert!((r.yaw_err - yaw_err).abs() < 2e-3, "episode {i}");
         assert!(
-            (-0.15..=0.19).contains(&eps[0]),
+            (-0.21..=0.13).contains(&eps[0]),
             "episode {i}: start {}",
             eps[0]
         );
@@ -871,9 +927,8 @@ fn push_out_reads_the_box_pose_and_its_own_region_errors_off_the_observation() {
 /// A box placed 4–14 cm nearer the robot than its grasp region: coming down into the squeeze
 /// posture, the elbow housing would land on its top. The arm folds the other way, comes down in
 /// front of its near face, pushes it out with wrist 3 until it lies beyond its region, unfolds,
-/// and the ordinary approach and sweep bring it in. 200 episodes of seed 5 here: 198 succeed
-/// (±0.1 rad), 6 with unintended contact; the law without the push-out: 27 of 100 for boxes
-/// 2–12 cm nearer, 71 ended by excessive force.
+/// and the ordinary approach and sweep bring it in. 200 episodes of seed 5 here (±0.3 rad,
+/// `rep_sweep`): 198 succeed, none with unintended contact; the law without the push-out: 8.
 #[test]
 fn slow_reposition_pushes_a_box_nearer_than_its_region_out_then_sweeps_it_in() {
     let c = table_home_start([-0.14, -0.04], [-0.3, 0.3]);
@@ -889,7 +944,8 @@ fn slow_reposition_pushes_a_box_nearer_than_its_region_out_then_sweeps_it_in() {
 
 /// A box turned 0.5–0.785 rad a few centimetres beyond its region: coming down onto it the
 /// forearm or wrist 1 meets a corner. The push-out squares it first, pushing its near face off
-/// the centre line on the side that turns it back.
+/// the centre line on the side that turns it back. 200 episodes of seed 6 here: 189 succeed,
+/// the law without the push-out 81.
 #[test]
 fn slow_reposition_squares_a_turned_box_by_pushing_its_near_face_off_centre() {
     let c = table_home_start([0.0, 0.08], [0.5, 0.785]);
