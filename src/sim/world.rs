@@ -370,14 +370,7 @@ impl SimWorld {
     /// Set the arm's joint velocities (rad/s) and the box's linear and angular velocity (world
     /// frame): restoring a stored state that was moving.
     pub fn set_velocities(&mut self, qd: &Joints, box_lin: &Vector3<f64>, box_ang: &Vector3<f64>) {
-        let ids: Vec<Option<usize>> = (0..DOF)
-            .map(|i| {
-                self.world
-                    .multibody_joints
-                    .get(self.joints[i])
-                    .map(|(_, id)| id)
-            })
-            .collect();
+        let ids = self.link_ids();
         if let Some((mb, _)) = self.world.multibody_joints.get_mut(self.joints[0]) {
             // A link's generalized-velocity index is the degrees of freedom of the links before
             // it (links are stored parent first).
@@ -487,18 +480,23 @@ impl SimWorld {
         }
     }
 
-    fn read_joint_state(&mut self) {
-        let Some((mb, _)) = self.world.multibody_joints.get(self.joints[0]) else {
-            return;
-        };
-        for i in 0..DOF {
-            let id = self
-                .world
+    /// Each joint's link index in the arm's multibody.
+    fn link_ids(&self) -> [Option<usize>; DOF] {
+        std::array::from_fn(|i| {
+            self.world
                 .multibody_joints
                 .get(self.joints[i])
                 .map(|(_, id)| id)
-                .unwrap_or(0);
-            if let Some(link) = mb.link(id) {
+        })
+    }
+
+    fn read_joint_state(&mut self) {
+        let ids = self.link_ids();
+        let Some((mb, _)) = self.world.multibody_joints.get(self.joints[0]) else {
+            return;
+        };
+        for (i, id) in ids.iter().enumerate() {
+            if let Some(link) = mb.link(id.unwrap_or(0)) {
                 self.q[i] = link.joint.coords()[3] as f64;
                 self.qd[i] = mb.joint_velocity(link)[0] as f64;
             }
