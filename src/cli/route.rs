@@ -7,7 +7,7 @@ use clap::Args;
 use super::common::{progress, BatchArgs, ProfileArgs};
 use super::error::{CalmError, Result};
 use super::output::emit;
-use crate::router::{route, RouteJob};
+use crate::router::{route_keeping, RouteJob};
 use crate::task::teacher::{load_teacher, stage_label};
 use crate::task::{ScriptedTeacher, Stage, TeacherPolicy};
 
@@ -26,6 +26,11 @@ pub struct RouteArgs {
     /// Plot routed success over the box's start position (one panel per box) into this PNG.
     #[arg(long)]
     pub map: Option<PathBuf>,
+    /// Store the states at which the router handed the lift to its teacher, each with its
+    /// episode since the drawn scene (a lift handoff buffer of the router's own hand-overs, for
+    /// `train-teacher --stage lift --resets FILE` with `task.warm_lift_starts`).
+    #[arg(long)]
+    pub save_handoff: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
 }
@@ -98,10 +103,31 @@ pub fn run(a: RouteArgs) -> Result<()> {
         threads: a.batch.threads,
         twin: None,
     };
-    let report = route(job, [r.as_mut(), g.as_mut(), l.as_mut()], |k| {
+    let keep = a.save_handoff.as_ref().map(|_| Stage::Lift);
+    let (report, handed) = route_keeping(job, [r.as_mut(), g.as_mut(), l.as_mut()], keep, |k| {
         bar.set_position(k as u64)
     })?;
     bar.finish_and_clear();
+    if let Some(p) = &a.save_handoff {
+        if handed.is_empty() {
+            return Err(CalmError::arg(
+                "--save-handoff",
+                "the router handed no episode to the lift teacher: no states to store",
+            ));
+        }
+        let n = handed.len();
+        crate::task::Handoff {
+            format: crate::task::HANDOFF_FORMAT.into(),
+            stage: Stage::Grasp,
+            policy: format!("routed: {} | {}", specs[0], specs[1]),
+            states: crate::task::handoff_states(&cfg, Stage::Grasp, handed),
+        }
+        .save(p)?;
+        eprintln!(
+            "stored {n} hand-overs to the lift teacher in {}",
+            p.display()
+        );
+    }
     if let Some(p) = &a.map {
         report.plot_success_map(p, "routed teachers")?;
         eprintln!("success map: {}", p.display());

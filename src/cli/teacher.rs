@@ -84,6 +84,31 @@ pub fn load_resets(
     Ok(Handoff::load(&path, stage)?.states)
 }
 
+/// With `task.warm_lift_starts`, a line when lift starts lack the episode history to replay.
+fn cold_lift_note(
+    cfg: &crate::config::Config,
+    stage: Stage,
+    states: &[crate::sim::SimSnapshot],
+) -> Option<String> {
+    if stage != Stage::Lift || !crate::task::replays_starts(cfg, stage, false) {
+        return None;
+    }
+    let warm = states.iter().filter(|s| s.replays_from_draw()).count();
+    (warm < states.len()).then(|| {
+        format!(
+            "note: task.warm_lift_starts is set, but {} of {} lift starts do not carry their episode since the drawn scene (a buffer made by an older version, or from grasp starts without it); those start from a partly or fully cold world",
+            states.len() - warm,
+            states.len()
+        )
+    })
+}
+
+fn warn_cold_lift(cfg: &crate::config::Config, stage: Stage, states: &[crate::sim::SimSnapshot]) {
+    if let Some(m) = cold_lift_note(cfg, stage, states) {
+        eprintln!("{m}");
+    }
+}
+
 pub fn eval(a: EvalArgs) -> Result<()> {
     let cfg = a.profile.load()?;
     let stage: Stage = a.stage.into();
@@ -104,6 +129,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         )
     };
     let resets = load_resets(stage, a.resets.as_deref(), folder.as_deref())?;
+    warn_cold_lift(&cfg, stage, &resets);
     let bar = progress(a.episodes as u64, &format!("eval {}", stage_name(stage)));
     let job = EvalJob {
         cfg: &cfg,
@@ -156,8 +182,10 @@ pub struct TrainArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Start states for grasp/lift: the previous stage's handoff buffer
-    /// (`eval-teacher --stage reposition --save-handoff FILE`). Default: made now from the
-    /// previous stage's teacher (--prev-teacher).
+    /// (`eval-teacher --stage reposition --save-handoff FILE`, or for a warm lift
+    /// `route --save-handoff FILE`). Default: made now from the previous stage's teacher
+    /// (--prev-teacher); with `task.warm_lift_starts` the lift's are the router's hand-overs
+    /// (the reposition teacher beside that grasp folder, then it).
     #[arg(long)]
     pub resets: Option<PathBuf>,
     /// Without --resets, grasp and lift start from the successful terminal states of this
@@ -231,6 +259,10 @@ fn handoff_for(
         return Err(CalmError::arg("--handoff-episodes", "must be ≥ 1"));
     }
     let dir = previous_teacher(Path::new(""), prev, a.prev_teacher.as_deref())?;
+    if crate::task::replays_starts(cfg, stage, false) {
+        let (states, from) = routed_lift_starts(cfg, &dir, a)?;
+        return Ok((states, Some(from)));
+    }
     let prev_resets = load_resets(prev, None, Some(&dir))?;
     let bar = progress(
         a.handoff_episodes as u64,
@@ -257,6 +289,57 @@ fn handoff_for(
         report.episodes
     );
     Ok((h.states, Some(dir.display().to_string())))
+}
+
+/// The lift's starts as the router hands them over, for `task.warm_lift_starts`: routed
+/// episodes of the reposition teacher beside the grasp folder `grasp_dir` (else the default
+/// one) and that grasp teacher, over --handoff-episodes episodes, seed 1, keeping every
+/// hand-over to the lift with its history (the scripted lift acts after it).
+fn routed_lift_starts(
+    cfg: &crate::config::Config,
+    grasp_dir: &Path,
+    a: &TrainArgs,
+) -> Result<(Vec<crate::sim::SimSnapshot>, String)> {
+    let beside = grasp_dir.with_file_name("teacher-reposition");
+    let rdir = if beside.join("policy.bpk").exists() {
+        beside
+    } else {
+        previous_teacher(Path::new(""), Stage::Reposition, None)?
+    };
+    let mut r = crate::task::teacher::load_teacher(&rdir, Stage::Reposition)?;
+    let mut g = crate::task::teacher::load_teacher(grasp_dir, Stage::Grasp)?;
+    let mut l = crate::task::ScriptedTeacher::new(Stage::Lift, cfg);
+    let bar = progress(a.handoff_episodes as u64, "routed hand-overs");
+    let job = crate::router::RouteJob {
+        cfg,
+        episodes: a.handoff_episodes,
+        num_envs: 32,
+        seed: 1,
+        threads: a.threads,
+        twin: None,
+    };
+    let (rep, states) =
+        crate::router::route_keeping(job, [&mut r, &mut g, &mut l], Some(Stage::Lift), |k| {
+            bar.set_position(k as u64)
+        })?;
+    bar.finish_and_clear();
+    if states.is_empty() {
+        return Err(CalmError::arg(
+            "--prev-teacher",
+            format!(
+                "routed with {} and {}, no episode reached the lift: no start states",
+                rdir.display(),
+                grasp_dir.display()
+            ),
+        ));
+    }
+    let from = format!("routed: {} | {}", rdir.display(), grasp_dir.display());
+    eprintln!(
+        "lift starts from {} hand-overs of {} routed episodes ({from}, seed 1, replayed warm)",
+        states.len(),
+        rep.episodes
+    );
+    Ok((states, from))
 }
 
 pub fn train(a: TrainArgs) -> Result<()> {
@@ -302,6 +385,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
             (load_resets(stage, a.resets.as_deref(), folder)?, from)
         }
     };
+    warn_cold_lift(&cfg, stage, &resets);
     let job = crate::task::teacher::TeacherJob {
         cfg: cfg.clone(),
         stage,

@@ -770,6 +770,15 @@ pub struct TaskSection {
     /// contact solver cold. Absent: 0, the stage begins at the restored state.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub handoff_settle_steps: Option<usize>,
+    /// Lift episodes start in a running world, as the router hands over: each stored start
+    /// carries its episode since the drawn scene (the reposition and grasp teachers' actions)
+    /// and is replayed into a fresh world, which arrives warm (contact solver, delayed actions)
+    /// at exactly the stored state. Handoff buffers made for the lift keep those histories.
+    /// Grasp episodes still start cold: replaying some 400 reposition steps before each 50-step
+    /// grasp would make its training several times slower, and the grasp teacher completes the
+    /// router's hand-overs either way. Absent: false, lift starts restore cold.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_lift_starts: Option<bool>,
     /// Reposition success: |ε_x|, |ε_y| (m), yaw error mod 180° (rad), box speed (m/s), for settle_steps.
     pub region_tol_xy: [f64; 2],
     pub yaw_tol: f64,

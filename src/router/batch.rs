@@ -7,7 +7,7 @@ use super::RouterError;
 use crate::collect::CommandStream;
 use crate::config::Config;
 use crate::robot::Joints;
-use crate::sim::{BatchEnv, Env, Plant};
+use crate::sim::{BatchEnv, Env, Plant, SimSnapshot};
 use crate::task::{reposition_start, task_config, Episode, Stage, TaskGeometry, TaskState};
 
 /// What routed episodes run on: the task configuration of `cfg` on the nominal simulator, or on
@@ -93,6 +93,9 @@ pub struct RoutedBatch {
     /// physics rate so far, and the streams of finished episodes (start index, stream).
     commands: Option<Vec<CommandStream>>,
     finished_commands: Vec<(u64, CommandStream)>,
+    /// With [`RoutedBatch::record_handoffs`]: the stage whose hand-overs are kept, and the
+    /// states at those hand-overs (episode start index, state with its routed history).
+    handoffs: Option<(Stage, Vec<(u64, SimSnapshot)>)>,
 }
 
 impl RoutedBatch {
@@ -153,6 +156,7 @@ impl RoutedBatch {
             finished: vec![],
             commands: None,
             finished_commands: vec![],
+            handoffs: None,
         };
         for i in 0..num_envs {
             let s = me.start(i)?;
@@ -221,6 +225,21 @@ impl RoutedBatch {
         self.commands = Some(vec![vec![]; self.len()]);
     }
 
+    /// Keep the state of every hand-over to `stage` from the next step on (with the episode's
+    /// history since its drawn start, so that a restore replays it warm);
+    /// [`RoutedBatch::take_handoffs`] hands them over.
+    pub fn record_handoffs(&mut self, stage: Stage) {
+        self.handoffs = Some((stage, vec![]));
+    }
+
+    /// The hand-over states kept since the last call, with their episode's start index.
+    pub fn take_handoffs(&mut self) -> Vec<(u64, SimSnapshot)> {
+        self.handoffs
+            .as_mut()
+            .map(|(_, v)| std::mem::take(v))
+            .unwrap_or_default()
+    }
+
     /// The command streams of episodes finished since the last call, with their start index.
     pub fn take_commands(&mut self) -> Vec<(u64, CommandStream)> {
         std::mem::take(&mut self.finished_commands)
@@ -266,7 +285,14 @@ impl RoutedBatch {
                     let stage = ep.router.stage;
                     ep.enter(stage, &s, a);
                 }
-                Decision::Switch(to) => ep.enter(to, &s, a),
+                Decision::Switch(to) => {
+                    ep.enter(to, &s, a);
+                    if let Some((stage, kept)) = self.handoffs.as_mut() {
+                        if *stage == to {
+                            kept.push((self.index[i], self.batch.envs()[i].snapshot()));
+                        }
+                    }
+                }
                 Decision::End(end) => {
                     self.finished.push(RoutedFinished {
                         end,

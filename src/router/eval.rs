@@ -12,6 +12,7 @@ use crate::actuator::Effects;
 use crate::collect::CommandStream;
 use crate::config::Config;
 use crate::robot::Joints;
+use crate::sim::SimSnapshot;
 use crate::task::{box_counts, BoxCounts, EpisodeStart, Stage, TeacherPolicy};
 
 /// What to evaluate the routed teachers on.
@@ -111,19 +112,40 @@ pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
 pub fn route(
     job: RouteJob,
     teachers: [&mut dyn TeacherPolicy; 3],
-    mut on_episode: impl FnMut(usize),
+    on_episode: impl FnMut(usize),
 ) -> Result<RouteReport, RouterError> {
+    Ok(route_keeping(job, teachers, None, on_episode)?.0)
+}
+
+/// As [`route`], also keeping the state of every hand-over to `handoff` in those episodes, in
+/// episode order (with its routed history: the stage's starts as the router hands them over).
+pub fn route_keeping(
+    job: RouteJob,
+    teachers: [&mut dyn TeacherPolicy; 3],
+    handoff: Option<Stage>,
+    mut on_episode: impl FnMut(usize),
+) -> Result<(RouteReport, Vec<SimSnapshot>), RouterError> {
     let t0 = std::time::Instant::now();
     let names: [String; 3] = std::array::from_fn(|k| teachers[k].name());
     let mut teachers = teachers;
     let n = job.num_envs.min(job.episodes).max(1);
     let plant = task_plant(job.cfg, job.twin);
     let mut batch = RoutedBatch::on_plant(&plant, n, job.seed, job.threads, 0)?;
+    if let Some(stage) = handoff {
+        batch.record_handoffs(stage);
+    }
+    let mut kept: Vec<(u64, SimSnapshot)> = vec![];
     let mut done: Vec<Option<RoutedFinished>> = vec![None; job.episodes];
     let mut count = 0;
     while count < job.episodes {
         let actions = act(&batch, &mut teachers)?;
         batch.step(&actions)?;
+        kept.extend(
+            batch
+                .take_handoffs()
+                .into_iter()
+                .filter(|(k, _)| (*k as usize) < job.episodes),
+        );
         for f in batch.take_finished() {
             let k = f.index as usize;
             if k < job.episodes && done[k].is_none() {
@@ -134,13 +156,11 @@ pub fn route(
         }
     }
     let all: Vec<RoutedFinished> = done.into_iter().flatten().collect();
-    Ok(report(
-        &all,
-        names,
-        job.cfg,
-        job.seed,
-        t0.elapsed().as_secs_f64(),
-    ))
+    // Stable: an episode's hand-overs keep their order.
+    kept.sort_by_key(|(k, _)| *k);
+    let states = kept.into_iter().map(|(_, s)| s).collect();
+    let r = report(&all, names, job.cfg, job.seed, t0.elapsed().as_secs_f64());
+    Ok((r, states))
 }
 
 /// The commanded joint streams of the first `episodes` routed episodes (in start order, every

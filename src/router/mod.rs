@@ -8,8 +8,8 @@ mod rule;
 
 pub use batch::{task_plant, RoutedBatch, RoutedFinished};
 pub use eval::{
-    act, command_streams, report, route, wilson95, Conditional, Failures, Reached, RouteJob,
-    RouteReport,
+    act, command_streams, report, route, route_keeping, wilson95, Conditional, Failures, Reached,
+    RouteJob, RouteReport,
 };
 pub use rule::{Decision, End, RouterState, Signals};
 

@@ -44,9 +44,11 @@ pub struct StepOut {
 }
 
 /// A restorable state of an episode: its parameters, the arm at `q` moving at `qd` with PD
-/// target `target_q`, and the box pose and velocity. What is not kept: the contact solver's
-/// warm start, the pending delayed action, an actuation's internal state. Files written before
-/// the velocities were kept load with the arm and the box at rest.
+/// target `target_q`, and the box pose and velocity. The state alone does not keep the contact
+/// solver's warm start, the pending delayed action or an actuation's internal state; with a
+/// [`LeadIn`] restoring replays the episode from an earlier stored state and arrives with all of
+/// them as they were. Files written before the velocities were kept load with the arm and the
+/// box at rest; files without lead-ins restore cold.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SimSnapshot {
     pub params: EpisodeParams,
@@ -63,16 +65,59 @@ pub struct SimSnapshot {
     pub box_linvel: [f64; 3],
     #[serde(default)]
     pub box_angvel: [f64; 3],
+    /// How to reach this state warm; `None` restores it cold.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lead_in: Option<LeadIn>,
 }
+
+/// The way an environment reached a state since its episode started or it was last restored:
+/// where from and the policy actions it stepped since (as `f32`, the policies' own precision).
+/// [`Env::restore`] replays them, so a restored world continues exactly as the original did (the
+/// contact solver warm, the delayed actions pending), not from a cold start.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeadIn {
+    pub from: LeadInStart,
+    /// The clipped actions stepped from there, in order.
+    pub actions: Vec<[f32; DOF]>,
+}
+
+/// Where a [`LeadIn`] starts.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum LeadInStart {
+    /// A drawn episode start ([`Env::reset_with`]): its parameters and the arm's start pose,
+    /// exactly as given (a stored state keeps the simulator's rounding of them, which a replay
+    /// would feel).
+    Drawn {
+        params: Box<EpisodeParams>,
+        q0: Joints,
+    },
+    /// A stored state without a lead-in of its own, restored cold.
+    Stored(Box<SimSnapshot>),
+}
+
+/// Longest lead-in an environment records (policy steps); past it, snapshots restore cold.
+pub const MAX_LEAD_IN_STEPS: usize = 2000;
+
+/// How far a replayed lead-in may arrive from its stored state (rad for the joints, m for the
+/// box) before restoring fails: a replay on the same simulator is exact to the actions' `f32`
+/// rounding; a buffer made by another simulator version or configuration is not.
+pub const LEAD_IN_TOLERANCE: f64 = 1e-3;
 
 impl SimSnapshot {
     pub fn box_pose(&self) -> Isometry3<f64> {
         let [w, x, y, z] = self.box_quaternion;
         let p = self.box_position;
-        Isometry3::from_parts(
-            Translation3::new(p[0], p[1], p[2]),
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
-        )
+        let q = nalgebra::Quaternion::new(w, x, y, z);
+        // A quaternion read from the simulator is unit to its own precision: renormalising it
+        // would move the restored box by a rounding step, and a replayed lead-in apart.
+        let rotation = if (q.norm() - 1.0).abs() < 1e-6 {
+            UnitQuaternion::new_unchecked(q)
+        } else {
+            UnitQuaternion::from_quaternion(q)
+        };
+        Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rotation)
     }
     /// Every number is finite and the quaternion is not degenerate.
     pub fn validate(&self) -> Result<(), SimError> {
@@ -103,7 +148,53 @@ impl SimSnapshot {
         if self.params.box_size.iter().any(|s| !(*s > 0.0)) || !(self.params.box_mass > 0.0) {
             return bad("box size and mass must be positive".into());
         }
+        if let Some(l) = &self.lead_in {
+            match &l.from {
+                LeadInStart::Stored(from) if from.lead_in.is_some() => {
+                    return bad("a lead-in's start has a lead-in of its own".into());
+                }
+                LeadInStart::Stored(from) => from
+                    .validate()
+                    .map_err(|e| SimError::BadSnapshot(format!("lead-in start: {e}")))?,
+                LeadInStart::Drawn { params, q0 } => {
+                    if q0.iter().any(|v| !v.is_finite()) {
+                        return bad("a lead-in's start pose is not finite".into());
+                    }
+                    if params.box_size.iter().any(|s| !(*s > 0.0)) || !(params.box_mass > 0.0) {
+                        return bad("a lead-in's box size and mass must be positive".into());
+                    }
+                }
+            }
+            if l.actions.len() > MAX_LEAD_IN_STEPS {
+                return bad(format!(
+                    "lead-in of {} steps, at most {MAX_LEAD_IN_STEPS}",
+                    l.actions.len()
+                ));
+            }
+            if l.actions.iter().flatten().any(|v| !v.is_finite()) {
+                return bad("a lead-in action is not finite".into());
+            }
+        }
         Ok(())
+    }
+
+    /// Whether restoring replays the whole episode since its drawn scene.
+    pub fn replays_from_draw(&self) -> bool {
+        matches!(
+            self.lead_in,
+            Some(LeadIn {
+                from: LeadInStart::Drawn { .. },
+                ..
+            })
+        )
+    }
+
+    /// The same state without its lead-in (restores cold).
+    pub fn cold(&self) -> SimSnapshot {
+        SimSnapshot {
+            lead_in: None,
+            ..self.clone()
+        }
     }
 }
 
@@ -118,6 +209,9 @@ pub struct Env {
     physics: Vec<PhysicsSample>,
     actuation: Option<Box<dyn Actuation>>,
     k_drive: Joints,
+    /// Since the episode started or was restored: where from and the actions stepped (`None`
+    /// past [`MAX_LEAD_IN_STEPS`]).
+    lead: Option<LeadIn>,
 }
 
 impl Env {
@@ -149,6 +243,13 @@ impl Env {
         mut actuation: Option<Box<dyn Actuation>>,
     ) -> Result<Self, SimError> {
         let q0 = cfg.sim.home_q;
+        let lead = Some(LeadIn {
+            from: LeadInStart::Drawn {
+                params: Box::new(params.clone()),
+                q0,
+            },
+            actions: vec![],
+        });
         if let Some(a) = actuation.as_mut() {
             a.start(&mut params, &q0);
         }
@@ -164,6 +265,7 @@ impl Env {
             physics: Vec::with_capacity(decimation),
             actuation,
             k_drive: crate::actuator::drive_gains(cfg.robot.model),
+            lead,
         })
     }
 
@@ -180,8 +282,38 @@ impl Env {
     }
 
     /// Start an episode from a stored state (same parameters, arm and box where they were).
+    /// With a lead-in, the state it starts from is restored and its actions replayed; the
+    /// arrival must match the stored state within [`LEAD_IN_TOLERANCE`].
     pub fn restore(&mut self, snap: &SimSnapshot) -> Result<(), SimError> {
         snap.validate()?;
+        let Some(l) = &snap.lead_in else {
+            self.restore_cold(snap)?;
+            return Ok(());
+        };
+        match &l.from {
+            LeadInStart::Drawn { params, q0 } => self.reset_with((**params).clone(), q0)?,
+            LeadInStart::Stored(from) => self.restore_cold(from)?,
+        }
+        for a in &l.actions {
+            self.step(&a.map(f64::from))?;
+        }
+        let q = self.world.q();
+        let dq = (0..DOF)
+            .map(|j| (q[j] - snap.q[j]).abs())
+            .fold(0.0, f64::max);
+        let dx =
+            (self.world.box_pose().translation.vector - Vector3::from(snap.box_position)).norm();
+        if dq > LEAD_IN_TOLERANCE || dx > LEAD_IN_TOLERANCE {
+            return Err(SimError::LeadInDiverged {
+                steps: l.actions.len(),
+                joint_rad: dq,
+                box_m: dx,
+            });
+        }
+        Ok(())
+    }
+
+    fn restore_cold(&mut self, snap: &SimSnapshot) -> Result<(), SimError> {
         self.reset_with(snap.params.clone(), &snap.q)?;
         self.world.set_joint_targets(&snap.target_q, &[0.0; DOF]);
         self.world.set_box_pose(&snap.box_pose());
@@ -190,11 +322,22 @@ impl Env {
             &Vector3::from(snap.box_linvel),
             &Vector3::from(snap.box_angvel),
         );
+        self.lead = Some(LeadIn {
+            from: LeadInStart::Stored(Box::new(snap.cold())),
+            actions: vec![],
+        });
         Ok(())
     }
 
     /// Start an episode with these parameters and the arm at rest at `q0`.
     pub fn reset_with(&mut self, mut params: EpisodeParams, q0: &Joints) -> Result<(), SimError> {
+        self.lead = Some(LeadIn {
+            from: LeadInStart::Drawn {
+                params: Box::new(params.clone()),
+                q0: *q0,
+            },
+            actions: vec![],
+        });
         if let Some(a) = self.actuation.as_mut() {
             a.start(&mut params, q0);
         }
@@ -220,6 +363,7 @@ impl Env {
             qd: *self.world.qd(),
             box_linvel: lin.into(),
             box_angvel: ang.into(),
+            lead_in: self.lead.clone(),
         }
     }
 
@@ -235,6 +379,13 @@ impl Env {
         }
         let clip = self.cfg.sim.action_clip;
         let a: Joints = action.map(|v| v.clamp(-clip, clip));
+        if let Some(l) = self.lead.as_mut() {
+            if l.actions.len() < MAX_LEAD_IN_STEPS {
+                l.actions.push(a.map(|v| v as f32));
+            } else {
+                self.lead = None;
+            }
+        }
         self.pending.push_back(a);
         let delay = self.world.params().action_delay;
         let exec = if self.pending.len() > delay {

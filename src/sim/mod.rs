@@ -16,7 +16,10 @@ mod world;
 pub use actuation::{Actuation, ActuationFactory, Plant};
 pub use contact::{BoxContacts, ContactForce, Region};
 pub use convert::{iso_from_rapier, iso_to_rapier};
-pub use env::{BatchEnv, Env, PhysicsSample, SimSnapshot, StepOut};
+pub use env::{
+    BatchEnv, Env, LeadIn, LeadInStart, PhysicsSample, SimSnapshot, StepOut, LEAD_IN_TOLERANCE,
+    MAX_LEAD_IN_STEPS,
+};
 pub use params::{uniform, EpisodeParams};
 pub use recorder::{scene_update, SceneView, SimRecorder, SIM_TOPICS};
 pub use rollout::{rollout, RolloutJob, RolloutSummary};
@@ -29,6 +32,12 @@ pub enum SimError {
     Build(String),
     #[error("stored state: {0}")]
     BadSnapshot(String),
+    #[error("stored state: replaying its {steps}-step lead-in arrived {joint_rad:.2e} rad and {box_m:.2e} m from it (made by another simulator version or configuration? rebuild the buffer)")]
+    LeadInDiverged {
+        steps: usize,
+        joint_rad: f64,
+        box_m: f64,
+    },
     #[error("cannot start the simulation threads: {0}")]
     Threads(#[from] rayon::ThreadPoolBuildError),
     #[error("action {index} is not finite ({value}); actions must be finite numbers")]

@@ -89,6 +89,44 @@ pub fn reposition_start(cfg: &Config, seed: u64) -> (EpisodeParams, Joints) {
     (p, q)
 }
 
+/// Whether `stage`'s stored starts are replayed from their lead-ins (warm) rather than restored
+/// cold: the lift's with `task.warm_lift_starts`, and the grasp's too while its terminal states
+/// are being collected for such a lift (`for_handoff`), so that those carry the whole episode.
+pub fn replays_starts(cfg: &Config, stage: Stage, for_handoff: bool) -> bool {
+    let warm = cfg.task.warm_lift_starts.unwrap_or(false);
+    match stage {
+        Stage::Reposition => false,
+        Stage::Grasp => warm && for_handoff,
+        Stage::Lift => warm,
+    }
+}
+
+/// `states` as `stage` starts from them: with their lead-ins where [`replays_starts`], else
+/// without (restored cold, and smaller on disk).
+pub fn stage_starts(
+    cfg: &Config,
+    stage: Stage,
+    for_handoff: bool,
+    states: Vec<SimSnapshot>,
+) -> Vec<SimSnapshot> {
+    if replays_starts(cfg, stage, for_handoff) {
+        states
+    } else {
+        states.into_iter().map(|s| s.cold()).collect()
+    }
+}
+
+/// Terminal states of `stage` kept for the next stage's buffer: with their lead-ins only where
+/// a warm lift will replay them (reposition terminals through the grasp, grasp terminals
+/// directly).
+pub fn handoff_states(cfg: &Config, stage: Stage, states: Vec<SimSnapshot>) -> Vec<SimSnapshot> {
+    if cfg.task.warm_lift_starts.unwrap_or(false) && stage != Stage::Lift {
+        states
+    } else {
+        states.into_iter().map(|s| s.cold()).collect()
+    }
+}
+
 pub struct StageEnv {
     pub stage: Stage,
     cfg: Config,
@@ -158,7 +196,9 @@ impl TaskError {
 }
 
 impl StageEnv {
-    /// `resets`: stored start states (required for grasp and lift, ignored for reposition).
+    /// `resets`: stored start states (required for grasp and lift, ignored for reposition); a
+    /// state with a lead-in is replayed into the world (warm), one without restored cold
+    /// ([`stage_starts`] picks).
     pub fn new(
         cfg: &Config,
         stage: Stage,

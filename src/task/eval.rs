@@ -159,6 +159,7 @@ pub fn evaluate(
     } = job;
     let t0 = std::time::Instant::now();
     let n = num_envs.min(episodes).max(1);
+    let resets = super::env::stage_starts(cfg, stage, keep_terminal, resets);
     let mut env = StageEnv::new(cfg, stage, n, seed, threads, resets)?;
     env.collect_terminal = keep_terminal;
     let od = env.obs_dim();
@@ -241,7 +242,7 @@ pub fn evaluate(
         per_box,
         starts,
     };
-    Ok((report, terminal))
+    Ok((report, super::env::handoff_states(cfg, stage, terminal)))
 }
 
 impl EvalReport {

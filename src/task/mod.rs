@@ -14,7 +14,10 @@ pub mod squeeze_lift;
 mod state;
 pub mod teacher;
 
-pub use env::{reposition_start, task_config, Finished, StageEnv, TaskError};
+pub use env::{
+    handoff_states, replays_starts, reposition_start, stage_starts, task_config, Finished,
+    StageEnv, TaskError,
+};
 pub use episode::{Episode, Outcome, RewardTerms, CONFIRM_STEPS, READY_FACE, READY_TOL, SQUEEZE_Q};
 pub use eval::{
     box_counts, evaluate, plot_success_map, BoxCounts, EpisodeStart, EvalJob, EvalReport, Handoff,

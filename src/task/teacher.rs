@@ -112,6 +112,14 @@ pub struct TeacherJob {
     pub resets_from: Option<String>,
 }
 
+impl TeacherJob {
+    /// The start states as the stage's episodes use them ([`super::env::stage_starts`]); the
+    /// stored `resets.json` keeps `resets` whole, lead-ins included, for the next stage's buffer.
+    pub fn starts(&self) -> Vec<SimSnapshot> {
+        super::env::stage_starts(&self.cfg, self.stage, false, self.resets.clone())
+    }
+}
+
 /// Behaviour-cloning summary (bc.json).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BcReport {
@@ -174,7 +182,7 @@ fn warm_start(
         job.cfg.ppo.num_envs,
         job.seed ^ 0xB0C,
         job.threads,
-        job.resets.clone(),
+        job.starts(),
     )?;
     let od = env.obs_dim();
     let mut rng = ChaCha8Rng::seed_from_u64(job.seed ^ 0xDA66E5);
@@ -479,7 +487,7 @@ fn run_ppo(
         job.cfg.ppo.num_envs,
         job.seed.wrapping_add(ppo.iteration as u64 * 7919),
         job.threads,
-        job.resets.clone(),
+        job.starts(),
     )?;
     // The stage's scripted controller, the anchor of the fine-tuning.
     let (stage, scripted) = (job.stage, Script::new(&job.cfg));

@@ -175,3 +175,40 @@ fn command_streams_are_the_routed_episodes_physics_rate_targets() {
     }
     assert_eq!(a, run(2), "streams depend on the batch size");
 }
+
+/// `route_keeping` keeps the state of every hand-over to the lift, each with the episode's
+/// routed history since its drawn scene: restored, it arrives exactly where the router handed
+/// over, and the lift stage starts from there.
+#[test]
+fn the_routers_lift_handovers_replay_exactly_into_a_lift_stage() {
+    let mut cfg = Config::profile("quick").unwrap();
+    cfg.task.warm_lift_starts = Some(true);
+    let [mut r, mut g, mut l] = Stage::ALL.map(shipped);
+    let job = RouteJob {
+        cfg: &cfg,
+        episodes: 4,
+        num_envs: 4,
+        seed: 5,
+        threads: 1,
+        twin: None,
+    };
+    let (rep, handed) = calm::router::route_keeping(
+        job,
+        [r.as_mut(), g.as_mut(), l.as_mut()],
+        Some(Stage::Lift),
+        |_| {},
+    )
+    .unwrap();
+    let reached = (rep.reached.grasp * rep.episodes as f64).round() as usize;
+    assert!(reached >= 1 && handed.len() >= reached, "{rep:?}");
+    let tc = calm::task::task_config(&cfg);
+    for s in &handed {
+        assert!(s.replays_from_draw());
+        let mut env = calm::sim::Env::new(&tc, 0).unwrap();
+        env.restore(s).unwrap();
+        assert_eq!(env.world().q(), &s.q);
+    }
+    let env = calm::task::StageEnv::new(&cfg, Stage::Lift, 2, 0, 1, handed).unwrap();
+    let k = env.world(0).contacts();
+    assert!(k.wrist3.in_contact() && k.upper_arm.in_contact(), "{k:?}");
+}

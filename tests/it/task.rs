@@ -151,13 +151,87 @@ fn a_snapshot_keeps_the_arm_and_box_velocities_and_older_files_load_at_rest() {
     let stored_ang = nalgebra::Vector3::from(snap.box_angvel);
     assert!((lin - stored).norm() < 1e-5 && (ang - stored_ang).norm() < 1e-5);
     let mut json = serde_json::to_value(&snap).unwrap();
-    for k in ["qd", "box_linvel", "box_angvel"] {
+    for k in ["qd", "box_linvel", "box_angvel", "lead_in"] {
         json.as_object_mut().unwrap().remove(k);
     }
     let old: calm::sim::SimSnapshot = serde_json::from_value(json).unwrap();
     assert_eq!((old.qd, old.box_linvel), ([0.0; 6], [0.0; 3]));
     other.restore(&old).unwrap();
     assert!(other.world().qd().iter().all(|v| v.abs() < 1e-9));
+}
+
+/// With `task.warm_lift_starts`, handoff states carry their episode since the drawn scene and a
+/// restore replays it: the world arrives exactly at the stored state (same process, same
+/// simulator) and then moves differently from a cold restore of the same state; a buffer
+/// whose history no longer leads there is refused, and the history survives the JSON file.
+#[test]
+fn warm_handoff_states_replay_their_episode_exactly_and_differ_from_a_cold_restore() {
+    let mut c = cfg();
+    c.task.warm_lift_starts = Some(true);
+    let (_, rep) = scripted_on(&c, Stage::Reposition, 3, 3, vec![]);
+    assert!(!rep.is_empty() && rep.iter().all(|s| s.replays_from_draw()));
+    let (_, grasp) = scripted_on(&c, Stage::Grasp, 3, 3, rep.clone());
+    assert!(!grasp.is_empty());
+    let tc = calm::task::task_config(&c);
+    for s in &grasp {
+        // The lift start's history covers both the reposition and the grasp.
+        let l = s.lead_in.as_ref().expect("a lead-in");
+        assert!(s.replays_from_draw(), "from the drawn scene");
+        assert!(rep
+            .iter()
+            .any(|r| r.lead_in.as_ref().unwrap().actions.len() < l.actions.len()));
+        let text = serde_json::to_string(s).unwrap();
+        let back: calm::sim::SimSnapshot = serde_json::from_str(&text).unwrap();
+        let mut warm = calm::sim::Env::new(&tc, 1).unwrap();
+        warm.restore(&back).unwrap();
+        assert_eq!(warm.world().q(), &s.q, "arrives at the stored joints");
+        let p = warm.world().box_pose().translation.vector;
+        assert_eq!([p.x, p.y, p.z], s.box_position, "and box");
+        let mut cold = calm::sim::Env::new(&tc, 1).unwrap();
+        cold.restore(&s.cold()).unwrap();
+        for _ in 0..5 {
+            warm.step(&[0.0; 6]).unwrap();
+            cold.step(&[0.0; 6]).unwrap();
+        }
+        assert_ne!(
+            (warm.world().q(), warm.world().box_pose()),
+            (cold.world().q(), cold.world().box_pose()),
+            "a cold restore continues differently"
+        );
+    }
+    let mut bad = grasp[0].clone();
+    for a in &mut bad.lead_in.as_mut().unwrap().actions {
+        *a = [1.0; 6];
+    }
+    let e = calm::sim::Env::new(&tc, 1)
+        .unwrap()
+        .restore(&bad)
+        .unwrap_err();
+    assert!(
+        matches!(e, calm::sim::SimError::LeadInDiverged { .. }),
+        "{e}"
+    );
+    // Which starts replay: the lift's, and the grasp's only while collecting a lift buffer;
+    // without the key none.
+    use calm::task::stage_starts;
+    assert!(stage_starts(&c, Stage::Lift, false, grasp.clone())[0]
+        .lead_in
+        .is_some());
+    assert!(stage_starts(&c, Stage::Grasp, false, rep.clone())[0]
+        .lead_in
+        .is_none());
+    assert!(stage_starts(&c, Stage::Grasp, true, rep.clone())[0]
+        .lead_in
+        .is_some());
+    let plain = cfg();
+    assert!(stage_starts(&plain, Stage::Lift, false, grasp)[0]
+        .lead_in
+        .is_none());
+    let (_, rep_plain) = scripted_on(&plain, Stage::Reposition, 2, 3, vec![]);
+    assert!(
+        rep_plain.iter().all(|s| s.lead_in.is_none()),
+        "kept small without the key"
+    );
 }
 
 /// With `task.handoff_settle_steps`, a grasp episode that starts from a stored state begins
@@ -451,6 +525,46 @@ fn slow_train_grasp_without_resets_starts_from_the_reposition_teachers_terminal_
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--handoff-episodes"));
+}
+
+/// With `task.warm_lift_starts`, `train-teacher --stage lift` without `--resets` starts from the
+/// router's own hand-overs (the reposition teacher beside the grasp folder, then it), each
+/// carrying its routed episode, and says so.
+#[test]
+fn slow_train_warm_lift_without_resets_starts_from_the_routers_handovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_config(dir.path());
+    let text = std::fs::read_to_string(&config).unwrap();
+    let text = text.replace("[task]\n", "[task]\nwarm_lift_starts = true\n");
+    assert!(text.contains("warm_lift_starts = true"));
+    std::fs::write(&config, text).unwrap();
+    let out = dir.path().join("lift");
+    let o = calm()
+        .args(["train-teacher", "--stage", "lift", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--prev-teacher",
+            "models/teacher-grasp",
+            "--handoff-episodes",
+            "4",
+            "--iterations",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("hand-overs") && err.contains("models/teacher-reposition"), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        v["resets_from"],
+        "routed: models/teacher-reposition | models/teacher-grasp"
+    );
+    let h = Handoff::load(&out.join("resets.json"), Stage::Lift).unwrap();
+    assert!(!h.states.is_empty() && h.states.iter().all(|s| s.replays_from_draw()));
 }
 
 #[test]
