@@ -557,7 +557,10 @@ fn slow_train_warm_lift_without_resets_starts_from_the_routers_handovers() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("hand-overs") && err.contains("models/teacher-reposition"), "{err}");
+    assert!(
+        err.contains("hand-overs") && err.contains("models/teacher-reposition"),
+        "{err}"
+    );
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(
         v["resets_from"],
