@@ -84,28 +84,18 @@ pub fn load_resets(
     Ok(Handoff::load(&path, stage)?.states)
 }
 
-/// With `task.warm_lift_starts`, a line when lift starts lack the episode history to replay.
-fn cold_lift_note(
-    cfg: &crate::config::Config,
-    stage: Stage,
-    states: &[crate::sim::SimSnapshot],
-) -> Option<String> {
-    if stage != Stage::Lift || !crate::task::replays_starts(cfg, stage, false) {
-        return None;
-    }
-    let warm = states.iter().filter(|s| s.replays_from_draw()).count();
-    (warm < states.len()).then(|| {
-        format!(
-            "note: task.warm_lift_starts is set, but {} of {} lift starts do not carry their episode since the drawn scene (a buffer made by an older version, or from grasp starts without it); those start from a partly or fully cold world",
-            states.len() - warm,
-            states.len()
-        )
-    })
-}
-
+/// With `task.warm_lift_starts`, a note on stderr when lift starts lack the episode history to
+/// replay.
 fn warn_cold_lift(cfg: &crate::config::Config, stage: Stage, states: &[crate::sim::SimSnapshot]) {
-    if let Some(m) = cold_lift_note(cfg, stage, states) {
-        eprintln!("{m}");
+    if stage != Stage::Lift || !crate::task::replays_starts(cfg, stage, false) {
+        return;
+    }
+    let cold = states.iter().filter(|s| !s.replays_from_draw()).count();
+    if cold > 0 {
+        eprintln!(
+            "note: task.warm_lift_starts is set, but {cold} of {} lift starts do not carry their episode since the drawn scene (a buffer made by an older version, or from grasp starts without it); those start from a partly or fully cold world",
+            states.len()
+        );
     }
 }
 

@@ -479,27 +479,32 @@ fn eval_teacher_json_has_the_issue_fields_and_grasp_needs_resets() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resets"));
 }
 
+/// `train-teacher --stage STAGE` for one iteration with no `--resets`: the start states made
+/// from `prev` over `episodes` handoff episodes.
+fn train_one_iteration_from(
+    config: &std::path::Path,
+    stage: &str,
+    out: &std::path::Path,
+    prev: &str,
+    episodes: &str,
+) -> std::process::Output {
+    calm()
+        .args(["train-teacher", "--stage", stage, "--config"])
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .args(["--prev-teacher", prev, "--handoff-episodes", episodes])
+        .args(["--iterations", "1", "--json"])
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn slow_train_grasp_without_resets_starts_from_the_reposition_teachers_terminal_states() {
     let dir = tempfile::tempdir().unwrap();
     let config = tiny_config(dir.path());
     let out = dir.path().join("grasp");
-    let o = calm()
-        .args(["train-teacher", "--stage", "grasp", "--config"])
-        .arg(&config)
-        .arg("--out")
-        .arg(&out)
-        .args([
-            "--prev-teacher",
-            "models/teacher-reposition",
-            "--handoff-episodes",
-            "6",
-            "--iterations",
-            "1",
-            "--json",
-        ])
-        .output()
-        .unwrap();
+    let o = train_one_iteration_from(&config, "grasp", &out, "models/teacher-reposition", "6");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(
@@ -539,22 +544,7 @@ fn slow_train_warm_lift_without_resets_starts_from_the_routers_handovers() {
     assert!(text.contains("warm_lift_starts = true"));
     std::fs::write(&config, text).unwrap();
     let out = dir.path().join("lift");
-    let o = calm()
-        .args(["train-teacher", "--stage", "lift", "--config"])
-        .arg(&config)
-        .arg("--out")
-        .arg(&out)
-        .args([
-            "--prev-teacher",
-            "models/teacher-grasp",
-            "--handoff-episodes",
-            "4",
-            "--iterations",
-            "1",
-            "--json",
-        ])
-        .output()
-        .unwrap();
+    let o = train_one_iteration_from(&config, "lift", &out, "models/teacher-grasp", "4");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(
