@@ -135,7 +135,7 @@ pub fn run(a: RouteArgs) -> Result<()> {
     emit(a.json, &report, |r| {
         format!(
             "routed: {}/{} successes ({:.1} %, 95 % {:.1}–{:.1}); reached R {:.1} % G {:.1} % \
-             L {:.1} %; {:.2} switches per episode; failures {:?}; {}",
+             L {:.1} %; {:.2} switches per episode; failures {:?}; {}; {}",
             r.successes,
             r.episodes,
             100.0 * r.success_rate,
@@ -146,7 +146,17 @@ pub fn run(a: RouteArgs) -> Result<()> {
             100.0 * r.reached.lift,
             r.switches_per_episode,
             r.failures,
-            per_box_line(&r.per_box)
+            per_box_line(&r.per_box),
+            r.per_box_stages
+                .iter()
+                .map(|(name, b)| format!(
+                    "{name} reached R {:.1} % G {:.1} % L {:.1} %",
+                    100.0 * b.reached.reposition,
+                    100.0 * b.reached.grasp,
+                    100.0 * b.reached.lift
+                ))
+                .collect::<Vec<_>>()
+                .join("; ")
         )
     })
 }

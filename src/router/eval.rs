@@ -37,6 +37,18 @@ pub struct Reached {
     pub lift: f64,
 }
 
+impl Reached {
+    /// Counts of episodes that completed each stage, as fractions of `n` (0 when `n` is 0).
+    fn fractions((r, g, l): (usize, usize, usize), n: usize) -> Self {
+        let m = n.max(1) as f64;
+        Reached {
+            reposition: r as f64 / m,
+            grasp: g as f64 / m,
+            lift: l as f64 / m,
+        }
+    }
+}
+
 /// Stage-to-stage success: of the episodes that completed the earlier stage, the fraction that
 /// completed the next.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -56,6 +68,13 @@ pub struct Failures {
     pub unsafe_: BTreeMap<String, usize>,
     /// The same by the stage whose teacher was acting.
     pub unsafe_by_stage: BTreeMap<String, BTreeMap<String, usize>>,
+}
+
+/// One box family's routed episodes: how far they got and why the others ended.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BoxStages {
+    pub reached: Reached,
+    pub failures: Failures,
 }
 
 /// `calm route --json`.
@@ -81,6 +100,8 @@ pub struct RouteReport {
     pub wall_s: f64,
     /// Success and contact counts per box family (`task.boxes`).
     pub per_box: BTreeMap<String, BoxCounts>,
+    /// Stage progression and failures per box family.
+    pub per_box_stages: BTreeMap<String, BoxStages>,
     /// Every episode's start and success, for the success map; not in the JSON.
     #[serde(skip)]
     pub starts: Vec<EpisodeStart>,
@@ -245,43 +266,30 @@ pub fn report(
         .map(|f| f.name)
         .collect();
     let successes = all.iter().filter(|f| f.end == End::Success).count();
-    let reached = |k: usize| all.iter().filter(|f| f.reached[k]).count();
-    let (r, g, l) = (reached(0), reached(1), reached(2));
+    let (r, g, l) = reached_counts(all.iter());
     let ratio = |a: usize, b: usize| if b > 0 { a as f64 / b as f64 } else { 0.0 };
-    let mut failures = Failures {
-        timeout_before_reposition: 0,
-        timeout_after_reposition: 0,
-        timeout_after_grasp: 0,
-        unsafe_: BTreeMap::new(),
-        unsafe_by_stage: BTreeMap::new(),
-    };
-    for f in all {
-        match f.end {
-            End::Success => {}
-            End::Timeout if f.reached[1] => failures.timeout_after_grasp += 1,
-            End::Timeout if f.reached[0] => failures.timeout_after_reposition += 1,
-            End::Timeout => failures.timeout_before_reposition += 1,
-            End::Unsafe(o) => {
-                *failures.unsafe_.entry(o.name().to_string()).or_insert(0) += 1;
-                *failures
-                    .unsafe_by_stage
-                    .entry(crate::task::teacher::stage_label(f.stage).to_string())
-                    .or_default()
-                    .entry(o.name().to_string())
-                    .or_insert(0) += 1;
-            }
-        }
-    }
+    let failures = failures_of(all.iter());
+    let per_box_stages = box_names
+        .iter()
+        .enumerate()
+        .filter_map(|(k, name)| {
+            let of = || all.iter().filter(move |f| f.family == k);
+            let n = of().count();
+            (n > 0).then(|| {
+                let stages = BoxStages {
+                    reached: Reached::fractions(reached_counts(of()), n),
+                    failures: failures_of(of()),
+                };
+                (name.clone(), stages)
+            })
+        })
+        .collect();
     RouteReport {
         episodes: n,
         successes,
         success_rate: successes as f64 / m,
         success_ci95: wilson95(successes, n),
-        reached: Reached {
-            reposition: r as f64 / m,
-            grasp: g as f64 / m,
-            lift: l as f64 / m,
-        },
+        reached: Reached::fractions((r, g, l), n),
         conditional: Conditional {
             r_to_g: ratio(g, r),
             g_to_l: ratio(l, g),
@@ -307,6 +315,7 @@ pub fn report(
                 )
             }),
         ),
+        per_box_stages,
         starts: all
             .iter()
             .map(|f| EpisodeStart {
@@ -316,6 +325,46 @@ pub fn report(
             })
             .collect(),
     }
+}
+
+/// Episodes that completed reposition, grasp and lift.
+fn reached_counts<'a>(eps: impl Iterator<Item = &'a RoutedFinished>) -> (usize, usize, usize) {
+    eps.fold((0, 0, 0), |(r, g, l), f| {
+        (
+            r + f.reached[0] as usize,
+            g + f.reached[1] as usize,
+            l + f.reached[2] as usize,
+        )
+    })
+}
+
+/// Why the unsuccessful ones of these episodes ended.
+fn failures_of<'a>(eps: impl Iterator<Item = &'a RoutedFinished>) -> Failures {
+    let mut failures = Failures {
+        timeout_before_reposition: 0,
+        timeout_after_reposition: 0,
+        timeout_after_grasp: 0,
+        unsafe_: BTreeMap::new(),
+        unsafe_by_stage: BTreeMap::new(),
+    };
+    for f in eps {
+        match f.end {
+            End::Success => {}
+            End::Timeout if f.reached[1] => failures.timeout_after_grasp += 1,
+            End::Timeout if f.reached[0] => failures.timeout_after_reposition += 1,
+            End::Timeout => failures.timeout_before_reposition += 1,
+            End::Unsafe(o) => {
+                *failures.unsafe_.entry(o.name().to_string()).or_insert(0) += 1;
+                *failures
+                    .unsafe_by_stage
+                    .entry(crate::task::teacher::stage_label(f.stage).to_string())
+                    .or_default()
+                    .entry(o.name().to_string())
+                    .or_insert(0) += 1;
+            }
+        }
+    }
+    failures
 }
 
 #[cfg(test)]

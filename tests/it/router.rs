@@ -107,6 +107,43 @@ fn route_cli_prints_the_issue_fields() {
     assert!(v["failures"]["unsafe"].is_object());
     assert!(v["success_rate"].is_number() && v["switches_per_episode"].is_number());
     assert!(v["unintended_contact_episodes"].is_number());
+    // Per box: its successes and its failures make its episodes, and the families' failures
+    // add up to the whole run's.
+    let fails = |f: &serde_json::Value| {
+        [
+            "timeout_before_reposition",
+            "timeout_after_reposition",
+            "timeout_after_grasp",
+        ]
+        .iter()
+        .map(|k| f[k].as_u64().unwrap())
+        .sum::<u64>()
+            + f["unsafe"]
+                .as_object()
+                .unwrap()
+                .values()
+                .map(|n| n.as_u64().unwrap())
+                .sum::<u64>()
+    };
+    let stages = v["per_box_stages"].as_object().unwrap();
+    assert!(!stages.is_empty());
+    let mut total = 0;
+    for (name, b) in stages {
+        let c = &v["per_box"][name];
+        let n = fails(&b["failures"]);
+        assert_eq!(
+            n + c["successes"].as_u64().unwrap(),
+            c["episodes"].as_u64().unwrap(),
+            "{name}"
+        );
+        let lift = b["reached"]["lift"].as_f64().unwrap();
+        assert!(
+            (lift - c["success_rate"].as_f64().unwrap()).abs() < 1e-12,
+            "{name}"
+        );
+        total += n;
+    }
+    assert_eq!(total, fails(&v["failures"]));
     // A teacher folder for the wrong stage is refused, naming it.
     let o = calm(&[
         "route",
