@@ -667,10 +667,21 @@ pub struct PpoSection {
     /// fine-tuning a narrow (log-std −2.5) cloned actor whose KL overshoots even at `lr_min`.
     #[serde(default)]
     pub kl_stop: f64,
+    /// Weight averaging (Polyak): model selection, the checkpoints' `policy.bpk` and the
+    /// shipped teacher use an exponential moving average of the weights with this decay per
+    /// optimiser step, from the first PPO update on (0 = off, the raw weights; absent in older
+    /// configs). The rollouts still act with the raw weights. Without it a table-home
+    /// reposition teacher at anchor 30 scored 940 of 1,000 at its kept iteration and 899 at
+    /// its last one, 100 iterations later (README "Teachers").
+    #[serde(default)]
+    pub ema_decay: f64,
 }
 
 impl PpoSection {
     fn validate(&self) -> V {
+        if !(0.0..1.0).contains(&self.ema_decay) {
+            return check::err("ppo.ema_decay", "must be in [0, 1) (0 = off)");
+        }
         for (key, v) in [
             ("ppo.num_envs", self.num_envs),
             ("ppo.steps_per_env", self.steps_per_env),
@@ -955,6 +966,37 @@ impl TaskSection {
     }
 }
 
+/// A teacher setting for every stage alike (a number) or per stage (`[reposition, grasp, lift]`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum PerStage {
+    All(f64),
+    Each([f64; 3]),
+}
+
+impl Default for PerStage {
+    fn default() -> Self {
+        PerStage::All(0.0)
+    }
+}
+
+impl PerStage {
+    /// The value of stage `index` (0 reposition, 1 grasp, 2 lift).
+    pub fn of(&self, index: usize) -> f64 {
+        match self {
+            PerStage::All(v) => *v,
+            PerStage::Each(v) => v[index.min(2)],
+        }
+    }
+
+    fn values(&self) -> Vec<f64> {
+        match self {
+            PerStage::All(v) => vec![*v],
+            PerStage::Each(v) => v.to_vec(),
+        }
+    }
+}
+
 /// Teacher training (`calm train-teacher`): the behaviour-cloning warm start from the stage's
 /// scripted controller (DAgger-relabelled rounds), then PPO (`[ppo]`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -988,8 +1030,9 @@ pub struct TeacherSection {
     /// states it visits (0 = plain PPO; absent in older configs). Without it a fine-tuned
     /// lift teacher random-walked from 0.98 to 0.00 deterministic success in 50 iterations (the
     /// policy gradient of ~10 long episodes per iteration is mostly noise).
+    /// One weight for every stage, or `[reposition, grasp, lift]`.
     #[serde(default)]
-    pub anchor_coef: f64,
+    pub anchor_coef: PerStage,
     /// Every this many iterations the deterministic policy is scored on `select_episodes`
     /// episodes (seeds apart from the final evaluation's); the best one is kept.
     pub select_every: usize,
@@ -1016,10 +1059,8 @@ impl TeacherSection {
             );
         }
         check::positive("teacher.ppo_lr", &[self.ppo_lr])?;
-        check::non_negative(
-            "teacher.ppo_kl_target",
-            &[self.ppo_kl_target, self.anchor_coef],
-        )?;
+        check::non_negative("teacher.ppo_kl_target", &[self.ppo_kl_target])?;
+        check::non_negative("teacher.anchor_coef", &self.anchor_coef.values())?;
         Ok(())
     }
 }

@@ -20,7 +20,7 @@ use super::normalizer::RunningNorm;
 use super::policy::{ActorCritic, PolicyArch};
 use super::VecEnv;
 use crate::config::PpoSection;
-use crate::nn::{tensor1, tensor2, to_vec};
+use crate::nn::{tensor1, tensor2, to_vec, Ema};
 
 const LN_2PI: f32 = 1.837_877_1;
 
@@ -91,7 +91,14 @@ struct State {
     returns: Option<RunningNorm>,
     rng_seed: [u8; 32],
     rng_word_pos: String,
+    /// Updates of the weight average when `settings.ema_decay` is on: `policy.bpk` then holds
+    /// the average and `raw.bpk` the trained weights (absent in older checkpoints: none).
+    #[serde(default)]
+    ema_steps: Option<u64>,
 }
+
+/// The trained (not averaged) weights beside an averaged `policy.bpk`.
+const RAW_FILE: &str = "raw.bpk";
 
 pub struct Ppo {
     pub arch: PolicyArch,
@@ -118,6 +125,8 @@ pub struct Ppo {
     /// Weight of the anchor term: the mean squared distance between the actor's mean and the
     /// anchor's actions on the rollout's observations (see [`Ppo::iterate_anchored`]).
     pub anchor_coef: f64,
+    /// The weight average (`settings.ema_decay` > 0), started at the first PPO update.
+    ema: Option<Ema>,
 }
 
 /// A reference controller the actor is kept near: raw observation rows `[n, obs_dim]` to
@@ -163,6 +172,7 @@ impl Ppo {
             actor_frozen: false,
             norm_frozen: false,
             anchor_coef: 0.0,
+            ema: None,
         }
     }
 
@@ -194,9 +204,18 @@ impl Ppo {
         self.values(&self.model.valid(), self.norm.apply(raw_obs), n)
     }
 
-    /// The frozen policy (plain device) for evaluation and deployment.
-    pub fn policy(&self) -> ActorCritic {
+    /// The trained weights (plain device), averaged or not: what the rollouts act with.
+    pub fn trained_policy(&self) -> ActorCritic {
         self.model.valid()
+    }
+
+    /// The frozen policy (plain device) for evaluation and deployment: the weight average
+    /// once it runs, else the trained weights.
+    pub fn policy(&self) -> ActorCritic {
+        match &self.ema {
+            Some(e) => e.apply(self.model.valid()),
+            None => self.model.valid(),
+        }
     }
 
     /// Deterministic actions (the mean, clipped to [-1, 1]) for raw observations.
@@ -495,6 +514,13 @@ impl Ppo {
                     break 'epochs;
                 }
                 self.model = self.optim.step(self.lr, self.model.clone(), grads);
+                // An average once started keeps following (a resume with ema_decay 0 would
+                // otherwise evaluate a stale one).
+                if self.ema.is_some() || s.ema_decay > 0.0 {
+                    self.ema
+                        .get_or_insert_with(|| Ema::new(&self.model, s.ema_decay, 0))
+                        .update(&self.model);
+                }
             }
         }
         let c = count.max(1) as f64;
@@ -572,14 +598,31 @@ impl Ppo {
     // ---- checkpoints ----
 
     /// Write the policy, optimiser and trainer state (`state.json`) into `dir` (created): a
-    /// teacher folder, or the folder a [`crate::nn::Checkpoint`] save is filling.
+    /// teacher folder, or the folder a [`crate::nn::Checkpoint`] save is filling. With the
+    /// weight average running, `policy.bpk` is the average (what is evaluated and shipped) and
+    /// `raw.bpk` the trained weights a resumed run continues from.
     pub fn save(&self, dir: &Path) -> Result<(), PpoError> {
         let io = |path: &Path| {
             let path = path.to_path_buf();
             move |source| PpoError::Io { path, source }
         };
         std::fs::create_dir_all(dir).map_err(io(dir))?;
-        crate::nn::write_module_atomic(self.model.clone(), &dir.join("policy.bpk"))?;
+        let raw = dir.join(RAW_FILE);
+        match &self.ema {
+            Some(e) => {
+                crate::nn::write_module_atomic(
+                    e.apply(self.model.clone()),
+                    &dir.join("policy.bpk"),
+                )?;
+                crate::nn::write_module_atomic(self.model.clone(), &raw)?;
+            }
+            None => {
+                crate::nn::write_module_atomic(self.model.clone(), &dir.join("policy.bpk"))?;
+                if raw.exists() {
+                    std::fs::remove_file(&raw).map_err(io(&raw))?;
+                }
+            }
+        }
         let op = dir.join("optim.bpk");
         let tmp = op.with_extension("tmp");
         self.optim
@@ -595,6 +638,7 @@ impl Ppo {
             returns: Some(self.returns.clone()),
             rng_seed: self.rng.get_seed(),
             rng_word_pos: self.rng.get_word_pos().to_string(),
+            ema_steps: self.ema.as_ref().map(Ema::steps),
         };
         let p = dir.join(crate::nn::STATE_FILE);
         let text = serde_json::to_string_pretty(&st).map_err(|source| PpoError::Json {
@@ -654,7 +698,20 @@ impl Ppo {
             ));
         }
         let mut me = Ppo::new(st.arch.clone(), settings.clone(), 0);
-        me.model = crate::nn::read_module(me.model, &dir.join("policy.bpk"))?;
+        let policy = crate::nn::read_module(me.model.clone(), &dir.join("policy.bpk"))?;
+        match st.ema_steps {
+            // The average is `policy.bpk`; training continues from the raw weights.
+            Some(steps) => {
+                me.model = crate::nn::read_module(me.model, &dir.join(RAW_FILE))?;
+                let decay = if settings.ema_decay > 0.0 {
+                    settings.ema_decay
+                } else {
+                    st.settings.ema_decay
+                };
+                me.ema = Some(Ema::new(&policy, decay, steps));
+            }
+            None => me.model = policy,
+        }
         me.optim = optimizer(settings)
             .load(dir.join("optim.bpk"))
             .map_err(|e| ck(&dir.join("optim.bpk"), format!("{e:?}")))?;

@@ -518,7 +518,7 @@ fn run_ppo(
         }
         ppo.actor_frozen = ppo.iteration < tc.critic_warmup && tc.bc_rounds > 0;
         ppo.norm_frozen = tc.freeze_normalizer && tc.bc_rounds > 0;
-        ppo.anchor_coef = tc.anchor_coef;
+        ppo.anchor_coef = tc.anchor_coef.of(job.stage.index());
         let st = ppo.iterate_anchored(&mut env, Some(&script))?;
         let line = serde_json::to_string(&st).map_err(|e| TaskError::json(metrics, e))?;
         writeln!(file, "{line}").map_err(|e| TaskError::io(metrics, e))?;

@@ -266,3 +266,33 @@ fn a_dilated_mapper_history_needs_its_recent_rows_and_dense_supervision_among_th
     // A contiguous window ignores history_recent and lets dense supervision use all H rows.
     assert!(with(1, None, 120).is_ok());
 }
+
+/// `teacher.anchor_coef` is one weight or one per stage; `ppo.ema_decay` is off when absent and
+/// must lie in [0, 1).
+#[test]
+fn the_anchor_is_one_weight_or_one_per_stage_and_the_average_decay_is_checked() {
+    let c = Config::from_toml(
+        &quick_with("anchor_coef = 100.0", "anchor_coef = [30.0, 100.0, 90.0]"),
+        "my.toml",
+    )
+    .unwrap();
+    let a = c.teacher.anchor_coef;
+    assert_eq!((a.of(0), a.of(1), a.of(2)), (30.0, 100.0, 90.0));
+    let q = Config::profile("quick").unwrap();
+    assert_eq!(q.teacher.anchor_coef.of(0), q.teacher.anchor_coef.of(2));
+    assert_eq!(q.ppo.ema_decay, 0.0);
+    for bad in [
+        "anchor_coef = [30.0, -1.0, 90.0]",
+        "anchor_coef = [30.0, 1.0]",
+    ] {
+        let e = Config::from_toml(&quick_with("anchor_coef = 100.0", bad), "my.toml");
+        assert!(e.unwrap_err().to_string().contains("anchor_coef"), "{bad}");
+    }
+    let e = Config::from_toml(
+        &quick_with("kl_stop = 2.0", "kl_stop = 2.0\nema_decay = 1.0"),
+        "my.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("ppo.ema_decay"), "{e}");
+}

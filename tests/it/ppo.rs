@@ -382,3 +382,53 @@ fn the_anchor_term_holds_the_actor_near_a_reference_controller() {
         gaps[1]
     );
 }
+
+#[test]
+fn the_weight_average_lags_the_trained_actor_and_survives_a_checkpoint() {
+    let _burn = super::common::burn_serial();
+    // The anchor pulls the trained actor's mean from 0 to 0.5; the averaged policy follows it
+    // with a lag, is what `policy()` evaluates, and comes back from a checkpoint as it was, with
+    // the trained weights beside it.
+    let arch = countdown_arch();
+    let anchor = |obs: &[f32]| vec![0.5f32; obs.len() / 2];
+    let obs: Vec<f32> = (0..COUNTDOWN)
+        .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])
+        .collect();
+    let gap = |m: &[f32]| m.iter().map(|m| (m - 0.5).abs()).fold(0.0f32, f32::max);
+    let mut s = settings();
+    s.ema_decay = 0.99;
+    let mut ppo = Ppo::new(arch.clone(), s.clone(), 5);
+    ppo.anchor_coef = 10.0;
+    let start = gap(&Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 2));
+    let mut env = Countdown { t: vec![0; 40] };
+    ppo.iterate_anchored(&mut env, Some(&anchor)).unwrap();
+    let avg = Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 2);
+    let raw = Ppo::act_mean(&ppo.trained_policy(), &ppo.norm, &obs, 2);
+    assert!(
+        gap(&raw) < gap(&avg) && gap(&avg) < start - 0.05,
+        "start {start}, average {}, trained {}",
+        gap(&avg),
+        gap(&raw)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    ppo.save(dir.path()).unwrap();
+    assert!(dir.path().join("raw.bpk").exists());
+    let back = Ppo::load(dir.path(), &arch, &s).unwrap();
+    assert_eq!(Ppo::act_mean(&back.policy(), &back.norm, &obs, 2), avg);
+    assert_eq!(
+        Ppo::act_mean(&back.trained_policy(), &back.norm, &obs, 2),
+        raw
+    );
+    // A teacher folder's policy is the average.
+    let (p, norm, _) = Ppo::load_policy(dir.path()).unwrap();
+    assert_eq!(Ppo::act_mean(&p, &norm, &obs, 2), avg);
+    // Without averaging the evaluated policy is the trained one, and no raw file is left.
+    let mut plain = Ppo::new(arch, settings(), 5);
+    plain.iterate(&mut Countdown { t: vec![0; 40] }).unwrap();
+    assert_eq!(
+        Ppo::act_mean(&plain.policy(), &plain.norm, &obs, 2),
+        Ppo::act_mean(&plain.trained_policy(), &plain.norm, &obs, 2)
+    );
+    plain.save(dir.path()).unwrap();
+    assert!(!dir.path().join("raw.bpk").exists());
+}
