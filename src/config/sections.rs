@@ -985,7 +985,7 @@ impl PerStage {
     pub fn of(&self, index: usize) -> f64 {
         match self {
             PerStage::All(v) => *v,
-            PerStage::Each(v) => v[index.min(2)],
+            PerStage::Each(v) => v[index],
         }
     }
 

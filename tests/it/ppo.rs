@@ -305,6 +305,23 @@ fn countdown_arch() -> PolicyArch {
 
 /// Mean relative error of the critic against the true values of the countdown after `iters`
 /// critic-only iterations.
+/// One observation per countdown step, the states the tests read the actor and critic on.
+fn countdown_states() -> Vec<f32> {
+    (0..COUNTDOWN)
+        .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])
+        .collect()
+}
+
+/// The anchor tests' reference controller: 0.5 for every action.
+fn half(obs: &[f32]) -> Vec<f32> {
+    vec![0.5f32; obs.len() / 2]
+}
+
+/// The largest distance of a mean action from the anchor's 0.5.
+fn gap_to_half(mean: &[f32]) -> f32 {
+    mean.iter().map(|m| (m - 0.5).abs()).fold(0.0f32, f32::max)
+}
+
 fn countdown_value_error(value_normalization: bool, iters: usize) -> f64 {
     let mut s = settings();
     s.value_normalization = value_normalization;
@@ -315,9 +332,7 @@ fn countdown_value_error(value_normalization: bool, iters: usize) -> f64 {
     for _ in 0..iters {
         ppo.iterate(&mut env).unwrap();
     }
-    let obs: Vec<f32> = (0..COUNTDOWN)
-        .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])
-        .collect();
+    let obs = countdown_states();
     let v = ppo.state_values(&obs);
     (0..COUNTDOWN)
         .map(|t| {
@@ -350,20 +365,17 @@ fn the_anchor_term_holds_the_actor_near_a_reference_controller() {
     // with an anchor the actor's mean goes to the anchor's action, without one it stays near its
     // initial zero.
     let arch = countdown_arch();
-    let anchor = |obs: &[f32]| vec![0.5f32; obs.len() / 2];
-    let obs: Vec<f32> = (0..COUNTDOWN)
-        .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])
-        .collect();
+    let obs = countdown_states();
     let mut gaps = vec![];
     for coef in [10.0, 0.0] {
         let mut ppo = Ppo::new(arch.clone(), settings(), 5);
         ppo.anchor_coef = coef;
         let mut env = Countdown { t: vec![0; 40] };
         for _ in 0..30 {
-            ppo.iterate_anchored(&mut env, Some(&anchor)).unwrap();
+            ppo.iterate_anchored(&mut env, Some(&half)).unwrap();
         }
         let mean = Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 2);
-        gaps.push(mean.iter().map(|m| (m - 0.5).abs()).fold(0.0f32, f32::max));
+        gaps.push(gap_to_half(&mean));
     }
     // An anchor that returns the wrong number of actions is an error, not a silent zero.
     let mut ppo = Ppo::new(arch, settings(), 5);
@@ -390,25 +402,21 @@ fn the_weight_average_lags_the_trained_actor_and_survives_a_checkpoint() {
     // with a lag, is what `policy()` evaluates, and comes back from a checkpoint as it was, with
     // the trained weights beside it.
     let arch = countdown_arch();
-    let anchor = |obs: &[f32]| vec![0.5f32; obs.len() / 2];
-    let obs: Vec<f32> = (0..COUNTDOWN)
-        .flat_map(|t| [t as f32 / COUNTDOWN as f32, 1.0])
-        .collect();
-    let gap = |m: &[f32]| m.iter().map(|m| (m - 0.5).abs()).fold(0.0f32, f32::max);
+    let obs = countdown_states();
     let mut s = settings();
     s.ema_decay = 0.99;
     let mut ppo = Ppo::new(arch.clone(), s.clone(), 5);
     ppo.anchor_coef = 10.0;
-    let start = gap(&Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 2));
+    let start = gap_to_half(&Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 2));
     let mut env = Countdown { t: vec![0; 40] };
-    ppo.iterate_anchored(&mut env, Some(&anchor)).unwrap();
+    ppo.iterate_anchored(&mut env, Some(&half)).unwrap();
     let avg = Ppo::act_mean(&ppo.policy(), &ppo.norm, &obs, 2);
     let raw = Ppo::act_mean(&ppo.trained_policy(), &ppo.norm, &obs, 2);
     assert!(
-        gap(&raw) < gap(&avg) && gap(&avg) < start - 0.05,
+        gap_to_half(&raw) < gap_to_half(&avg) && gap_to_half(&avg) < start - 0.05,
         "start {start}, average {}, trained {}",
-        gap(&avg),
-        gap(&raw)
+        gap_to_half(&avg),
+        gap_to_half(&raw)
     );
     let dir = tempfile::tempdir().unwrap();
     ppo.save(dir.path()).unwrap();
