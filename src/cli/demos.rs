@@ -98,6 +98,7 @@ pub fn collect(a: CollectDemosArgs) -> Result<()> {
             profile: cfg.profile.clone(),
             seed: a.batch.seed,
             pose_latency_steps: cfg.demos.pose_latency_steps,
+            action_noise: [cfg.demos.action_noise, cfg.demos.action_noise_steps],
         },
         mapper,
         num_envs: a.batch.envs,

@@ -366,12 +366,10 @@ pub fn train(a: TrainArgs) -> Result<()> {
             handoff_for(&cfg, stage, prev, &a)?
         }
         _ => {
+            // Resuming on the stored resets: the earlier run's metrics.json says where they
+            // came from.
             let folder = (a.resume && a.resets.is_none()).then_some(out.as_path());
-            let from = a
-                .resets
-                .clone()
-                .or_else(|| folder.map(|f| f.join("resets.json")))
-                .map(|p| p.display().to_string());
+            let from = a.resets.as_ref().map(|p| p.display().to_string());
             (load_resets(stage, a.resets.as_deref(), folder)?, from)
         }
     };
@@ -415,12 +413,21 @@ pub fn train(a: TrainArgs) -> Result<()> {
     bar.finish_and_clear();
     emit(a.json, &outcome, |o| match &o.eval {
         Some(e) => format!(
-            "{}: {} iterations, evaluation {}/{} ({:.1} %) → {}",
+            "{}: {} iterations, evaluation {}/{} ({:.1} %){} → {}",
             stage_name(stage),
             o.iterations,
             e.successes,
             e.episodes,
             100.0 * e.success_rate,
+            o.curve_end
+                .as_ref()
+                .map(|c| format!(
+                    ", kept iteration {}; the final {} {:.1} %",
+                    c.kept_iteration,
+                    c.final_iteration,
+                    100.0 * c.final_success
+                ))
+                .unwrap_or_default(),
             out.display()
         ),
         None => format!(

@@ -1121,12 +1121,35 @@ pub struct DemosSection {
     pub pose_latency_steps: usize,
     /// Kept episodes per chunk file: a kill loses at most the chunk being filled (50).
     pub chunk_episodes: usize,
+    /// Noise injected into the executed action (DART): each joint's executed action is the
+    /// teacher's plus a Gaussian of this standard deviation (action units, clipped to [−1, 1]),
+    /// while the label stays the teacher's clean action, so the set shows how the teachers
+    /// correct the deviations a student makes. 0 (the default): the teachers act as they are.
+    #[serde(default)]
+    pub action_noise: f64,
+    /// Correlation time of that noise in policy steps: an AR(1) process with coefficient
+    /// exp(−1 / steps) and the same stationary deviation (a student's error persists over
+    /// many steps; white noise is smoothed away by the PD tracking). 0 (the default): white.
+    #[serde(default)]
+    pub action_noise_steps: f64,
 }
 
 impl DemosSection {
     fn validate(&self) -> V {
         if self.episodes == 0 || self.chunk_episodes == 0 {
             return check::err("demos.episodes", "episodes and chunk_episodes must be ≥ 1");
+        }
+        if !(0.0..=1.0).contains(&self.action_noise) {
+            return check::err(
+                "demos.action_noise",
+                format!("must be in [0, 1], got {}", self.action_noise),
+            );
+        }
+        if !(self.action_noise_steps >= 0.0 && self.action_noise_steps.is_finite()) {
+            return check::err(
+                "demos.action_noise_steps",
+                format!("must be finite and ≥ 0, got {}", self.action_noise_steps),
+            );
         }
         if self.pose_latency_steps > 30 {
             return check::err(

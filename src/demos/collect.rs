@@ -7,6 +7,10 @@ use std::collections::BTreeMap;
 
 use std::path::PathBuf;
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
 use super::observed::{ObservedBatch, ObserverSettings};
 use super::store::RECORD;
 use super::store::{append_chunk, DemoError, DemoSettings, EpisodeEntry, EpisodeSteps, Manifest};
@@ -85,6 +89,12 @@ fn what_differs(a: &DemoSettings, b: &DemoSettings) -> String {
     if a.pose_latency_steps != b.pose_latency_steps {
         d.push("box pose latency".into());
     }
+    if a.action_noise != b.action_noise {
+        d.push(format!(
+            "action noise {:?} vs {:?}",
+            a.action_noise, b.action_noise
+        ));
+    }
     d.join(", ")
 }
 
@@ -103,6 +113,68 @@ fn open(job: &DemoJob) -> Result<(Manifest, bool), CollectDemosError> {
     m.target_episodes = job.episodes.max(m.episodes);
     m.complete = m.episodes >= m.target_episodes;
     Ok((m, true))
+}
+
+/// The executed actions' injected noise (`demos.action_noise`): per environment an AR(1)
+/// process per joint, drawn from a generator seeded by the episode's own seed, so an episode's
+/// noise does not depend on the batch it ran in or on a resume.
+struct ActionNoise {
+    sigma: f64,
+    rho: f64,
+    /// Per environment: the generator and the current noise (None until the episode's first
+    /// step).
+    state: Vec<Option<(ChaCha8Rng, Joints)>>,
+}
+
+impl ActionNoise {
+    fn new([sigma, steps]: [f64; 2], n: usize) -> Self {
+        let rho = if steps > 0.0 {
+            (-1.0 / steps).exp()
+        } else {
+            0.0
+        };
+        ActionNoise {
+            sigma,
+            rho,
+            state: vec![None; n],
+        }
+    }
+
+    /// The teachers' actions with the noise added and clipped to [−1, 1].
+    fn apply(&mut self, ob: &ObservedBatch, actions: &[Joints]) -> Vec<Joints> {
+        if self.sigma <= 0.0 {
+            return actions.to_vec();
+        }
+        let (sigma, rho) = (self.sigma, self.rho);
+        let innovation = sigma * (1.0 - rho * rho).sqrt();
+        actions
+            .iter()
+            .enumerate()
+            .map(|(i, a)| {
+                let (rng, e) = self.state[i].get_or_insert_with(|| {
+                    let mut rng =
+                        ChaCha8Rng::seed_from_u64(ob.batch().episode_of(i).0 ^ 0xDA47_0153);
+                    let e = std::array::from_fn(|_| sigma * rng.sample::<f64, _>(StandardNormal));
+                    (rng, e)
+                });
+                let mut out = *a;
+                for k in 0..6 {
+                    if rho > 0.0 {
+                        e[k] = rho * e[k] + innovation * rng.sample::<f64, _>(StandardNormal);
+                    } else {
+                        e[k] = sigma * rng.sample::<f64, _>(StandardNormal);
+                    }
+                    out[k] = (a[k] + e[k]).clamp(-1.0, 1.0);
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// Environment `env` starts its next episode.
+    fn restart(&mut self, env: usize) {
+        self.state[env] = None;
+    }
 }
 
 /// One recorded step: o^D, the teacher's action (in [-1, 1]) and the stage.
@@ -149,13 +221,16 @@ pub fn collect_demos(
         let mut chunk: Vec<(EpisodeEntry, EpisodeSteps)> = vec![];
         let mut next = m.next_index;
         let mut kept = m.episodes;
+        let mut noise = ActionNoise::new(job.settings.action_noise, n);
         while kept < m.target_episodes {
             let actions = act(ob.batch(), &mut teachers)?;
             let stages = ob.batch().stages();
             for (i, o) in ob.observe().into_iter().enumerate() {
                 steps[i].push(record(&o, &actions[i], stages[i].index()));
             }
-            for f in ob.step(&actions)? {
+            let executed = noise.apply(&ob, &actions);
+            for f in ob.step(&executed)? {
+                noise.restart(f.env);
                 let recs = std::mem::take(&mut steps[f.env]);
                 let keep = (f.end == End::Success).then(|| {
                     let e = EpisodeEntry {

@@ -61,6 +61,10 @@ pub struct DemoSettings {
     pub seed: u64,
     /// Delay of the box pose estimate (policy steps).
     pub pose_latency_steps: usize,
+    /// The executed actions' injected noise: standard deviation and correlation time (steps);
+    /// absent in sets made before it (no noise).
+    #[serde(default)]
+    pub action_noise: [f64; 2],
 }
 
 /// One kept (successful) routed episode.

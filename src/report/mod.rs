@@ -140,6 +140,9 @@ pub fn line_panels_x(
     xy_panels(path, title, xlabel, &xy, ylabel)
 }
 
+/// Series with at most this many points get a marker at each.
+const MARKED_POINTS: usize = 3;
+
 /// A named line of (x, y) points.
 pub type XySeries = (String, Vec<(f64, f64)>);
 /// A titled panel of (x, y) lines; each panel has its own x range.
@@ -183,7 +186,7 @@ pub fn xy_panels(
         let legend = pi == 0 || names(series) != first;
         let pad = ((hi - lo) * 0.08).max(1e-6);
         let top = if legend {
-            pad + (hi - lo).max(1e-6) * 0.09 * series.len() as f64
+            pad + (hi - lo).max(1e-6) * 0.16 * series.len() as f64
         } else {
             pad
         };
@@ -207,13 +210,31 @@ pub fn xy_panels(
                     v.iter()
                         .copied()
                         .filter(|(x, y)| x.is_finite() && y.is_finite()),
-                    color.stroke_width(if si == 0 { 2 } else { 1 }),
+                    color.stroke_width(if v.len() <= MARKED_POINTS {
+                        3
+                    } else if si == 0 {
+                        2
+                    } else {
+                        1
+                    }),
                 ))
                 .map_err(|e| perr(path, e))?
                 .label(sname.clone())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(3))
                 });
+            // A series of a few points (an evaluation at two iterations) is drawn with markers,
+            // so a dense line under it cannot hide it.
+            if v.len() <= MARKED_POINTS {
+                chart
+                    .draw_series(
+                        v.iter()
+                            .copied()
+                            .filter(|(x, y)| x.is_finite() && y.is_finite())
+                            .map(|p| Circle::new(p, 5, color.filled())),
+                    )
+                    .map_err(|e| perr(path, e))?;
+            }
         }
         if legend {
             chart

@@ -108,7 +108,9 @@ pub struct TeacherJob {
     pub threads: usize,
     /// Stop PPO after this many minutes (a checkpoint is written; `--resume` continues).
     pub max_minutes: Option<f64>,
-    /// Where `resets` came from (a file, or the teacher whose terminal states they are).
+    /// Where `resets` came from (a file, or the teacher whose terminal states they are); `None`
+    /// on a resume that reuses the folder's stored resets: the earlier run's `metrics.json`
+    /// says.
     pub resets_from: Option<String>,
 }
 
@@ -151,10 +153,38 @@ pub struct TeacherOutcome {
     pub selected_iteration: Option<usize>,
     pub selection_success: f64,
     pub eval: Option<EvalReport>,
+    /// The kept and the final iteration over the same evaluation episodes (a finished run).
+    #[serde(default)]
+    pub curve_end: Option<CurveEnd>,
+    /// Seconds of training over every invocation that wrote this outcome (a resumed run adds
+    /// its own to the earlier `metrics.json`'s; the evaluations are not counted).
     pub train_wall_s: f64,
     /// Where the start states of grasp and lift came from.
     #[serde(default)]
     pub resets_from: Option<String>,
+}
+
+/// The end of a learning curve checked on the evaluation episodes: the kept and the final
+/// iteration's deterministic policies over the same `teacher.eval_episodes` (seed +
+/// 1,000,000). The kept iteration's selection score is the best of every `select_every`
+/// iteration's score on `select_episodes`, so it sits above that policy's own success by about
+/// the spread of those scores (at 90 % and 256 episodes one standard error is 1.9 points); the
+/// evaluation episodes played no part in the choice.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct CurveEnd {
+    pub kept_iteration: usize,
+    pub kept_success: f64,
+    pub final_iteration: usize,
+    pub final_success: f64,
+    pub episodes: usize,
+}
+
+impl CurveEnd {
+    /// How far (percentage points) the final iteration ends below the kept one; negative when
+    /// it ends above.
+    pub fn drop_points(&self) -> f64 {
+        100.0 * (self.kept_success - self.final_success)
+    }
 }
 
 /// The policy architecture of a teacher for `stage` under `cfg`.
@@ -276,6 +306,7 @@ pub fn plot_curve(
     png: &Path,
     stage: Stage,
     deterministic: &[(usize, f64)],
+    end: Option<&CurveEnd>,
 ) -> Result<(), TaskError> {
     let text = std::fs::read_to_string(log).map_err(|e| TaskError::io(log, e))?;
     let rows: Vec<serde_json::Value> = text
@@ -315,7 +346,18 @@ pub fn plot_curve(
                     line(col(&|r| num(r, "success_rate"))),
                 ),
                 ("deterministic".to_string(), det),
-            ],
+            ]
+            .into_iter()
+            .chain(end.map(|e| {
+                (
+                    format!("kept and final, {} evaluation episodes", e.episodes),
+                    vec![
+                        (e.kept_iteration as f64, e.kept_success),
+                        (e.final_iteration as f64, e.final_success),
+                    ],
+                )
+            }))
+            .collect(),
         ),
         (
             "KL".to_string(),
@@ -354,6 +396,20 @@ pub fn train_teacher(
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(&job.out).map_err(|e| TaskError::io(&job.out, e))?;
     let files = Files::of(&job.out);
+    // What an earlier invocation on this folder recorded (a resume carries its time and the
+    // resets' origin over). Read as plain JSON: an outcome's non-finite figures are nulls.
+    let earlier: Option<serde_json::Value> = job
+        .resume
+        .then(|| std::fs::read_to_string(job.out.join("metrics.json")).ok())
+        .flatten()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let earlier_wall_s = earlier
+        .as_ref()
+        .and_then(|v| v["train_wall_s"].as_f64())
+        .unwrap_or(0.0);
+    let earlier_resets_from = earlier
+        .as_ref()
+        .and_then(|v| v["resets_from"].as_str().map(str::to_string));
     let (mut ppo, bc) = start(job, &files, &mut log)?;
     if let Some(prev) = job.stage.previous() {
         Handoff {
@@ -369,23 +425,33 @@ pub fn train_teacher(
         .map(|m| t0 + std::time::Duration::from_secs_f64(m * 60.0));
     let sel = run_ppo(job, &files, &mut ppo, deadline, &mut on_iter, &mut log)?;
     let finished = ppo.iteration >= job.cfg.teacher.iterations;
-    plot_curve(
-        &files.metrics,
-        &job.out.join("learning_curve.png"),
-        job.stage,
-        &sel.history,
-    )?;
-    let train_wall_s = t0.elapsed().as_secs_f64();
-    let eval = if finished {
+    let train_wall_s = earlier_wall_s + t0.elapsed().as_secs_f64();
+    let (eval, curve_end) = if finished {
         let r = final_evaluation(job, &files)?;
         log(&format!(
             "evaluation: {}/{} successes",
             r.successes, r.episodes
         ));
-        Some(r)
+        let end = curve_end(job, &ppo, sel.best_iteration, &r)?;
+        log(&format!(
+            "curve end on the {} evaluation episodes: kept iteration {} {:.3}, final {} {:.3}",
+            end.episodes,
+            end.kept_iteration,
+            end.kept_success,
+            end.final_iteration,
+            end.final_success
+        ));
+        (Some(r), Some(end))
     } else {
-        None
+        (None, None)
     };
+    plot_curve(
+        &files.metrics,
+        &job.out.join("learning_curve.png"),
+        job.stage,
+        &sel.history,
+        curve_end.as_ref(),
+    )?;
     let out = TeacherOutcome {
         stage: job.stage,
         iterations: ppo.iteration,
@@ -394,8 +460,15 @@ pub fn train_teacher(
         selected_iteration: sel.best_iteration,
         selection_success: sel.best_success,
         eval,
+        curve_end,
         train_wall_s,
-        resets_from: job.resets_from.clone(),
+        resets_from: job.resets_from.clone().or_else(|| {
+            earlier_resets_from.or_else(|| {
+                job.stage
+                    .previous()
+                    .map(|_| job.out.join("resets.json").display().to_string())
+            })
+        }),
     };
     write_outcome(job, &out)?;
     Ok(out)
@@ -583,7 +656,6 @@ fn select(
 /// The selected policy written into the teacher folder, then its independent evaluation from
 /// the stage's reset states.
 fn final_evaluation(job: &TeacherJob, files: &Files) -> Result<EvalReport, TaskError> {
-    let tc = &job.cfg.teacher;
     let arch = teacher_arch(&job.cfg, job.stage);
     let from = files
         .best
@@ -593,19 +665,55 @@ fn final_evaluation(job: &TeacherJob, files: &Files) -> Result<EvalReport, TaskE
     best.save(&job.out)?;
     let mut teacher = load_teacher(&job.out, job.stage)?;
     teacher.label = format!("teacher-{}", stage_label(job.stage));
-    let eval = EvalJob {
+    let (r, _) = evaluate(evaluation_episodes(job), &mut teacher, |_| {})?;
+    r.plot_success_map(&job.out.join("success_map.png"))?;
+    Ok(r)
+}
+
+/// The final evaluation's episodes: `teacher.eval_episodes` from seed + 1,000,000, apart from
+/// the training and selection seeds.
+fn evaluation_episodes(job: &TeacherJob) -> EvalJob<'_> {
+    EvalJob {
         cfg: &job.cfg,
         stage: job.stage,
-        episodes: tc.eval_episodes,
+        episodes: job.cfg.teacher.eval_episodes,
         num_envs: 64,
         seed: job.seed.wrapping_add(1_000_000),
         threads: job.threads,
         resets: job.resets.clone(),
         keep_terminal: false,
+    }
+}
+
+/// The final iteration's deterministic policy (`ppo`, as selection sees it) over the kept
+/// policy's evaluation episodes; the kept policy's own report when they are the same
+/// iteration.
+fn curve_end(
+    job: &TeacherJob,
+    ppo: &Ppo,
+    kept_iteration: Option<usize>,
+    kept: &EvalReport,
+) -> Result<CurveEnd, TaskError> {
+    let kept_iteration = kept_iteration.unwrap_or(ppo.iteration);
+    let final_success = if kept_iteration == ppo.iteration {
+        kept.success_rate
+    } else {
+        let mut t = NetworkTeacher {
+            policy: ppo.policy(),
+            norm: ppo.norm.clone(),
+            label: format!("teacher-{} final iteration", stage_label(job.stage)),
+        };
+        evaluate(evaluation_episodes(job), &mut t, |_| {})?
+            .0
+            .success_rate
     };
-    let (r, _) = evaluate(eval, &mut teacher, |_| {})?;
-    r.plot_success_map(&job.out.join("success_map.png"))?;
-    Ok(r)
+    Ok(CurveEnd {
+        kept_iteration,
+        kept_success: kept.success_rate,
+        final_iteration: ppo.iteration,
+        final_success,
+        episodes: kept.episodes,
+    })
 }
 
 /// `metrics.json` and the `config.toml` the teacher was trained with.

@@ -34,6 +34,7 @@ fn job<'a>(cfg: &'a Config, out: &Path, episodes: usize, current: CurrentMode) -
             profile: cfg.profile.clone(),
             seed: 4,
             pose_latency_steps: 2,
+            action_noise: [0.0, 0.0],
         },
         mapper,
         num_envs: 3,
@@ -130,6 +131,48 @@ fn slow_a_killed_collection_continues_to_the_same_demonstrations() {
     .unwrap();
     let e = DemoSet::load(&full).unwrap_err().to_string();
     assert!(e.contains("observations of 33"), "{e}");
+}
+
+#[test]
+fn injected_action_noise_is_executed_and_observed_but_not_recorded_as_the_label() {
+    let cfg = Config::profile("quick").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let noisy = |out: &Path| {
+        let mut j = job(&cfg, out, 2, CurrentMode::Effort);
+        j.settings.action_noise = [0.05, 3.0];
+        j
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    run(&noisy(&a), None).unwrap();
+    let set = DemoSet::load(&a).unwrap();
+    assert_eq!(set.manifest.settings.action_noise, [0.05, 3.0]);
+    let (mut moved, mut n, mut sq) = (0usize, 0usize, 0.0f64);
+    for e in &set.episodes {
+        for t in 1..e.obs.len() {
+            for k in 0..6 {
+                let (executed, label) = (e.obs[t][28 + k], e.actions[t - 1][k]);
+                assert!((-1.0..=1.0).contains(&executed));
+                moved += ((executed - label).abs() > 1e-4) as usize;
+                sq += ((executed - label) as f64).powi(2);
+                n += 1;
+            }
+        }
+    }
+    // The executed action (the o^D previous-action channel) is the label plus the noise: it
+    // differs almost everywhere, by about the noise's deviation (less where clipped).
+    assert!(moved as f64 > 0.95 * n as f64, "{moved} of {n}");
+    let rms = (sq / n as f64).sqrt();
+    assert!(rms > 0.03 && rms < 0.07, "rms {rms}");
+    // The noise comes from each episode's own seed: a second run repeats the set.
+    run(&noisy(&b), None).unwrap();
+    assert_eq!(DemoSet::load(&b).unwrap().episodes, set.episodes);
+    // A set made without noise is not continued with it.
+    let [mut r, mut g, mut l] = teachers();
+    let clean = job(&cfg, &a, 3, CurrentMode::Effort);
+    let e = collect_demos(&clean, [r.as_mut(), g.as_mut(), l.as_mut()], |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("action noise"), "{e}");
 }
 
 #[test]

@@ -34,6 +34,7 @@ fn demos(dir: &Path) -> DemoSet {
             profile: cfg.profile.clone(),
             seed: 6,
             pose_latency_steps: 2,
+            action_noise: [0.0, 0.0],
         },
         mapper: None,
         num_envs: 3,

@@ -513,6 +513,19 @@ fn slow_train_grasp_without_resets_starts_from_the_reposition_teachers_terminal_
     );
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["resets_from"], "models/teacher-reposition");
+    // Resumed on its stored resets, the run still names where they came from.
+    let o = calm()
+        .args(["train-teacher", "--stage", "grasp", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .args(["--resume", "--iterations", "2", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["iterations"], 2);
+    assert_eq!(r["resets_from"], "models/teacher-reposition");
     let h = Handoff::load(&out.join("resets.json"), Stage::Grasp).unwrap();
     assert!(
         !h.states.is_empty() && h.states.len() <= 6,
@@ -584,6 +597,15 @@ fn slow_train_teacher_checkpoints_and_resumes_where_it_stopped() {
     assert!(first["bc"]["mse"].as_array().unwrap().len() == 2);
     let second = run("4", true);
     assert_eq!(second["iterations"], 4);
+    // The resumed outcome counts both invocations' training time; reposition has no resets.
+    let wall = |v: &serde_json::Value| v["train_wall_s"].as_f64().unwrap();
+    assert!(
+        wall(&second) > wall(&first),
+        "{} vs {}",
+        wall(&second),
+        wall(&first)
+    );
+    assert!(second["resets_from"].is_null(), "{}", second["resets_from"]);
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("metrics.jsonl"))
         .unwrap()
         .lines()
@@ -607,6 +629,18 @@ fn slow_train_teacher_checkpoints_and_resumes_where_it_stopped() {
     }
     let e = second["eval"]["episodes"].as_u64().unwrap();
     assert_eq!(e, 6);
+    // The curve's end: the kept iteration's evaluation and the final iteration's over the same
+    // episodes.
+    let end = &second["curve_end"];
+    assert_eq!(end["final_iteration"], 4);
+    assert_eq!(end["episodes"], 6);
+    assert_eq!(end["kept_iteration"], second["selected_iteration"]);
+    assert_eq!(end["kept_success"], second["eval"]["success_rate"]);
+    let f = end["final_success"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&f), "{end}");
+    if end["kept_iteration"] == 4 {
+        assert_eq!(end["final_success"], end["kept_success"]);
+    }
     // The shipped folder loads for evaluation.
     let o = calm()
         .args(["eval-teacher", "--stage", "reposition", "--policy"])
