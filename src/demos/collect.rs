@@ -158,12 +158,9 @@ impl ActionNoise {
                     (rng, e)
                 });
                 let mut out = *a;
+                // With ρ = 0 the innovation is σ: white noise, the same draws.
                 for k in 0..6 {
-                    if rho > 0.0 {
-                        e[k] = rho * e[k] + innovation * rng.sample::<f64, _>(StandardNormal);
-                    } else {
-                        e[k] = sigma * rng.sample::<f64, _>(StandardNormal);
-                    }
+                    e[k] = rho * e[k] + innovation * rng.sample::<f64, _>(StandardNormal);
                     out[k] = (a[k] + e[k]).clamp(-1.0, 1.0);
                 }
                 out
