@@ -71,6 +71,10 @@ pub struct TrainArgs {
     /// (1..=H).
     #[arg(long)]
     pub history_recent: Option<usize>,
+    /// Override `[mapper.transformer] patch`: the Transformer's window rows per token (must
+    /// divide the history; 1 = a token per sample, the paper's layout).
+    #[arg(long)]
+    pub patch: Option<usize>,
     #[arg(long)]
     pub json: bool,
 }
@@ -139,6 +143,11 @@ pub fn train(a: TrainArgs) -> Result<()> {
         let recent = a.history_recent.or(m.history_recent);
         m.set_history_layout(step, recent)
             .map_err(|e| CalmError::arg("--history-step/--history-recent", e))?;
+    }
+    if let Some(p) = a.patch {
+        cfg.mapper
+            .set_transformer_patch(p)
+            .map_err(|e| CalmError::arg("--patch", e))?;
     }
     let mc = &cfg.mapper;
     let recs = a

@@ -487,6 +487,13 @@ pub struct TransformerSection {
     /// Dense supervision, as for the GRU: the loss on the last k tokens' forecasts.
     #[serde(default = "one")]
     pub dense_positions: usize,
+    /// Rows per token (default 1: every sample is a token, the paper's layout). With `patch =
+    /// p` the window's H rows enter as H / p tokens of p consecutive rows each (one linear
+    /// embedding of p × 30 inputs, the newest token ending at the latest sample), so attention
+    /// and the feed-forward layers run over p× fewer tokens. Must divide `history`; dense
+    /// supervision needs `patch = 1`.
+    #[serde(default = "one")]
+    pub patch: usize,
     /// This model's schedule where it differs from `[mapper] lr_schedule`.
     #[serde(default)]
     pub lr_schedule: Option<LrSchedule>,
@@ -502,6 +509,17 @@ impl MapperSection {
         let mut m = self.clone();
         m.history_step = step;
         m.history_recent = recent;
+        m.validate()
+            .map_err(|e| format!("{}: {}", e.key, e.message))?;
+        *self = m;
+        Ok(())
+    }
+
+    /// Group the Transformer's window rows `patch` to a token (`[mapper.transformer] patch`; a
+    /// command line's override), checked as a config file's value is; unchanged on error.
+    pub fn set_transformer_patch(&mut self, patch: usize) -> Result<(), String> {
+        let mut m = self.clone();
+        m.transformer.patch = patch;
         m.validate()
             .map_err(|e| format!("{}: {}", e.key, e.message))?;
         *self = m;
@@ -571,6 +589,19 @@ impl MapperSection {
                     format!("must be in 1..={consecutive} (the history's consecutive rows)"),
                 );
             }
+        }
+        let patch = self.transformer.patch;
+        if patch == 0 || !self.history.is_multiple_of(patch) {
+            return check::err(
+                "mapper.transformer.patch",
+                format!("must be ≥ 1 and divide history = {}", self.history),
+            );
+        }
+        if patch > 1 && self.transformer.dense_positions > 1 {
+            return check::err(
+                "mapper.transformer.dense_positions",
+                format!("must be 1 with patch = {patch} (a token is several rows)"),
+            );
         }
         if !self
             .transformer

@@ -37,11 +37,14 @@ pub enum FrozenCore {
         hh: Vec<Dense>,
         head: Dense,
     },
+    /// `patch` window rows per token (`embed` takes p × 30 inputs); the window's rows must be
+    /// a multiple of it.
     Transformer {
         embed: Dense,
         embed_ln: Norm,
         pos: Vec<f32>,
         pos_rows: usize,
+        patch: usize,
         blocks: Vec<FrozenBlock>,
         ln_f: Norm,
         head: Dense,
@@ -74,35 +77,19 @@ impl FrozenNet {
     /// `head`s must already be cut to the first forecast step (6 outputs) or be whole
     /// (F·6 outputs; cut here).
     pub fn new(core: FrozenCore, skip_gain: [f32; 6], skip_bias: [f32; 6], history: usize) -> Self {
-        let cut = |h: &Dense| h.first_outputs(6);
-        let core = match core {
-            FrozenCore::Mlp { layers, head } => FrozenCore::Mlp {
-                layers,
-                head: cut(&head),
-            },
-            FrozenCore::Gru { ih, hh, head } => FrozenCore::Gru {
-                ih,
-                hh,
-                head: cut(&head),
-            },
-            FrozenCore::Transformer {
-                embed,
-                embed_ln,
-                pos,
-                pos_rows,
-                blocks,
-                ln_f,
-                head,
-            } => FrozenCore::Transformer {
-                embed,
-                embed_ln,
-                pos,
-                pos_rows,
-                blocks,
-                ln_f,
-                head: cut(&head),
-            },
-        };
+        let mut core = core;
+        match &mut core {
+            FrozenCore::Mlp { head, .. } | FrozenCore::Gru { head, .. } => {
+                *head = head.first_outputs(6)
+            }
+            FrozenCore::Transformer { head, patch, .. } => {
+                assert!(
+                    *patch >= 1 && history.is_multiple_of(*patch),
+                    "patch {patch} must divide the history ({history})"
+                );
+                *head = head.first_outputs(6);
+            }
+        }
         let t = history;
         let mut widest = 6usize;
         match &core {
@@ -247,11 +234,14 @@ impl FrozenNet {
                 embed_ln,
                 pos,
                 pos_rows,
+                patch,
                 blocks,
                 ln_f,
                 head,
             } => {
                 let d = embed.d_out;
+                // Tokens of `patch` consecutive rows: the row-major window is [t, patch·30].
+                let t = t / patch;
                 // z (in a) = GELU(LN(x·W_e + b_e)) + pos[rows − t ..].
                 embed.forward::<TC, RB>(window, t, &mut s.b);
                 embed_ln.forward(&s.b, t, &mut s.a);
@@ -561,6 +551,7 @@ mod tests {
             embed_ln: norm(d),
             pos: vec![0.1; t * d],
             pos_rows: t,
+            patch: 1,
             blocks,
             ln_f: norm(d),
             head: dense(d, 60 * 6),

@@ -27,7 +27,8 @@ pub enum Arch {
         layers: usize,
     },
     /// `dropout` (training only) on the embedding and on each residual branch; `pos_init_std`
-    /// the initial spread of the learned positional table (training only; older folders: 0.02).
+    /// the initial spread of the learned positional table (training only; older folders: 0.02);
+    /// `patch` the window rows per token (older folders: 1, a token per sample).
     Transformer {
         d_model: usize,
         layers: usize,
@@ -37,6 +38,8 @@ pub enum Arch {
         dropout: f64,
         #[serde(default = "legacy_pos_init_std")]
         pos_init_std: f64,
+        #[serde(default = "one_row")]
+        patch: usize,
     },
 }
 
@@ -53,6 +56,10 @@ pub struct Recipe {
 
 fn legacy_pos_init_std() -> f64 {
     0.02
+}
+
+fn one_row() -> usize {
+    1
 }
 
 impl Recipe {
@@ -90,6 +97,7 @@ impl Recipe {
                     d_ff: t.d_ff,
                     dropout: t.dropout,
                     pos_init_std: t.pos_init_std,
+                    patch: t.patch,
                 },
                 lr: t.lr,
                 dense: t.dense_positions,
@@ -148,9 +156,12 @@ impl Arch {
                     "transformer pos_init_std must be > 0, got {pos_init_std}"
                 ))
             }
+            Arch::Transformer { patch: 0, .. } => bad("transformer patch must be ≥ 1".into()),
             _ => Ok(()),
         }
     }
+    /// The network for windows of `history` rows (a patched Transformer: `history` must be a
+    /// multiple of its patch).
     pub fn init(&self, history: usize, horizon: usize, dev: &Device) -> Net {
         let core = match self {
             Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(history, horizon, hidden, dev)),
@@ -162,10 +173,11 @@ impl Arch {
                 d_ff,
                 dropout,
                 pos_init_std,
+                patch,
             } => Core::Transformer(TransformerNet::new(
                 history,
                 horizon,
-                [*d_model, *layers, *heads, *d_ff],
+                [*d_model, *layers, *heads, *d_ff, *patch],
                 *dropout,
                 *pos_init_std,
                 dev,
@@ -256,6 +268,7 @@ impl Net {
                     embed_ln: norm(&m.embed_ln),
                     pos: crate::nn::to_vec(pos),
                     pos_rows,
+                    patch: m.patch,
                     blocks: m
                         .blocks
                         .iter()
@@ -426,27 +439,33 @@ pub struct TransformerNet {
     head: Linear,
     drop: Dropout,
     horizon: usize,
+    /// Window rows per token.
+    patch: usize,
 }
 
 impl TransformerNet {
-    /// `size` = [d_model, layers, heads, d_ff].
+    /// `size` = [d_model, layers, heads, d_ff, patch]; `history` rows, a multiple of the patch.
     fn new(
         history: usize,
         horizon: usize,
-        size: [usize; 4],
+        size: [usize; 5],
         dropout: f64,
         pos_std: f64,
         dev: &Device,
     ) -> Self {
-        let [d, layers, heads, d_ff] = size;
+        let [d, layers, heads, d_ff, patch] = size;
+        assert!(
+            patch >= 1 && history.is_multiple_of(patch),
+            "patch {patch} must divide the history ({history})"
+        );
         TransformerNet {
-            embed: LinearConfig::new(X_DIM, d).init(dev),
+            embed: LinearConfig::new(X_DIM * patch, d).init(dev),
             embed_ln: LayerNormConfig::new(d).init(dev),
             pos: Initializer::Normal {
                 mean: 0.0,
                 std: pos_std,
             }
-            .init([history, d], dev),
+            .init([history / patch, d], dev),
             blocks: (0..layers)
                 .map(|_| Block::new(d, heads, d_ff, dropout, dev))
                 .collect(),
@@ -454,12 +473,22 @@ impl TransformerNet {
             head: LinearConfig::new(d, horizon * 6).init(dev),
             drop: DropoutConfig::new(dropout).init(),
             horizon,
+            patch,
         }
     }
 
-    /// The head on each of the last `k` tokens: `[B·k, F, 6]`.
+    /// The head on each of the last `k` tokens: `[B·k, F, 6]`. With patches the window's rows
+    /// are grouped p at a time from the oldest (row-major, so the reshape moves no data) and
+    /// only the final token forecasts (`k = 1`).
     fn forward_tail(&self, x: Tensor<3>, k: usize) -> Tensor<3> {
-        let [b, t, _] = x.dims();
+        let [b, rows, c] = x.dims();
+        let p = self.patch;
+        assert!(
+            rows.is_multiple_of(p) && (p == 1 || k == 1),
+            "forward_tail: {rows} rows in patches of {p}, k = {k}"
+        );
+        let t = rows / p;
+        let x = if p > 1 { x.reshape([b, t, c * p]) } else { x };
         let pos = self.pos.val();
         let [h, d] = pos.dims();
         assert!(

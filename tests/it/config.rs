@@ -152,6 +152,14 @@ fn invalid_values_are_rejected_with_key_and_reason() {
             "pos_init_std = 0.0",
             "mapper.transformer.pos_init_std",
         ),
+        // 120 rows do not split into tokens of 7; dense supervision needs one row per token
+        // (the quick profile's Transformer has tokens of 4).
+        ("patch = 4", "patch = 7", "mapper.transformer.patch"),
+        (
+            "dense_positions = 1",
+            "dense_positions = 8",
+            "mapper.transformer.dense_positions",
+        ),
     ];
     for (from, to, key) in cases {
         let e = Config::from_toml(&quick_with(from, to), "bad.toml").unwrap_err();

@@ -250,14 +250,37 @@ fn streams_as_batch(
 }
 
 fn tiny_transformer() -> Arch {
+    tiny_transformer_with(0.1, 1)
+}
+
+/// The tiny Transformer with its dropout and rows per token.
+fn tiny_transformer_with(dropout: f64, patch: usize) -> Arch {
     Arch::Transformer {
         d_model: 16,
         layers: 2,
         heads: 2,
         d_ff: 32,
-        dropout: 0.1,
+        dropout,
         pos_init_std: 1.0,
+        patch,
     }
+}
+
+/// The largest change of `model`'s first forecast at `t` when every channel of the row `lag`
+/// samples back moves by 0.5.
+fn change_from_row(
+    model: &calm::mapper::MapperModel,
+    x: &[[f64; X_DIM]],
+    t: usize,
+    lag: usize,
+) -> f64 {
+    let base = model.forecast(x, t)[0];
+    let mut x = x.to_vec();
+    for v in x[t - lag].iter_mut() {
+        *v += 0.5;
+    }
+    let f = model.forecast(&x, t)[0];
+    (0..6).map(|j| (f[j] - base[j]).abs()).fold(0.0, f64::max)
 }
 
 fn train_tiny(
@@ -267,24 +290,7 @@ fn train_tiny(
     seed: u64,
     resume: bool,
 ) -> Result<(calm::mapper::MapperModel, calm::mapper::TrainOutcome), calm::mapper::TrainError> {
-    let arch = match tiny_transformer() {
-        Arch::Transformer {
-            d_model,
-            layers,
-            heads,
-            d_ff,
-            pos_init_std,
-            ..
-        } => Arch::Transformer {
-            d_model,
-            layers,
-            heads,
-            d_ff,
-            dropout: cfg.transformer.dropout,
-            pos_init_std,
-        },
-        other => other,
-    };
+    let arch = tiny_transformer_with(cfg.transformer.dropout, 1);
     let job = TrainJob {
         data,
         arch,
@@ -344,6 +350,7 @@ fn kill_in_epoch_3(data: &MapperData, cfg: &calm::config::MapperSection, part: &
             d_ff: 32,
             dropout: 0.0,
             pos_init_std: 1.0,
+            patch: 1,
         };
         let job = TrainJob {
             data,
@@ -454,12 +461,12 @@ fn per_model_epoch_budgets_override_the_profile_and_bind_before_the_time_cap() {
             e(LearnedKind::Gru),
             e(LearnedKind::Transformer)
         ),
-        (m.max_epochs, 45, 27)
+        (m.max_epochs, 45, 100)
     );
     assert!(m.max_minutes >= 60.0, "the wall clock is a safety cap only");
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/quick.toml"))
         .unwrap()
-        .replace("max_epochs = 27", "max_epochs = 0");
+        .replace("max_epochs = 100", "max_epochs = 0");
     let err = Config::from_toml(&text, "quick0.toml").unwrap_err();
     assert!(
         err.to_string().contains("mapper.transformer.max_epochs"),
@@ -599,22 +606,50 @@ fn a_dilated_window_reaches_past_h_samples_and_streams_as_it_trains() {
 
     assert!(streams_as_batch(&loaded, &data, cfg.history, 300, span) > 50);
 
-    let t = 400;
-    let base = loaded.forecast(&data.x, t)[0];
-    let moved = |lag: usize| {
-        let mut x = data.x.clone();
-        for v in x[t - lag].iter_mut() {
-            *v += 0.5;
-        }
-        let f = loaded.forecast(&x, t)[0];
-        (0..6).map(|j| (f[j] - base[j]).abs()).fold(0.0, f64::max)
-    };
+    let moved = |lag: usize| change_from_row(&loaded, &data.x, 400, lag);
     assert_eq!(moved(9), 0.0, "lag 9 lies between the taps 7 and 10");
     assert!(
         moved(span - 1) > 1e-6,
         "the oldest tap, 55 samples back, is read"
     );
     assert_eq!(moved(span), 0.0, "nothing before the span is read");
+}
+
+#[test]
+fn a_patched_transformer_trains_round_trips_and_streams_as_it_trains() {
+    let _serial = serial();
+    let (dir, data, mut cfg) = killed_run_case();
+    cfg.max_epochs = 1;
+    // 24 rows in tokens of 4.
+    let job = TrainJob {
+        data: &data,
+        arch: tiny_transformer_with(0.0, 4),
+        lr: 1e-3,
+        dense: 1,
+        schedule: cfg.lr_schedule,
+        max_epochs: cfg.max_epochs,
+        cfg: &cfg,
+        seed: 3,
+        checkpoint: dir.path().join("ck"),
+        resume: false,
+    };
+    let (model, out) = calm::mapper::train::train(job, &mut |_, _, _, _| {}).unwrap();
+    assert!(out.best_heldout_loss.is_finite());
+    let folder = dir.path().join("p4");
+    save_model(&folder, &model, &serde_json::json!({})).unwrap();
+    let spec = std::fs::read_to_string(folder.join("model.json")).unwrap();
+    assert!(spec.contains("\"patch\": 4"), "{spec}");
+    let loaded = load_model(&folder).unwrap();
+    assert_eq!(loaded.span(), cfg.history);
+    assert!(streams_as_batch(&loaded, &data, cfg.history, 200, cfg.history) > 30);
+
+    // Every row of the window is read, the oldest of the oldest token included, and nothing
+    // before it.
+    let moved = |lag: usize| change_from_row(&loaded, &data.x, 300, lag);
+    for lag in [1, 2, 3, cfg.history - 1] {
+        assert!(moved(lag) > 1e-6, "row {lag} samples back is not read");
+    }
+    assert_eq!(moved(cfg.history), 0.0, "nothing before the window is read");
 }
 
 #[test]
@@ -699,6 +734,7 @@ fn slow_train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
         pos_init_std: 1.0,
         lr: 1e-3,
         dense_positions: 1,
+        patch: 1,
         lr_schedule: None,
         max_epochs: None,
     };
@@ -757,11 +793,17 @@ fn slow_train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
 fn shipped_mapper_models_load_and_forecast() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     let mut loaded = 0;
-    for set in ["mapper-ur7e-default-quick", "mapper-ur3e-quick"] {
+    for set in [
+        "mapper-ur7e-default-quick",
+        "mapper-ur7e-default-quick-long",
+        "mapper-ur3e-quick",
+    ] {
         for kind in ["linear", "mlp", "gru", "transformer"] {
             let dir = root.join(set).join(kind);
             let m = load_model(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-            let (h, f) = m.windows();
+            let (_, f) = m.windows();
+            // The samples a window reaches back (a dilated one: more than its rows).
+            let h = m.span();
             let x: Vec<[f64; X_DIM]> = (0..h + 3)
                 .map(|k| std::array::from_fn(|c| ((k * 3 + c) as f64 * 0.01).sin()))
                 .collect();
@@ -779,7 +821,7 @@ fn shipped_mapper_models_load_and_forecast() {
             loaded += 1;
         }
     }
-    assert_eq!(loaded, 8);
+    assert_eq!(loaded, 12);
 }
 
 #[test]

@@ -64,6 +64,7 @@ fn archs() -> Vec<Arch> {
             d_ff: 24,
             dropout: 0.0,
             pos_init_std: 1.0,
+            patch: 1,
         },
         Arch::Transformer {
             d_model: 16,
@@ -72,6 +73,17 @@ fn archs() -> Vec<Arch> {
             d_ff: 20,
             dropout: 0.0,
             pos_init_std: 1.0,
+            patch: 1,
+        },
+        // Tokens of 4 rows: 5 tokens for the 20-row window.
+        Arch::Transformer {
+            d_model: 16,
+            layers: 2,
+            heads: 2,
+            d_ff: 20,
+            dropout: 0.0,
+            pos_init_std: 1.0,
+            patch: 4,
         },
     ]
 }
@@ -156,7 +168,9 @@ fn streaming_pushes_allocate_nothing_once_running() {
 fn dense_forward_is_causal_and_ends_in_the_plain_forward() {
     let dev = calm::nn::cpu();
     let k = 6;
-    for arch in archs().into_iter().skip(1) {
+    // The MLP and a patched Transformer forecast from the final token only.
+    let dense = |a: &Arch| !matches!(a, Arch::Mlp { .. } | Arch::Transformer { patch: 2.., .. });
+    for arch in archs().into_iter().filter(dense) {
         let net = init_net(&arch, H, F, 5, &dev);
         let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
         let mut a = Vec::new();

@@ -149,8 +149,10 @@ class Mapper(nn.Module):
     def __init__(self, h, f, t):
         super().__init__()
         d = t["d_model"]
-        self.embed, self.embed_ln = nn.Linear(X_DIM, d), nn.LayerNorm(d)
-        self.pos = nn.Parameter(torch.randn(h, d) * t["pos_init_std"])
+        # Tokens of `patch` consecutive rows (calm's `[mapper.transformer] patch`, default 1).
+        self.patch = t.get("patch", 1)
+        self.embed, self.embed_ln = nn.Linear(X_DIM * self.patch, d), nn.LayerNorm(d)
+        self.pos = nn.Parameter(torch.randn(h // self.patch, d) * t["pos_init_std"])
         self.blocks = nn.ModuleList(Block(d, t["heads"], t["d_ff"]) for _ in range(t["layers"]))
         self.ln_f, self.head = nn.LayerNorm(d), nn.Linear(d, f * 6)
         self.skip_gain = nn.Parameter(torch.ones(1, 1, 6))
@@ -158,8 +160,9 @@ class Mapper(nn.Module):
         self.f = f
 
     def forward(self, x):
-        b, t, _ = x.shape
-        z = F.gelu(self.embed_ln(self.embed(x))) + self.pos[-t:]
+        b, rows, c = x.shape
+        t = rows // self.patch
+        z = F.gelu(self.embed_ln(self.embed(x.reshape(b, t, c * self.patch)))) + self.pos[-t:]
         for i, blk in enumerate(self.blocks):
             z = blk(z, 1 if i + 1 == len(self.blocks) else t)
         out = self.head(self.ln_f(z[:, -1])).reshape(b, self.f, 6)
