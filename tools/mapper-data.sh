@@ -3,12 +3,16 @@
 # task seeds 21-23, 10 minutes each, plus runs/paired-default.mcap, seed 7, if present) under
 # runs/mapper-data/ and the test set (random seeds 9001-9003, task seed 9101) under
 # runs/mapper-test/, all on the ur7e-default twin. Recordings that exist are kept.
-# Usage: bash tools/mapper-data.sh [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
+# With --more also a second 90 minutes of training data under runs/mapper-data2/ (random seeds
+# 17-22, task seeds 24-26; docs/MAPPER.md, "Patch tokens").
+# Usage: bash tools/mapper-data.sh [--more] [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+more=0
+if [ "${1:-}" = "--more" ]; then more=1; shift; fi
 calm=${1:-target/release/calm}
 fx=configs/effects/ur7e-default.toml
-mkdir -p runs/mapper-data runs/mapper-test
+mkdir -p runs/mapper-data runs/mapper-test runs/mapper-data2
 # The task recordings replay routed episodes of teachers pinned by commit (the teachers of
 # 9fb726a, both boxes), so that retraining models/teacher-* does not move the test set.
 pin=9fb726a
@@ -33,4 +37,9 @@ for s in 11 12 13 14 15 16; do record mapper-data random "$s"; done
 for s in 21 22 23; do record mapper-data task "$s"; done
 for s in 9001 9002 9003; do record mapper-test random "$s"; done
 record mapper-test task 9101
+if [ "$more" = 1 ]; then
+  for s in 17 18 19 20 21 22; do record mapper-data2 random "$s"; done
+  for s in 24 25 26; do record mapper-data2 task "$s"; done
+fi
 ls runs/mapper-data/*.mcap runs/mapper-test/*.mcap
+[ "$more" = 0 ] || ls runs/mapper-data2/*.mcap
