@@ -12,7 +12,7 @@ more=0
 if [ "${1:-}" = "--more" ]; then more=1; shift; fi
 calm=${1:-target/release/calm}
 fx=configs/effects/ur7e-default.toml
-mkdir -p runs/mapper-data runs/mapper-test runs/mapper-data2
+mkdir -p runs/mapper-data runs/mapper-test
 # The task recordings replay routed episodes of teachers pinned by commit (the teachers of
 # 9fb726a, both boxes), so that retraining models/teacher-* does not move the test set.
 pin=9fb726a
@@ -38,6 +38,7 @@ for s in 21 22 23; do record mapper-data task "$s"; done
 for s in 9001 9002 9003; do record mapper-test random "$s"; done
 record mapper-test task 9101
 if [ "$more" = 1 ]; then
+  mkdir -p runs/mapper-data2
   for s in 17 18 19 20 21 22; do record mapper-data2 random "$s"; done
   for s in 24 25 26; do record mapper-data2 task "$s"; done
 fi

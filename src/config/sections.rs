@@ -506,20 +506,22 @@ impl MapperSection {
     /// Lay the window out as `step` / `recent` (`history_step`, `history_recent`; a command
     /// line's override), checked as a config file's values are; unchanged on error.
     pub fn set_history_layout(&mut self, step: usize, recent: Option<usize>) -> Result<(), String> {
-        let mut m = self.clone();
-        m.history_step = step;
-        m.history_recent = recent;
-        m.validate()
-            .map_err(|e| format!("{}: {}", e.key, e.message))?;
-        *self = m;
-        Ok(())
+        self.change_checked(|m| {
+            m.history_step = step;
+            m.history_recent = recent;
+        })
     }
 
     /// Group the Transformer's window rows `patch` to a token (`[mapper.transformer] patch`; a
     /// command line's override), checked as a config file's value is; unchanged on error.
     pub fn set_transformer_patch(&mut self, patch: usize) -> Result<(), String> {
+        self.change_checked(|m| m.transformer.patch = patch)
+    }
+
+    /// Apply `change` if the result validates (the error names the key); unchanged otherwise.
+    fn change_checked(&mut self, change: impl FnOnce(&mut Self)) -> Result<(), String> {
         let mut m = self.clone();
-        m.transformer.patch = patch;
+        change(&mut m);
         m.validate()
             .map_err(|e| format!("{}: {}", e.key, e.message))?;
         *self = m;

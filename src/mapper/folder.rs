@@ -324,7 +324,7 @@ pub fn load_model(dir: &Path) -> Result<MapperModel, ModelFolderError> {
             })
         }
         ModelSpec::Learned { arch, .. } => {
-            arch.validate()
+            arch.validate(h)
                 .map_err(|source| ModelFolderError::Invalid {
                     dir: dir.to_path_buf(),
                     file: "model.json",

@@ -120,7 +120,8 @@ impl Arch {
     pub fn name(&self) -> &'static str {
         self.kind().name()
     }
-    pub fn validate(&self) -> Result<(), InvalidModel> {
+    /// Whether this is a working network for windows of `history` rows.
+    pub fn validate(&self, history: usize) -> Result<(), InvalidModel> {
         let bad = |m: String| Err(InvalidModel(m));
         match self {
             Arch::Mlp { hidden } if hidden.is_empty() || hidden.contains(&0) => {
@@ -156,7 +157,11 @@ impl Arch {
                     "transformer pos_init_std must be > 0, got {pos_init_std}"
                 ))
             }
-            Arch::Transformer { patch: 0, .. } => bad("transformer patch must be ≥ 1".into()),
+            Arch::Transformer { patch, .. } if *patch == 0 || !history.is_multiple_of(*patch) => {
+                bad(format!(
+                    "transformer patch {patch} must be ≥ 1 and divide the history ({history})"
+                ))
+            }
             _ => Ok(()),
         }
     }

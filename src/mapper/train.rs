@@ -43,7 +43,7 @@ pub enum TrainError {
     },
     #[error(
         "mapper training: dense supervision over {positions} positions: needs 1..={history} \
-         (the window's consecutive newest rows), and 1 for the MLP"
+         (the window's consecutive newest rows), and 1 for the MLP or a patched Transformer"
     )]
     DensePositions { positions: usize, history: usize },
     #[error(
@@ -59,6 +59,8 @@ pub enum TrainError {
     Optimizer { path: PathBuf, message: String },
     #[error("mapper training diverged at epoch {epoch}: the loss is not finite")]
     Diverged { epoch: usize },
+    #[error("mapper training: {0}")]
+    Model(#[from] super::kind::InvalidModel),
 }
 
 /// The settings a checkpoint must agree with to be resumed.
@@ -278,9 +280,15 @@ pub fn check_job(job: &TrainJob) -> Result<Vec<usize>, TrainError> {
             batch: cfg.batch,
         });
     }
+    job.arch.validate(h)?;
     let k = job.dense;
     let consecutive = d.consecutive(h);
-    if k == 0 || k > consecutive || (k > 1 && matches!(job.arch, Arch::Mlp { .. })) {
+    // The MLP and a patched Transformer forecast from the window's final token only.
+    let one_token = matches!(
+        job.arch,
+        Arch::Mlp { .. } | Arch::Transformer { patch: 2.., .. }
+    );
+    if k == 0 || k > consecutive || (k > 1 && one_token) {
         return Err(TrainError::DensePositions {
             positions: k,
             history: consecutive,

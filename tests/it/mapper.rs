@@ -620,12 +620,11 @@ fn a_patched_transformer_trains_round_trips_and_streams_as_it_trains() {
     let _serial = serial();
     let (dir, data, mut cfg) = killed_run_case();
     cfg.max_epochs = 1;
-    // 24 rows in tokens of 4.
-    let job = TrainJob {
+    let job = |patch: usize, dense: usize| TrainJob {
         data: &data,
-        arch: tiny_transformer_with(0.0, 4),
+        arch: tiny_transformer_with(0.0, patch),
         lr: 1e-3,
-        dense: 1,
+        dense,
         schedule: cfg.lr_schedule,
         max_epochs: cfg.max_epochs,
         cfg: &cfg,
@@ -633,7 +632,8 @@ fn a_patched_transformer_trains_round_trips_and_streams_as_it_trains() {
         checkpoint: dir.path().join("ck"),
         resume: false,
     };
-    let (model, out) = calm::mapper::train::train(job, &mut |_, _, _, _| {}).unwrap();
+    // 24 rows in tokens of 4.
+    let (model, out) = calm::mapper::train::train(job(4, 1), &mut |_, _, _, _| {}).unwrap();
     assert!(out.best_heldout_loss.is_finite());
     let folder = dir.path().join("p4");
     save_model(&folder, &model, &serde_json::json!({})).unwrap();
@@ -650,6 +650,23 @@ fn a_patched_transformer_trains_round_trips_and_streams_as_it_trains() {
         assert!(moved(lag) > 1e-6, "row {lag} samples back is not read");
     }
     assert_eq!(moved(cfg.history), 0.0, "nothing before the window is read");
+
+    // Refused with an error, not a panic: tokens that do not tile the window (a job or a
+    // folder's model.json), and dense supervision over patched tokens.
+    let e = calm::mapper::train::check_job(&job(5, 1)).unwrap_err();
+    assert!(matches!(e, calm::mapper::TrainError::Model(_)), "{e}");
+    let e = calm::mapper::train::check_job(&job(4, 2)).unwrap_err();
+    assert!(
+        matches!(e, calm::mapper::TrainError::DensePositions { .. }),
+        "{e}"
+    );
+    std::fs::write(
+        folder.join("model.json"),
+        spec.replace("\"patch\": 4", "\"patch\": 5"),
+    )
+    .unwrap();
+    let e = load_model(&folder).unwrap_err().to_string();
+    assert!(e.contains("model.json") && e.contains("patch"), "{e}");
 }
 
 #[test]
