@@ -75,6 +75,13 @@ pub struct TrainArgs {
     /// divide the history; 1 = a token per sample, the paper's layout).
     #[arg(long)]
     pub patch: Option<usize>,
+    /// Override `[mapper] hysteresis_widths` (rad, up to 8): the play operators whose state
+    /// each window row carries beside x_m, six channels per width.
+    #[arg(long, num_args = 1.., allow_negative_numbers = true, conflicts_with = "no_hysteresis")]
+    pub hysteresis_widths: Option<Vec<f64>>,
+    /// Train without hysteresis channels (30 channels a row, the paper's input).
+    #[arg(long)]
+    pub no_hysteresis: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -148,6 +155,14 @@ pub fn train(a: TrainArgs) -> Result<()> {
         cfg.mapper
             .set_transformer_patch(p)
             .map_err(|e| CalmError::arg("--patch", e))?;
+    }
+    if let Some(w) = a
+        .hysteresis_widths
+        .or_else(|| a.no_hysteresis.then(Vec::new))
+    {
+        cfg.mapper
+            .set_hysteresis_widths(w)
+            .map_err(|e| CalmError::arg("--hysteresis-widths", e))?;
     }
     let mc = &cfg.mapper;
     let recs = a

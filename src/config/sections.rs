@@ -364,6 +364,10 @@ pub enum Mirror {
     Joint,
 }
 
+/// The most `[mapper] hysteresis_widths` a window encoding carries (its play operators' state
+/// lives on the stack of each encoding).
+pub const MAX_HYSTERESIS_WIDTHS: usize = 8;
+
 /// Current-mapper training (`calm train-mapper`, docs/CONTRACT.md §4).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -418,6 +422,13 @@ pub struct MapperSection {
     pub velocity_scale: f64,
     /// Position channels relative to the window's latest q^sim (see `Normalization`).
     pub relative_positions: bool,
+    /// Hysteresis channels: widths (rad, at most 8) of play operators run over each window's
+    /// q^sim rows, each adding six channels to a row — which way each joint last moved and how
+    /// far back into a dead band of that width it has come since, the state of a dry friction
+    /// or a backlash that a hold does not erase (docs/MAPPER.md, "Hysteresis channels";
+    /// default none: 30 channels a row, as in the paper).
+    #[serde(default)]
+    pub hysteresis_widths: Vec<f64>,
     /// Mirror augmentation: friction, damping, delays and drive gains are odd in the motion, so
     /// a window with its inputs and current negated is as physical as the recorded one.
     pub mirror_augmentation: Mirror,
@@ -510,6 +521,12 @@ impl MapperSection {
             m.history_step = step;
             m.history_recent = recent;
         })
+    }
+
+    /// Add the hysteresis channels of `widths` (`hysteresis_widths`; a command line's
+    /// override, empty = none), checked as a config file's values are; unchanged on error.
+    pub fn set_hysteresis_widths(&mut self, widths: Vec<f64>) -> Result<(), String> {
+        self.change_checked(|m| m.hysteresis_widths = widths)
     }
 
     /// Group the Transformer's window rows `patch` to a token (`[mapper.transformer] patch`; a
@@ -637,6 +654,17 @@ impl MapperSection {
         )?;
         check::positive("mapper.huber_delta", &[self.huber_delta])?;
         check::positive("mapper.velocity_scale", &[self.velocity_scale])?;
+        check::positive("mapper.hysteresis_widths", &self.hysteresis_widths)?;
+        let most = MAX_HYSTERESIS_WIDTHS;
+        if self.hysteresis_widths.len() > most {
+            return check::err(
+                "mapper.hysteresis_widths",
+                format!(
+                    "lists {} widths, at most {most}",
+                    self.hysteresis_widths.len()
+                ),
+            );
+        }
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;
         check::non_negative("mapper.lambda_d2", &[self.lambda_d2])?;
         check::non_negative("mapper.first_step_weight", &[self.first_step_weight])?;

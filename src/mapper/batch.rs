@@ -1,4 +1,4 @@
-//! Mini-batches of normalised windows: inputs `[B, H, 30]` ending at each t (their rows taken
+//! Mini-batches of normalised windows: inputs `[B, H, W]` (W the encoding's row width) ending at each t (their rows taken
 //! as the normalisation's [`super::dataset::Dilation`] says), targets `[B, F, 6]`
 //! starting at t; optionally mirrored (a joint's channels and current negated before the
 //! z-score), window by window.
@@ -33,14 +33,15 @@ pub fn windows_tensor_mirrored(
     mirror: Option<&[u8]>,
     dev: &Device,
 ) -> Tensor<3> {
-    let mut v = Vec::with_capacity(ts.len() * h * X_DIM);
+    let w = norm.row_width();
+    let mut v = Vec::with_capacity(ts.len() * h * w);
     let mut rows = Vec::with_capacity(h);
     for (i, &t) in ts.iter().enumerate() {
         rows.clear();
         norm.dilation.gather(x, t, h, &mut rows);
         norm.encode_window_signed(&rows, &signs(mirror, i), &mut v);
     }
-    crate::nn::tensor3(v, [ts.len(), h, X_DIM], dev)
+    crate::nn::tensor3(v, [ts.len(), h, w], dev)
 }
 
 /// Normalised targets I[t .. t+F) for each `t`, mirrored by the joint masks `mirror[i]`.

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::dataset::{Normalization, X_DIM};
-use super::nets::Arch;
+use super::nets::{Arch, WindowShape};
 use super::streaming::{StreamingMapper, StreamingNet};
 use super::train::{alignment_loss, init_net};
 use crate::config::MapperSection;
@@ -45,8 +45,28 @@ pub fn bench_model(
     seed: u64,
 ) -> ModelBench {
     let (h, f, b) = (cfg.history, cfg.horizon, cfg.batch);
+    // The profile's encoding: the ring the streaming mapper keeps and the width of a row (same
+    // cost per push as a trained model of the profile).
+    let norm = Normalization {
+        velocity_scale: None,
+        relative_positions: false,
+        anchor_lag: 0,
+        dilation: super::train::dilation(cfg),
+        hysteresis_widths: cfg.hysteresis_widths.clone(),
+        x_mean: vec![],
+        x_std: vec![],
+        y_mean: vec![0.0; 6],
+        y_std: vec![1.0; 6],
+    };
+    let w = norm.row_width();
+    let norm = Normalization {
+        x_mean: vec![0.0; w],
+        x_std: vec![1.0; w],
+        ..norm
+    };
+    let window = WindowShape { rows: h, width: w };
     let dev = crate::nn::cpu_autodiff();
-    let mut net = init_net(arch, h, f, seed, &dev);
+    let mut net = init_net(arch, window, f, seed, &dev);
     let params = net.num_params();
     let mut optim = AdamWConfig::new()
         .with_epsilon(1e-8)
@@ -54,7 +74,7 @@ pub fn bench_model(
         .init();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut batch = || {
-        let x: Vec<f32> = (0..b * h * X_DIM)
+        let x: Vec<f32> = (0..b * h * w)
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
         let y: Vec<f32> = (0..b * f * 6)
@@ -67,8 +87,8 @@ pub fn bench_model(
         let bp = b / parts;
         let (grads, _) = crate::nn::mean_grads(&net, &dev, parts, |m, i| {
             let xs = crate::nn::tensor3(
-                x[i * bp * h * X_DIM..(i + 1) * bp * h * X_DIM].to_vec(),
-                [bp, h, X_DIM],
+                x[i * bp * h * w..(i + 1) * bp * h * w].to_vec(),
+                [bp, h, w],
                 &dev,
             );
             let ys = crate::nn::tensor3(
@@ -91,23 +111,12 @@ pub fn bench_model(
         total += t0.elapsed().as_secs_f64();
     }
     let n = batches.max(1) as f64;
-    let norm = Normalization {
-        velocity_scale: None,
-        relative_positions: false,
-        anchor_lag: 0,
-        // The profile's window layout: the ring the streaming mapper keeps (same cost per push).
-        dilation: super::train::dilation(cfg),
-        x_mean: vec![0.0; X_DIM],
-        x_std: vec![1.0; X_DIM],
-        y_mean: vec![0.0; 6],
-        y_std: vec![1.0; 6],
-    };
     // Streaming runs on one core (a rayon pool of one thread), as it would beside the student.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
         .expect("one-thread pool");
-    let (per_step, p50) = pool.install(|| stream_timing(arch, h, f, seed, norm));
+    let (per_step, p50) = pool.install(|| stream_timing(arch, window, f, seed, norm));
     ModelBench {
         model: name.into(),
         arch: arch.clone(),
@@ -124,9 +133,15 @@ pub fn bench_model(
     }
 }
 
-fn stream_timing(arch: &Arch, h: usize, f: usize, seed: u64, norm: Normalization) -> (f64, f64) {
-    let plain = init_net(arch, h, f, seed, &crate::nn::cpu());
-    let mut s = StreamingNet::new(plain, norm, h, 4);
+fn stream_timing(
+    arch: &Arch,
+    window: WindowShape,
+    f: usize,
+    seed: u64,
+    norm: Normalization,
+) -> (f64, f64) {
+    let plain = init_net(arch, window, f, seed, &crate::nn::cpu());
+    let mut s = StreamingNet::new(plain, norm, window.rows, 4);
     let mut sample = [0.0f64; X_DIM];
     let mut infer = Vec::new();
     let pushes = 400;

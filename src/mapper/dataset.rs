@@ -10,6 +10,9 @@ use crate::record::paired::PairedRecording;
 
 pub const X_DIM: usize = 30;
 
+/// The most hysteresis widths a window encoding may carry ([`Normalization::hysteresis_widths`]).
+pub const MAX_HYSTERESIS: usize = crate::config::MAX_HYSTERESIS_WIDTHS;
+
 /// The velocity channels of x_m: q̇^cmd (6..12) and q̇^sim (18..24).
 pub fn is_velocity(c: usize) -> bool {
     (6..12).contains(&c) || (18..24).contains(&c)
@@ -91,6 +94,20 @@ impl Dilation {
     }
 }
 
+/// How a model's windows are encoded ([`MapperData::normalization_for`]; the fields of
+/// [`Normalization`] of the same names).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Encoding {
+    /// asinh scale of the velocity channels (rad/s; `None` = plain z-score).
+    pub velocity_scale: Option<f64>,
+    /// Rows of a window.
+    pub history: usize,
+    pub relative_positions: bool,
+    pub anchor_lag: usize,
+    pub dilation: Dilation,
+    pub hysteresis_widths: Vec<f64>,
+}
+
 /// Per-channel mean and standard deviation (from the training split only).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Normalization {
@@ -114,6 +131,17 @@ pub struct Normalization {
     /// Which past samples the window's rows are (absent in older folders = contiguous).
     #[serde(default, skip_serializing_if = "Dilation::is_contiguous_ref")]
     pub dilation: Dilation,
+    /// Widths (rad) of the play operators run over each window's q^sim rows, oldest first:
+    /// after the 30 channels of x_m a row carries, for each width w and joint j (channel
+    /// 30 + 6k + j, so a channel still belongs to joint c mod 6), (q_j − y)/(w/2) ∈ [−1, 1],
+    /// where y starts at the window's oldest q_j and follows it only once it has moved w/2
+    /// away. That is which way the joint last moved, and how far back into a dead band of w
+    /// it has come since: the state of a dry friction or a backlash, which stays set through a
+    /// hold however long ago the motion was (docs/MAPPER.md, "Hysteresis channels"). A pure
+    /// function of the window's rows, so training, evaluation and streaming compute it alike.
+    /// Absent in older folders = none (30 channels a row).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hysteresis_widths: Vec<f64>,
     pub x_mean: Vec<f64>,
     pub x_std: Vec<f64>,
     pub y_mean: Vec<f64>,
@@ -150,8 +178,43 @@ impl Normalization {
             .map(|last| &rows[last.saturating_sub(self.anchor_lag)])
     }
 
-    /// One window (oldest first) encoded and z-scored into `out` (appended, rows × X_DIM):
-    /// the single input encoding of training, evaluation and streaming.
+    /// Values per encoded window row: x_m's 30 channels plus six per hysteresis width.
+    pub fn row_width(&self) -> usize {
+        X_DIM + 6 * self.hysteresis_widths.len()
+    }
+
+    /// The hysteresis channels of a window (oldest first), row by row: `f(row, channel, v)`
+    /// for channel 30 + 6k + j with v = signs[j]·(q_j − y)/(w_k/2) before the z-score.
+    #[inline]
+    fn hysteresis(
+        &self,
+        rows: &[[f64; X_DIM]],
+        signs: &[f64; 6],
+        mut f: impl FnMut(usize, usize, f64),
+    ) {
+        let widths = &self.hysteresis_widths;
+        let Some(first) = rows.first() else {
+            return;
+        };
+        let mut y = [[0.0f64; MAX_HYSTERESIS]; 6];
+        for (j, yj) in y.iter_mut().enumerate() {
+            yj[..widths.len()].fill(first[12 + j]);
+        }
+        for (i, r) in rows.iter().enumerate() {
+            for (k, w) in widths.iter().enumerate() {
+                let half = 0.5 * w;
+                for j in 0..6 {
+                    let q = r[12 + j];
+                    let yk = y[j][k].clamp(q - half, q + half);
+                    y[j][k] = yk;
+                    f(i, X_DIM + 6 * k + j, signs[j] * (q - yk) / half);
+                }
+            }
+        }
+    }
+
+    /// One window (oldest first) encoded and z-scored into `out` (appended, rows ×
+    /// [`Self::row_width`]): the single input encoding of training, evaluation and streaming.
     pub fn encode_window(&self, rows: &[[f64; X_DIM]], out: &mut Vec<f32>) {
         self.encode_window_signed(rows, &[1.0; 6], out)
     }
@@ -169,12 +232,18 @@ impl Normalization {
             return;
         };
         let refs: [f64; X_DIM] = std::array::from_fn(|c| self.reference(c, anchor));
+        let (w, start) = (self.row_width(), out.len());
         for r in rows {
             out.extend((0..X_DIM).map(|c| {
                 ((signs[c % 6] * self.encode(c, r[c] - refs[c]) - self.x_mean[c]) / self.x_std[c])
                     as f32
             }));
+            out.resize(out.len() + w - X_DIM, 0.0);
         }
+        let (mean, std) = (&self.x_mean, &self.x_std);
+        self.hysteresis(rows, signs, |i, c, v| {
+            out[start + i * w + c] = ((v - mean[c]) / std[c]) as f32;
+        });
     }
 
     /// Samples a window of `h` rows covers ([`Dilation::span`]).
@@ -188,9 +257,22 @@ impl Normalization {
                 return Err(InvalidModel(format!("velocity_scale must be > 0, got {s}")));
             }
         }
+        let widths = &self.hysteresis_widths;
+        if widths.len() > MAX_HYSTERESIS {
+            return Err(InvalidModel(format!(
+                "{} hysteresis widths, at most {MAX_HYSTERESIS}",
+                widths.len()
+            )));
+        }
+        if let Some(w) = widths.iter().find(|w| !(**w > 0.0 && w.is_finite())) {
+            return Err(InvalidModel(format!(
+                "hysteresis widths must be > 0, got {w}"
+            )));
+        }
+        let width = self.row_width();
         for (name, v, n) in [
-            ("x_mean", &self.x_mean, X_DIM),
-            ("x_std", &self.x_std, X_DIM),
+            ("x_mean", &self.x_mean, width),
+            ("x_std", &self.x_std, width),
             ("y_mean", &self.y_mean, 6),
             ("y_std", &self.y_std, 6),
         ] {
@@ -362,24 +444,29 @@ impl MapperData {
         velocity_scale: Option<f64>,
         relative_window: Option<usize>,
     ) -> Normalization {
-        self.normalization_anchored(velocity_scale, relative_window, 0, Dilation::CONTIGUOUS)
+        self.normalization_for(&Encoding {
+            velocity_scale,
+            history: relative_window.unwrap_or(1),
+            relative_positions: relative_window.is_some(),
+            ..Encoding::default()
+        })
     }
 
-    /// [`Self::normalization`] with positions relative to the row `anchor_lag` samples before
-    /// each window's latest (see [`Normalization::anchor_lag`]), for windows of `dilation`
-    /// (`relative_window` counts rows).
-    pub fn normalization_anchored(
-        &self,
-        velocity_scale: Option<f64>,
-        relative_window: Option<usize>,
-        anchor_lag: usize,
-        dilation: Dilation,
-    ) -> Normalization {
+    /// The statistics of the training part for windows encoded as `e` says: positions
+    /// relative to the row `anchor_lag` samples before each window's latest (see
+    /// [`Normalization::anchor_lag`]), rows laid out by `dilation`, the hysteresis channels of
+    /// `hysteresis_widths`; the statistics of relative positions and of hysteresis channels
+    /// are over every 8th training window of `e.history` rows.
+    pub fn normalization_for(&self, e: &Encoding) -> Normalization {
+        let (velocity_scale, anchor_lag, dilation) = (e.velocity_scale, e.anchor_lag, e.dilation);
+        let relative_window = e.relative_positions.then_some(e.history);
+        let hysteresis_widths = &e.hysteresis_widths[..];
         let enc = Normalization {
             velocity_scale,
             relative_positions: false,
             anchor_lag,
             dilation,
+            hysteresis_widths: hysteresis_widths.to_vec(),
             x_mean: vec![],
             x_std: vec![],
             y_mean: vec![],
@@ -434,12 +521,33 @@ impl MapperData {
                 xs[c] = (m2[c] - m[c] * m[c]).max(0.0);
             }
         }
+        if !hysteresis_widths.is_empty() {
+            let h = e.history.max(1);
+            let wins = self.train_windows(dilation.span(h), 1, 8);
+            let rows = (wins.len() * h).max(1) as f64;
+            let width = enc.row_width();
+            let (mut m, mut m2) = (vec![0.0; width], vec![0.0; width]);
+            let mut win = Vec::with_capacity(h);
+            for &t in &wins {
+                win.clear();
+                dilation.gather(&self.x, t, h, &mut win);
+                enc.hysteresis(&win, &[1.0; 6], |_, c, v| {
+                    m[c] += v / rows;
+                    m2[c] += v * v / rows;
+                });
+            }
+            for c in X_DIM..width {
+                xm.push(m[c]);
+                xs.push((m2[c] - m[c] * m[c]).max(0.0));
+            }
+        }
         let fix = |v: Vec<f64>| v.into_iter().map(|s| s.sqrt().max(1e-6)).collect();
         Normalization {
             velocity_scale: enc.velocity_scale,
             relative_positions: relative_window.is_some(),
             anchor_lag,
             dilation,
+            hysteresis_widths: enc.hysteresis_widths,
             x_mean: xm,
             x_std: fix(xs),
             y_mean: ym,

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::dataset::{Normalization, X_DIM};
 use super::kind::{InvalidModel, Kind};
 use super::linear::LinearMapper;
-use super::nets::{Arch, Net};
+use super::nets::{Arch, Net, WindowShape};
 use crate::nn::WeightsError;
 
 #[derive(Debug, thiserror::Error)]
@@ -331,7 +331,11 @@ pub fn load_model(dir: &Path) -> Result<MapperModel, ModelFolderError> {
                     source,
                 })?;
             let dev: Device = crate::nn::cpu();
-            let net = crate::nn::read_module(arch.init(h, f, &dev), &dir.join("weights.bpk"))
+            let window = WindowShape {
+                rows: h,
+                width: norm.row_width(),
+            };
+            let net = crate::nn::read_module(arch.init(window, f, &dev), &dir.join("weights.bpk"))
                 .map_err(|source| ModelFolderError::Weights {
                     dir: dir.to_path_buf(),
                     source,

@@ -37,8 +37,8 @@ pub enum FrozenCore {
         hh: Vec<Dense>,
         head: Dense,
     },
-    /// `patch` window rows per token (`embed` takes p × 30 inputs); the window's rows must be
-    /// a multiple of it.
+    /// `patch` window rows per token (`embed` takes p × W inputs, W values a row); the window's
+    /// rows must be a multiple of it.
     Transformer {
         embed: Dense,
         embed_ln: Norm,
@@ -63,13 +63,15 @@ struct Scratch {
     kt: Vec<f32>,
 }
 
-/// A frozen learned mapper for windows of `history` steps.
+/// A frozen learned mapper for windows of `history` steps of `width` values each (30, plus
+/// six per hysteresis width; read from the first layer's inputs).
 #[derive(Debug, Clone)]
 pub struct FrozenNet {
     core: FrozenCore,
     skip_gain: [f32; 6],
     skip_bias: [f32; 6],
     history: usize,
+    width: usize,
     scratch: Scratch,
 }
 
@@ -91,25 +93,34 @@ impl FrozenNet {
             }
         }
         let t = history;
+        let width = match &core {
+            FrozenCore::Mlp { layers, head } => layers.first().unwrap_or(head).d_in / t.max(1),
+            FrozenCore::Gru { ih, .. } => ih.first().map_or(X_DIM, |l| l.d_in),
+            FrozenCore::Transformer { embed, patch, .. } => embed.d_in / patch,
+        };
+        assert!(
+            width >= X_DIM,
+            "a window row of {width} values, fewer than {X_DIM}"
+        );
         let mut widest = 6usize;
         match &core {
             FrozenCore::Mlp { layers, .. } => {
                 widest = layers
                     .iter()
                     .map(|l| l.d_out)
-                    .chain([t * X_DIM])
+                    .chain([t * width])
                     .max()
                     .unwrap_or(widest)
             }
             FrozenCore::Gru { ih, .. } => {
-                widest = widest.max(t * ih.iter().map(|l| l.d_out).max().unwrap_or(0))
+                widest = widest.max(t * ih.iter().map(|l| l.d_out).max().unwrap_or(0).max(width))
             }
             FrozenCore::Transformer { embed, blocks, .. } => {
                 let d = embed.d_out;
                 widest = blocks
                     .iter()
                     .map(|b| t * b.qkv.d_out.max(b.ff1.d_out))
-                    .chain([t * d])
+                    .chain([t * d, t * width])
                     .max()
                     .unwrap_or(widest);
             }
@@ -140,6 +151,7 @@ impl FrozenNet {
             skip_gain,
             skip_bias,
             history,
+            width,
             scratch,
         }
     }
@@ -148,8 +160,13 @@ impl FrozenNet {
         self.history
     }
 
-    /// The first forecast step (normalised) of one normalised window `[history, 30]` (row-major,
-    /// oldest first). Allocates nothing. Compiled for AVX2 + FMA where the CPU has them, plain
+    /// Values per window row.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// The first forecast step (normalised) of one normalised window `[history, width]`
+    /// (row-major, oldest first). Allocates nothing. Compiled for AVX2 + FMA where the CPU has them, plain
     /// otherwise ([`isa`]).
     pub fn forward_first(&mut self, window: &[f32]) -> [f32; 6] {
         self.forward_first_on(isa(), window)
@@ -194,19 +211,19 @@ impl FrozenNet {
 
     #[inline(always)]
     fn forward_impl<const TC: usize, const RB: usize>(&mut self, window: &[f32]) -> [f32; 6] {
-        let t = self.history;
+        let (t, w) = (self.history, self.width);
         assert_eq!(
             window.len(),
-            t * X_DIM,
-            "window of {} values, expected {t}×{X_DIM}",
+            t * w,
+            "window of {} values, expected {t}×{w}",
             window.len()
         );
         let s = &mut self.scratch;
         let mut y = [0.0f32; 6];
         match &self.core {
             FrozenCore::Mlp { layers, head } => {
-                s.a[..t * X_DIM].copy_from_slice(window);
-                let mut width = t * X_DIM;
+                s.a[..t * w].copy_from_slice(window);
+                let mut width = t * w;
                 for l in layers {
                     l.forward::<TC, RB>(&s.a[..width], 1, &mut s.b);
                     for v in &mut s.b[..l.d_out] {
@@ -220,8 +237,8 @@ impl FrozenNet {
             FrozenCore::Gru { ih, hh, head } => {
                 // Layer by layer: the input projections of all steps in one matmul, then the
                 // recurrence; a holds the layer's input sequence, b its output sequence.
-                s.a[..t * X_DIM].copy_from_slice(window);
-                let mut d_in = X_DIM;
+                s.a[..t * w].copy_from_slice(window);
+                let mut d_in = w;
                 for (wi, wh) in ih.iter().zip(hh) {
                     gru_layer::<TC, RB>(wi, wh, &s.a, t, &mut s.c, &mut s.e, &mut s.d, &mut s.b);
                     std::mem::swap(&mut s.a, &mut s.b);
@@ -240,7 +257,7 @@ impl FrozenNet {
                 head,
             } => {
                 let d = embed.d_out;
-                // Tokens of `patch` consecutive rows: the row-major window is [t, patch·30].
+                // Tokens of `patch` consecutive rows: the row-major window is [t, patch·w].
                 let t = t / patch;
                 // z (in a) = GELU(LN(x·W_e + b_e)) + pos[rows − t ..].
                 embed.forward::<TC, RB>(window, t, &mut s.b);
@@ -261,7 +278,7 @@ impl FrozenNet {
                 head.forward::<TC, RB>(&s.b[..d], 1, &mut y);
             }
         }
-        let tau = &window[(t - 1) * X_DIM + 24..t * X_DIM];
+        let tau = &window[(t - 1) * w + 24..(t - 1) * w + X_DIM];
         std::array::from_fn(|j| y[j] + tau[j] * self.skip_gain[j] + self.skip_bias[j])
     }
 }

@@ -1,6 +1,7 @@
 //! The learned mappers on burn: an MLP on the flattened history, a GRU, and the paper's causal
-//! Transformer (docs/CONTRACT.md §4). Inputs are normalised windows `[B, H, 30]`; outputs normalised
-//! forecasts `[B, F, 6]` (F steps of the six currents).
+//! Transformer (docs/CONTRACT.md §4). Inputs are normalised windows `[B, H, W]` (W = 30, plus six
+//! per hysteresis width: `Normalization::row_width`); outputs normalised forecasts `[B, F, 6]`
+//! (F steps of the six currents).
 
 use burn::module::{Module, Param};
 use burn::nn::{
@@ -9,7 +10,6 @@ use burn::nn::{
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::dataset::X_DIM;
 use super::frozen::{FrozenBlock, FrozenCore, FrozenNet};
 use super::kind::{InvalidModel, LearnedKind};
 use crate::nn::host::{dense, Norm};
@@ -41,6 +41,14 @@ pub enum Arch {
         #[serde(default = "one_row")]
         patch: usize,
     },
+}
+
+/// The shape of a network's input window: `rows` (H) of `width` values each (the encoding's
+/// `Normalization::row_width`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WindowShape {
+    pub rows: usize,
+    pub width: usize,
 }
 
 /// How a profile trains one learned kind.
@@ -165,12 +173,14 @@ impl Arch {
             _ => Ok(()),
         }
     }
-    /// The network for windows of `history` rows (a patched Transformer: `history` must be a
-    /// multiple of its patch).
-    pub fn init(&self, history: usize, horizon: usize, dev: &Device) -> Net {
+    /// The network for windows of `window` (a patched Transformer: its rows must be a
+    /// multiple of the patch).
+    pub fn init(&self, window: WindowShape, horizon: usize, dev: &Device) -> Net {
         let core = match self {
-            Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(history, horizon, hidden, dev)),
-            Arch::Gru { hidden, layers } => Core::Gru(GruNet::new(horizon, *hidden, *layers, dev)),
+            Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(window, horizon, hidden, dev)),
+            Arch::Gru { hidden, layers } => {
+                Core::Gru(GruNet::new(window.width, horizon, *hidden, *layers, dev))
+            }
             Arch::Transformer {
                 d_model,
                 layers,
@@ -180,7 +190,7 @@ impl Arch {
                 pos_init_std,
                 patch,
             } => Core::Transformer(TransformerNet::new(
-                history,
+                window,
                 horizon,
                 [*d_model, *layers, *heads, *d_ff, *patch],
                 *dropout,
@@ -216,7 +226,7 @@ pub struct Net {
 }
 
 impl Net {
-    /// `x` [B, H, 30] → `[B, F, 6]`, the forecast from the window's final token.
+    /// `x` [B, H, W] → `[B, F, 6]`, the forecast from the window's final token.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         self.forward_tail(x, 1)
     }
@@ -319,8 +329,8 @@ pub struct MlpNet {
 }
 
 impl MlpNet {
-    fn new(history: usize, horizon: usize, hidden: &[usize], dev: &Device) -> Self {
-        let (layers, d) = crate::nn::linear_stack(history * X_DIM, hidden, dev);
+    fn new(window: WindowShape, horizon: usize, hidden: &[usize], dev: &Device) -> Self {
+        let (layers, d) = crate::nn::linear_stack(window.rows * window.width, hidden, dev);
         MlpNet {
             layers,
             head: LinearConfig::new(d, horizon * 6).init(dev),
@@ -345,10 +355,10 @@ pub struct GruNet {
 }
 
 impl GruNet {
-    fn new(horizon: usize, hidden: usize, layers: usize, dev: &Device) -> Self {
+    fn new(input: usize, horizon: usize, hidden: usize, layers: usize, dev: &Device) -> Self {
         GruNet {
             gru: FusedGruConfig {
-                input: X_DIM,
+                input,
                 hidden,
                 layers,
             }
@@ -449,9 +459,9 @@ pub struct TransformerNet {
 }
 
 impl TransformerNet {
-    /// `size` = [d_model, layers, heads, d_ff, patch]; `history` rows, a multiple of the patch.
+    /// `size` = [d_model, layers, heads, d_ff, patch]; the window's rows a multiple of the patch.
     fn new(
-        history: usize,
+        window: WindowShape,
         horizon: usize,
         size: [usize; 5],
         dropout: f64,
@@ -459,12 +469,13 @@ impl TransformerNet {
         dev: &Device,
     ) -> Self {
         let [d, layers, heads, d_ff, patch] = size;
+        let history = window.rows;
         assert!(
             patch >= 1 && history.is_multiple_of(patch),
             "patch {patch} must divide the history ({history})"
         );
         TransformerNet {
-            embed: LinearConfig::new(X_DIM * patch, d).init(dev),
+            embed: LinearConfig::new(window.width * patch, d).init(dev),
             embed_ln: LayerNormConfig::new(d).init(dev),
             pos: Initializer::Normal {
                 mean: 0.0,

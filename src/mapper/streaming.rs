@@ -64,7 +64,7 @@ pub struct StreamingNet {
 
 impl StreamingNet {
     pub fn new(net: Net, norm: Normalization, history: usize, decimation: usize) -> Self {
-        let span = norm.span(history).max(1);
+        let (span, width) = (norm.span(history).max(1), norm.row_width());
         StreamingNet {
             net: net.freeze(history),
             norm,
@@ -74,7 +74,7 @@ impl StreamingNet {
             head: 0,
             count: 0,
             ordered: Vec::with_capacity(history),
-            window: Vec::with_capacity(history * X_DIM),
+            window: Vec::with_capacity(history * width),
         }
     }
 

@@ -21,9 +21,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::batch::{targets_tensor, targets_tensor_dense, windows_tensor, windows_tensor_mirrored};
-use super::dataset::{Dilation, MapperData, Normalization};
+use super::dataset::{Dilation, Encoding, MapperData, Normalization};
 use super::folder::MapperModel;
-use super::nets::{Arch, Net};
+use super::nets::{Arch, Net, WindowShape};
 use crate::config::MapperSection;
 use crate::config::{LrSchedule, Mirror};
 use crate::nn::{Checkpoint, CheckpointError, CheckpointWriter, Ema, WeightsError};
@@ -218,14 +218,14 @@ fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &Mapper
 /// right after building fixes every parameter).
 pub fn init_net(
     arch: &Arch,
-    history: usize,
+    window: WindowShape,
     horizon: usize,
     seed: u64,
     dev: &burn::tensor::Device,
 ) -> Net {
     dev.seed(seed);
-    let net = arch.init(history, horizon, dev);
-    let _ = net.forward(Tensor::zeros([1, history, super::X_DIM], dev));
+    let net = arch.init(window, horizon, dev);
+    let _ = net.forward(Tensor::zeros([1, window.rows, window.width], dev));
     net
 }
 
@@ -338,6 +338,10 @@ fn fingerprint(job: &TrainJob) -> Fingerprint {
             m.remove("history_step");
             m.remove("history_recent");
         }
+        // Likewise no hysteresis channels.
+        if cfg.hysteresis_widths.is_empty() {
+            m.remove("hysteresis_widths");
+        }
         // Likewise weight averaging: off leaves older fingerprints as they were.
         if cfg.ema_decay == 0.0 {
             m.remove("ema_decay");
@@ -386,17 +390,23 @@ impl<'a> Session<'a> {
         let (h, f, k) = (cfg.history, cfg.horizon, job.dense);
         let data = job.data;
         // Positions relative to the first supervised token, so none of them sees its own future.
-        let norm = data.normalization_anchored(
-            Some(cfg.velocity_scale),
-            cfg.relative_positions.then_some(h),
-            if cfg.relative_positions { k - 1 } else { 0 },
-            dilation(cfg),
-        );
+        let norm = data.normalization_for(&Encoding {
+            velocity_scale: Some(cfg.velocity_scale),
+            history: h,
+            relative_positions: cfg.relative_positions,
+            anchor_lag: if cfg.relative_positions { k - 1 } else { 0 },
+            dilation: dilation(cfg),
+            hysteresis_widths: cfg.hysteresis_widths.clone(),
+        });
         let fingerprint = fingerprint(job);
         let ck = Checkpoint::new(&job.checkpoint);
         let dev = crate::nn::cpu_autodiff();
         let (gain, bias) = skip_from_linear(&super::linear::LinearMapper::fit(data), &norm);
-        let mut net = init_net(&job.arch, h, f, job.seed, &dev).with_skip(gain, bias);
+        let window = WindowShape {
+            rows: h,
+            width: norm.row_width(),
+        };
+        let mut net = init_net(&job.arch, window, f, job.seed, &dev).with_skip(gain, bias);
         let mut optim = optimizer(cfg);
         let mut state = State {
             fingerprint: fingerprint.clone(),
@@ -633,7 +643,11 @@ impl<'a> Session<'a> {
             .ck
             .resume_point()
             .unwrap_or_else(|| self.ck.dir().to_path_buf());
-        let best = crate::nn::read_module(self.job.arch.init(h, f, &plain), &dir.join(BEST))?;
+        let window = WindowShape {
+            rows: h,
+            width: self.norm.row_width(),
+        };
+        let best = crate::nn::read_module(self.job.arch.init(window, f, &plain), &dir.join(BEST))?;
         let state = self.state;
         let total: f64 = state.curve.iter().map(|c| c.seconds).sum();
         let samples: f64 = state

@@ -160,6 +160,11 @@ fn invalid_values_are_rejected_with_key_and_reason() {
             "dense_positions = 8",
             "mapper.transformer.dense_positions",
         ),
+        (
+            "hysteresis_widths = [0.0005,",
+            "hysteresis_widths = [-0.0005,",
+            "mapper.hysteresis_widths",
+        ),
     ];
     for (from, to, key) in cases {
         let e = Config::from_toml(&quick_with(from, to), "bad.toml").unwrap_err();
@@ -303,4 +308,21 @@ fn the_anchor_is_one_weight_or_one_per_stage_and_the_average_decay_is_checked() 
     .unwrap_err()
     .to_string();
     assert!(e.contains("ppo.ema_decay"), "{e}");
+}
+
+/// `--hysteresis-widths` is checked as the config key is, and a refused change leaves the
+/// section as it was.
+#[test]
+fn hysteresis_widths_overrides_are_checked_and_refused_whole() {
+    let mut m = Config::profile("quick").unwrap().mapper;
+    let before = m.hysteresis_widths.clone();
+    for bad in [vec![0.001; 9], vec![0.001, -0.002], vec![f64::INFINITY]] {
+        let e = m.set_hysteresis_widths(bad.clone()).unwrap_err();
+        assert!(e.contains("mapper.hysteresis_widths"), "{bad:?}: {e}");
+        assert_eq!(m.hysteresis_widths, before);
+    }
+    m.set_hysteresis_widths(vec![0.001, 0.004]).unwrap();
+    assert_eq!(m.hysteresis_widths, [0.001, 0.004]);
+    m.set_hysteresis_widths(vec![]).unwrap();
+    assert!(m.hysteresis_widths.is_empty());
 }

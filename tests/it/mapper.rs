@@ -615,6 +615,140 @@ fn a_dilated_window_reaches_past_h_samples_and_streams_as_it_trains() {
     assert_eq!(moved(span), 0.0, "nothing before the span is read");
 }
 
+/// A window in which joint 2's q^sim rises 10 mrad, holds, comes back 1 mrad and holds.
+fn rise_hold_return() -> Vec<[f64; X_DIM]> {
+    (0..40)
+        .map(|k| {
+            let mut r = [0.0; X_DIM];
+            r[12 + 2] = 0.3
+                + match k {
+                    0..10 => 0.001 * k as f64,
+                    10..20 => 0.01,
+                    20 => 0.0095,
+                    _ => 0.009,
+                };
+            r[26] = 1.5; // τ^sim, untouched by the hysteresis channels
+            r
+        })
+        .collect()
+}
+
+#[test]
+fn hysteresis_channels_hold_the_direction_of_the_last_motion() {
+    let rows = rise_hold_return();
+    let (w, width) = (0.004, X_DIM + 6);
+    let n = calm::mapper::Normalization {
+        velocity_scale: None,
+        relative_positions: false,
+        anchor_lag: 0,
+        dilation: Default::default(),
+        hysteresis_widths: vec![w],
+        x_mean: vec![0.0; width],
+        x_std: vec![1.0; width],
+        y_mean: vec![0.0; 6],
+        y_std: vec![1.0; 6],
+    };
+    n.validate().unwrap();
+    assert_eq!(n.row_width(), width);
+    let mut out = Vec::new();
+    n.encode_window(&rows, &mut out);
+    assert_eq!(out.len(), rows.len() * width);
+    let ch = |out: &[f32], r: usize, j: usize| out[r * width + X_DIM + j] as f64;
+    // A half-width of 2 mrad: 0 at the oldest row, 0.5 after 1 mrad, 1 from 2 mrad on and
+    // through the hold; 1 mrad back is halfway across the band, and that stays.
+    let want = |r: usize| match r {
+        0 => 0.0,
+        1 => 0.5,
+        2..20 => 1.0,
+        20 => 0.75,
+        _ => 0.5,
+    };
+    for r in 0..rows.len() {
+        assert!(
+            (ch(&out, r, 2) - want(r)).abs() < 1e-5,
+            "row {r}: {}",
+            ch(&out, r, 2)
+        );
+        for j in [0, 1, 3, 4, 5] {
+            assert_eq!(ch(&out, r, j), 0.0, "joint {j} never moved");
+        }
+        // The 30 channels of x_m are as they were.
+        assert_eq!(out[r * width + 14], rows[r][14] as f32);
+        assert_eq!(out[r * width + 26], 1.5);
+    }
+    // The mirror negates a joint's hysteresis channels with the rest of its channels.
+    let mut m = Vec::new();
+    n.encode_window_signed(&rows, &[1.0, 1.0, -1.0, 1.0, 1.0, 1.0], &mut m);
+    for r in 0..rows.len() {
+        assert!((ch(&m, r, 2) + want(r)).abs() < 1e-5);
+    }
+    // Bad encodings are named.
+    for (bad, what) in [
+        (vec![0.0], "> 0"),
+        (vec![f64::NAN], "> 0"),
+        (vec![0.001; 9], "at most"),
+    ] {
+        let k = bad.len();
+        let b = calm::mapper::Normalization {
+            hysteresis_widths: bad,
+            x_mean: vec![0.0; X_DIM + 6 * k],
+            x_std: vec![1.0; X_DIM + 6 * k],
+            ..n.clone()
+        };
+        let e = b.validate().unwrap_err().to_string();
+        assert!(e.contains(what), "{e}");
+    }
+    let short = calm::mapper::Normalization {
+        x_mean: vec![0.0; X_DIM],
+        ..n.clone()
+    };
+    assert!(short.validate().unwrap_err().to_string().contains("x_mean"));
+}
+
+#[test]
+fn a_model_with_hysteresis_channels_trains_round_trips_and_streams_as_it_trains() {
+    let _serial = serial();
+    let (dir, data, mut cfg) = killed_run_case();
+    cfg.max_epochs = 1;
+    cfg.hysteresis_widths = vec![0.002, 0.01];
+    let (model, out) = train_tiny(&data, &cfg, &dir.path().join("ck"), 4, false).unwrap();
+    assert!(out.best_heldout_loss.is_finite());
+    let norm = model.norm();
+    assert_eq!(norm.row_width(), X_DIM + 12);
+    // The statistics come from the training windows: the channels vary there.
+    assert!(
+        norm.x_std[X_DIM..].iter().all(|s| *s > 0.05),
+        "{:?}",
+        &norm.x_std[X_DIM..]
+    );
+    let folder = dir.path().join("hyst");
+    save_model(&folder, &model, &serde_json::json!({})).unwrap();
+    let text = std::fs::read_to_string(folder.join("normalization.json")).unwrap();
+    assert!(text.contains("hysteresis_widths"), "{text}");
+    let loaded = load_model(&folder).unwrap();
+    assert_eq!(loaded.norm(), norm);
+    assert!(streams_as_batch(&loaded, &data, cfg.history, 200, cfg.history) > 30);
+    // The window's q^sim rows reach the forecast through the hysteresis channels too: moving
+    // only q^sim of the oldest row changes it.
+    let t = 300;
+    let base = loaded.forecast(&data.x, t)[0];
+    let mut x = data.x.clone();
+    x[t + 1 - cfg.history][12..18]
+        .iter_mut()
+        .for_each(|v| *v += 0.02);
+    let f = loaded.forecast(&x, t)[0];
+    assert!((0..6).any(|j| (f[j] - base[j]).abs() > 1e-6));
+
+    // A folder whose statistics do not match its widths is refused, naming the file.
+    std::fs::write(
+        folder.join("normalization.json"),
+        text.replace("\"hysteresis_widths\": [", "\"hysteresis_widths\": [0.05, "),
+    )
+    .unwrap();
+    let e = load_model(&folder).unwrap_err().to_string();
+    assert!(e.contains("normalization.json"), "{e}");
+}
+
 #[test]
 fn a_patched_transformer_trains_round_trips_and_streams_as_it_trains() {
     let _serial = serial();

@@ -8,7 +8,7 @@ use std::cell::Cell;
 use burn::tensor::Tensor;
 use calm::mapper::nets::Arch;
 use calm::mapper::train::init_net;
-use calm::mapper::{Normalization, StreamingMapper, StreamingNet, X_DIM};
+use calm::mapper::{Normalization, StreamingMapper, StreamingNet, WindowShape, X_DIM};
 
 struct Counting;
 
@@ -98,6 +98,7 @@ fn norm() -> Normalization {
         relative_positions: true,
         anchor_lag: 3,
         dilation: Default::default(),
+        hysteresis_widths: vec![],
         x_mean: vec![0.1; X_DIM],
         x_std: vec![1.3; X_DIM],
         y_mean: vec![0.2; 6],
@@ -105,28 +106,56 @@ fn norm() -> Normalization {
     }
 }
 
+/// [`norm`] with hysteresis channels of two widths (42 values a row).
+fn norm_hysteresis() -> Normalization {
+    let w = X_DIM + 12;
+    Normalization {
+        hysteresis_widths: vec![0.02, 0.3],
+        x_mean: (0..w).map(|c| 0.1 - 0.002 * c as f64).collect(),
+        x_std: (0..w).map(|c| 1.3 + 0.01 * c as f64).collect(),
+        ..norm()
+    }
+}
+
+/// Both encodings, each with its window shape.
+fn norms() -> [(Normalization, WindowShape); 2] {
+    [norm(), norm_hysteresis()].map(|n| {
+        let width = n.row_width();
+        (n, WindowShape { rows: H, width })
+    })
+}
+
 #[test]
 fn frozen_forward_equals_burn_for_every_learned_mapper() {
     let dev = calm::nn::cpu();
-    for (i, arch) in archs().iter().enumerate() {
-        let net = init_net(arch, H, F, 11 + i as u64, &dev).with_skip(
-            [0.5, -0.3, 0.2, 1.0, 0.0, 0.7],
-            [0.1, 0.0, -0.2, 0.3, 0.05, -0.1],
-        );
-        let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
-        let mut window = Vec::new();
-        norm().encode_window(&rows, &mut window);
-        let want =
-            calm::nn::to_vec(net.forward(calm::nn::tensor3(window.clone(), [1, H, X_DIM], &dev)));
-        let got = net.freeze(H).forward_first(&window);
-        for j in 0..6 {
-            assert!(
-                (got[j] - want[j]).abs() < 1e-4 * (1.0 + want[j].abs()),
-                "{} joint {j}: frozen {} vs burn {}",
-                arch.name(),
-                got[j],
-                want[j]
+    for (n, shape) in norms() {
+        for (i, arch) in archs().iter().enumerate() {
+            let net = init_net(arch, shape, F, 11 + i as u64, &dev).with_skip(
+                [0.5, -0.3, 0.2, 1.0, 0.0, 0.7],
+                [0.1, 0.0, -0.2, 0.3, 0.05, -0.1],
             );
+            let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
+            let mut window = Vec::new();
+            n.encode_window(&rows, &mut window);
+            assert_eq!(window.len(), H * shape.width);
+            let want = calm::nn::to_vec(net.forward(calm::nn::tensor3(
+                window.clone(),
+                [1, H, shape.width],
+                &dev,
+            )));
+            let mut frozen = net.freeze(H);
+            assert_eq!(frozen.width(), shape.width);
+            let got = frozen.forward_first(&window);
+            for j in 0..6 {
+                assert!(
+                    (got[j] - want[j]).abs() < 1e-4 * (1.0 + want[j].abs()),
+                    "{} ({} a row) joint {j}: frozen {} vs burn {}",
+                    arch.name(),
+                    shape.width,
+                    got[j],
+                    want[j]
+                );
+            }
         }
     }
 }
@@ -134,8 +163,11 @@ fn frozen_forward_equals_burn_for_every_learned_mapper() {
 #[test]
 fn streaming_pushes_allocate_nothing_once_running() {
     let dev = calm::nn::cpu();
-    for arch in archs() {
-        let mut s = StreamingNet::new(init_net(&arch, H, F, 3, &dev), norm(), H, 4);
+    for ((n, shape), arch) in norms()
+        .into_iter()
+        .flat_map(|ns| archs().into_iter().map(move |a| (ns.clone(), a)))
+    {
+        let mut s = StreamingNet::new(init_net(&arch, shape, F, 3, &dev), n, H, 4);
         for k in 0..H + 8 {
             s.push(&sample(k));
         }
@@ -151,15 +183,16 @@ fn streaming_pushes_allocate_nothing_once_running() {
         });
         assert_eq!(outs, 16, "every 4th push answers");
         // The counter sees allocations: burn's forward of the same network makes some.
-        let net = init_net(&arch, H, F, 3, &dev);
-        let x = calm::nn::tensor3(vec![0.1; H * X_DIM], [1, H, X_DIM], &dev);
+        let net = init_net(&arch, shape, F, 3, &dev);
+        let x = calm::nn::tensor3(vec![0.1; H * shape.width], [1, H, shape.width], &dev);
         let (n_burn, _) = allocations(|| calm::nn::to_vec(net.forward(x)));
         assert!(n_burn > 0, "the counting allocator counts nothing");
         assert_eq!(
             n,
             0,
-            "{}: {n} allocations in 64 streaming pushes",
-            arch.name()
+            "{} ({} a row): {n} allocations in 64 streaming pushes",
+            arch.name(),
+            shape.width
         );
     }
 }
@@ -171,7 +204,11 @@ fn dense_forward_is_causal_and_ends_in_the_plain_forward() {
     // The MLP and a patched Transformer forecast from the final token only.
     let dense = |a: &Arch| !matches!(a, Arch::Mlp { .. } | Arch::Transformer { patch: 2.., .. });
     for arch in archs().into_iter().filter(dense) {
-        let net = init_net(&arch, H, F, 5, &dev);
+        let shape = WindowShape {
+            rows: H,
+            width: X_DIM,
+        };
+        let net = init_net(&arch, shape, F, 5, &dev);
         let rows: Vec<[f64; X_DIM]> = (0..H).map(sample).collect();
         let mut a = Vec::new();
         norm().encode_window(&rows, &mut a);
@@ -226,6 +263,7 @@ fn anchor_lag_takes_positions_relative_to_an_earlier_row() {
         relative_positions: true,
         anchor_lag: 4,
         dilation: Default::default(),
+        hysteresis_widths: vec![],
         x_mean: vec![0.0; X_DIM],
         x_std: vec![1.0; X_DIM],
         y_mean: vec![0.0; 6],

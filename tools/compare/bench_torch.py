@@ -21,6 +21,11 @@ import torch.nn.functional as F
 OBS_D, HISTORY_K, X_DIM = 34, 30, 30  # the student's observation, its history, the mapper input
 
 
+def row_width(m):
+    """Values per mapper window row: x_m's 30 plus six per `[mapper] hysteresis_widths`."""
+    return X_DIM + 6 * len(m.get("hysteresis_widths", []))
+
+
 def mlp(sizes, act):
     layers = []
     for a, b in zip(sizes[:-1], sizes[1:]):
@@ -146,12 +151,12 @@ class Block(nn.Module):
 
 
 class Mapper(nn.Module):
-    def __init__(self, h, f, t):
+    def __init__(self, h, f, t, width=X_DIM):
         super().__init__()
         d = t["d_model"]
         # Tokens of `patch` consecutive rows (calm's `[mapper.transformer] patch`, default 1).
         self.patch = t.get("patch", 1)
-        self.embed, self.embed_ln = nn.Linear(X_DIM * self.patch, d), nn.LayerNorm(d)
+        self.embed, self.embed_ln = nn.Linear(width * self.patch, d), nn.LayerNorm(d)
         self.pos = nn.Parameter(torch.randn(h // self.patch, d) * t["pos_init_std"])
         self.blocks = nn.ModuleList(Block(d, t["heads"], t["d_ff"]) for _ in range(t["layers"]))
         self.ln_f, self.head = nn.LayerNorm(d), nn.Linear(d, f * 6)
@@ -183,12 +188,13 @@ def bench_mapper(cfg, args):
     m = cfg["mapper"]
     t = m["transformer"]
     h, f, b = m["history"], m["horizon"], m["batch"]
-    net = Mapper(h, f, t)
+    w = row_width(m)
+    net = Mapper(h, f, t, w)
     opt = torch.optim.AdamW(net.parameters(), lr=t["lr"], weight_decay=0.0, eps=1e-8)
     g = torch.Generator().manual_seed(args.seed)
 
     def step():
-        x = torch.rand(b, h, X_DIM, generator=g) * 2 - 1
+        x = torch.rand(b, h, w, generator=g) * 2 - 1
         y = torch.rand(b, f, 6, generator=g) * 2 - 1
         t0 = time.perf_counter()
         loss = alignment_loss(net(x), y, m)
