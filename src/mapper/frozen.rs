@@ -94,7 +94,14 @@ impl FrozenNet {
         }
         let t = history;
         let width = match &core {
-            FrozenCore::Mlp { layers, head } => layers.first().unwrap_or(head).d_in / t.max(1),
+            FrozenCore::Mlp { layers, head } => {
+                let d_in = layers.first().unwrap_or(head).d_in;
+                assert!(
+                    t > 0 && d_in.is_multiple_of(t),
+                    "an MLP of {d_in} inputs for windows of {t} rows"
+                );
+                d_in / t
+            }
             FrozenCore::Gru { ih, .. } => ih.first().map_or(X_DIM, |l| l.d_in),
             FrozenCore::Transformer { embed, patch, .. } => embed.d_in / patch,
         };
