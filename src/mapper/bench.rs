@@ -47,23 +47,8 @@ pub fn bench_model(
     let (h, f, b) = (cfg.history, cfg.horizon, cfg.batch);
     // The profile's encoding: the ring the streaming mapper keeps and the width of a row (same
     // cost per push as a trained model of the profile).
-    let norm = Normalization {
-        velocity_scale: None,
-        relative_positions: false,
-        anchor_lag: 0,
-        dilation: super::train::dilation(cfg),
-        hysteresis_widths: cfg.hysteresis_widths.clone(),
-        x_mean: vec![],
-        x_std: vec![],
-        y_mean: vec![0.0; 6],
-        y_std: vec![1.0; 6],
-    };
+    let norm = Normalization::identity(super::train::dilation(cfg), cfg.hysteresis_widths.clone());
     let w = norm.row_width();
-    let norm = Normalization {
-        x_mean: vec![0.0; w],
-        x_std: vec![1.0; w],
-        ..norm
-    };
     let window = WindowShape { rows: h, width: w };
     let dev = crate::nn::cpu_autodiff();
     let mut net = init_net(arch, window, f, seed, &dev);

@@ -178,6 +178,26 @@ impl Normalization {
             .map(|last| &rows[last.saturating_sub(self.anchor_lag)])
     }
 
+    /// The encoding of `dilation` and `hysteresis_widths` with zero means and unit deviations,
+    /// absolute positions and plain velocities: windows of a profile's shape where the values
+    /// do not matter (benchmarks).
+    pub fn identity(dilation: Dilation, hysteresis_widths: Vec<f64>) -> Normalization {
+        let mut n = Normalization {
+            velocity_scale: None,
+            relative_positions: false,
+            anchor_lag: 0,
+            dilation,
+            hysteresis_widths,
+            x_mean: vec![],
+            x_std: vec![],
+            y_mean: vec![0.0; 6],
+            y_std: vec![1.0; 6],
+        };
+        let w = n.row_width();
+        (n.x_mean, n.x_std) = (vec![0.0; w], vec![1.0; w]);
+        n
+    }
+
     /// Values per encoded window row: x_m's 30 channels plus six per hysteresis width.
     pub fn row_width(&self) -> usize {
         X_DIM + 6 * self.hysteresis_widths.len()
@@ -493,16 +513,21 @@ impl MapperData {
                 ys[j] += (self.y[k][j] - ym[j]).powi(2) / n;
             }
         }
-        if let Some(h) = relative_window {
-            // Every 8th training window; each row relative to its window's latest q^sim.
+        // The channels a window's own rows decide (positions relative to its anchor, the
+        // hysteresis channels) take their statistics over the rows of every 8th training
+        // window, in one pass.
+        let width = enc.row_width();
+        let pos = relative_window.map_or(vec![], |_| (0..6).chain(12..18).collect());
+        let windowed: Vec<usize> = pos.iter().copied().chain(X_DIM..width).collect();
+        if !windowed.is_empty() {
+            let h = e.history.max(1);
             let wins = self.train_windows(dilation.span(h), 1, 8);
             let rows = (wins.len() * h).max(1) as f64;
             let rel = Normalization {
                 relative_positions: true,
                 ..enc.clone()
             };
-            let pos: Vec<usize> = (0..6).chain(12..18).collect();
-            let (mut m, mut m2) = ([0.0; X_DIM], [0.0; X_DIM]);
+            let (mut m, mut m2) = (vec![0.0; width], vec![0.0; width]);
             let mut win = Vec::with_capacity(h);
             for &t in &wins {
                 win.clear();
@@ -515,30 +540,16 @@ impl MapperData {
                         m2[c] += v * v / rows;
                     }
                 }
-            }
-            for &c in &pos {
-                xm[c] = m[c];
-                xs[c] = (m2[c] - m[c] * m[c]).max(0.0);
-            }
-        }
-        if !hysteresis_widths.is_empty() {
-            let h = e.history.max(1);
-            let wins = self.train_windows(dilation.span(h), 1, 8);
-            let rows = (wins.len() * h).max(1) as f64;
-            let width = enc.row_width();
-            let (mut m, mut m2) = (vec![0.0; width], vec![0.0; width]);
-            let mut win = Vec::with_capacity(h);
-            for &t in &wins {
-                win.clear();
-                dilation.gather(&self.x, t, h, &mut win);
                 enc.hysteresis(&win, &[1.0; 6], |_, c, v| {
                     m[c] += v / rows;
                     m2[c] += v * v / rows;
                 });
             }
-            for c in X_DIM..width {
-                xm.push(m[c]);
-                xs.push((m2[c] - m[c] * m[c]).max(0.0));
+            xm.resize(width, 0.0);
+            xs.resize(width, 0.0);
+            for &c in &windowed {
+                xm[c] = m[c];
+                xs[c] = (m2[c] - m[c] * m[c]).max(0.0);
             }
         }
         let fix = |v: Vec<f64>| v.into_iter().map(|s| s.sqrt().max(1e-6)).collect();
