@@ -54,6 +54,14 @@ pub struct CollectSection {
     pub long_dwell: [f64; 2],
 }
 
+fn default_pgs_iterations() -> usize {
+    1
+}
+
+fn default_twin_pgs_iterations() -> usize {
+    4
+}
+
 fn default_long_dwell() -> [f64; 2] {
     [2.0, 6.0]
 }
@@ -86,6 +94,20 @@ pub struct SimSection {
     /// quick 2, paper 4): more cut the squeeze's creep. Formerly `substeps`, still accepted.
     #[serde(alias = "substeps")]
     pub solver_iterations: usize,
+    /// Projected Gauss–Seidel passes over the constraints in each solver iteration
+    /// (`IntegrationParameters::num_internal_pgs_iterations`; default 1, rapier's).
+    #[serde(default = "default_pgs_iterations")]
+    pub pgs_iterations: usize,
+    /// PGS passes per solver iteration of the hardware twin whenever its effects include a dry
+    /// joint friction (`coulomb`, `stribeck`, `load_friction`; default 4; the twin uses the
+    /// larger of this and `pgs_iterations`). The engine solves that friction as one velocity
+    /// constraint per joint, coupled through the arm's mass matrix, and a single pass leaves a
+    /// stopped joint sliding at a speed the reported velocity does not show: the shoulder then
+    /// creeps across its whole friction band (up to 1.1 A) in the seconds after a stop, with
+    /// the commanded arm still. Four passes converge (as eight do; docs/MAPPER.md, "The twin's
+    /// friction holds"). A twin without dry friction steps exactly as the simulator.
+    #[serde(default = "default_twin_pgs_iterations")]
+    pub twin_pgs_iterations: usize,
     /// PD stiffness per joint (N·m/rad).
     pub kp: [f64; 6],
     /// PD damping per joint (N·m·s/rad).
@@ -202,6 +224,14 @@ impl SimSection {
                 "sim.solver_iterations",
                 format!("must be 1..=64, got {}", self.solver_iterations),
             );
+        }
+        for (key, v) in [
+            ("sim.pgs_iterations", self.pgs_iterations),
+            ("sim.twin_pgs_iterations", self.twin_pgs_iterations),
+        ] {
+            if v == 0 || v > 64 {
+                return check::err(key, format!("must be 1..=64, got {v}"));
+            }
         }
         check::positive("sim.kp", &self.kp)?;
         check::non_negative("sim.kd", &self.kd)?;

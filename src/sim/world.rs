@@ -52,14 +52,15 @@ pub struct SimWorld {
     passive_damping: Joints,
 }
 
-/// The engine with gravity, the rapier step (dt / pd_updates), solver iterations and friction
-/// model of the configuration.
+/// The engine with gravity, the rapier step (dt / pd_updates), solver and PGS iterations and
+/// friction model of the configuration.
 fn physics_world(cfg: &Config) -> PhysicsWorld {
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::new(0.0, 0.0, -9.81);
     let ip = &mut world.integration_parameters;
     ip.dt = (cfg.sim.dt() / cfg.sim.pd_updates as f64) as f32;
     ip.num_solver_iterations = cfg.sim.solver_iterations;
+    ip.num_internal_pgs_iterations = cfg.sim.pgs_iterations;
     // No automatic CCD: it only acts on a body that moves over half its thinnest extent in one
     // step (the box at > 8 m/s, a link tip at > 5 m/s at 120 Hz), which this scene never
     // reaches, and its per-body check runs on every step otherwise.

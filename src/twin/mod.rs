@@ -91,9 +91,21 @@ pub fn twin_model(base: &RobotModel, effects: &Effects) -> RobotModel {
     m
 }
 
-/// The twin's configuration: armature replaced, viscous friction added as joint damping.
+/// Whether `effects` give the twin a dry joint friction (solved by the engine as a constraint).
+pub fn has_dry_friction(effects: &Effects) -> bool {
+    [K::Coulomb, K::Stribeck, K::LoadFriction]
+        .into_iter()
+        .any(|k| effects.has(k))
+}
+
+/// The twin's configuration: armature replaced, viscous friction added as joint damping, and,
+/// with a dry joint friction, at least `sim.twin_pgs_iterations` PGS passes per solver
+/// iteration (so that the friction holds a stopped joint).
 pub fn twin_config(cfg: &Config, effects: &Effects) -> Config {
     let mut c = cfg.clone();
+    if has_dry_friction(effects) {
+        c.sim.pgs_iterations = c.sim.pgs_iterations.max(c.sim.twin_pgs_iterations);
+    }
     let arm = effects.per_joint(K::Armature, "inertia", -1.0);
     let visc = effects.per_joint(K::Viscous, "coeff", 0.0);
     for j in 0..DOF {

@@ -56,6 +56,14 @@ fn profiles_round_trip_through_their_toml_and_the_paper_profile_has_the_papers_s
         .replacen("solver_iterations = ", "substeps = ", 1);
     let c = Config::from_toml(&old, "old.toml").unwrap();
     assert_eq!((c.sim.pd_updates, c.sim.solver_iterations), (1, 2));
+    // Files from before the PGS keys get rapier's one pass, and the twin's four.
+    let no_pgs: Vec<&str> = calm::config::PROFILES[0]
+        .1
+        .lines()
+        .filter(|l| !l.contains("pgs_iterations"))
+        .collect();
+    let c = Config::from_toml(&no_pgs.join("\n"), "older.toml").unwrap();
+    assert_eq!((c.sim.pgs_iterations, c.sim.twin_pgs_iterations), (1, 4));
 }
 
 /// The paper profile carries issue 17's task, the same as `configs/table-home.toml` (whose
@@ -128,6 +136,16 @@ fn invalid_values_are_rejected_with_key_and_reason() {
             "\nsolver_iterations = 2",
             "\nsolver_iterations = 0",
             "sim.solver_iterations",
+        ),
+        (
+            "\ntwin_pgs_iterations = 4",
+            "\ntwin_pgs_iterations = 0",
+            "sim.twin_pgs_iterations",
+        ),
+        (
+            "\npgs_iterations = 1",
+            "\npgs_iterations = 65",
+            "sim.pgs_iterations",
         ),
         ("policy_hz = 30.0", "policy_hz = 50.0", "sim.policy_hz"),
         ("box_mass = 0.5", "box_mass = -0.5", "scene.box_mass"),

@@ -368,3 +368,46 @@ fn a_twin_plant_measures_the_current_through_its_effects() {
         moved(&sim)
     );
 }
+
+/// How far the shoulder's measured current drifts between 0.25 s and 3 s after the arm stops
+/// (the simulated arm is exactly still then), on the `ur7e-default` twin solved with
+/// `twin_pgs_iterations` PGS passes: a 2 s quintic move between two poses of a recorded
+/// random-waypoint stop (seed 12, where one pass let the shoulder creep by 1.1 A), then a hold.
+fn post_stop_drift(twin_pgs_iterations: usize) -> f64 {
+    let mut cfg = free_space(&Config::profile("quick").unwrap());
+    cfg.sim.twin_pgs_iterations = twin_pgs_iterations;
+    let a = [0.8995, -2.8096, 0.7479, 0.7881, -1.6692, 1.9049];
+    let b = [0.8049, -3.0131, 0.57, 0.9468, -1.735, 2.3022];
+    let params = EpisodeParams::nominal(&cfg, 4);
+    let mut tw = Twin::in_scene(&cfg, effects("ur7e-default"), params, &a).unwrap();
+    let (settle, mv, hold) = (120, 240, 480);
+    let mut current = vec![];
+    for n in 0..settle + mv + hold {
+        let s = ((n as f64 - settle as f64) / mv as f64).clamp(0.0, 1.0);
+        let ds = if (settle..settle + mv).contains(&n) {
+            30.0 * s * s * (1.0 - s) * (1.0 - s) / (mv as f64 * DT)
+        } else {
+            0.0
+        };
+        let p = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+        let q: [f64; 6] = std::array::from_fn(|j| a[j] + p * (b[j] - a[j]));
+        let qd: [f64; 6] = std::array::from_fn(|j| ds * (b[j] - a[j]));
+        current.push(tw.exchange(&JointCommand { q, qd }).unwrap().current[1]);
+    }
+    let stop = settle + mv;
+    (current[stop + 360] - current[stop + 30]).abs()
+}
+
+#[test]
+fn the_twins_dry_friction_holds_a_stopped_joint() {
+    // Four PGS passes (the profiles' default) hold the shoulder: what is left is the current
+    // noise (0.015 A std). One pass lets it creep across its friction band.
+    let held = post_stop_drift(Config::profile("quick").unwrap().sim.twin_pgs_iterations);
+    assert!(held < 0.08, "the held shoulder's current drifted {held} A");
+    let one_pass = post_stop_drift(1);
+    eprintln!("post-stop shoulder drift: four passes {held:.4} A, one pass {one_pass:.4} A");
+    assert!(
+        one_pass > 3.0 * held.max(0.05),
+        "one PGS pass: drift {one_pass} A, four: {held} A"
+    );
+}
