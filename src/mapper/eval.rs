@@ -365,9 +365,12 @@ pub fn plot(
     path_a: &Path,
     path_b: &Path,
 ) -> Result<(), crate::report::PlotError> {
-    // 15 s from 2 s into the first recording's held-out part.
+    // 15 s from 2 s into the first recording's held-out part, or later where a model's window
+    // reaches further back than that (a whole test recording's part starts at its first sample).
     let part = &data.parts[0];
-    let start = (part.train_end + 240).min(part.end);
+    let span = models.iter().map(|(_, m)| m.span()).max().unwrap_or(1);
+    let first = part.start + span.saturating_sub(1);
+    let start = (part.train_end + 240).max(first).min(part.end);
     let end = (start + (15.0 * data.rate_hz) as usize).min(part.end);
     let t: Vec<f64> = (start..end).map(|k| k as f64 / data.rate_hz).collect();
     let k_scale: Vec<f64> = (0..6)

@@ -1278,6 +1278,48 @@ fn test_set_recordings_are_refused_for_training_and_reported_one_by_one() {
     let n = 1200 + 2 - 120 - 60;
     assert_eq!(recs[0]["windows"].as_u64(), Some(n as u64));
     assert_eq!(v["samples"].as_u64(), Some(2 * n as u64));
+    // A window reaching 2.5 s back (300 samples) is plotted on a whole recording from where
+    // its first window ends, not from 2 s in (40 s of training data: ten windows' worth).
+    let train_long = super::common::twin_recording(p, "train-long", "", 40.0, 3);
+    let long = p.join("long");
+    let out = calm(&[
+        "train-mapper",
+        "--data",
+        &s(&train_long),
+        "--model",
+        "mlp",
+        "--max-epochs",
+        "1",
+        "--history-step",
+        "4",
+        "--history-recent",
+        "60",
+        "--out",
+        &s(&long),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let plots = p.join("plots");
+    let out = calm(&[
+        "eval-mapper",
+        "--whole",
+        "--data",
+        &s(&test_a),
+        "--models",
+        &s(&long),
+        &s(&lin),
+        "--plot",
+        &s(&plots),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(plots.join("fig5a.png").exists() && plots.join("fig5b.png").exists());
 }
 
 /// Task excitation plays each command stream sample by sample after a move to its start, and
