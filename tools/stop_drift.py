@@ -11,28 +11,18 @@ moved faster than 0.05 rad/s, and stays below it for at least 3.5 s. For each jo
 (which is constant while the simulated arm is still). Prints per recording and joint the number
 of stops, the median and the largest drift (A). Needs numpy and mcap.
 """
-import json
 import sys
 
 import numpy as np
-from mcap.reader import make_reader
+from hysteresis_probe import load as paired
 
 HZ = 120
 
 
 def load(path):
-    sim, hw, k = [], [], None
-    with open(path, "rb") as f:
-        for _, ch, m in make_reader(f).iter_messages():
-            if ch.topic == "/paired/info":
-                k = np.array(json.loads(m.data)["k_drive"])
-            elif ch.topic == "/sim/joint_state":
-                d = json.loads(m.data)
-                sim.append(d["qd"] + d["tau"])
-            elif ch.topic == "/twin/joint_state":
-                hw.append(json.loads(m.data)["current"])
-    sim, hw = np.array(sim), np.array(hw)
-    return sim[:, :6], sim[:, 6:12] / k, hw
+    """q̇^sim, τ^sim/k and the measured current of a paired recording."""
+    _, qd, tau, hw, k = paired(path)
+    return qd, tau / k, hw
 
 
 def stops(qd):

@@ -219,13 +219,8 @@ impl SimSection {
                 format!("must be 1..=32, got {}", self.pd_updates),
             );
         }
-        if self.solver_iterations == 0 || self.solver_iterations > 64 {
-            return check::err(
-                "sim.solver_iterations",
-                format!("must be 1..=64, got {}", self.solver_iterations),
-            );
-        }
         for (key, v) in [
+            ("sim.solver_iterations", self.solver_iterations),
             ("sim.pgs_iterations", self.pgs_iterations),
             ("sim.twin_pgs_iterations", self.twin_pgs_iterations),
         ] {
