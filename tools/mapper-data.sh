@@ -5,11 +5,21 @@
 # runs/mapper-test/, all on the ur7e-default twin. Recordings that exist are kept.
 # With --more also a second 90 minutes of training data under runs/mapper-data2/ (random seeds
 # 17-22, task seeds 24-26; docs/MAPPER.md, "Patch tokens").
-# Usage: bash tools/mapper-data.sh [--more] [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
+# With --confirm also a second test set under runs/mapper-test2/ (random seeds 9004-9006, task
+# seed 9102), recorded on 2026-12-25 after the first one had been looked at (docs/MAPPER.md,
+# "A confirmation test set").
+# Usage: bash tools/mapper-data.sh [--more] [--confirm] [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 more=0
-if [ "${1:-}" = "--more" ]; then more=1; shift; fi
+confirm=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --more) more=1; shift ;;
+    --confirm) confirm=1; shift ;;
+    *) break ;;
+  esac
+done
 calm=${1:-target/release/calm}
 fx=configs/effects/ur7e-default.toml
 mkdir -p runs/mapper-data runs/mapper-test
@@ -42,5 +52,11 @@ if [ "$more" = 1 ]; then
   for s in 17 18 19 20 21 22; do record mapper-data2 random "$s"; done
   for s in 24 25 26; do record mapper-data2 task "$s"; done
 fi
+if [ "$confirm" = 1 ]; then
+  mkdir -p runs/mapper-test2
+  for s in 9004 9005 9006; do record mapper-test2 random "$s"; done
+  record mapper-test2 task 9102
+fi
 ls runs/mapper-data/*.mcap runs/mapper-test/*.mcap
+[ "$confirm" = 0 ] || ls runs/mapper-test2/*.mcap
 [ "$more" = 0 ] || ls runs/mapper-data2/*.mcap

@@ -491,6 +491,13 @@ pub struct MlpSection {
 pub struct GruSection {
     pub hidden: usize,
     pub layers: usize,
+    /// Widths of a per-step ELU encoder before the GRU (default none: the window's rows enter
+    /// the GRU as they are).
+    #[serde(default)]
+    pub encoder: Vec<usize>,
+    /// Widths of an ELU MLP between the GRU's top state and the linear forecast (default none).
+    #[serde(default)]
+    pub head: Vec<usize>,
     pub lr: f64,
     /// Dense supervision: the loss on the forecasts from each of the window's last k steps
     /// (1 = the final one only; see `Net::forward_tail`).
@@ -659,6 +666,12 @@ impl MapperSection {
         }
         if self.mlp.hidden.is_empty() || self.mlp.hidden.contains(&0) {
             return check::err("mapper.mlp.hidden", "must list one or more positive widths");
+        }
+        if self.gru.encoder.contains(&0) {
+            return check::err("mapper.gru.encoder", "widths must be positive");
+        }
+        if self.gru.head.contains(&0) {
+            return check::err("mapper.gru.head", "widths must be positive");
         }
         for (key, e) in [
             ("mapper.mlp.max_epochs", self.mlp.max_epochs),

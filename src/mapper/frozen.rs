@@ -32,9 +32,13 @@ pub enum FrozenCore {
         layers: Vec<Dense>,
         head: Dense,
     },
+    /// `encoder` (ELU, per step) before the GRU layers and `head_layers` (ELU) between the top
+    /// state and `head`; both may be empty.
     Gru {
+        encoder: Vec<Dense>,
         ih: Vec<Dense>,
         hh: Vec<Dense>,
+        head_layers: Vec<Dense>,
         head: Dense,
     },
     /// `patch` window rows per token (`embed` takes p × W inputs, W values a row); the window's
@@ -102,7 +106,9 @@ impl FrozenNet {
                 );
                 d_in / t
             }
-            FrozenCore::Gru { ih, .. } => ih.first().map_or(X_DIM, |l| l.d_in),
+            FrozenCore::Gru { encoder, ih, .. } => {
+                encoder.first().or(ih.first()).map_or(X_DIM, |l| l.d_in)
+            }
             FrozenCore::Transformer { embed, patch, .. } => embed.d_in / patch,
         };
         assert!(
@@ -119,8 +125,15 @@ impl FrozenNet {
                     .max()
                     .unwrap_or(widest)
             }
-            FrozenCore::Gru { ih, .. } => {
-                widest = widest.max(t * ih.iter().map(|l| l.d_out).max().unwrap_or(0).max(width))
+            FrozenCore::Gru {
+                encoder,
+                ih,
+                head_layers,
+                ..
+            } => {
+                let rows = encoder.iter().chain(ih).map(|l| l.d_out);
+                let top = head_layers.iter().map(|l| l.d_out).max().unwrap_or(0);
+                widest = widest.max(t * rows.max().unwrap_or(0).max(width)).max(top)
             }
             FrozenCore::Transformer { embed, blocks, .. } => {
                 let d = embed.d_out;
@@ -241,17 +254,41 @@ impl FrozenNet {
                 }
                 head.forward::<TC, RB>(&s.a[..width], 1, &mut y);
             }
-            FrozenCore::Gru { ih, hh, head } => {
-                // Layer by layer: the input projections of all steps in one matmul, then the
-                // recurrence; a holds the layer's input sequence, b its output sequence.
+            FrozenCore::Gru {
+                encoder,
+                ih,
+                hh,
+                head_layers,
+                head,
+            } => {
+                // Layer by layer: the encoder on all steps at once, the GRU layers' input
+                // projections of all steps in one matmul, then the recurrence; a holds the
+                // layer's input sequence, b its output sequence.
                 s.a[..t * w].copy_from_slice(window);
+                for l in encoder {
+                    l.forward::<TC, RB>(&s.a[..t * l.d_in], t, &mut s.b);
+                    for v in &mut s.b[..t * l.d_out] {
+                        *v = elu(*v);
+                    }
+                    std::mem::swap(&mut s.a, &mut s.b);
+                }
                 let mut d_in = w;
                 for (wi, wh) in ih.iter().zip(hh) {
                     gru_layer::<TC, RB>(wi, wh, &s.a, t, &mut s.c, &mut s.e, &mut s.d, &mut s.b);
                     std::mem::swap(&mut s.a, &mut s.b);
                     d_in = wh.d_in;
                 }
-                head.forward::<TC, RB>(&s.a[(t - 1) * d_in..t * d_in], 1, &mut y);
+                // The top state of the last step, then the head's layers on it alone.
+                s.a.copy_within((t - 1) * d_in..t * d_in, 0);
+                for l in head_layers {
+                    l.forward::<TC, RB>(&s.a[..d_in], 1, &mut s.b);
+                    for v in &mut s.b[..l.d_out] {
+                        *v = elu(*v);
+                    }
+                    std::mem::swap(&mut s.a, &mut s.b);
+                    d_in = l.d_out;
+                }
+                head.forward::<TC, RB>(&s.a[..d_in], 1, &mut y);
             }
             FrozenCore::Transformer {
                 embed,

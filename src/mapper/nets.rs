@@ -22,9 +22,16 @@ pub enum Arch {
     Mlp {
         hidden: Vec<usize>,
     },
+    /// `encoder`: widths of a per-step ELU encoder before the GRU, `head`: widths of an ELU MLP
+    /// on its final state before the forecast (both empty in older folders: the window's rows
+    /// enter the GRU as they are and a linear map reads its state).
     Gru {
         hidden: usize,
         layers: usize,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        encoder: Vec<usize>,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        head: Vec<usize>,
     },
     /// `dropout` (training only) on the embedding and on each residual branch; `pos_init_std`
     /// the initial spread of the learned positional table (training only; older folders: 0.02);
@@ -91,6 +98,8 @@ impl Recipe {
                 arch: Arch::Gru {
                     hidden: cfg.gru.hidden,
                     layers: cfg.gru.layers,
+                    encoder: cfg.gru.encoder.clone(),
+                    head: cfg.gru.head.clone(),
                 },
                 lr: cfg.gru.lr,
                 dense: cfg.gru.dense_positions,
@@ -135,8 +144,11 @@ impl Arch {
             Arch::Mlp { hidden } if hidden.is_empty() || hidden.contains(&0) => {
                 bad("mlp.hidden must list positive widths".into())
             }
-            Arch::Gru { hidden, layers } if *hidden == 0 || *layers == 0 => {
+            Arch::Gru { hidden, layers, .. } if *hidden == 0 || *layers == 0 => {
                 bad("gru hidden and layers must be > 0".into())
+            }
+            Arch::Gru { encoder, head, .. } if encoder.contains(&0) || head.contains(&0) => {
+                bad("gru encoder and head widths must be > 0".into())
             }
             Arch::Transformer {
                 d_model,
@@ -178,9 +190,18 @@ impl Arch {
     pub fn init(&self, window: WindowShape, horizon: usize, dev: &Device) -> Net {
         let core = match self {
             Arch::Mlp { hidden } => Core::Mlp(MlpNet::new(window, horizon, hidden, dev)),
-            Arch::Gru { hidden, layers } => {
-                Core::Gru(GruNet::new(window.width, horizon, *hidden, *layers, dev))
-            }
+            Arch::Gru {
+                hidden,
+                layers,
+                encoder,
+                head,
+            } => Core::Gru(GruNet::new(
+                window.width,
+                horizon,
+                [*hidden, *layers],
+                [encoder, head],
+                dev,
+            )),
             Arch::Transformer {
                 d_model,
                 layers,
@@ -270,8 +291,10 @@ impl Net {
             Core::Gru(m) => {
                 let (ih, hh) = m.gru.linears();
                 FrozenCore::Gru {
+                    encoder: m.encoder.iter().map(dense).collect(),
                     ih: ih.iter().map(dense).collect(),
                     hh: hh.iter().map(dense).collect(),
+                    head_layers: m.head_layers.iter().map(dense).collect(),
                     head: dense(&m.head),
                 }
             }
@@ -347,32 +370,56 @@ impl MlpNet {
     }
 }
 
+/// A GRU with an optional per-step ELU encoder before it and an optional ELU MLP between its
+/// top state and the linear forecast (the paper's student is built this way: per-step encoder,
+/// two-layer GRU, MLP heads).
 #[derive(Module, Debug)]
 pub struct GruNet {
+    encoder: Vec<Linear>,
     gru: FusedGru,
+    head_layers: Vec<Linear>,
     head: Linear,
     horizon: usize,
 }
 
 impl GruNet {
-    fn new(input: usize, horizon: usize, hidden: usize, layers: usize, dev: &Device) -> Self {
+    /// `size` = [hidden, layers]; `mlps` = [encoder widths, head widths].
+    fn new(
+        input: usize,
+        horizon: usize,
+        [hidden, layers]: [usize; 2],
+        [encoder, head]: [&[usize]; 2],
+        dev: &Device,
+    ) -> Self {
+        let (encoder, input) = crate::nn::linear_stack(input, encoder, dev);
+        let (head_layers, top) = crate::nn::linear_stack(hidden, head, dev);
         GruNet {
+            encoder,
             gru: FusedGruConfig {
                 input,
                 hidden,
                 layers,
             }
             .init(dev),
-            head: LinearConfig::new(hidden, horizon * 6).init(dev),
+            head_layers,
+            head: LinearConfig::new(top, horizon * 6).init(dev),
             horizon,
         }
     }
     /// The head on the top layer's state at each of the last `k` steps: `[B·k, F, 6]`.
     fn forward_tail(&self, x: Tensor<3>, k: usize) -> Tensor<3> {
         let [b, h, c] = x.dims();
-        // The window is data (never tracked), so slicing it per step costs no backward work.
+        // The window is data (never tracked), so slicing it per step costs no backward work;
+        // the encoder then runs per step too (slicing an encoded, tracked sequence would make
+        // each slice's backward write a whole window).
         let steps = (0..h)
-            .map(|t| x.clone().narrow(1, t, 1).reshape([b, c]))
+            .map(|t| {
+                let mut z = x.clone().narrow(1, t, 1).reshape([b, c]);
+                for l in &self.encoder {
+                    z = elu(l.forward(z));
+                }
+                z
+            })
             .collect();
         let states = self.gru.forward_tail(steps, k);
         let top = if k == 1 {
@@ -380,6 +427,10 @@ impl GruNet {
         } else {
             Tensor::stack::<3>(states, 1).reshape([b * k, self.gru.hidden()])
         };
+        let mut top = top;
+        for l in &self.head_layers {
+            top = elu(l.forward(top));
+        }
         self.head.forward(top).reshape([b * k, self.horizon, 6])
     }
 }

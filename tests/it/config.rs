@@ -344,3 +344,30 @@ fn hysteresis_widths_overrides_are_checked_and_refused_whole() {
     m.set_hysteresis_widths(vec![]).unwrap();
     assert!(m.hysteresis_widths.is_empty());
 }
+
+/// `[mapper.gru] encoder` and `head` are optional width lists (absent: a plain GRU).
+#[test]
+fn the_gru_mappers_encoder_and_head_are_optional_positive_widths() {
+    let mut c = Config::profile("quick").unwrap();
+    c.mapper.gru.encoder = vec![];
+    c.mapper.gru.head = vec![];
+    let plain = toml::to_string(&c).unwrap();
+    let c = Config::from_toml(&plain, "plain.toml").unwrap();
+    assert!(c.mapper.gru.encoder.is_empty() && c.mapper.gru.head.is_empty());
+    for (key, bad) in [("encoder", "[64, 0]"), ("head", "[0]")] {
+        let mut c = Config::profile("quick").unwrap();
+        c.mapper.gru.encoder = vec![];
+        c.mapper.gru.head = vec![];
+        let text = toml::to_string(&c).unwrap();
+        let empty = format!("\n{key} = []\n");
+        assert!(text.contains(&empty), "{text}");
+        let text = text.replacen(&empty, &format!("\n{key} = {bad}\n"), 1);
+        let e = Config::from_toml(&text, "gru.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("mapper.gru.{key}")) && e.contains("gru.toml"),
+            "{key}: {e}"
+        );
+    }
+}

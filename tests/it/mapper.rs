@@ -527,6 +527,8 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
             Arch::Gru {
                 hidden: 8,
                 layers: 1,
+                encoder: vec![6],
+                head: vec![7],
             },
             false,
         ),
@@ -1378,4 +1380,50 @@ fn task_excitation_plays_its_streams_verbatim_after_a_move_to_their_start() {
         |_| {},
     );
     assert!(matches!(r, Err(CollectError::NoStream)));
+}
+
+#[test]
+fn a_plain_gru_folder_still_loads_and_its_model_json_has_no_encoder_or_head() {
+    // The shipped folders' GRUs predate the encoder and head: they load as plain GRUs.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/mapper-ur7e-default-quick/gru");
+    let model = load_model(&dir).unwrap();
+    let calm::mapper::ModelSpec::Learned { arch, .. } = model.spec() else {
+        panic!("a learned folder");
+    };
+    assert_eq!(
+        arch,
+        Arch::Gru {
+            hidden: 96,
+            layers: 2,
+            encoder: vec![],
+            head: vec![],
+        }
+    );
+    let json = serde_json::to_string(&arch).unwrap();
+    assert!(
+        !json.contains("encoder") && !json.contains("head"),
+        "{json}"
+    );
+    let wide = Arch::Gru {
+        hidden: 8,
+        layers: 1,
+        encoder: vec![6],
+        head: vec![0],
+    };
+    let e = wide.validate(20).unwrap_err().to_string();
+    assert!(e.contains("encoder and head"), "{e}");
+    let back: Arch = serde_json::from_str(
+        &serde_json::to_string(&Arch::Gru {
+            hidden: 8,
+            layers: 1,
+            encoder: vec![6],
+            head: vec![7],
+        })
+        .unwrap(),
+    )
+    .unwrap();
+    assert!(
+        matches!(back, Arch::Gru { ref encoder, ref head, .. } if encoder == &[6] && head == &[7])
+    );
 }

@@ -56,6 +56,15 @@ fn archs() -> Vec<Arch> {
         Arch::Gru {
             hidden: 12,
             layers: 2,
+            encoder: vec![],
+            head: vec![],
+        },
+        // A per-step encoder and an MLP head around the GRU.
+        Arch::Gru {
+            hidden: 12,
+            layers: 2,
+            encoder: vec![10, 14],
+            head: vec![9],
         },
         Arch::Transformer {
             d_model: 16,
