@@ -243,15 +243,7 @@ impl FrozenNet {
         match &self.core {
             FrozenCore::Mlp { layers, head } => {
                 s.a[..t * w].copy_from_slice(window);
-                let mut width = t * w;
-                for l in layers {
-                    l.forward::<TC, RB>(&s.a[..width], 1, &mut s.b);
-                    for v in &mut s.b[..l.d_out] {
-                        *v = elu(*v);
-                    }
-                    std::mem::swap(&mut s.a, &mut s.b);
-                    width = l.d_out;
-                }
+                let width = elu_layers::<TC, RB>(layers, 1, t * w, &mut s.a, &mut s.b);
                 head.forward::<TC, RB>(&s.a[..width], 1, &mut y);
             }
             FrozenCore::Gru {
@@ -265,13 +257,7 @@ impl FrozenNet {
                 // projections of all steps in one matmul, then the recurrence; a holds the
                 // layer's input sequence, b its output sequence.
                 s.a[..t * w].copy_from_slice(window);
-                for l in encoder {
-                    l.forward::<TC, RB>(&s.a[..t * l.d_in], t, &mut s.b);
-                    for v in &mut s.b[..t * l.d_out] {
-                        *v = elu(*v);
-                    }
-                    std::mem::swap(&mut s.a, &mut s.b);
-                }
+                elu_layers::<TC, RB>(encoder, t, w, &mut s.a, &mut s.b);
                 let mut d_in = w;
                 for (wi, wh) in ih.iter().zip(hh) {
                     gru_layer::<TC, RB>(wi, wh, &s.a, t, &mut s.c, &mut s.e, &mut s.d, &mut s.b);
@@ -280,14 +266,7 @@ impl FrozenNet {
                 }
                 // The top state of the last step, then the head's layers on it alone.
                 s.a.copy_within((t - 1) * d_in..t * d_in, 0);
-                for l in head_layers {
-                    l.forward::<TC, RB>(&s.a[..d_in], 1, &mut s.b);
-                    for v in &mut s.b[..l.d_out] {
-                        *v = elu(*v);
-                    }
-                    std::mem::swap(&mut s.a, &mut s.b);
-                    d_in = l.d_out;
-                }
+                let d_in = elu_layers::<TC, RB>(head_layers, 1, d_in, &mut s.a, &mut s.b);
                 head.forward::<TC, RB>(&s.a[..d_in], 1, &mut y);
             }
             FrozenCore::Transformer {
@@ -565,6 +544,28 @@ fn attend<const Q: usize>(s: &mut Scratch, a: Attn, h: usize, i0: usize) {
             s.b[o..o + w].copy_from_slice(&cx[..w]);
         }
     }
+}
+
+/// ELU(x·W + b) layer after layer on `rows` rows of `width` values held in `a` (the result ends
+/// in `a`, `b` is scratch); returns the values per row of the result.
+#[inline(always)]
+fn elu_layers<const TC: usize, const RB: usize>(
+    layers: &[Dense],
+    rows: usize,
+    width: usize,
+    a: &mut Vec<f32>,
+    b: &mut Vec<f32>,
+) -> usize {
+    let mut width = width;
+    for l in layers {
+        l.forward::<TC, RB>(&a[..rows * width], rows, b);
+        for v in &mut b[..rows * l.d_out] {
+            *v = elu(*v);
+        }
+        std::mem::swap(a, b);
+        width = l.d_out;
+    }
+    width
 }
 
 #[cfg(test)]
