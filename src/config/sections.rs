@@ -498,6 +498,10 @@ pub struct GruSection {
     /// Widths of an ELU MLP between the GRU's top state and the linear forecast (default none).
     #[serde(default)]
     pub head: Vec<usize>,
+    /// Whether the head also reads the latest row as the GRU's input saw it (after the
+    /// encoder), beside the top state (default false: the state alone).
+    #[serde(default)]
+    pub skip_input: bool,
     pub lr: f64,
     /// Dense supervision: the loss on the forecasts from each of the window's last k steps
     /// (1 = the final one only; see `Net::forward_tail`).

@@ -33,13 +33,15 @@ pub enum FrozenCore {
         head: Dense,
     },
     /// `encoder` (ELU, per step) before the GRU layers and `head_layers` (ELU) between the top
-    /// state and `head`; both may be empty.
+    /// state and `head`; both may be empty. `skip_input`: the head reads [top state, latest
+    /// encoded row].
     Gru {
         encoder: Vec<Dense>,
         ih: Vec<Dense>,
         hh: Vec<Dense>,
         head_layers: Vec<Dense>,
         head: Dense,
+        skip_input: bool,
     },
     /// `patch` window rows per token (`embed` takes p × W inputs, W values a row); the window's
     /// rows must be a multiple of it.
@@ -63,6 +65,8 @@ struct Scratch {
     c: Vec<f32>,
     d: Vec<f32>,
     e: Vec<f32>,
+    /// The GRU's latest encoded row, kept for a head that reads it.
+    latest: Vec<f32>,
     scores: Vec<f32>,
     kt: Vec<f32>,
 }
@@ -129,10 +133,15 @@ impl FrozenNet {
                 encoder,
                 ih,
                 head_layers,
+                head,
                 ..
             } => {
                 let rows = encoder.iter().chain(ih).map(|l| l.d_out);
-                let top = head_layers.iter().map(|l| l.d_out).max().unwrap_or(0);
+                let top = head_layers
+                    .iter()
+                    .chain([head])
+                    .map(|l| l.d_in.max(l.d_out));
+                let top = top.max().unwrap_or(0);
                 widest = widest.max(t * rows.max().unwrap_or(0).max(width)).max(top)
             }
             FrozenCore::Transformer { embed, blocks, .. } => {
@@ -163,6 +172,14 @@ impl FrozenNet {
             c: vec![0.0; widest],
             d: vec![0.0; widest],
             e: vec![0.0; widest],
+            latest: match &core {
+                FrozenCore::Gru {
+                    encoder,
+                    skip_input: true,
+                    ..
+                } => vec![0.0; encoder.last().map_or(width, |l| l.d_out)],
+                _ => Vec::new(),
+            },
             scores: vec![0.0; 8 * t.next_multiple_of(16)],
             kt: vec![0.0; widest.max(kt_len)],
         };
@@ -252,20 +269,29 @@ impl FrozenNet {
                 hh,
                 head_layers,
                 head,
+                skip_input,
             } => {
                 // Layer by layer: the encoder on all steps at once, the GRU layers' input
                 // projections of all steps in one matmul, then the recurrence; a holds the
                 // layer's input sequence, b its output sequence.
                 s.a[..t * w].copy_from_slice(window);
-                elu_layers::<TC, RB>(encoder, t, w, &mut s.a, &mut s.b);
-                let mut d_in = w;
+                let enc = elu_layers::<TC, RB>(encoder, t, w, &mut s.a, &mut s.b);
+                if *skip_input {
+                    s.latest[..enc].copy_from_slice(&s.a[(t - 1) * enc..t * enc]);
+                }
+                let mut d_in = enc;
                 for (wi, wh) in ih.iter().zip(hh) {
                     gru_layer::<TC, RB>(wi, wh, &s.a, t, &mut s.c, &mut s.e, &mut s.d, &mut s.b);
                     std::mem::swap(&mut s.a, &mut s.b);
                     d_in = wh.d_in;
                 }
-                // The top state of the last step, then the head's layers on it alone.
+                // The top state of the last step (and the latest encoded row), then the head's
+                // layers on it alone.
                 s.a.copy_within((t - 1) * d_in..t * d_in, 0);
+                if *skip_input {
+                    s.a[d_in..d_in + enc].copy_from_slice(&s.latest[..enc]);
+                    d_in += enc;
+                }
                 let d_in = elu_layers::<TC, RB>(head_layers, 1, d_in, &mut s.a, &mut s.b);
                 head.forward::<TC, RB>(&s.a[..d_in], 1, &mut y);
             }

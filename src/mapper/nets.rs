@@ -24,7 +24,8 @@ pub enum Arch {
     },
     /// `encoder`: widths of a per-step ELU encoder before the GRU, `head`: widths of an ELU MLP
     /// on its final state before the forecast (both empty in older folders: the window's rows
-    /// enter the GRU as they are and a linear map reads its state).
+    /// enter the GRU as they are and a linear map reads its state); `skip_input`: the head
+    /// reads the latest encoded row beside the state (false in older folders).
     Gru {
         hidden: usize,
         layers: usize,
@@ -32,6 +33,8 @@ pub enum Arch {
         encoder: Vec<usize>,
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         head: Vec<usize>,
+        #[serde(default, skip_serializing_if = "is_false")]
+        skip_input: bool,
     },
     /// `dropout` (training only) on the embedding and on each residual branch; `pos_init_std`
     /// the initial spread of the learned positional table (training only; older folders: 0.02);
@@ -69,6 +72,10 @@ pub struct Recipe {
     pub max_epochs: usize,
 }
 
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
 fn legacy_pos_init_std() -> f64 {
     0.02
 }
@@ -100,6 +107,7 @@ impl Recipe {
                     layers: cfg.gru.layers,
                     encoder: cfg.gru.encoder.clone(),
                     head: cfg.gru.head.clone(),
+                    skip_input: cfg.gru.skip_input,
                 },
                 lr: cfg.gru.lr,
                 dense: cfg.gru.dense_positions,
@@ -195,11 +203,13 @@ impl Arch {
                 layers,
                 encoder,
                 head,
+                skip_input,
             } => Core::Gru(GruNet::new(
                 window.width,
                 horizon,
                 [*hidden, *layers],
                 [encoder, head],
+                *skip_input,
                 dev,
             )),
             Arch::Transformer {
@@ -296,6 +306,7 @@ impl Net {
                     hh: hh.iter().map(dense).collect(),
                     head_layers: m.head_layers.iter().map(dense).collect(),
                     head: dense(&m.head),
+                    skip_input: m.skip_input,
                 }
             }
             Core::Transformer(m) => {
@@ -372,7 +383,8 @@ impl MlpNet {
 
 /// A GRU with an optional per-step ELU encoder before it and an optional ELU MLP between its
 /// top state and the linear forecast (the paper's student is built this way: per-step encoder,
-/// two-layer GRU, MLP heads).
+/// two-layer GRU, MLP heads). With `skip_input` the head reads the latest encoded row beside the
+/// state: the newest sample reaches the forecast without passing through the recurrence.
 #[derive(Module, Debug)]
 pub struct GruNet {
     encoder: Vec<Linear>,
@@ -380,6 +392,7 @@ pub struct GruNet {
     head_layers: Vec<Linear>,
     head: Linear,
     horizon: usize,
+    skip_input: bool,
 }
 
 impl GruNet {
@@ -389,11 +402,14 @@ impl GruNet {
         horizon: usize,
         [hidden, layers]: [usize; 2],
         [encoder, head]: [&[usize]; 2],
+        skip_input: bool,
         dev: &Device,
     ) -> Self {
         let (encoder, input) = crate::nn::linear_stack(input, encoder, dev);
-        let (head_layers, top) = crate::nn::linear_stack(hidden, head, dev);
+        let read = hidden + if skip_input { input } else { 0 };
+        let (head_layers, top) = crate::nn::linear_stack(read, head, dev);
         GruNet {
+            skip_input,
             encoder,
             gru: FusedGruConfig {
                 input,
@@ -420,14 +436,22 @@ impl GruNet {
                 }
                 z
             })
-            .collect();
+            .collect::<Vec<_>>();
+        let latest = self.skip_input.then(|| {
+            let rows = steps[h - k..].to_vec();
+            let width = rows[0].dims()[1];
+            Tensor::stack::<3>(rows, 1).reshape([b * k, width])
+        });
         let states = self.gru.forward_tail(steps, k);
         let top = if k == 1 {
             states.into_iter().next().expect("one state")
         } else {
             Tensor::stack::<3>(states, 1).reshape([b * k, self.gru.hidden()])
         };
-        let mut top = top;
+        let mut top = match latest {
+            Some(z) => Tensor::cat(vec![top, z], 1),
+            None => top,
+        };
         for l in &self.head_layers {
             top = elu(l.forward(top));
         }

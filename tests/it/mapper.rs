@@ -522,16 +522,7 @@ fn dense_supervision_trains_and_refuses_a_resume_with_other_positions() {
     .to_string();
     assert!(e.contains("MLP"), "{e}");
     let (gru, _) = calm::mapper::train::train(
-        job(
-            3,
-            Arch::Gru {
-                hidden: 8,
-                layers: 1,
-                encoder: vec![6],
-                head: vec![7],
-            },
-            false,
-        ),
+        job(3, gru(vec![6], vec![7], true), false),
         &mut |_, _, _, _| {},
     )
     .unwrap();
@@ -1398,32 +1389,30 @@ fn a_plain_gru_folder_still_loads_and_its_model_json_has_no_encoder_or_head() {
             layers: 2,
             encoder: vec![],
             head: vec![],
+            skip_input: false,
         }
     );
     let json = serde_json::to_string(&arch).unwrap();
     assert!(
-        !json.contains("encoder") && !json.contains("head"),
+        !json.contains("encoder") && !json.contains("head") && !json.contains("skip"),
         "{json}"
     );
-    let wide = Arch::Gru {
+    let e = gru(vec![6], vec![0], false).validate(20).unwrap_err();
+    assert!(e.to_string().contains("encoder and head"), "{e}");
+    for skip in [false, true] {
+        let arch = gru(vec![6], vec![7], skip);
+        let back: Arch = serde_json::from_str(&serde_json::to_string(&arch).unwrap()).unwrap();
+        assert_eq!(back, arch);
+    }
+}
+
+/// A small GRU mapper of width 8 and one layer.
+fn gru(encoder: Vec<usize>, head: Vec<usize>, skip_input: bool) -> Arch {
+    Arch::Gru {
         hidden: 8,
         layers: 1,
-        encoder: vec![6],
-        head: vec![0],
-    };
-    let e = wide.validate(20).unwrap_err().to_string();
-    assert!(e.contains("encoder and head"), "{e}");
-    let back: Arch = serde_json::from_str(
-        &serde_json::to_string(&Arch::Gru {
-            hidden: 8,
-            layers: 1,
-            encoder: vec![6],
-            head: vec![7],
-        })
-        .unwrap(),
-    )
-    .unwrap();
-    assert!(
-        matches!(back, Arch::Gru { ref encoder, ref head, .. } if encoder == &[6] && head == &[7])
-    );
+        encoder,
+        head,
+        skip_input,
+    }
 }

@@ -58,6 +58,7 @@ fn archs() -> Vec<Arch> {
             layers: 2,
             encoder: vec![],
             head: vec![],
+            skip_input: false,
         },
         // A per-step encoder and an MLP head around the GRU.
         Arch::Gru {
@@ -65,6 +66,22 @@ fn archs() -> Vec<Arch> {
             layers: 2,
             encoder: vec![10, 14],
             head: vec![9],
+            skip_input: false,
+        },
+        // The head reading the latest row beside the state: raw, then encoded.
+        Arch::Gru {
+            hidden: 12,
+            layers: 1,
+            encoder: vec![],
+            head: vec![],
+            skip_input: true,
+        },
+        Arch::Gru {
+            hidden: 12,
+            layers: 2,
+            encoder: vec![10],
+            head: vec![9],
+            skip_input: true,
         },
         Arch::Transformer {
             d_model: 16,
