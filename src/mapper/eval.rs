@@ -28,6 +28,34 @@ pub struct Metrics {
     /// metrics written before it existed.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub by_motion: Vec<MotionMae>,
+    /// First-step MAE per joint by that joint's commanded speed at the window's end
+    /// ([`SPEED_EDGES`]): which speeds a model's error comes from. Absent in metrics written
+    /// before it existed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub by_speed: Vec<SpeedBandMae>,
+}
+
+/// Edges (rad/s) of the commanded-speed bands of [`Metrics::by_speed`]: [0, 0.001),
+/// [0.001, 0.05), [0.05, 0.2), [0.2, 0.5), [0.5, ∞).
+pub const SPEED_EDGES: [f64; 4] = [STILL_SPEED, 0.05, 0.2, 0.5];
+
+/// The band of a commanded speed `|v|` (index into [`SPEED_EDGES`]'s intervals).
+pub fn speed_band(v: f64) -> usize {
+    SPEED_EDGES.iter().take_while(|&&e| v.abs() >= e).count()
+}
+
+/// First-step MAE (A) of one joint-speed band, per joint: each joint's error is counted in the
+/// band its own commanded speed falls in.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpeedBandMae {
+    /// Lower edge (rad/s).
+    pub from: f64,
+    /// Upper edge (rad/s); none for the open top band.
+    pub to: Option<f64>,
+    /// Windows per joint in the band.
+    pub samples_per_joint: Vec<usize>,
+    /// Per joint (0 where it has no samples in the band).
+    pub mae_per_joint: Vec<f64>,
 }
 
 /// What the commanded arm does in a window: moving at its end, pausing (still at its end, but
@@ -85,6 +113,9 @@ struct Sums {
     /// Per [`Motion`]: absolute first-step errors per joint, and windows.
     motion_ae: [[f64; 6]; 3],
     motion_n: [usize; 3],
+    /// Per speed band (`SPEED_EDGES`) and joint: absolute first-step errors and samples.
+    speed_ae: [[f64; 6]; SPEED_EDGES.len() + 1],
+    speed_n: [[usize; 6]; SPEED_EDGES.len() + 1],
 }
 
 impl Sums {
@@ -100,6 +131,9 @@ impl Sums {
                 s.ae[j] += e.abs();
                 s.se[j] += e * e;
                 s.motion_ae[m][j] += e.abs();
+                let band = speed_band(data.x[t][6 + j]);
+                s.speed_ae[band][j] += e.abs();
+                s.speed_n[band][j] += 1;
             }
             for (k, p) in fc.iter().enumerate() {
                 for j in 0..6 {
@@ -126,6 +160,12 @@ impl Sums {
             }
             self.motion_n[m] += o.motion_n[m];
         }
+        for b in 0..self.speed_n.len() {
+            for j in 0..6 {
+                self.speed_ae[b][j] += o.speed_ae[b][j];
+                self.speed_n[b][j] += o.speed_n[b][j];
+            }
+        }
     }
 
     fn metrics(&self) -> Metrics {
@@ -151,6 +191,16 @@ impl Sums {
                         mae: per.iter().sum::<f64>() / 6.0,
                         mae_per_joint: per,
                     }
+                })
+                .collect(),
+            by_speed: (0..self.speed_n.len())
+                .map(|b| SpeedBandMae {
+                    from: if b == 0 { 0.0 } else { SPEED_EDGES[b - 1] },
+                    to: SPEED_EDGES.get(b).copied(),
+                    samples_per_joint: self.speed_n[b].to_vec(),
+                    mae_per_joint: (0..6)
+                        .map(|j| self.speed_ae[b][j] / self.speed_n[b][j].max(1) as f64)
+                        .collect(),
                 })
                 .collect(),
         }
@@ -486,5 +536,18 @@ mod tests {
         assert_eq!(Motion::of(&x, 11, h), Motion::Moving);
         // A window longer than the data so far looks at what there is.
         assert_eq!(Motion::of(&x, 1, h), Motion::Moving);
+    }
+
+    /// Speed bands are closed below and open above, by magnitude, with an open top band.
+    #[test]
+    fn speed_bands_split_at_their_edges_by_magnitude() {
+        assert_eq!(speed_band(0.0), 0);
+        assert_eq!(speed_band(-0.5 * STILL_SPEED), 0);
+        assert_eq!(speed_band(STILL_SPEED), 1);
+        assert_eq!(speed_band(-0.049), 1);
+        assert_eq!(speed_band(0.05), 2);
+        assert_eq!(speed_band(0.3), 3);
+        assert_eq!(speed_band(-0.5), 4);
+        assert_eq!(speed_band(3.0), SPEED_EDGES.len());
     }
 }

@@ -159,6 +159,25 @@ fn train_and_eval_cli_and_corrupt_folders() {
     assert_eq!(m["mae_per_joint"].as_array().unwrap().len(), 6);
     assert!(v["samples"].as_u64().unwrap() > 0);
     assert!(plot.join("fig5a.png").exists() && plot.join("fig5b.png").exists());
+    // The speed bands split each joint's windows: their samples add up to the windows and
+    // their sample-weighted MAEs to the joint's MAE.
+    let bands = m["by_speed"].as_array().unwrap();
+    assert_eq!(bands.len(), 5);
+    let windows = m["windows"].as_u64().unwrap();
+    for j in 0..6 {
+        let n = |b: &serde_json::Value| b["samples_per_joint"][j].as_u64().unwrap();
+        assert_eq!(bands.iter().map(n).sum::<u64>(), windows, "joint {j}");
+        let sum: f64 = bands
+            .iter()
+            .map(|b| n(b) as f64 * b["mae_per_joint"][j].as_f64().unwrap())
+            .sum();
+        let mae = m["mae_per_joint"][j].as_f64().unwrap();
+        assert!(
+            (sum / windows as f64 - mae).abs() < 1e-9 * mae.max(1.0),
+            "joint {j}"
+        );
+    }
+    assert!(bands[4]["to"].is_null() && bands[0]["from"] == 0.0);
 
     // Corrupt folders: missing normalization, wrong shapes, non-finite weights.
     let bad = dir.path().join("bad");
