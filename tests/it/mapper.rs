@@ -224,6 +224,8 @@ fn tiny_cfg() -> calm::config::MapperSection {
     // A contiguous window whatever the profile's layout (its recent rows may exceed 24).
     c.history_step = 1;
     c.history_recent = None;
+    // The profile's GRU dense supervision cannot reach past the window's 24 rows.
+    c.gru.dense_positions = c.gru.dense_positions.min(c.history);
     c.batch = 32;
     c.max_epochs = 2;
     c.train_stride = 8;
