@@ -33,7 +33,7 @@ pub enum Arch {
         encoder: Vec<usize>,
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         head: Vec<usize>,
-        #[serde(default, skip_serializing_if = "is_false")]
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         skip_input: bool,
     },
     /// `dropout` (training only) on the embedding and on each residual branch; `pos_init_std`
@@ -70,10 +70,6 @@ pub struct Recipe {
     pub schedule: crate::config::LrSchedule,
     /// The epoch budget (the model's own, else `[mapper] max_epochs`).
     pub max_epochs: usize,
-}
-
-fn is_false(b: &bool) -> bool {
-    !*b
 }
 
 fn legacy_pos_init_std() -> f64 {
