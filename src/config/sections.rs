@@ -442,6 +442,12 @@ pub struct MapperSection {
     /// Extra Huber weight on the first forecast step, the one streaming inference hands on
     /// (0 = the horizon's steps weigh alike).
     pub first_step_weight: f64,
+    /// Per-joint loss weights σ_j^p (σ_j the joint's current standard deviation on the
+    /// training data, the weights scaled to mean 1): 0 = every joint's normalised error weighs
+    /// alike (default), 1 = each joint as its error in amperes does, the unit the mappers are
+    /// judged in (the shoulder lift, σ ≈ 4.3 A, then weighs ~30× a wrist, σ ≈ 0.13 A).
+    #[serde(default)]
+    pub joint_weight_power: f64,
     /// Input encoding: velocity channels enter as asinh(q̇ / velocity_scale) (rad/s) before the
     /// z-score, so the direction of slow motion (which decides friction) stays visible.
     pub velocity_scale: f64,
@@ -710,6 +716,9 @@ impl MapperSection {
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;
         check::non_negative("mapper.lambda_d2", &[self.lambda_d2])?;
         check::non_negative("mapper.first_step_weight", &[self.first_step_weight])?;
+        if !(0.0..=2.0).contains(&self.joint_weight_power) {
+            return check::err("mapper.joint_weight_power", "must be in [0, 2]");
+        }
         check::positive("mapper.grad_clip", &[self.grad_clip])?;
         if !(0.0..1.0).contains(&self.ema_decay) {
             return check::err("mapper.ema_decay", "must be in [0, 1) (0 = off)");

@@ -67,6 +67,8 @@ pub fn bench_model(
             .collect();
         (x, y)
     };
+    // The profile's per-joint weighting costs its multiply (the weights themselves need data).
+    let weights = (cfg.joint_weight_power > 0.0).then_some([1.0f32; 6]);
     let parts = crate::nn::parallel_parts(b);
     let mut step = |x: Vec<f32>, y: Vec<f32>| {
         let bp = b / parts;
@@ -81,7 +83,7 @@ pub fn bench_model(
                 [bp, f, 6],
                 &dev,
             );
-            alignment_loss(m.forward(xs), ys, cfg)
+            alignment_loss(m.forward(xs), ys, cfg, weights.as_ref())
         });
         net = optim.step(lr, net.clone(), grads);
     };

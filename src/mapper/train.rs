@@ -165,13 +165,35 @@ const OPTIM: &str = "optim.bpk";
 const BEST: &str = "best.bpk";
 const EMA: &str = "ema.bpk";
 
-/// The loss on normalised forecasts `[B, F, 6]`.
-pub fn alignment_loss(pred: Tensor<3>, target: Tensor<3>, cfg: &MapperSection) -> Tensor<1> {
+/// Per-joint loss weights σ_j^p scaled to mean 1 (`[mapper] joint_weight_power` p, σ_j the
+/// joint's current standard deviation in `norm`); `None` at p = 0, where the joints weigh alike.
+pub fn joint_weights(norm: &Normalization, power: f64) -> Option<[f32; 6]> {
+    if power == 0.0 || norm.y_std.len() != 6 {
+        return None;
+    }
+    let raw: [f64; 6] = std::array::from_fn(|j| norm.y_std[j].powf(power));
+    let mean = raw.iter().sum::<f64>() / 6.0;
+    Some(std::array::from_fn(|j| (raw[j] / mean) as f32))
+}
+
+/// The loss on normalised forecasts `[B, F, 6]`, each joint's terms scaled by `weights`
+/// (`joint_weights`; `None`: alike).
+pub fn alignment_loss(
+    pred: Tensor<3>,
+    target: Tensor<3>,
+    cfg: &MapperSection,
+    weights: Option<&[f32; 6]>,
+) -> Tensor<1> {
     let d = cfg.huber_delta as f32;
+    let w = weights.map(|w| crate::nn::tensor3(w.to_vec(), [1, 1, 6], &pred.device()));
     let huber = |e: Tensor<3>| {
         let a = e.abs();
         let q = a.clone().clamp_max(d);
-        ((q.clone() * q.clone()).mul_scalar(0.5) + (a - q).mul_scalar(d)).mean()
+        let h = (q.clone() * q.clone()).mul_scalar(0.5) + (a - q).mul_scalar(d);
+        match &w {
+            Some(w) => (h * w.clone()).mean(),
+            None => h.mean(),
+        }
     };
     let f = pred.dims()[1];
     let e = pred - target;
@@ -198,6 +220,7 @@ fn scalar(t: Tensor<1>) -> f64 {
 fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &MapperSection) -> f64 {
     let dev = crate::nn::cpu();
     let span = norm.span(cfg.history);
+    let weights = joint_weights(norm, cfg.joint_weight_power);
     let all = data.held_windows(span, cfg.horizon, 1).len();
     let wins = data.held_windows(span, cfg.horizon, cfg.eval_stride_for(all));
     let (mut sum, mut n) = (0.0, 0usize);
@@ -207,6 +230,7 @@ fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &Mapper
             pred,
             targets_tensor(&data.y, chunk, cfg.horizon, norm, None, &dev),
             cfg,
+            weights.as_ref(),
         ));
         sum += l * chunk.len() as f64;
         n += chunk.len();
@@ -345,6 +369,10 @@ fn fingerprint(job: &TrainJob) -> Fingerprint {
         // Likewise weight averaging: off leaves older fingerprints as they were.
         if cfg.ema_decay == 0.0 {
             m.remove("ema_decay");
+        }
+        // Likewise joints weighed alike.
+        if cfg.joint_weight_power == 0.0 {
+            m.remove("joint_weight_power");
         }
     }
     Fingerprint {
@@ -535,6 +563,7 @@ impl<'a> Session<'a> {
             .collect();
         let parts = crate::nn::parallel_parts(cfg.batch);
         let (data, norm, dev) = (job.data, &self.norm, &self.dev);
+        let weights = joint_weights(norm, cfg.joint_weight_power);
         let mut sum = 0.0;
         for (bi, chunk) in wins.chunks_exact(cfg.batch).enumerate() {
             let bp = chunk.len() / parts;
@@ -548,6 +577,7 @@ impl<'a> Session<'a> {
                     pred,
                     targets_tensor_dense(&data.y, part, f, k, norm, fl, dev),
                     cfg,
+                    weights.as_ref(),
                 )
             });
             if !lv.is_finite() {

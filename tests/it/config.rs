@@ -371,3 +371,31 @@ fn the_gru_mappers_encoder_and_head_are_optional_positive_widths() {
         );
     }
 }
+
+/// `mapper.joint_weight_power` is 1 in both profiles (the joints weighed as their errors in
+/// amperes), 0 when absent, and refused outside [0, 2] or when not a number.
+#[test]
+fn the_mappers_joint_weight_power_defaults_to_alike_and_is_range_checked() {
+    for name in ["quick", "paper"] {
+        assert_eq!(
+            Config::profile(name).unwrap().mapper.joint_weight_power,
+            1.0
+        );
+    }
+    let absent = quick_with("joint_weight_power = 1.0\n", "");
+    assert_eq!(
+        Config::from_toml(&absent, "my.toml")
+            .unwrap()
+            .mapper
+            .joint_weight_power,
+        0.0
+    );
+    for bad in ["-0.5", "2.5", "nan"] {
+        let t = quick_with(
+            "joint_weight_power = 1.0",
+            &format!("joint_weight_power = {bad}"),
+        );
+        let e = Config::from_toml(&t, "my.toml").unwrap_err().to_string();
+        assert!(e.contains("mapper.joint_weight_power"), "{bad}: {e}");
+    }
+}

@@ -1093,6 +1093,7 @@ fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
             pred.clone(),
             target.clone(),
             &c,
+            None,
         ))[0] as f64
     };
     let h = 0.5 * (e0 as f64).powi(2);
@@ -1102,6 +1103,45 @@ fn first_step_weight_adds_a_huber_term_on_the_first_forecast_step_only() {
         "{}",
         loss(3.0)
     );
+}
+
+#[test]
+fn joint_weights_scale_each_joints_loss_by_its_current_spread_to_the_power() {
+    use calm::mapper::train::{alignment_loss, joint_weights};
+    let _serial = serial();
+    let dev = calm::nn::cpu();
+    let mut norm =
+        calm::mapper::Normalization::identity(calm::mapper::Dilation::CONTIGUOUS, vec![]);
+    norm.y_std = vec![0.5, 4.0, 2.0, 0.5, 0.25, 0.25];
+    assert!(joint_weights(&norm, 0.0).is_none());
+    // p = 1: the weights are the spreads over their mean (1.25).
+    let w = joint_weights(&norm, 1.0).unwrap();
+    for (j, s) in norm.y_std.iter().enumerate() {
+        assert!((w[j] as f64 - s / 1.25).abs() < 1e-6, "{w:?}");
+    }
+    assert!((w.iter().sum::<f32>() - 6.0).abs() < 1e-5);
+    // p = 0.5 sits between alike and p = 1, in the spreads' order.
+    let half = joint_weights(&norm, 0.5).unwrap();
+    assert!(half[1] > 1.0 && half[1] < w[1] && half[4] < 1.0 && half[4] > w[4]);
+    // The loss: an error on joint 1 alone counts w[1] times what it counts unweighted.
+    let mut cfg = tiny_cfg();
+    cfg.lambda_d1 = 0.0;
+    cfg.lambda_d2 = 0.0;
+    cfg.first_step_weight = 0.0;
+    let f = 4;
+    let pred = calm::nn::tensor3(vec![0.0; f * 6], [1, f, 6], &dev);
+    let mut tv = vec![0.0; f * 6];
+    for k in 0..f {
+        tv[k * 6 + 1] = 0.5;
+    }
+    let target = calm::nn::tensor3(tv, [1, f, 6], &dev);
+    let l = |w: Option<&[f32; 6]>| {
+        calm::nn::to_vec(alignment_loss(pred.clone(), target.clone(), &cfg, w))[0] as f64
+    };
+    let alike = l(None);
+    assert!((alike - 0.5 * 0.25 / 6.0).abs() < 1e-7, "{alike}");
+    assert!((l(Some(&w)) - alike * w[1] as f64).abs() < 1e-6);
+    assert!((l(Some(&[1.0; 6])) - alike).abs() < 1e-7);
 }
 
 #[test]
