@@ -8,15 +8,20 @@
 # With --confirm also a second test set under runs/mapper-test2/ (random seeds 9004-9006, task
 # seed 9102), recorded on 2026-12-25 after the first one had been looked at (docs/MAPPER.md,
 # "A confirmation test set").
-# Usage: bash tools/mapper-data.sh [--more] [--confirm] [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
+# With --final also a third test set under runs/mapper-test3/ (random seeds 9007-9009, task
+# seed 9103), recorded on 2026-12-25 after the first two had been read for several GRUs, for the
+# number claimed (docs/MAPPER.md, "Per-joint loss weights and a third test set").
+# Usage: bash tools/mapper-data.sh [--more] [--confirm] [--final] [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 more=0
 confirm=0
+final=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --more) more=1; shift ;;
     --confirm) confirm=1; shift ;;
+    --final) final=1; shift ;;
     *) break ;;
   esac
 done
@@ -57,6 +62,12 @@ if [ "$confirm" = 1 ]; then
   for s in 9004 9005 9006; do record mapper-test2 random "$s"; done
   record mapper-test2 task 9102
 fi
+if [ "$final" = 1 ]; then
+  mkdir -p runs/mapper-test3
+  for s in 9007 9008 9009; do record mapper-test3 random "$s"; done
+  record mapper-test3 task 9103
+fi
 ls runs/mapper-data/*.mcap runs/mapper-test/*.mcap
 [ "$confirm" = 0 ] || ls runs/mapper-test2/*.mcap
+[ "$final" = 0 ] || ls runs/mapper-test3/*.mcap
 [ "$more" = 0 ] || ls runs/mapper-data2/*.mcap
