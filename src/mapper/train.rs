@@ -168,7 +168,7 @@ const EMA: &str = "ema.bpk";
 /// Per-joint loss weights σ_j^p scaled to mean 1 (`[mapper] joint_weight_power` p, σ_j the
 /// joint's current standard deviation in `norm`); `None` at p = 0, where the joints weigh alike.
 pub fn joint_weights(norm: &Normalization, power: f64) -> Option<[f32; 6]> {
-    if power == 0.0 || norm.y_std.len() != 6 {
+    if power == 0.0 {
         return None;
     }
     let raw: [f64; 6] = std::array::from_fn(|j| norm.y_std[j].powf(power));
@@ -217,10 +217,15 @@ fn scalar(t: Tensor<1>) -> f64 {
 }
 
 /// Held-out loss of a frozen network (every `stride`-th held-out window).
-fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &MapperSection) -> f64 {
+fn heldout_loss(
+    net: &Net,
+    data: &MapperData,
+    norm: &Normalization,
+    weights: Option<&[f32; 6]>,
+    cfg: &MapperSection,
+) -> f64 {
     let dev = crate::nn::cpu();
     let span = norm.span(cfg.history);
-    let weights = joint_weights(norm, cfg.joint_weight_power);
     let all = data.held_windows(span, cfg.horizon, 1).len();
     let wins = data.held_windows(span, cfg.horizon, cfg.eval_stride_for(all));
     let (mut sum, mut n) = (0.0, 0usize);
@@ -230,7 +235,7 @@ fn heldout_loss(net: &Net, data: &MapperData, norm: &Normalization, cfg: &Mapper
             pred,
             targets_tensor(&data.y, chunk, cfg.horizon, norm, None, &dev),
             cfg,
-            weights.as_ref(),
+            weights,
         ));
         sum += l * chunk.len() as f64;
         n += chunk.len();
@@ -399,6 +404,8 @@ fn optimizer(cfg: &MapperSection) -> Optim {
 pub struct Session<'a> {
     job: &'a TrainJob<'a>,
     norm: Normalization,
+    /// The loss's per-joint weights, from `norm` (`joint_weights`).
+    weights: Option<[f32; 6]>,
     net: Net,
     optim: Optim,
     ema: Option<Ema>,
@@ -481,6 +488,7 @@ impl<'a> Session<'a> {
         let elapsed0 = state.elapsed_s;
         Ok(Session {
             job,
+            weights: joint_weights(&norm, cfg.joint_weight_power),
             norm,
             net,
             optim,
@@ -563,7 +571,7 @@ impl<'a> Session<'a> {
             .collect();
         let parts = crate::nn::parallel_parts(cfg.batch);
         let (data, norm, dev) = (job.data, &self.norm, &self.dev);
-        let weights = joint_weights(norm, cfg.joint_weight_power);
+        let weights = self.weights.as_ref();
         let mut sum = 0.0;
         for (bi, chunk) in wins.chunks_exact(cfg.batch).enumerate() {
             let bp = chunk.len() / parts;
@@ -577,7 +585,7 @@ impl<'a> Session<'a> {
                     pred,
                     targets_tensor_dense(&data.y, part, f, k, norm, fl, dev),
                     cfg,
-                    weights.as_ref(),
+                    weights,
                 )
             });
             if !lv.is_finite() {
@@ -609,7 +617,7 @@ impl<'a> Session<'a> {
             Some(e) => e.apply(self.net.valid()),
             None => self.net.valid(),
         };
-        let held = heldout_loss(&judged, job.data, &self.norm, cfg);
+        let held = heldout_loss(&judged, job.data, &self.norm, self.weights.as_ref(), cfg);
         if !held.is_finite() {
             return Err(TrainError::Diverged { epoch });
         }
