@@ -11,17 +11,22 @@
 # With --final also a third test set under runs/mapper-test3/ (random seeds 9007-9009, task
 # seed 9103), recorded on 2026-12-25 after the first two had been read for several GRUs, for the
 # number claimed (docs/MAPPER.md, "Per-joint loss weights and a third test set").
-# Usage: bash tools/mapper-data.sh [--more] [--confirm] [--final] [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
+# With --fourth also a fourth test set under runs/mapper-test4/ (random seeds 9010-9012, task
+# seed 9104), recorded on 2026-12-25 after the third had been read for the per-joint loss
+# weights, for the load channels' claim (docs/MAPPER.md, "Load channels").
+# Usage: bash tools/mapper-data.sh [--more] [--confirm] [--final] [--fourth] [CALM_BINARY]   (about 2 minutes on 2 cores; needs git history)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 more=0
 confirm=0
 final=0
+fourth=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --more) more=1; shift ;;
     --confirm) confirm=1; shift ;;
     --final) final=1; shift ;;
+    --fourth) fourth=1; shift ;;
     *) break ;;
   esac
 done
@@ -67,7 +72,13 @@ if [ "$final" = 1 ]; then
   for s in 9007 9008 9009; do record mapper-test3 random "$s"; done
   record mapper-test3 task 9103
 fi
+if [ "$fourth" = 1 ]; then
+  mkdir -p runs/mapper-test4
+  for s in 9010 9011 9012; do record mapper-test4 random "$s"; done
+  record mapper-test4 task 9104
+fi
 ls runs/mapper-data/*.mcap runs/mapper-test/*.mcap
 [ "$confirm" = 0 ] || ls runs/mapper-test2/*.mcap
 [ "$final" = 0 ] || ls runs/mapper-test3/*.mcap
+[ "$fourth" = 0 ] || ls runs/mapper-test4/*.mcap
 [ "$more" = 0 ] || ls runs/mapper-data2/*.mcap

@@ -460,6 +460,12 @@ pub struct MapperSection {
     /// default none: 30 channels a row, as in the paper).
     #[serde(default)]
     pub hysteresis_widths: Vec<f64>,
+    /// Load channels (rad/s; 0 = none, the default): six more channels a row,
+    /// tanh(q̇^sim_j / v)·|τ^sim_j| with v this velocity — the shape of a dry friction that
+    /// grows with the torque a joint carries, a product the networks otherwise build from sums
+    /// (docs/MAPPER.md, "Load channels").
+    #[serde(default)]
+    pub load_channel_velocity: f64,
     /// Mirror augmentation: friction, damping, delays and drive gains are odd in the motion, so
     /// a window with its inputs and current negated is as physical as the recorded one.
     pub mirror_augmentation: Mirror,
@@ -490,6 +496,10 @@ pub struct MlpSection {
     /// This model's epoch budget where it differs from `[mapper] max_epochs` (default: none).
     #[serde(default)]
     pub max_epochs: Option<usize>,
+    /// This model's load channels where they differ from `[mapper] load_channel_velocity`
+    /// (rad/s, 0 = none; default: the shared value).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_channel_velocity: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -519,6 +529,10 @@ pub struct GruSection {
     /// This model's epoch budget where it differs from `[mapper] max_epochs` (default: none).
     #[serde(default)]
     pub max_epochs: Option<usize>,
+    /// This model's load channels where they differ from `[mapper] load_channel_velocity`
+    /// (rad/s, 0 = none; default: the shared value).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_channel_velocity: Option<f64>,
 }
 
 fn one() -> usize {
@@ -553,6 +567,10 @@ pub struct TransformerSection {
     /// This model's epoch budget where it differs from `[mapper] max_epochs` (default: none).
     #[serde(default)]
     pub max_epochs: Option<usize>,
+    /// This model's load channels where they differ from `[mapper] load_channel_velocity`
+    /// (rad/s, 0 = none; default: the shared value).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_channel_velocity: Option<f64>,
 }
 
 impl MapperSection {
@@ -712,6 +730,28 @@ impl MapperSection {
                     self.hysteresis_widths.len()
                 ),
             );
+        }
+        for (key, v) in [
+            (
+                "mapper.load_channel_velocity",
+                Some(self.load_channel_velocity),
+            ),
+            (
+                "mapper.mlp.load_channel_velocity",
+                self.mlp.load_channel_velocity,
+            ),
+            (
+                "mapper.gru.load_channel_velocity",
+                self.gru.load_channel_velocity,
+            ),
+            (
+                "mapper.transformer.load_channel_velocity",
+                self.transformer.load_channel_velocity,
+            ),
+        ] {
+            if let Some(v) = v {
+                check::non_negative(key, &[v])?;
+            }
         }
         check::non_negative("mapper.lambda_d1", &[self.lambda_d1])?;
         check::non_negative("mapper.lambda_d2", &[self.lambda_d2])?;

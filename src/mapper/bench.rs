@@ -47,7 +47,11 @@ pub fn bench_model(
     let (h, f, b) = (cfg.history, cfg.horizon, cfg.batch);
     // The profile's encoding: the ring the streaming mapper keeps and the width of a row (same
     // cost per push as a trained model of the profile).
-    let norm = Normalization::identity(super::train::dilation(cfg), cfg.hysteresis_widths.clone());
+    let norm = Normalization::identity(
+        super::train::dilation(cfg),
+        cfg.hysteresis_widths.clone(),
+        super::train::load_channels(cfg, arch),
+    );
     let w = norm.row_width();
     let window = WindowShape { rows: h, width: w };
     let dev = crate::nn::cpu_autodiff();

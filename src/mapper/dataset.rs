@@ -106,6 +106,7 @@ pub struct Encoding {
     pub anchor_lag: usize,
     pub dilation: Dilation,
     pub hysteresis_widths: Vec<f64>,
+    pub load_channel_velocity: Option<f64>,
 }
 
 /// Per-channel mean and standard deviation (from the training split only).
@@ -142,6 +143,15 @@ pub struct Normalization {
     /// Absent in older folders = none (30 channels a row).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub hysteresis_widths: Vec<f64>,
+    /// Load channels: after the hysteresis channels a row carries, for each joint j (channel
+    /// 30 + 6K + j for K hysteresis widths, so it still belongs to joint c mod 6),
+    /// tanh(q̇^sim_j / v)·|τ^sim_j| with v this velocity (rad/s): the shape of a dry friction
+    /// that grows with the torque the joint carries (a gear's load-dependent friction), a
+    /// product of two channels that a network otherwise has to build from sums. Odd in the
+    /// joint's motion, as the mirror augmentation needs. Absent (older folders) = none
+    /// (docs/MAPPER.md, "Load channels").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_channel_velocity: Option<f64>,
     pub x_mean: Vec<f64>,
     pub x_std: Vec<f64>,
     pub y_mean: Vec<f64>,
@@ -178,16 +188,21 @@ impl Normalization {
             .map(|last| &rows[last.saturating_sub(self.anchor_lag)])
     }
 
-    /// The encoding of `dilation` and `hysteresis_widths` with zero means and unit deviations,
-    /// absolute positions and plain velocities: windows of a profile's shape where the values
-    /// do not matter (benchmarks).
-    pub fn identity(dilation: Dilation, hysteresis_widths: Vec<f64>) -> Normalization {
+    /// The encoding of `dilation`, `hysteresis_widths` and `load_channel_velocity` with zero
+    /// means and unit deviations, absolute positions and plain velocities: windows of a
+    /// profile's shape where the values do not matter (benchmarks).
+    pub fn identity(
+        dilation: Dilation,
+        hysteresis_widths: Vec<f64>,
+        load_channel_velocity: Option<f64>,
+    ) -> Normalization {
         let mut n = Normalization {
             velocity_scale: None,
             relative_positions: false,
             anchor_lag: 0,
             dilation,
             hysteresis_widths,
+            load_channel_velocity,
             x_mean: vec![],
             x_std: vec![],
             y_mean: vec![0.0; 6],
@@ -198,9 +213,37 @@ impl Normalization {
         n
     }
 
-    /// Values per encoded window row: x_m's 30 channels plus six per hysteresis width.
+    /// Values per encoded window row: x_m's 30 channels plus six per hysteresis width and six
+    /// load channels when there are any.
     pub fn row_width(&self) -> usize {
-        X_DIM + 6 * self.hysteresis_widths.len()
+        X_DIM
+            + 6 * self.hysteresis_widths.len()
+            + 6 * usize::from(self.load_channel_velocity.is_some())
+    }
+
+    /// The channels of a window (oldest first) computed from its rows beyond x_m's own, row
+    /// by row: `f(row, channel, v)` before the z-score, the hysteresis channels then the load
+    /// channels, joint j's negated where `signs[j]` = −1.
+    #[inline]
+    fn derived(
+        &self,
+        rows: &[[f64; X_DIM]],
+        signs: &[f64; 6],
+        mut f: impl FnMut(usize, usize, f64),
+    ) {
+        self.hysteresis(rows, signs, &mut f);
+        if let Some(v) = self.load_channel_velocity {
+            let c0 = X_DIM + 6 * self.hysteresis_widths.len();
+            for (i, r) in rows.iter().enumerate() {
+                for j in 0..6 {
+                    f(
+                        i,
+                        c0 + j,
+                        signs[j] * (r[18 + j] / v).tanh() * r[24 + j].abs(),
+                    );
+                }
+            }
+        }
     }
 
     /// The hysteresis channels of a window (oldest first), row by row: `f(row, channel, v)`
@@ -261,7 +304,7 @@ impl Normalization {
             out.resize(out.len() + w - X_DIM, 0.0);
         }
         let (mean, std) = (&self.x_mean, &self.x_std);
-        self.hysteresis(rows, signs, |i, c, v| {
+        self.derived(rows, signs, |i, c, v| {
             out[start + i * w + c] = ((v - mean[c]) / std[c]) as f32;
         });
     }
@@ -288,6 +331,13 @@ impl Normalization {
             return Err(InvalidModel(format!(
                 "hysteresis widths must be > 0, got {w}"
             )));
+        }
+        if let Some(v) = self.load_channel_velocity {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(InvalidModel(format!(
+                    "load_channel_velocity must be > 0, got {v}"
+                )));
+            }
         }
         let width = self.row_width();
         for (name, v, n) in [
@@ -487,6 +537,7 @@ impl MapperData {
             anchor_lag,
             dilation,
             hysteresis_widths: hysteresis_widths.to_vec(),
+            load_channel_velocity: e.load_channel_velocity,
             x_mean: vec![],
             x_std: vec![],
             y_mean: vec![],
@@ -514,7 +565,7 @@ impl MapperData {
             }
         }
         // The channels a window's own rows decide (positions relative to its anchor, the
-        // hysteresis channels) take their statistics over the rows of every 8th training
+        // hysteresis and load channels) take their statistics over the rows of every 8th training
         // window, in one pass.
         let width = enc.row_width();
         let pos = relative_window.map_or(vec![], |_| (0..6).chain(12..18).collect());
@@ -540,7 +591,7 @@ impl MapperData {
                         m2[c] += v * v / rows;
                     }
                 }
-                enc.hysteresis(&win, &[1.0; 6], |_, c, v| {
+                enc.derived(&win, &[1.0; 6], |_, c, v| {
                     m[c] += v / rows;
                     m2[c] += v * v / rows;
                 });
@@ -559,6 +610,7 @@ impl MapperData {
             anchor_lag,
             dilation,
             hysteresis_widths: enc.hysteresis_widths,
+            load_channel_velocity: enc.load_channel_velocity,
             x_mean: xm,
             x_std: fix(xs),
             y_mean: ym,

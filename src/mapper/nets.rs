@@ -70,6 +70,9 @@ pub struct Recipe {
     pub schedule: crate::config::LrSchedule,
     /// The epoch budget (the model's own, else `[mapper] max_epochs`).
     pub max_epochs: usize,
+    /// The load channels' velocity (the model's own, else `[mapper] load_channel_velocity`;
+    /// `None` at 0 = none).
+    pub load_channels: Option<f64>,
 }
 
 fn legacy_pos_init_std() -> f64 {
@@ -82,11 +85,14 @@ fn one_row() -> usize {
 
 impl Recipe {
     /// The profile's recipe for a learned kind: architecture, lr, dense-supervision positions
-    /// (the MLP: 1), schedule and epoch budget (the model's own, else `[mapper]`'s).
+    /// (the MLP: 1), schedule, epoch budget and load channels (the model's own, else
+    /// `[mapper]`'s).
     pub fn for_kind(kind: LearnedKind, cfg: &crate::config::MapperSection) -> Recipe {
         let t = &cfg.transformer;
         let own = |s: Option<crate::config::LrSchedule>| s.unwrap_or(cfg.lr_schedule);
         let epochs = |e: Option<usize>| e.unwrap_or(cfg.max_epochs);
+        let load =
+            |v: Option<f64>| Some(v.unwrap_or(cfg.load_channel_velocity)).filter(|v| *v > 0.0);
         match kind {
             LearnedKind::Mlp => Recipe {
                 arch: Arch::Mlp {
@@ -96,6 +102,7 @@ impl Recipe {
                 dense: 1,
                 schedule: own(cfg.mlp.lr_schedule),
                 max_epochs: epochs(cfg.mlp.max_epochs),
+                load_channels: load(cfg.mlp.load_channel_velocity),
             },
             LearnedKind::Gru => Recipe {
                 arch: Arch::Gru {
@@ -109,6 +116,7 @@ impl Recipe {
                 dense: cfg.gru.dense_positions,
                 schedule: own(cfg.gru.lr_schedule),
                 max_epochs: epochs(cfg.gru.max_epochs),
+                load_channels: load(cfg.gru.load_channel_velocity),
             },
             LearnedKind::Transformer => Recipe {
                 arch: Arch::Transformer {
@@ -124,6 +132,7 @@ impl Recipe {
                 dense: t.dense_positions,
                 schedule: own(t.lr_schedule),
                 max_epochs: epochs(t.max_epochs),
+                load_channels: load(t.load_channel_velocity),
             },
         }
     }

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use super::batch::{targets_tensor, targets_tensor_dense, windows_tensor, windows_tensor_mirrored};
 use super::dataset::{Dilation, Encoding, MapperData, Normalization};
 use super::folder::MapperModel;
-use super::nets::{Arch, Net, WindowShape};
+use super::nets::{Arch, Net, Recipe, WindowShape};
 use crate::config::MapperSection;
 use crate::config::{LrSchedule, Mirror};
 use crate::nn::{Checkpoint, CheckpointError, CheckpointWriter, Ema, WeightsError};
@@ -293,6 +293,12 @@ pub fn dilation(cfg: &MapperSection) -> Dilation {
     }
 }
 
+/// The load channels' velocity for a model of `arch`, as its [`Recipe`] resolves it (`None` =
+/// none).
+pub fn load_channels(cfg: &MapperSection, arch: &Arch) -> Option<f64> {
+    Recipe::for_kind(arch.kind(), cfg).load_channels
+}
+
 /// Reject a job the data cannot train: too few windows, or dense supervision out of range.
 pub fn check_job(job: &TrainJob) -> Result<Vec<usize>, TrainError> {
     let (cfg, data) = (job.cfg, job.data);
@@ -371,6 +377,11 @@ fn fingerprint(job: &TrainJob) -> Fingerprint {
         if cfg.hysteresis_widths.is_empty() {
             m.remove("hysteresis_widths");
         }
+        // The load channels this model reads; none leaves older fingerprints as they were.
+        m.remove("load_channel_velocity");
+        if let Some(v) = load_channels(cfg, &job.arch) {
+            m.insert("load_channel_velocity".into(), v.into());
+        }
         // Likewise weight averaging: off leaves older fingerprints as they were.
         if cfg.ema_decay == 0.0 {
             m.remove("ema_decay");
@@ -432,6 +443,7 @@ impl<'a> Session<'a> {
             anchor_lag: if cfg.relative_positions { k - 1 } else { 0 },
             dilation: dilation(cfg),
             hysteresis_widths: cfg.hysteresis_widths.clone(),
+            load_channel_velocity: load_channels(cfg, &job.arch),
         });
         let fingerprint = fingerprint(job);
         let ck = Checkpoint::new(&job.checkpoint);

@@ -399,3 +399,37 @@ fn the_mappers_joint_weight_power_defaults_to_alike_and_is_range_checked() {
         assert!(e.contains("mapper.joint_weight_power"), "{bad}: {e}");
     }
 }
+
+#[test]
+fn the_mappers_load_channels_default_to_none_and_are_checked() {
+    // Both profiles give the GRU and the Transformer load channels and the MLP none.
+    for name in ["quick", "paper"] {
+        let m = Config::profile(name).unwrap().mapper;
+        assert_eq!(m.load_channel_velocity, 0.002);
+        assert_eq!(m.mlp.load_channel_velocity, Some(0.0));
+        assert_eq!(m.gru.load_channel_velocity, None);
+        assert_eq!(m.transformer.load_channel_velocity, None);
+    }
+    let shared = "load_channel_velocity = 0.002\n";
+    let absent = quick_with(shared, "");
+    let m = Config::from_toml(&absent, "my.toml").unwrap().mapper;
+    assert_eq!(m.load_channel_velocity, 0.0);
+    for bad in ["-0.002", "nan", "inf"] {
+        let t = quick_with(shared, &format!("load_channel_velocity = {bad}\n"));
+        let e = Config::from_toml(&t, "my.toml").unwrap_err().to_string();
+        assert!(e.contains("mapper.load_channel_velocity"), "{bad}: {e}");
+    }
+    // A model's own value is checked as the shared one is (the MLP's 0.0 replaced).
+    for key in ["mlp", "gru", "transformer"] {
+        let t = quick_with("load_channel_velocity = 0.0\n", "").replacen(
+            &format!("[mapper.{key}]\n"),
+            &format!("[mapper.{key}]\nload_channel_velocity = -1.0\n"),
+            1,
+        );
+        let e = Config::from_toml(&t, "my.toml").unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("mapper.{key}.load_channel_velocity")),
+            "{e}"
+        );
+    }
+}

@@ -647,26 +647,34 @@ fn rise_hold_return() -> Vec<[f64; X_DIM]> {
         .collect()
 }
 
-#[test]
-fn hysteresis_channels_hold_the_direction_of_the_last_motion() {
-    let rows = rise_hold_return();
-    let (w, width) = (0.004, X_DIM + 6);
+/// An encoding with zero means and unit deviations (absolute positions, plain velocities) of
+/// `width` values a row, checked, and `rows` encoded by it.
+fn unit_encoding(
+    hysteresis_widths: Vec<f64>,
+    load_channel_velocity: Option<f64>,
+    width: usize,
+    rows: &[[f64; X_DIM]],
+) -> (calm::mapper::Normalization, Vec<f32>) {
     let n = calm::mapper::Normalization {
-        velocity_scale: None,
-        relative_positions: false,
-        anchor_lag: 0,
-        dilation: Default::default(),
-        hysteresis_widths: vec![w],
+        hysteresis_widths,
+        load_channel_velocity,
         x_mean: vec![0.0; width],
         x_std: vec![1.0; width],
-        y_mean: vec![0.0; 6],
-        y_std: vec![1.0; 6],
+        ..calm::mapper::Normalization::identity(calm::mapper::Dilation::CONTIGUOUS, vec![], None)
     };
     n.validate().unwrap();
     assert_eq!(n.row_width(), width);
     let mut out = Vec::new();
-    n.encode_window(&rows, &mut out);
+    n.encode_window(rows, &mut out);
     assert_eq!(out.len(), rows.len() * width);
+    (n, out)
+}
+
+#[test]
+fn hysteresis_channels_hold_the_direction_of_the_last_motion() {
+    let rows = rise_hold_return();
+    let (w, width) = (0.004, X_DIM + 6);
+    let (n, out) = unit_encoding(vec![w], None, width, &rows);
     let ch = |out: &[f32], r: usize, j: usize| out[r * width + X_DIM + j] as f64;
     // A half-width of 2 mrad: 0 at the oldest row, 0.5 after 1 mrad, 1 from 2 mrad on and
     // through the hold; 1 mrad back is halfway across the band, and that stays.
@@ -719,12 +727,121 @@ fn hysteresis_channels_hold_the_direction_of_the_last_motion() {
     assert!(short.validate().unwrap_err().to_string().contains("x_mean"));
 }
 
+/// Saves `model` to `folder`, loads it back with the same normalisation, and checks that it
+/// streams as its batch forecast over the first 200 samples; the folder, its
+/// `normalization.json` and the loaded model.
+fn round_trip_streams(
+    model: &calm::mapper::MapperModel,
+    folder: &std::path::Path,
+    data: &MapperData,
+    history: usize,
+) -> (std::path::PathBuf, String, calm::mapper::MapperModel) {
+    save_model(folder, model, &serde_json::json!({})).unwrap();
+    let text = std::fs::read_to_string(folder.join("normalization.json")).unwrap();
+    let loaded = load_model(folder).unwrap();
+    assert_eq!(loaded.norm(), model.norm());
+    assert!(streams_as_batch(&loaded, data, history, 200, history) > 30);
+    (folder.to_path_buf(), text, loaded)
+}
+
+/// Load channels are tanh(q̇^sim / v)·|τ^sim| per joint and row, after the hysteresis
+/// channels; the mirror negates them with the rest of the joint's channels.
+#[test]
+fn load_channels_carry_the_sign_of_motion_times_the_torque() {
+    let v = 0.002;
+    let rows: Vec<[f64; X_DIM]> = (0..8)
+        .map(|k| {
+            let mut r = [0.0; X_DIM];
+            r[18 + 2] = 0.001 * (k as f64 - 4.0); // q̇^sim of the elbow, through zero
+            r[24 + 2] = -12.0 + k as f64; // τ^sim of the elbow, negative
+            r[18 + 1] = 0.3; // the shoulder moves at a constant speed under +40 N·m
+            r[24 + 1] = 40.0;
+            r
+        })
+        .collect();
+    let width = X_DIM + 6 + 6;
+    let (n, out) = unit_encoding(vec![0.004], Some(v), width, &rows);
+    let ch = |out: &[f32], r: usize, j: usize| out[r * width + X_DIM + 6 + j] as f64;
+    for (r, row) in rows.iter().enumerate() {
+        let want = (row[20] / v).tanh() * row[26].abs();
+        assert!(
+            (ch(&out, r, 2) - want).abs() < 1e-4,
+            "row {r}: {}",
+            ch(&out, r, 2)
+        );
+        assert!((ch(&out, r, 1) - (0.3f64 / v).tanh() * 40.0).abs() < 1e-4);
+        for j in [0, 3, 4, 5] {
+            assert_eq!(ch(&out, r, j), 0.0, "joint {j} is still and unloaded");
+        }
+    }
+    // Still: no channel, whatever the torque; the sign follows the motion, not the torque.
+    assert_eq!(ch(&out, 4, 2), 0.0);
+    assert!(ch(&out, 7, 2) > 0.0 && ch(&out, 0, 2) < 0.0);
+    let mut m = Vec::new();
+    n.encode_window_signed(&rows, &[1.0, 1.0, -1.0, 1.0, 1.0, 1.0], &mut m);
+    for r in 0..rows.len() {
+        assert!((ch(&m, r, 2) + ch(&out, r, 2)).abs() < 1e-5);
+        assert_eq!(ch(&m, r, 1), ch(&out, r, 1));
+    }
+    for bad in [0.0, -0.01, f64::NAN] {
+        let b = calm::mapper::Normalization {
+            load_channel_velocity: Some(bad),
+            ..n.clone()
+        };
+        let e = b.validate().unwrap_err().to_string();
+        assert!(e.contains("load_channel_velocity"), "{e}");
+    }
+    // Statistics sized for no load channels are refused.
+    let short = calm::mapper::Normalization {
+        x_mean: vec![0.0; X_DIM + 6],
+        x_std: vec![1.0; X_DIM + 6],
+        ..n.clone()
+    };
+    assert!(short.validate().unwrap_err().to_string().contains("x_mean"));
+}
+
+#[test]
+fn a_model_with_load_channels_trains_round_trips_and_streams_as_it_trains() {
+    let _serial = serial();
+    let (dir, data, mut cfg) = killed_run_case();
+    cfg.max_epochs = 1;
+    cfg.load_channel_velocity = 0.01;
+    cfg.transformer.load_channel_velocity = None;
+    let (model, out) = train_tiny(&data, &cfg, &dir.path().join("ck"), 4, false).unwrap();
+    assert!(out.best_heldout_loss.is_finite());
+    let norm = model.norm();
+    assert_eq!(norm.load_channel_velocity, Some(0.01));
+    assert_eq!(
+        norm.row_width(),
+        X_DIM + 6 * cfg.hysteresis_widths.len() + 6
+    );
+    let c0 = norm.row_width() - 6;
+    // The statistics come from the training windows: the channels vary there.
+    assert!(
+        norm.x_std[c0..].iter().all(|s| *s > 1e-3),
+        "{:?}",
+        &norm.x_std[c0..]
+    );
+    let (folder, text, _) =
+        round_trip_streams(&model, &dir.path().join("load"), &data, cfg.history);
+    assert!(text.contains("\"load_channel_velocity\": 0.01"), "{text}");
+    // A folder without the key is one without the channels: its statistics no longer fit.
+    std::fs::write(
+        folder.join("normalization.json"),
+        text.replace("\"load_channel_velocity\": 0.01,", ""),
+    )
+    .unwrap();
+    let e = load_model(&folder).unwrap_err().to_string();
+    assert!(e.contains("normalization.json"), "{e}");
+}
+
 #[test]
 fn a_model_with_hysteresis_channels_trains_round_trips_and_streams_as_it_trains() {
     let _serial = serial();
     let (dir, data, mut cfg) = killed_run_case();
     cfg.max_epochs = 1;
     cfg.hysteresis_widths = vec![0.002, 0.01];
+    cfg.load_channel_velocity = 0.0;
     let (model, out) = train_tiny(&data, &cfg, &dir.path().join("ck"), 4, false).unwrap();
     assert!(out.best_heldout_loss.is_finite());
     let norm = model.norm();
@@ -735,13 +852,9 @@ fn a_model_with_hysteresis_channels_trains_round_trips_and_streams_as_it_trains(
         "{:?}",
         &norm.x_std[X_DIM..]
     );
-    let folder = dir.path().join("hyst");
-    save_model(&folder, &model, &serde_json::json!({})).unwrap();
-    let text = std::fs::read_to_string(folder.join("normalization.json")).unwrap();
+    let (folder, text, loaded) =
+        round_trip_streams(&model, &dir.path().join("hyst"), &data, cfg.history);
     assert!(text.contains("hysteresis_widths"), "{text}");
-    let loaded = load_model(&folder).unwrap();
-    assert_eq!(loaded.norm(), norm);
-    assert!(streams_as_batch(&loaded, &data, cfg.history, 200, cfg.history) > 30);
     // The window's q^sim rows reach the forecast through the hysteresis channels too: moving
     // only q^sim of the oldest row changes it.
     let t = 300;
@@ -902,6 +1015,7 @@ fn slow_train_mapper_cli_trains_a_transformer_resumes_and_evaluates() {
         patch: 1,
         lr_schedule: None,
         max_epochs: None,
+        load_channel_velocity: None,
     };
     let cfg_path = dir.path().join("tiny.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
@@ -1111,7 +1225,7 @@ fn joint_weights_scale_each_joints_loss_by_its_current_spread_to_the_power() {
     let _serial = serial();
     let dev = calm::nn::cpu();
     let mut norm =
-        calm::mapper::Normalization::identity(calm::mapper::Dilation::CONTIGUOUS, vec![]);
+        calm::mapper::Normalization::identity(calm::mapper::Dilation::CONTIGUOUS, vec![], None);
     norm.y_std = vec![0.5, 4.0, 2.0, 0.5, 0.25, 0.25];
     assert!(joint_weights(&norm, 0.0).is_none());
     // p = 1: the weights are the spreads over their mean (1.25).
@@ -1476,4 +1590,23 @@ fn gru(encoder: Vec<usize>, head: Vec<usize>, skip_input: bool) -> Arch {
         head,
         skip_input,
     }
+}
+
+/// A model section's `load_channel_velocity` overrides `[mapper]`'s; 0 means none.
+#[test]
+fn a_models_own_load_channels_override_the_shared_ones() {
+    use calm::mapper::train::load_channels;
+    let mut cfg = tiny_cfg();
+    let mlp = Arch::Mlp { hidden: vec![8] };
+    let g = gru(vec![], vec![], false);
+    let t = tiny_transformer();
+    cfg.load_channel_velocity = 0.0;
+    assert_eq!([&mlp, &g, &t].map(|a| load_channels(&cfg, a)), [None; 3]);
+    cfg.load_channel_velocity = 0.002;
+    cfg.mlp.load_channel_velocity = Some(0.0);
+    cfg.transformer.load_channel_velocity = Some(0.01);
+    assert_eq!(
+        [&mlp, &g, &t].map(|a| load_channels(&cfg, a)),
+        [None, Some(0.002), Some(0.01)]
+    );
 }

@@ -125,6 +125,7 @@ fn norm() -> Normalization {
         anchor_lag: 3,
         dilation: Default::default(),
         hysteresis_widths: vec![],
+        load_channel_velocity: None,
         x_mean: vec![0.1; X_DIM],
         x_std: vec![1.3; X_DIM],
         y_mean: vec![0.2; 6],
@@ -132,11 +133,12 @@ fn norm() -> Normalization {
     }
 }
 
-/// [`norm`] with hysteresis channels of two widths (42 values a row).
+/// [`norm`] with hysteresis channels of two widths and load channels (48 values a row).
 fn norm_hysteresis() -> Normalization {
-    let w = X_DIM + 12;
+    let w = X_DIM + 18;
     Normalization {
         hysteresis_widths: vec![0.02, 0.3],
+        load_channel_velocity: Some(0.05),
         x_mean: (0..w).map(|c| 0.1 - 0.002 * c as f64).collect(),
         x_std: (0..w).map(|c| 1.3 + 0.01 * c as f64).collect(),
         ..norm()
@@ -290,6 +292,7 @@ fn anchor_lag_takes_positions_relative_to_an_earlier_row() {
         anchor_lag: 4,
         dilation: Default::default(),
         hysteresis_widths: vec![],
+        load_channel_velocity: None,
         x_mean: vec![0.0; X_DIM],
         x_std: vec![1.0; X_DIM],
         y_mean: vec![0.0; 6],
