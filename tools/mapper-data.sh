@@ -21,12 +21,14 @@ more=0
 confirm=0
 final=0
 fourth=0
+fifth=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --more) more=1; shift ;;
     --confirm) confirm=1; shift ;;
     --final) final=1; shift ;;
     --fourth) fourth=1; shift ;;
+    --fifth) fifth=1; shift ;;
     *) break ;;
   esac
 done
@@ -55,30 +57,26 @@ record() { # dir excitation seed
 }
 for s in 11 12 13 14 15 16; do record mapper-data random "$s"; done
 for s in 21 22 23; do record mapper-data task "$s"; done
-for s in 9001 9002 9003; do record mapper-test random "$s"; done
-record mapper-test task 9101
 if [ "$more" = 1 ]; then
   mkdir -p runs/mapper-data2
   for s in 17 18 19 20 21 22; do record mapper-data2 random "$s"; done
   for s in 24 25 26; do record mapper-data2 task "$s"; done
 fi
-if [ "$confirm" = 1 ]; then
-  mkdir -p runs/mapper-test2
-  for s in 9004 9005 9006; do record mapper-test2 random "$s"; done
-  record mapper-test2 task 9102
-fi
-if [ "$final" = 1 ]; then
-  mkdir -p runs/mapper-test3
-  for s in 9007 9008 9009; do record mapper-test3 random "$s"; done
-  record mapper-test3 task 9103
-fi
-if [ "$fourth" = 1 ]; then
-  mkdir -p runs/mapper-test4
-  for s in 9010 9011 9012; do record mapper-test4 random "$s"; done
-  record mapper-test4 task 9104
-fi
+testset() { # dir task-seed random-seeds...
+  local dir=$1 task=$2
+  shift 2
+  mkdir -p "runs/$dir"
+  for s in "$@"; do record "$dir" random "$s"; done
+  record "$dir" task "$task"
+}
+testset mapper-test 9101 9001 9002 9003
+[ "$confirm" = 0 ] || testset mapper-test2 9102 9004 9005 9006
+[ "$final" = 0 ] || testset mapper-test3 9103 9007 9008 9009
+[ "$fourth" = 0 ] || testset mapper-test4 9104 9010 9011 9012
+[ "$fifth" = 0 ] || testset mapper-test5 9105 9013 9014 9015
 ls runs/mapper-data/*.mcap runs/mapper-test/*.mcap
 [ "$confirm" = 0 ] || ls runs/mapper-test2/*.mcap
 [ "$final" = 0 ] || ls runs/mapper-test3/*.mcap
 [ "$fourth" = 0 ] || ls runs/mapper-test4/*.mcap
+[ "$fifth" = 0 ] || ls runs/mapper-test5/*.mcap
 [ "$more" = 0 ] || ls runs/mapper-data2/*.mcap
