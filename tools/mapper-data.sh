@@ -62,21 +62,18 @@ if [ "$more" = 1 ]; then
   for s in 17 18 19 20 21 22; do record mapper-data2 random "$s"; done
   for s in 24 25 26; do record mapper-data2 task "$s"; done
 fi
-testset() { # dir task-seed random-seeds...
+testset() { # dir task-seed random-seeds...: records what is missing, then lists the set
   local dir=$1 task=$2
   shift 2
   mkdir -p "runs/$dir"
   for s in "$@"; do record "$dir" random "$s"; done
   record "$dir" task "$task"
+  ls "runs/$dir"/*.mcap
 }
 testset mapper-test 9101 9001 9002 9003
 [ "$confirm" = 0 ] || testset mapper-test2 9102 9004 9005 9006
 [ "$final" = 0 ] || testset mapper-test3 9103 9007 9008 9009
 [ "$fourth" = 0 ] || testset mapper-test4 9104 9010 9011 9012
 [ "$fifth" = 0 ] || testset mapper-test5 9105 9013 9014 9015
-ls runs/mapper-data/*.mcap runs/mapper-test/*.mcap
-[ "$confirm" = 0 ] || ls runs/mapper-test2/*.mcap
-[ "$final" = 0 ] || ls runs/mapper-test3/*.mcap
-[ "$fourth" = 0 ] || ls runs/mapper-test4/*.mcap
-[ "$fifth" = 0 ] || ls runs/mapper-test5/*.mcap
+ls runs/mapper-data/*.mcap
 [ "$more" = 0 ] || ls runs/mapper-data2/*.mcap
